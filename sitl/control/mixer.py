@@ -1,0 +1,41 @@
+"""Mixer: collective thrust and body moments to rotor speeds (PX4's control allocation role).
+
+Each rotor j gives thrust f_j = k_t Ω_j² along body −z at r_Tj, so (FRD)
+``T = Σ f_j``, ``M_x = −Σ y_j f_j``, ``M_y = Σ x_j f_j`` and, from the reaction torque of
+sitl.physics.dynamics, ``M_z = −Σ s_j (k_d/k_t) f_j``. The mixer inverts that 4×4 map.
+On saturation, yaw is given up first (as PX4 does): the largest share of the yaw moment that
+keeps every rotor within its limits is kept, then rotor thrusts are clipped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.vehicle import Vehicle
+
+
+class Mixer:
+    def __init__(self, vehicle: Vehicle):
+        x, y = vehicle.rotor_pos[:, 0], vehicle.rotor_pos[:, 1]
+        self.allocation = np.vstack(
+            [np.ones(4), -y, x, -vehicle.rotor_spin * vehicle.k_d / vehicle.k_t]
+        )
+        self.inverse = np.linalg.inv(self.allocation)
+        self.k_t = vehicle.k_t
+        self.f_min = vehicle.k_t * vehicle.omega_min**2
+        self.f_max = vehicle.k_t * vehicle.omega_max**2
+
+    def rotor_speeds(self, thrust: float, moment) -> np.ndarray:
+        """Rotor speed commands (rad/s) for collective thrust (N) and body moment (N·m, FRD)."""
+        f_base = self.inverse @ np.array([thrust, moment[0], moment[1], 0.0])
+        f_yaw = self.inverse[:, 3] * moment[2]
+        f = f_base + f_yaw
+        if f.min() < self.f_min or f.max() > self.f_max:
+            share = 1.0
+            for fb, fy in zip(f_base, f_yaw, strict=True):
+                if fy > 0.0 and fb + fy > self.f_max:
+                    share = min(share, max(0.0, (self.f_max - fb) / fy))
+                elif fy < 0.0 and fb + fy < self.f_min:
+                    share = min(share, max(0.0, (self.f_min - fb) / fy))
+            f = np.clip(f_base + share * f_yaw, self.f_min, self.f_max)
+        return np.sqrt(f / self.k_t)

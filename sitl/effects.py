@@ -1,0 +1,91 @@
+"""Plug-in effects: what the thesis model leaves out, added without editing the core.
+
+An effect is an object with any of four hooks; the base class's defaults change nothing, so a
+subclass overrides only what it needs. Each hook gets a read-only :class:`Snapshot` of the
+vehicle. The simulator samples the hooks at the start of every ``Simulator.step`` (200 Hz in a
+closed-loop run) and holds their outputs until the next sample, like any discrete-time plug-in;
+an effect that needs finer sampling sets ``rate`` (Hz) and the step is split to match.
+
+=================== ============================================================= ==========
+hook                returns                                                       frame/unit
+=================== ============================================================= ==========
+``wrench``          ``(force, moment)`` added at the CM, or None                  FRD, N, N·m
+``thrust_gain``     per-rotor multipliers on k_t Ω² (4,), or None                 —
+``motor_command``   the commanded rotor speeds after the effect (4,)              rad/s
+``imu``             the IMU sample after the effect (``sitl.imu.ImuSample``)      FRD
+=================== ============================================================= ==========
+
+Example, a steady wind gust pushing north with 0.5 N::
+
+    class Gust(Effect):
+        def wrench(self, snap):
+            f_body = quat_rotate_inv(snap.quaternion, [0.5, 0.0, 0.0])
+            return f_body, np.zeros(3)
+
+    sim = Simulator(vehicle, effects=[Gust()])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The vehicle as an effect sees it. NED/FRD, SI."""
+
+    t: float  # s
+    position: np.ndarray  # NED, m
+    velocity: np.ndarray  # NED, m/s
+    quaternion: np.ndarray  # body FRD → NED
+    body_rates: np.ndarray  # FRD, rad/s
+    rotor_speeds: np.ndarray  # rad/s
+    in_contact: np.ndarray  # (4, n_walls) bool
+    first_contact_time: float  # s, NaN before the first contact
+
+
+class Effect:
+    """Base class: every hook leaves the model unchanged."""
+
+    rate: float | None = None  # Hz; None samples once per Simulator.step
+
+    def wrench(self, snap: Snapshot):
+        return None
+
+    def thrust_gain(self, snap: Snapshot):
+        return None
+
+    def motor_command(self, snap: Snapshot, cmd: np.ndarray) -> np.ndarray:
+        return cmd
+
+    def imu(self, snap: Snapshot, sample, rng: np.random.Generator):
+        return sample
+
+
+class RotorShutoffOnContact(Effect):
+    """Spiri's ESC safety power-off (§4.1.4): after the first bumper contact, every rotor's
+    speed decays to zero.
+
+    The thesis matched recorded decay rates per motor; here each rotor decays exponentially
+    with its own time constant (s), starting at first contact. The command is overridden, so
+    it works with ideal and with first-order motors alike.
+    """
+
+    def __init__(self, time_constants=(0.05, 0.05, 0.05, 0.05)):
+        tc = np.asarray(time_constants, dtype=float)
+        if tc.shape != (4,) or not np.all(tc > 0.0):
+            raise ValueError(f"time_constants must be 4 positive numbers (s), got {time_constants}")
+        self.time_constants = tc
+        self._omega0: np.ndarray | None = None
+
+    def motor_command(self, snap: Snapshot, cmd: np.ndarray) -> np.ndarray:
+        if math.isnan(snap.first_contact_time):
+            self._omega0 = None
+            return cmd
+        if self._omega0 is None:
+            self._omega0 = snap.rotor_speeds.copy()
+        elapsed = snap.t - snap.first_contact_time
+        return self._omega0 * np.exp(-elapsed / self.time_constants)

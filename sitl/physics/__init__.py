@@ -1,0 +1,1 @@
+"""The compiled (numba) kernel: rigid body, rotors, bumper contact and the integrator."""

@@ -1,0 +1,288 @@
+"""Adaptive, linearly implicit integration of the model across contact onset and release.
+
+Why implicit. The regularized friction of (2.14) acts, while a bumper sticks to the wall, as a
+viscous damper of ``μ_C F_n / v_th``: with the thesis's ``v_th = 1e-4 m/s`` and ~50 N of
+normal force that is ~10⁵ N·s/m on an effective mass of ~0.15 kg, a time constant of a few
+microseconds. An explicit method such as ode45 is held to microsecond steps for as long as the
+bumper sticks. The second-order Rosenbrock method of Shampine & Reichelt (MATLAB's ode23s,
+SIAM J. Sci. Comput. 18(1), 1997) is L-stable, so its step is set by accuracy alone; its
+embedded third-order estimate gives error control like ode45's.
+
+Contact events. v_i of (2.11) is the penetration rate at the start of each contact of each
+bumper. A step that ends with a new contact deeper than ``onset_tol`` is rejected and retried
+with a step estimated by the secant on δ, so each contact starts within ``onset_tol`` (a few
+micrometres) of δ = 0, where v_i is latched. A bumper whose δ falls back to ≤ 0 is released
+at the end of that step, and its next contact latches a new v_i.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sitl.physics.contact import bumper_geometry, contact_force, impact_speed
+from sitl.physics.dynamics import contact_outputs, derivatives
+from sitl.physics.model import N_STATE
+
+# ode23s constants
+_D = 1.0 / (2.0 + math.sqrt(2.0))
+_E32 = 6.0 + math.sqrt(2.0)
+
+# Indices into the ``stats`` counters.
+STAT_STEPS, STAT_REJECTED, STAT_RHS = 0, 1, 2
+
+
+@njit(cache=True)
+def _lu_factor(a, piv):
+    """In-place LU factorization with partial pivoting (Doolittle), for the small W matrix."""
+    n = a.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                p = i
+        piv[k] = p
+        if p != k:
+            for c in range(n):
+                tmp = a[k, c]
+                a[k, c] = a[p, c]
+                a[p, c] = tmp
+        pivot = a[k, k]
+        for i in range(k + 1, n):
+            a[i, k] /= pivot
+            f = a[i, k]
+            if f != 0.0:
+                for c in range(k + 1, n):
+                    a[i, c] -= f * a[k, c]
+
+
+@njit(cache=True)
+def _lu_solve(lu, piv, b):
+    """Solve (LU) x = b in place of b."""
+    n = lu.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            tmp = b[k]
+            b[k] = b[p]
+            b[p] = tmp
+    for i in range(n):
+        s = b[i]
+        for c in range(i):
+            s -= lu[i, c] * b[c]
+        b[i] = s
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for c in range(i + 1, n):
+            s -= lu[i, c] * b[c]
+        b[i] = s / lu[i, i]
+
+
+@njit(cache=True)
+def _penetrations(y, m, walls, out):
+    """δ of every bumper against every wall into ``out`` (4, n_walls)."""
+    pos = (y[0], y[1], y[2])
+    q = (y[6], y[7], y[8], y[9])
+    for k in range(walls.shape[0]):
+        e_n = (walls[k, 0], walls[k, 1], walls[k, 2])
+        for j in range(4):
+            out[j, k] = bumper_geometry(m, j, pos, q, e_n, walls[k, 3])[0]
+
+
+@njit(cache=True)
+def _penetration_rate(y, m, walls, j, k):
+    """δ̇ of bumper j against wall k, for latching v_i."""
+    pos = (y[0], y[1], y[2])
+    v = (y[3], y[4], y[5])
+    q = (y[6], y[7], y[8], y[9])
+    w = (y[10], y[11], y[12])
+    e_n = (walls[k, 0], walls[k, 1], walls[k, 2])
+    delta, r_c = bumper_geometry(m, j, pos, q, e_n, walls[k, 3])
+    return contact_force(m, r_c, v, w, q, e_n, max(delta, 0.0), m.v_i_min)[1]
+
+
+@njit(cache=True)
+def advance(
+    y,
+    t0,
+    t1,
+    h,
+    cmd,
+    thrust_gain,
+    wrench,
+    m,
+    walls,
+    latch,
+    rtol,
+    atol,
+    h_max,
+    onset_tol,
+    peaks,
+    peak_total,
+    events,
+    stats,
+):
+    """Integrate ``y`` in place from t0 to t1 with the inputs held constant.
+
+    Args:
+        y: state (17,), updated in place.
+        t0, t1: interval (s).
+        h: first trial step (s); the step to try next is returned.
+        cmd, thrust_gain, wrench: inputs, see :func:`sitl.physics.dynamics.derivatives`.
+        m: ModelArrays.
+        walls: (n_walls, 4).
+        latch: (4, n_walls) latched v_i (m/s), 0 where not in contact; updated in place.
+        rtol: relative tolerance.
+        atol: (17,) absolute tolerance per state component.
+        h_max: largest step (s).
+        onset_tol: penetration (m) within which a new contact must begin.
+        peaks: (4, n_walls, 2) running maxima of δ (m) and F_n (N) at accepted steps; updated.
+        peak_total: (1,) running maximum of the summed F_n of all bumpers (N); updated.
+        events: (4, n_walls, 2) time of the first onset and of the last release in [t0, t1]
+            (s), NaN where none; overwritten.
+        stats: (3,) int64 counters of accepted steps, rejected steps, RHS evaluations; added to.
+
+    Returns:
+        The step size to try first on the next call (s).
+    """
+    n = N_STATE
+    nw = walls.shape[0]
+    f0 = np.empty(n)
+    f1 = np.empty(n)
+    f2 = np.empty(n)
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    y_new = np.empty(n)
+    y_tmp = np.empty(n)
+    jac_raw = np.empty((n, n))
+    jac = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    d_start = np.empty((4, nw))
+    d_end = np.empty((4, nw))
+    contacts = np.empty((4, nw, 6))
+    for j in range(4):
+        for k in range(nw):
+            events[j, k, 0] = np.nan
+            events[j, k, 1] = np.nan
+
+    # A bumper that already penetrates at t0 (a state set by hand) is latched at once.
+    _penetrations(y, m, walls, d_start)
+    for j in range(4):
+        for k in range(nw):
+            if d_start[j, k] > 0.0 and latch[j, k] <= 0.0:
+                latch[j, k] = impact_speed(m, _penetration_rate(y, m, walls, j, k))
+                events[j, k, 0] = t0
+
+    t = t0
+    h = min(max(h, 1e-9), h_max)
+    need_jacobian = True
+    while t < t1:
+        # The step actually taken; ``h`` keeps the size the error control asks for, so that a
+        # step shortened to land on t1 does not shrink the next interval's steps.
+        clipped = t + 1.01 * h >= t1
+        hs = t1 - t if clipped else h
+
+        if not clipped and h < 1e-12:
+            raise RuntimeError("integrator step size underflow (state not finite?)")
+
+        # --- one ode23s step ---
+        if need_jacobian:  # f(y) and a forward-difference Jacobian, kept across rejections
+            derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, f0)
+            for i in range(n):
+                dy_i = 1.4901161193847656e-08 * max(abs(y[i]), 1.0)
+                for c in range(n):
+                    y_tmp[c] = y[c]
+                y_tmp[i] += dy_i
+                derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, f1)
+                for r in range(n):
+                    jac_raw[r, i] = (f1[r] - f0[r]) / dy_i
+            stats[STAT_RHS] += n + 1
+            need_jacobian = False
+        for r in range(n):
+            for c in range(n):
+                jac[r, c] = -hs * _D * jac_raw[r, c]
+            jac[r, r] += 1.0
+        _lu_factor(jac, piv)  # W = I − h d J
+
+        for i in range(n):
+            k1[i] = f0[i]
+        _lu_solve(jac, piv, k1)
+        for i in range(n):
+            y_tmp[i] = y[i] + 0.5 * hs * k1[i]
+        derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, f1)
+        for i in range(n):
+            k2[i] = f1[i] - k1[i]
+        _lu_solve(jac, piv, k2)
+        for i in range(n):
+            k2[i] += k1[i]
+            y_new[i] = y[i] + hs * k2[i]
+        derivatives(y_new, cmd, thrust_gain, wrench, m, walls, latch, f2)
+        for i in range(n):
+            k3[i] = f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i])
+        _lu_solve(jac, piv, k3)
+        stats[STAT_RHS] += 2
+
+        err = 0.0
+        finite = True
+        for i in range(n):
+            sc = atol[i] + rtol * max(abs(y[i]), abs(y_new[i]))
+            e = abs(hs / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) / sc)
+            if e > err:
+                err = e
+            elif e != e:  # NaN: the step blew up
+                finite = False
+        if not finite or err > 1.0:
+            stats[STAT_REJECTED] += 1
+            h = hs * (0.2 if not finite else max(0.2, 0.8 * err ** (-1.0 / 3.0)))
+            continue
+
+        # --- contact onset: cut the step so that a new contact starts near δ = 0 ---
+        _penetrations(y, m, walls, d_start)
+        _penetrations(y_new, m, walls, d_end)
+        h_onset = hs
+        for j in range(4):
+            for k in range(nw):
+                if latch[j, k] <= 0.0 and d_end[j, k] > onset_tol:
+                    d0 = min(d_start[j, k], 0.0)
+                    frac = (0.5 * onset_tol - d0) / (d_end[j, k] - d0)
+                    h_onset = min(h_onset, hs * min(max(frac, 0.01), 0.9))
+        if h_onset < hs:
+            stats[STAT_REJECTED] += 1
+            h = h_onset
+            continue
+
+        # --- accept ---
+        t = t1 if clipped else t + hs
+        need_jacobian = True
+        qn = math.sqrt(y_new[6] ** 2 + y_new[7] ** 2 + y_new[8] ** 2 + y_new[9] ** 2)
+        for i in range(n):
+            y[i] = y_new[i]
+        for i in range(6, 10):
+            y[i] /= qn
+        for j in range(4):
+            for k in range(nw):
+                if latch[j, k] <= 0.0 and d_end[j, k] > 0.0:
+                    latch[j, k] = impact_speed(m, _penetration_rate(y, m, walls, j, k))
+                    if events[j, k, 0] != events[j, k, 0]:
+                        events[j, k, 0] = t
+                elif latch[j, k] > 0.0 and d_end[j, k] <= 0.0:
+                    latch[j, k] = 0.0
+                    events[j, k, 1] = t
+        contact_outputs(y, m, walls, latch, contacts)
+        total = 0.0
+        for j in range(4):
+            for k in range(nw):
+                peaks[j, k, 0] = max(peaks[j, k, 0], contacts[j, k, 0])
+                peaks[j, k, 1] = max(peaks[j, k, 1], contacts[j, k, 2])
+                total += contacts[j, k, 2]
+        peak_total[0] = max(peak_total[0], total)
+        stats[STAT_STEPS] += 1
+
+        fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.8 * err ** (-1.0 / 3.0)))
+        h = min(hs * fac, h_max) if not clipped else max(h, min(hs * fac, h_max))
+    return h
