@@ -22,6 +22,7 @@ from sitl.autopilot import Autopilot, Setpoint
 from sitl.classify import classify, first_peak, inclination
 from sitl.control.gains import ControllerParams, load_controllers
 from sitl.effects import Effect, RotorShutoffOnContact
+from sitl.paramfile import Field, load_toml, resolve
 from sitl.rotations import euler_from_quat, quat_from_euler
 from sitl.simulator import IntegratorSettings, Simulator, Wall
 from sitl.vehicle import GRAVITY, Vehicle
@@ -90,6 +91,7 @@ class TrialResult:
     t: np.ndarray
     position: np.ndarray  # (N, 3)
     velocity: np.ndarray  # (N, 3) NED
+    quaternion: np.ndarray  # (N, 4) body FRD → NED
     euler: np.ndarray  # (N, 3) roll, pitch, yaw (rad)
     rates: np.ndarray  # (N, 3) FRD (rad/s)
     zeta: np.ndarray  # (N,) rad
@@ -153,6 +155,7 @@ def run_trial(
         "t": np.zeros(n),
         "position": np.zeros((n, 3)),
         "velocity": np.zeros((n, 3)),
+        "quaternion": np.zeros((n, 4)),
         "euler": np.zeros((n, 3)),
         "rates": np.zeros((n, 3)),
         "zeta": np.zeros(n),
@@ -170,6 +173,7 @@ def run_trial(
         rec["t"][i] = sim.t
         rec["position"][i] = sim.y[0:3]
         rec["velocity"][i] = sim.velocity
+        rec["quaternion"][i] = sim.y[6:10]
         rec["euler"][i] = euler_from_quat(sim.y[6:10])
         rec["rates"][i] = sim.y[10:13]
         rec["zeta"][i] = inclination(sim.y[6:10], e_n)
@@ -244,7 +248,8 @@ def summarize(r: TrialResult, vehicle: Vehicle, crash_time: float, peak_total: f
     s.update(
         {
             "zeta_at_contact_deg": math.degrees(float(np.interp(start, r.t, r.zeta))),
-            "speed_at_contact": float(-np.interp(start, r.t, r.velocity[:, 0])),
+            # Ẋ_C: the CM velocity towards the wall (along −e_N, +X for the thesis's wall)
+            "speed_at_contact": float(np.interp(start, r.t, r.velocity[:, 0])),
             "first_contact_bumpers": "".join(str(c.bumper + 1) for c in members),
             "first_contact_duration": end - start,
             "delta_init": delta_init,
@@ -267,3 +272,39 @@ def summarize(r: TrialResult, vehicle: Vehicle, crash_time: float, peak_total: f
         }
     )
     return s
+
+
+SCENARIO_SCHEMA = {
+    "description": Field("str", optional=True, default=""),
+    "vehicle": Field("str", optional=True, default="navi"),
+    "zeta": Field("float", low=-89.0, high=89.0, unit="deg"),
+    "speed": Field("float", low=0.0, low_open=True, high=20.0, unit="m/s"),
+    "psi": Field("float", low=-180.0, high=180.0, unit="deg", optional=True, default=0.0),
+    "friction": Field("float", low=0.0, high=5.0, optional=True, default=None),
+    "duration": Field(
+        "float", low=0.0, low_open=True, high=60.0, unit="s", optional=True, default=1.5
+    ),
+    "wall_distance": Field("float", low=0.5, high=100.0, unit="m", optional=True, default=1.5),
+    "gap": Field("float", low=0.0, high=1.0, unit="m", optional=True, default=1e-3),
+    "after_contact": Field(
+        "str", choices=("attitude", "position"), optional=True, default="attitude"
+    ),
+    "target_depth": Field("float", low=0.0, high=10.0, unit="m", optional=True, default=0.5),
+}
+
+
+def load_scenario(name_or_path: str) -> tuple[str, CollisionScenario, str]:
+    """A scenario preset (params/scenarios/NAME.toml) or file: (vehicle name, scenario, text)."""
+    d = load_toml(resolve(name_or_path, "scenarios"), SCENARIO_SCHEMA)
+    sc = CollisionScenario(
+        zeta_deg=d["zeta"],
+        speed=d["speed"],
+        psi_deg=d["psi"],
+        friction=d["friction"],
+        duration=d["duration"],
+        wall_distance=d["wall_distance"],
+        gap=d["gap"],
+        after_contact=d["after_contact"],
+        target_depth=d["target_depth"],
+    )
+    return d["vehicle"], sc, d["description"]

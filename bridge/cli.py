@@ -1,0 +1,121 @@
+"""The ``crp`` command: one entry point, one subcommand per job.
+
+Subcommands import their implementation lazily, so that ``crp`` starts on a companion computer
+that has only the onboard dependencies (numpy, pymavlink) installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.replace(",", " ").split())
+    except ValueError:
+        msg = f"expected numbers separated by commas, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+
+
+def _add_simulate(sub) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="run one collision and plot its time series",
+        description="Simulate one collision of a quadrotor with a wall (thesis Chapter 3) and "
+        "write its time-series plot (and optionally a GIF); prints the response summary.",
+    )
+    p.add_argument(
+        "--preset",
+        help="scenario preset from params/scenarios or a TOML file "
+        "(fig3-4, fig3-5, fig3-6, fig3-7, navi-direct); flags below override it",
+    )
+    p.add_argument("--vehicle", help="vehicle preset (navi, spiri) or TOML file [navi]")
+    p.add_argument("--zeta", type=float, help="inclination ζ, degrees (+ into the wall)")
+    p.add_argument("--speed", type=float, help="incoming speed Ẋ_C, m/s")
+    p.add_argument("--psi", type=float, help="heading relative to the wall normal, degrees")
+    p.add_argument("--friction", type=float, help="Coulomb coefficient μ_C (0: no friction)")
+    p.add_argument("--duration", type=float, help="simulated time, s")
+    p.add_argument(
+        "--after-contact",
+        choices=("attitude", "position"),
+        help="controller after first contact: keep the attitude hold (Chapter 3) "
+        "or switch to Mellinger-Kumar position control into the wall (§4.2.3)",
+    )
+    p.add_argument(
+        "--rotor-shutoff",
+        type=float,
+        metavar="TAU",
+        help="rotors decay to zero after first contact with this time constant, s "
+        "(Spiri's ESC power-off, §4.1.4)",
+    )
+    p.add_argument("--record-dt", type=float, default=0.001, help="recording step, s [0.001]")
+    p.add_argument("--out", default="out", help="output folder [out]")
+    p.add_argument("--animate", action="store_true", help="also write a GIF animation")
+    p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _add_sweep(sub) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="the Chapter 3 study over ζ, speed, heading and friction",
+        description="Run the grid of collisions of thesis Chapter 3 in parallel and write "
+        "sweep.csv, plots like Figures 3-1 to 3-3, and with --json sweep.json.",
+    )
+    p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
+    p.add_argument("--psi", type=_floats, default=(0.0, 45.0), help="headings, deg [0,45]")
+    p.add_argument("--speeds", type=_floats, help="speeds, m/s [0.5,1,1.5,1.75,2,2.25,2.5]")
+    p.add_argument(
+        "--zeta",
+        type=_floats,
+        metavar="MIN,MAX,STEP",
+        default=(-30.0, 30.0, 2.5),
+        help="ζ grid in degrees [-30,30,2.5]",
+    )
+    p.add_argument(
+        "--friction",
+        choices=("both", "on", "off"),
+        default="both",
+        help="with the vehicle's μ_C, without (μ_C = 0), or both [both]",
+    )
+    p.add_argument("--duration", type=float, default=1.5, help="simulated time per trial, s")
+    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
+    p.add_argument("--out", default="out/sweep", help="output folder [out/sweep]")
+    p.add_argument("--json", action="store_true", help="also write sweep.json")
+    p.add_argument("--no-plots", action="store_true", help="do not write the PNGs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="crp",
+        description="crp: collision recovery for bumper-protected quadrotors.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_simulate(sub)
+    _add_sweep(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "simulate":
+            from sitl.commands import simulate
+
+            return simulate(args)
+        if args.command == "sweep":
+            from sitl.commands import sweep
+
+            return sweep(args)
+    except ValueError as exc:  # ParamError is a ValueError: bad input, not a crash
+        print(f"crp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    parser.error(f"unknown command {args.command}")
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

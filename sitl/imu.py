@@ -1,0 +1,71 @@
+"""IMU model: accelerometer at r_S by (5.7)–(5.8), gyroscope with noise and bias.
+
+The accelerometer measures the specific force at its own position r_S (FRD, from the CM):
+
+    a_S   = a + Ω̇ × (q ⊙ r_S) + Ω × (Ω × (q ⊙ r_S))          (5.7), NED
+    a_acc = q⁻¹ ⊙ (a_S − g)                                   (5.8), FRD
+
+with a the CM acceleration, Ω = q ⊙ ω and Ω̇ = q ⊙ ω̇ (d/dt of R ω is R(ω̇ + ω × ω) = R ω̇),
+and g = (0, 0, +g) in NED, so a vehicle at rest reads −g on its z axis, as PX4's sensor_accel
+does.
+Noise is zero-mean Gaussian with the covariance Q_acc of §5.2; the gyroscope reads ω plus a
+constant bias plus white noise. ``noise=False`` gives the thesis's perfect sensing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.rotations import quat_rotate, quat_rotate_inv
+from sitl.simulator import Simulator
+from sitl.vehicle import ImuParams
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """One IMU sample: time (s), specific force (m/s², FRD), angular rate (rad/s, FRD)."""
+
+    t: float
+    accel: np.ndarray
+    gyro: np.ndarray
+
+
+class Imu:
+    """Samples the IMU of a simulated vehicle; every random draw comes from ``seed``."""
+
+    def __init__(self, params: ImuParams, seed: int | None = 0, noise: bool = True):
+        self.params = params
+        self.noise = noise
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self._chol = np.linalg.cholesky(params.accel_covariance)
+
+    def true_specific_force(self, sim: Simulator) -> np.ndarray:
+        """Noise-free accelerometer reading (m/s², FRD) by (5.7)–(5.8)."""
+        q = sim.y[6:10]
+        a, w_dot = sim.acceleration()
+        omega = quat_rotate(q, sim.y[10:13])  # Ω, NED
+        omega_dot = quat_rotate(q, w_dot)  # Ω̇, NED
+        r_s = quat_rotate(q, self.params.position)  # q ⊙ r_S
+        a_s = a + np.cross(omega_dot, r_s) + np.cross(omega, np.cross(omega, r_s))  # (5.7)
+        return quat_rotate_inv(q, a_s - np.array([0.0, 0.0, sim.model.gravity]))  # (5.8)
+
+    def sample(self, sim: Simulator) -> ImuSample:
+        """Sample now, then pass the sample through the simulator's effects' ``imu`` hooks."""
+        accel = self.true_specific_force(sim)
+        gyro = sim.y[10:13].copy()
+        if self.noise:
+            accel = accel + self._chol @ self.rng.standard_normal(3)
+            gyro = (
+                gyro
+                + self.params.gyro_bias
+                + self.params.gyro_noise_std * self.rng.standard_normal(3)
+            )
+        sample = ImuSample(t=sim.t, accel=accel, gyro=gyro)
+        if sim.effects:
+            snap = sim.snapshot()
+            for eff in sim.effects:
+                sample = eff.imu(snap, sample, self.rng)
+        return sample

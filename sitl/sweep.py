@@ -1,0 +1,129 @@
+"""The Chapter 3 study: collisions over a grid of ζ, Ẋ_C, ψ and friction, in parallel.
+
+Each trial is independent and deterministic (perfect sensing, no random draws), so the grid
+is split across worker processes with the standard library's ProcessPoolExecutor; results come
+back in grid order whatever the completion order.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sitl.scenario import CollisionScenario, run_trial
+from sitl.vehicle import load_vehicle
+
+# Seven speeds, 0.5 to 2.5 m/s (§3.1.3). The text names 1.75, 2.00, 2.25 and 2.50 m/s among
+# them (§3.4) and 0.5 m/s as the lowest; 1.0 and 1.5 m/s complete the seven.
+THESIS_SPEEDS = (0.5, 1.0, 1.5, 1.75, 2.0, 2.25, 2.5)
+THESIS_ZETAS = tuple(float(z) for z in np.arange(-30.0, 30.0 + 1e-9, 2.5))
+
+COLUMNS = (
+    "vehicle", "psi_deg", "speed", "zeta_deg", "friction", "collided", "category", "crash",
+    "crash_time", "crash_distance", "first_contact_time", "first_contact_bumpers",
+    "first_contact_duration", "delta_init", "delta_init_pct_diameter",
+    "peak_normal_force_bumper", "peak_normal_force_total", "omega_xy_peak",
+    "omega_xy_peak_time", "zeta_at_contact_deg", "speed_at_contact", "zeta_min_deg",
+    "zeta_max_deg", "n_contacts",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    vehicle: str = "navi"
+    psis: tuple[float, ...] = (0.0, 45.0)
+    speeds: tuple[float, ...] = THESIS_SPEEDS
+    zetas: tuple[float, ...] = THESIS_ZETAS
+    frictions: tuple[float | None, ...] = (None, 0.0)  # None: the vehicle's μ_C
+    duration: float = 1.5
+
+    def scenarios(self) -> list[CollisionScenario]:
+        return [
+            CollisionScenario(zeta_deg=z, speed=s, psi_deg=p, friction=f, duration=self.duration)
+            for f in self.frictions
+            for p in self.psis
+            for s in self.speeds
+            for z in self.zetas
+        ]
+
+
+_VEHICLES: dict = {}
+
+
+def _run_one(args) -> dict:
+    vehicle_name, sc = args
+    if vehicle_name not in _VEHICLES:  # one load (and kernel compile) per worker process
+        _VEHICLES[vehicle_name] = load_vehicle(vehicle_name)
+    return run_trial(_VEHICLES[vehicle_name], sc).summary
+
+
+def run_sweep(spec: SweepSpec, jobs: int | None = None, progress: bool = True) -> list[dict]:
+    """Run every scenario of ``spec``; one summary dict per trial, in grid order."""
+    load_vehicle(spec.vehicle)  # fail here, once, on a bad vehicle name or file
+    tasks = [(spec.vehicle, sc) for sc in spec.scenarios()]
+    jobs = jobs or os.cpu_count() or 1
+    bar = _progress(len(tasks), progress, f"sweep {spec.vehicle}")
+    rows: list[dict] = []
+    if jobs == 1:
+        for t in tasks:
+            rows.append(_run_one(t))
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for row in pool.map(_run_one, tasks, chunksize=4):
+                rows.append(row)
+                bar.update(1)
+    bar.close()
+    return rows
+
+
+def _progress(total: int, enabled: bool, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="trial", disable=not enabled)
+
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.6g}"
+    return "" if v is None else str(v)
+
+
+def write_csv(rows: Iterable[dict], path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS)
+        for r in rows:
+            w.writerow([_cell(r.get(c)) for c in COLUMNS])
+    return path
+
+
+def write_json(rows: list[dict], spec: SweepSpec, path: Path) -> Path:
+    def clean(v):
+        if isinstance(v, float) and math.isnan(v):
+            return None
+        return v
+
+    doc = {
+        "spec": {
+            "vehicle": spec.vehicle,
+            "psis": spec.psis,
+            "speeds": spec.speeds,
+            "zetas": spec.zetas,
+            "frictions": spec.frictions,
+            "duration": spec.duration,
+        },
+        "trials": [{k: clean(r.get(k)) for k in COLUMNS if k in r} for r in rows],
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1))
+    return path
