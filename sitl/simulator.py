@@ -155,7 +155,7 @@ class Simulator:
         self.y[V] = quat_rotate_inv(q, np.asarray(velocity_ned, dtype=float))
         self.y[W] = body_rates
         omega = self.vehicle.hover_speed if rotor_speeds is None else rotor_speeds
-        self.y[ROTOR] = omega
+        self.y[ROTOR] = np.clip(omega, self.model.omega_min, self.model.omega_max)
         self._cmd[:] = self.y[ROTOR]
         self.t = float(t)
         self.latch[:] = 0.0

@@ -1,0 +1,90 @@
+"""Parameter files: every value validated, errors name the file and key, nothing half-loaded."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitl.control.gains import load_controllers
+from sitl.paramfile import PARAMS_DIR, ParamError
+from sitl.vehicle import load_vehicle
+
+NAVI = (PARAMS_DIR / "vehicles" / "navi.toml").read_text()
+
+
+def _variant(tmp_path: Path, old: str, new: str) -> Path:
+    assert old in NAVI, old
+    p = tmp_path / "bad.toml"
+    p.write_text(NAVI.replace(old, new, 1))
+    return p
+
+
+def test_presets_load_with_thesis_values():
+    navi, spiri = load_vehicle("navi"), load_vehicle("spiri")
+    assert navi.mass == 1.10 and spiri.mass == 0.93
+    assert navi.k_contact == 372.0 and spiri.k_contact == 40.0
+    assert spiri.inertia[0, 0] == pytest.approx(8.737e-3)
+    # k_t read per RPM²: hover at ~5,570 RPM
+    assert navi.hover_speed * 60 / (2 * np.pi) == pytest.approx(5568, rel=1e-3)
+    np.testing.assert_array_equal(spiri.bumper_centre, spiri.rotor_pos)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "pattern"),
+    [
+        ("mass = 1.10", "mass = -1.10", r"'inertia\.mass' got -1\.1, expected a number in \(0"),
+        ("mass = 1.10", 'mass = "heavy"', r"'inertia\.mass' got 'heavy' \(str\)"),
+        ("mass = 1.10  # kg\n", "", r"missing key 'inertia\.mass'"),
+        ("exponent = 0.66", "exponent = 0.66\nexponnent = 1", r"unknown key 'contact\.exponnent'"),
+        (
+            "[1.122e-2, -5.62e-5, -1.42e-8]",
+            "[-1.122e-2, -5.62e-5, -1.42e-8]",
+            r"not positive definite",
+        ),
+        ("[1.122e-2, -5.62e-5, -1.42e-8]", "[1.122e-2, 5.62e-5, -1.42e-8]", r"not symmetric"),
+        (
+            'tilt_axis = "longitudinal"',
+            'tilt_axis = "sideways"',
+            r"one of 'longitudinal', 'radial'",
+        ),
+        ("radius = 0.125", "radius = [0.125]", r"'bumpers\.radius' got \[0\.125\]"),
+        ("spin = [-1.0, 1.0, -1.0, 1.0]", "spin = [-1.0, 0.5, -1.0, 1.0]", r"only \+1 or -1"),
+        ("position = [0.019, 0.0081, -0.048]", "position = [0.019, 0.0081]", r"shape \(2,\)"),
+    ],
+)
+def test_bad_vehicle_files_are_rejected_with_file_and_key(tmp_path, old, new, pattern):
+    path = _variant(tmp_path, old, new)
+    with pytest.raises(ParamError) as err:
+        load_vehicle(path)
+    assert str(path) in str(err.value)
+    assert re.search(pattern, str(err.value)), str(err.value)
+
+
+def test_every_problem_is_reported_at_once(tmp_path):
+    text = NAVI.replace("mass = 1.10", "mass = 0").replace("restitution = 0.90", "restitution = 2")
+    p = tmp_path / "two.toml"
+    p.write_text(text)
+    with pytest.raises(ParamError) as err:
+        load_vehicle(p)
+    assert "inertia.mass" in str(err.value) and "contact.restitution" in str(err.value)
+
+
+def test_unknown_preset_and_bad_toml(tmp_path):
+    with pytest.raises(ParamError, match="unknown vehicle 'navy' .*known: navi, spiri"):
+        load_vehicle("navy")
+    p = tmp_path / "broken.toml"
+    p.write_text("mass = = 1")
+    with pytest.raises(ParamError, match="not valid TOML"):
+        load_vehicle(p)
+
+
+def test_controller_gains_validate(tmp_path):
+    text = (PARAMS_DIR / "controllers.toml").read_text().replace("rate = 200.0", "rate = -5")
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(ParamError, match=r"'rate' got -5"):
+        load_controllers(p)
+    assert load_controllers().rate == 200.0
