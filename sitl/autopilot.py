@@ -21,7 +21,7 @@ from sitl.control.attitude_pid import AttitudePid
 from sitl.control.gains import ControllerParams
 from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
-from sitl.rotations import euler_from_quat, rotation_matrix
+from sitl.rotations import euler_from_quat
 from sitl.simulator import Simulator
 
 
@@ -62,10 +62,8 @@ class Autopilot:
         if sp.mode == "attitude":
             euler = euler_from_quat(q)
             moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, rates, self.dt)
-            vel = sim.velocity
-            acc, _ = sim.acceleration()
-            r = rotation_matrix(q)
-            thrust = self.altitude.update(sim.y[2], vel[2], acc[2], r[2, 2], self.dt)
+            tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # cos φ cos θ = R_zz
+            thrust = self.altitude.update(sim.y[2], sim.velocity[2], tilt_cos, self.dt)
         elif sp.mode == "position":
             thrust, moment, _ = self.position.update(
                 sp.position, sp.yaw, sim.y[0:3], sim.velocity, q, rates, self.dt

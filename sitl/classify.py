@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from sitl.rotations import quat_rotate
+from sitl.rotations import cross3, quat_rotate, quat_rotate_many
 
 CATEGORIES = ("AB", "AS", "L", "TS", "TB")
 UP = np.array([0.0, 0.0, -1.0])  # NED
@@ -22,7 +22,7 @@ UP = np.array([0.0, 0.0, -1.0])  # NED
 
 def wall_tangent(e_n) -> np.ndarray:
     """e_T of (2.9) for a vertical wall: horizontal, in the wall plane (NED)."""
-    t = np.cross(UP, np.asarray(e_n, dtype=float))
+    t = cross3(UP, np.asarray(e_n, dtype=float))
     n = np.linalg.norm(t)
     if n < 1e-12:
         raise ValueError("inclination is defined for vertical walls only")
@@ -41,6 +41,18 @@ def inclination(q, e_n) -> float:
     angle = math.acos(max(-1.0, min(1.0, float(w @ UP) / n)))
     into_wall = float(w @ -np.asarray(e_n, dtype=float))
     return angle if into_wall >= 0.0 else -angle
+
+
+def inclination_many(q: np.ndarray, e_n) -> np.ndarray:
+    """:func:`inclination` for each row of an (N, 4) quaternion array."""
+    e_n = np.asarray(e_n, dtype=float)
+    up_body = quat_rotate_many(q, np.tile([0.0, 0.0, -1.0], (len(q), 1)))  # (3.2)
+    e_t = wall_tangent(e_n)
+    w = up_body - np.outer(up_body @ e_t, e_t)
+    n = np.linalg.norm(w, axis=1)
+    cos = np.divide(w @ UP, n, out=np.zeros_like(n), where=n > 1e-12)
+    angle = np.arccos(np.clip(cos, -1.0, 1.0))
+    return np.where(w @ -e_n >= 0.0, angle, -angle)
 
 
 def classify(zeta: np.ndarray) -> str:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.rotations import quat_rotate, quat_rotate_inv
+from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
 from sitl.simulator import Simulator
 from sitl.vehicle import ImuParams
 
@@ -49,7 +49,7 @@ class Imu:
         omega = quat_rotate(q, sim.y[10:13])  # Ω, NED
         omega_dot = quat_rotate(q, w_dot)  # Ω̇, NED
         r_s = quat_rotate(q, self.params.position)  # q ⊙ r_S
-        a_s = a + np.cross(omega_dot, r_s) + np.cross(omega, np.cross(omega, r_s))  # (5.7)
+        a_s = a + cross3(omega_dot, r_s) + cross3(omega, cross3(omega, r_s))  # (5.7)
         return quat_rotate_inv(q, a_s - np.array([0.0, 0.0, sim.model.gravity]))  # (5.8)
 
     def sample(self, sim: Simulator) -> ImuSample:

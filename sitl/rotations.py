@@ -11,13 +11,26 @@ import math
 import numpy as np
 
 
+def cross3(a, b) -> np.ndarray:
+    """a × b for 3-vectors (numpy's cross costs ~40 µs a call on small arrays)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def quat_rotate(q, v) -> np.ndarray:
     """q ⊙ v: body components to NED components."""
     w, x, y, z = q
-    u = np.array([x, y, z])
-    v = np.asarray(v, dtype=float)
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    v0, v1, v2 = v
+    # t = 2 u × v, v' = v + w t + u × t (u the vector part)
+    t0, t1, t2 = 2.0 * (y * v2 - z * v1), 2.0 * (z * v0 - x * v2), 2.0 * (x * v1 - y * v0)
+    return np.array(
+        [
+            v0 + w * t0 + (y * t2 - z * t1),
+            v1 + w * t1 + (z * t0 - x * t2),
+            v2 + w * t2 + (x * t1 - y * t0),
+        ]
+    )
 
 
 def quat_rotate_inv(q, v) -> np.ndarray:
@@ -94,3 +107,19 @@ def quat_from_matrix(r: np.ndarray) -> np.ndarray:
     q = np.array(q)
     q /= np.linalg.norm(q)
     return q if q[0] >= 0 else -q
+
+
+def quat_rotate_many(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise q ⊙ v for (N, 4) quaternions and (N, 3) vectors."""
+    u = q[:, 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + q[:, :1] * t + np.cross(u, t)
+
+
+def euler_from_quat_many(q: np.ndarray) -> np.ndarray:
+    """Row-wise Z-Y-X Euler angles (N, 3) = (roll, pitch, yaw), rad, of (N, 4) quaternions."""
+    w, x, y, z = q.T
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])

@@ -19,11 +19,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sitl.autopilot import Autopilot, Setpoint
-from sitl.classify import classify, first_peak, inclination
+from sitl.classify import classify, first_peak, inclination_many
 from sitl.control.gains import ControllerParams, load_controllers
 from sitl.effects import Effect, RotorShutoffOnContact
 from sitl.paramfile import Field, load_toml, resolve
-from sitl.rotations import euler_from_quat, quat_from_euler
+from sitl.physics.model import N_STATE, ROTOR, P, Q, V, W
+from sitl.rotations import euler_from_quat_many, quat_from_euler, quat_rotate_many
 from sitl.simulator import IntegratorSettings, Simulator, Wall
 from sitl.vehicle import GRAVITY, Vehicle
 
@@ -151,36 +152,17 @@ def run_trial(
     per_control = max(1, round(control_dt / record_dt))
     record_dt = control_dt / per_control
     n = round(sc.duration / record_dt) + 1
-    rec = {
-        "t": np.zeros(n),
-        "position": np.zeros((n, 3)),
-        "velocity": np.zeros((n, 3)),
-        "quaternion": np.zeros((n, 4)),
-        "euler": np.zeros((n, 3)),
-        "rates": np.zeros((n, 3)),
-        "zeta": np.zeros(n),
-        "rotor_speeds": np.zeros((n, 4)),
-        "deflection": np.zeros((n, 4)),
-        "normal_force": np.zeros((n, 4)),
-        "friction": np.zeros((n, 4, 3)),
-    }
+    times = np.zeros(n)
+    states = np.zeros((n, N_STATE))
+    contact_rec = np.zeros((n, 4, 1, 6))
     e_n = np.asarray(wall.normal)
     switched = False
     crash_time = math.nan
     last = n - 1
     for i in range(n):
-        cs = sim.contact_state()
-        rec["t"][i] = sim.t
-        rec["position"][i] = sim.y[0:3]
-        rec["velocity"][i] = sim.velocity
-        rec["quaternion"][i] = sim.y[6:10]
-        rec["euler"][i] = euler_from_quat(sim.y[6:10])
-        rec["rates"][i] = sim.y[10:13]
-        rec["zeta"][i] = inclination(sim.y[6:10], e_n)
-        rec["rotor_speeds"][i] = sim.y[13:17]
-        rec["deflection"][i] = cs[:, :, 0].max(axis=1)
-        rec["normal_force"][i] = cs[:, :, 2].sum(axis=1)
-        rec["friction"][i] = cs[:, :, 3:6].sum(axis=1)
+        times[i] = sim.t
+        states[i] = sim.y
+        sim.contact_state(out=contact_rec[i])
         first = sim.contacts[0].t_start if sim.contacts else math.nan
         if not math.isnan(first) and sim.y[2] >= 0.0 and sim.t - first <= CRASH_WINDOW:
             crash_time = sim.t
@@ -195,13 +177,31 @@ def run_trial(
                 pilot.setpoint = Setpoint(mode="position", position=target, yaw=yaw)
             cmd = pilot.update()
         sim.step(record_dt, cmd)
-    rec = {k: v[: last + 1] for k, v in rec.items()}
+    rec = _series(times[: last + 1], states[: last + 1], contact_rec[: last + 1], e_n)
     result = TrialResult(scenario=sc, vehicle=vehicle.name, contacts=list(sim.contacts), **rec)
     start, end, _ = first_contact_period(sim.contacts)
     peak_total = sim.peak_total_normal_force(start, end if not math.isnan(end) else math.inf)
     result.summary = summarize(result, vehicle, crash_time, peak_total)
     result.integrator = sim.integrator_stats
     return result
+
+
+def _series(t, states, contacts, e_n) -> dict:
+    """The recorded state vectors and contact outputs as the named series of TrialResult."""
+    q = states[:, Q]
+    return {
+        "t": t,
+        "position": states[:, P].copy(),
+        "velocity": quat_rotate_many(q, states[:, V]),
+        "quaternion": q.copy(),
+        "euler": euler_from_quat_many(q),
+        "rates": states[:, W].copy(),
+        "zeta": inclination_many(q, e_n),
+        "rotor_speeds": states[:, ROTOR].copy(),
+        "deflection": contacts[:, :, :, 0].max(axis=2),
+        "normal_force": contacts[:, :, :, 2].sum(axis=2),
+        "friction": contacts[:, :, :, 3:6].sum(axis=2),
+    }
 
 
 def first_contact_period(contacts) -> tuple[float, float, list]:

@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sitl.effects import Effect, Snapshot
-from sitl.physics.dynamics import contact_outputs, derivatives
-from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance
-from sitl.physics.model import N_STATE, ROTOR, P, Q, V, W
-from sitl.rotations import quat_rotate, quat_rotate_inv
+from sitl.physics.dynamics import contact_outputs_packed, derivatives_packed
+from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance_packed
+from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, pack
+from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
 from sitl.vehicle import Vehicle
 
 
@@ -114,7 +114,7 @@ class Simulator:
     settings: IntegratorSettings = field(default_factory=IntegratorSettings)
 
     def __post_init__(self) -> None:
-        self.model = self.vehicle.model_arrays()
+        self.model = self.vehicle.model_arrays()  # settable: packed anew on assignment
         self._walls = np.array([[*w.normal, w.offset] for w in self.walls], dtype=float).reshape(
             -1, 4
         )
@@ -135,7 +135,18 @@ class Simulator:
         self._cmd = np.zeros(4)
         self._gain = np.ones(4)
         self._wrench = np.zeros(6)
-        self._contact_buf = np.zeros((4, nw, 6))
+
+    @property
+    def model(self) -> ModelArrays:
+        """The kernel's constants; assign a modified copy (``_replace``) to change them."""
+        return self._model
+
+    @model.setter
+    def model(self, m: ModelArrays) -> None:
+        self._model = m
+        self._packed = pack(m)
+        self._ideal_motors = m.motor_tau <= 0.0
+        self._omega_lo, self._omega_hi = m.omega_min, m.omega_max
 
     # ----- state -------------------------------------------------------------------------
     def reset(
@@ -215,59 +226,66 @@ class Simulator:
     def state_derivative(self) -> np.ndarray:
         """dy/dt at the current state with the inputs now held (layout: sitl.physics.model)."""
         dy = np.empty(N_STATE)
-        derivatives(
-            self.y, self._cmd, self._gain, self._wrench, self.model, self._walls, self.latch, dy
+        derivatives_packed(
+            self.y, self._cmd, self._gain, self._wrench, self._packed, self._walls, self.latch, dy
         )
         return dy
 
     def acceleration(self) -> tuple[np.ndarray, np.ndarray]:
         """(a, ω̇): CM acceleration in NED (m/s²) and angular acceleration in FRD (rad/s²)."""
         dy = self.state_derivative()
-        v_dot_body = dy[V] + np.cross(self.y[W], self.y[V])  # inertial acceleration, body axes
+        v_dot_body = dy[V] + cross3(self.y[W], self.y[V])  # inertial acceleration, body axes
         return quat_rotate(self.y[Q], v_dot_body), dy[W].copy()
 
-    def contact_state(self) -> np.ndarray:
-        """(4, n_walls, 6): δ (m), δ̇ (m/s), F_n (N), friction force NED (N) per bumper/wall."""
-        contact_outputs(self.y, self.model, self._walls, self.latch, self._contact_buf)
-        return self._contact_buf.copy()
+    def contact_state(self, out: np.ndarray | None = None) -> np.ndarray:
+        """(4, n_walls, 6): δ (m), δ̇ (m/s), F_n (N), friction force NED (N) per bumper/wall.
+
+        Written into ``out`` (a C-contiguous float64 array of that shape) when given.
+        """
+        if out is None:
+            out = np.empty((4, self._walls.shape[0], 6))
+        contact_outputs_packed(self.y, self._packed, self._walls, self.latch, out)
+        return out
 
     # ----- time stepping -----------------------------------------------------------------
     def _sample_effects(self, rotor_cmd: np.ndarray) -> None:
-        cmd = np.asarray(rotor_cmd, dtype=float).copy()
+        if not self.effects:
+            self._cmd[:] = rotor_cmd
+            return
+        cmd = np.array(rotor_cmd, dtype=float)
         gain = np.ones(4)
         wrench = np.zeros(6)
-        if self.effects:
-            snap = self.snapshot()
-            for eff in self.effects:
-                cmd = np.asarray(eff.motor_command(snap, cmd), dtype=float)
-                g = eff.thrust_gain(snap)
-                if g is not None:
-                    gain = gain * np.asarray(g, dtype=float)
-                wr = eff.wrench(snap)
-                if wr is not None:
-                    wrench[:3] += wr[0]
-                    wrench[3:] += wr[1]
+        snap = self.snapshot()
+        for eff in self.effects:
+            cmd = np.asarray(eff.motor_command(snap, cmd), dtype=float)
+            g = eff.thrust_gain(snap)
+            if g is not None:
+                gain = gain * np.asarray(g, dtype=float)
+            wr = eff.wrench(snap)
+            if wr is not None:
+                wrench[:3] += wr[0]
+                wrench[3:] += wr[1]
         self._cmd[:] = cmd
         self._gain[:] = gain
         self._wrench[:] = wrench
 
     def step(self, dt: float, rotor_cmd) -> None:
         """Advance by ``dt`` (s) with commanded rotor speeds ``rotor_cmd`` (4, rad/s)."""
-        rates = [e.rate for e in self.effects if e.rate]
+        rates = [e.rate for e in self.effects if e.rate] if self.effects else None
         n_sub = max(1, math.ceil(dt * max(rates) - 1e-9)) if rates else 1
         t_start = self.t
         for i in range(n_sub):
             t0 = self.t
             t1 = t_start + dt * (i + 1) / n_sub
             self._sample_effects(rotor_cmd)
-            if self.model.motor_tau <= 0.0:
-                np.clip(self._cmd, self.model.omega_min, self.model.omega_max, out=self.y[ROTOR])
+            if self._ideal_motors:
+                np.clip(self._cmd, self._omega_lo, self._omega_hi, out=self.y[ROTOR])
             self._advance(t0, t1)
 
     def _advance(self, t0: float, t1: float) -> None:
         self._peaks[:] = 0.0
         self._peak_total[0] = 0.0
-        self._h = advance(
+        self._h = advance_packed(
             self.y,
             t0,
             t1,
@@ -275,7 +293,7 @@ class Simulator:
             self._cmd,
             self._gain,
             self._wrench,
-            self.model,
+            self._packed,
             self._walls,
             self.latch,
             self.settings.rtol,
@@ -295,6 +313,8 @@ class Simulator:
     def _book_contacts(self) -> None:
         """Turn the kernel's onset/release times and peaks into Contact records."""
         ev = self._events
+        if not self._open and not self.latch.any() and np.isnan(ev).all():
+            return  # nothing touched the walls in this step
         for j in range(4):
             for k in range(self._walls.shape[0]):
                 key = (j, k)

@@ -8,8 +8,8 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from sitl.control.gains import load_controllers  # noqa: E402
-from sitl.vehicle import load_vehicle  # noqa: E402
+from sitl.control.gains import load_controllers
+from sitl.vehicle import load_vehicle
 
 
 @pytest.fixture(scope="session")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -15,7 +16,7 @@ from sitl.simulator import IntegratorSettings, Simulator, Wall
 
 def _brute_force(vehicle, j, pos, q, e_n, c, n=200_000):
     """Deepest point of circle j by sampling β, from (2.15) directly."""
-    normals, u, w = vehicle.bumper_frames()
+    _normals, u, w = vehicle.bumper_frames()
     beta = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
     pts_body = (
         vehicle.bumper_centre[j]
@@ -72,10 +73,10 @@ def test_contact_point_level_with_cm_at_thesis_inclination(navi):
 
 
 def _force(vehicle, delta, v_body, w_body=(0.0, 0.0, 0.0), v_i=1.0):
+    """Contact force of a level vehicle against the thesis wall (e_N = −X, so e_N,body = −x)."""
     m = vehicle.model_arrays()
-    q = (1.0, 0.0, 0.0, 0.0)
     r_c = (0.26, 0.0, -0.03)
-    return contact_force(m, r_c, tuple(v_body), tuple(w_body), q, (-1.0, 0.0, 0.0), delta, v_i)
+    return contact_force(m, r_c, tuple(v_body), tuple(w_body), (-1.0, 0.0, 0.0), delta, v_i)
 
 
 def test_normal_force_is_continuous_at_zero_penetration(navi):
@@ -149,8 +150,8 @@ def test_restitution_of_a_central_impact_matches_e(navi):
     """Herbert–McWhannell (2.11) makes the rebound speed ratio close to e for e near 1."""
     _, _, sim = _bounce(navi, 0.9)
     assert -sim.velocity[0] == pytest.approx(0.9, abs=0.01)
-    energies = [(_bounce(navi, e)[1] / _bounce(navi, e)[0]) for e in (1.0, 0.9, 0.7, 0.5)]
-    assert all(a > b for a, b in zip(energies, energies[1:], strict=False))
+    energies = [k1 / k0 for k0, k1, _ in (_bounce(navi, e) for e in (1.0, 0.9, 0.7, 0.5))]
+    assert all(a > b for a, b in itertools.pairwise(energies))
 
 
 def test_latched_impact_speed_is_the_onset_rate(navi):

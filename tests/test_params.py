@@ -73,7 +73,7 @@ def test_every_problem_is_reported_at_once(tmp_path):
 
 
 def test_unknown_preset_and_bad_toml(tmp_path):
-    with pytest.raises(ParamError, match="unknown vehicle 'navy' .*known: navi, spiri"):
+    with pytest.raises(ParamError, match=r"unknown vehicle 'navy' .*known: navi, spiri"):
         load_vehicle("navy")
     p = tmp_path / "broken.toml"
     p.write_text("mass = = 1")

@@ -31,10 +31,17 @@ class AltitudeHold:
         self.mass = mass
         self.gravity = gravity
         self.height_sp = height_sp
+        self._last_climb: float | None = None
 
-    def update(self, z_ned: float, vz_ned: float, az_ned: float, tilt_cos: float, dt) -> float:
-        """Collective thrust (N) from NED z (m), vz (m/s), az (m/s²) and cos φ cos θ."""
-        h, h_dot, h_ddot = -z_ned, -vz_ned, -az_ned
+    def update(self, z_ned: float, vz_ned: float, tilt_cos: float, dt) -> float:
+        """Collective thrust (N) from NED z (m), vz (m/s) and cos φ cos θ.
+
+        Both D terms act on the measurement (no kick on setpoint steps); the inner one
+        differences the climb rate over the control period, as a discrete PID does.
+        """
+        h, h_dot = -z_ned, -vz_ned
+        h_ddot = 0.0 if self._last_climb is None else (h_dot - self._last_climb) / dt
+        self._last_climb = h_dot
         climb_sp = self.outer.update(self.height_sp - h, -h_dot, dt)
         climb_sp = min(max(climb_sp, -self.g.max_climb_rate), self.g.max_climb_rate)
         accel_up = self.inner.update(climb_sp - h_dot, -h_ddot, dt)

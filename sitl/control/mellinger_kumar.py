@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.rotations import rotation_matrix
+from sitl.rotations import cross3, rotation_matrix
 
 
 @dataclass
@@ -49,10 +49,10 @@ class MellingerKumar:
 
     def desired_attitude(self, b3_d: np.ndarray, yaw_sp: float) -> np.ndarray:
         c = np.array([math.cos(yaw_sp), math.sin(yaw_sp), 0.0])
-        b2 = np.cross(b3_d, c)
+        b2 = cross3(b3_d, c)
         n = np.linalg.norm(b2)
         b2 = b2 / n if n > 1e-9 else np.array([-math.sin(yaw_sp), math.cos(yaw_sp), 0.0])
-        b1 = np.cross(b2, b3_d)
+        b1 = cross3(b2, b3_d)
         return np.column_stack([b1, b2, b3_d])
 
     def update(self, pos_sp, yaw_sp, pos, vel, q, rates, dt, vel_sp=None, acc_sp=None):
@@ -76,7 +76,7 @@ class MellingerKumar:
         e_r = 0.5 * _vee(r_d.T @ r - r.T @ r_d)
         w = np.asarray(rates, dtype=float)
         e_w = w  # ω_d = 0 for a position setpoint
-        moment = self.inertia @ (-self.k.kr * e_r - self.k.kw * e_w) + np.cross(w, self.inertia @ w)
+        moment = self.inertia @ (-self.k.kr * e_r - self.k.kw * e_w) + cross3(w, self.inertia @ w)
         return thrust, moment, r_d
 
     def reset(self) -> None:

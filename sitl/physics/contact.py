@@ -22,7 +22,7 @@ import math
 
 from numba import njit
 
-from sitl.physics.quat import add, cross, dot, rotate, rotate_inv, row, scale, sub
+from sitl.physics.quat import add, cross, dot, rotate_inv, row, scale, sub
 
 # Below this |in-plane component of e_N| the circle is parallel to the wall and every point is
 # equally deep; the circle centre is then taken as the contact point.
@@ -45,11 +45,21 @@ def bumper_geometry(m, j, pos, q, e_n, c):
         (δ, r_C): penetration (m, positive inside the wall) by (2.21), and the contact point
         relative to the CM in FRD body components (m) by (2.19)–(2.20).
     """
+    return bumper_geometry_body(m, j, c - dot(e_n, pos), rotate_inv(q, e_n))
+
+
+@njit(cache=True)
+def bumper_geometry_body(m, j, clearance_cm, e_n_body):
+    """:func:`bumper_geometry` with the wall already seen from the body.
+
+    ``clearance_cm = c − e_N·p`` (m; minus the CM's distance from the wall) and ``e_n_body`` is
+    e_N in FRD components; both are shared by the four bumpers, so the derivative needs one
+    rotation per wall. Every projection onto e_N is then a body-frame dot product, which is
+    the same number as in NED since rotations keep dot products.
+    """
     r_b = row(m.bumper_centre, j)
     u_b = row(m.bumper_u, j)
     w_b = row(m.bumper_w, j)
-    p_b = add(pos, rotate(q, r_b))  # bumper centre p_B, NED
-    e_n_body = rotate_inv(q, e_n)  # e_N in FRD: û·e_N is then a body-frame dot product
     a = dot(u_b, e_n_body)
     b = dot(w_b, e_n_body)
     s = math.sqrt(a * a + b * b)
@@ -58,31 +68,35 @@ def bumper_geometry(m, j, pos, q, e_n, c):
         r_bc = scale(-m.bumper_radius / s, add(scale(a, u_b), scale(b, w_b)))
     else:
         r_bc = (0.0, 0.0, 0.0)
-    delta = c - dot(e_n, p_b) + m.bumper_radius * s  # (2.21)
+    # (2.21): δ = c − e_N·p_C with p_C = p + q ⊙ (r_B + r_BC); here e_N·(q ⊙ r_B) = e_Nb·r_B.
+    delta = clearance_cm - dot(e_n_body, r_b) + m.bumper_radius * s
     r_c = add(r_b, r_bc)  # (2.20): p_C − p in body components
     return delta, r_c
 
 
 @njit(cache=True)
-def contact_force(m, r_c, v, w, q, e_n, delta, v_i):
+def contact_force(m, r_c, v, w, e_n_body, delta, v_i):
     """Normal and friction force of one penetrating bumper, (2.10)–(2.14) and (2.22)–(2.24).
+
+    Everything is in FRD body components: (2.22)'s contact-point velocity before its rotation
+    into NED, and e_N rotated into the body. The dot products of (2.12) and (2.23) are the same
+    in either frame, and (2.24)'s final rotation into the body is then not needed.
 
     Args:
         m: ModelArrays.
         r_c: contact point relative to the CM, FRD (m).
         v: CM velocity, FRD (m/s).
         w: angular velocity, FRD (rad/s).
-        q: attitude quaternion, body FRD → NED.
-        e_n: wall unit normal, NED.
+        e_n_body: wall unit normal in FRD components.
         delta: penetration δ > 0 (m).
         v_i: latched impact speed v_i (m/s), already floored at ``m.v_i_min``.
 
     Returns:
-        (F_n, δ̇, F_I): normal force magnitude (N, never negative), penetration rate (m/s)
-        and the total contact force on the vehicle in NED components (N).
+        (F_n, δ̇, F_C): normal force magnitude (N, never negative), penetration rate (m/s) and
+        the bumper's total contact force on the vehicle F_Cj in FRD components (N).
     """
-    p_c_dot = rotate(q, add(v, cross(w, r_c)))  # (2.22)
-    delta_dot = -dot(p_c_dot, e_n)  # (2.23)
+    p_c_dot = add(v, cross(w, r_c))  # (2.22), body components
+    delta_dot = -dot(p_c_dot, e_n_body)  # (2.23)
     lam = m.hm_factor * m.k_contact / v_i  # (2.11)
     dn = delta**m.n_contact
     # (2.10). When the bumper springs back faster than the wall can follow, the damping term
@@ -90,13 +104,13 @@ def contact_force(m, r_c, v, w, q, e_n, delta, v_i):
     # force is held at zero instead.
     f_n = max(0.0, lam * dn * delta_dot + m.k_contact * dn)
     # (2.12), written for any wall: the velocity less its normal part.
-    v_t = sub(p_c_dot, scale(dot(p_c_dot, e_n), e_n))
+    v_t = sub(p_c_dot, scale(dot(p_c_dot, e_n_body), e_n_body))
     speed_t = math.sqrt(dot(v_t, v_t))
     # (2.13)–(2.14) together: μ(|v_t|) v_t/|v_t| = μ_C v_t / max(|v_t|, v_th), which is also
     # well defined at v_t = 0.
     f_f = scale(-m.mu_c * f_n / max(speed_t, m.v_th), v_t)
-    f_inertial = add(scale(f_n, e_n), f_f)  # (2.24) before the rotation into the body frame
-    return f_n, delta_dot, f_inertial
+    f_c = add(scale(f_n, e_n_body), f_f)  # (2.24)
+    return f_n, delta_dot, f_c
 
 
 @njit(cache=True)

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 from numba import njit
 
-from sitl.physics.contact import bumper_geometry, contact_force, impact_speed
-from sitl.physics.quat import add, cross, mat_vec, rotate, rotate_inv, row, scale
+from sitl.physics.contact import bumper_geometry_body, contact_force, impact_speed
+from sitl.physics.model import unpack
+from sitl.physics.quat import add, cross, dot, mat_vec, rotate, rotate_inv, row, scale, sub
 
 
 @njit(cache=True)
@@ -73,18 +74,19 @@ def derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, dy):
     m_c = (0.0, 0.0, 0.0)
     for k in range(walls.shape[0]):
         e_n = (walls[k, 0], walls[k, 1], walls[k, 2])
+        e_nb = rotate_inv(q, e_n)
+        clearance_cm = walls[k, 3] - dot(e_n, pos)
         for j in range(4):
-            delta, r_c = bumper_geometry(m, j, pos, q, e_n, walls[k, 3])
+            delta, r_c = bumper_geometry_body(m, j, clearance_cm, e_nb)
             if delta <= 0.0:
                 continue
             v_i = latch[j, k]
             if v_i <= 0.0:
                 # Within the step in which contact begins: use the current rate; the step is
                 # then cut so that the latch happens within a few micrometres of δ = 0.
-                _, dd, _ = contact_force(m, r_c, v, w, q, e_n, delta, m.v_i_min)
+                dd = -dot(add(v, cross(w, r_c)), e_nb)
                 v_i = impact_speed(m, dd)
-            _, _, f_i = contact_force(m, r_c, v, w, q, e_n, delta, v_i)
-            f_cj = rotate_inv(q, f_i)  # (2.24)
+            _, _, f_cj = contact_force(m, r_c, v, w, e_nb, delta, v_i)  # (2.24), FRD
             f_c = add(f_c, f_cj)  # (2.26)
             m_c = add(m_c, cross(r_c, f_cj))  # (2.25), (2.27)
 
@@ -132,8 +134,10 @@ def contact_outputs(y, m, walls, latch, out):
     w = (y[10], y[11], y[12])
     for k in range(walls.shape[0]):
         e_n = (walls[k, 0], walls[k, 1], walls[k, 2])
+        e_nb = rotate_inv(q, e_n)
+        clearance_cm = walls[k, 3] - dot(e_n, pos)
         for j in range(4):
-            delta, r_c = bumper_geometry(m, j, pos, q, e_n, walls[k, 3])
+            delta, r_c = bumper_geometry_body(m, j, clearance_cm, e_nb)
             out[j, k, 0] = delta
             for i in range(1, 6):
                 out[j, k, i] = 0.0
@@ -141,12 +145,23 @@ def contact_outputs(y, m, walls, latch, out):
                 continue
             v_i = latch[j, k]
             if v_i <= 0.0:
-                _, dd, _ = contact_force(m, r_c, v, w, q, e_n, delta, m.v_i_min)
-                v_i = impact_speed(m, dd)
-            f_n, dd, f_i = contact_force(m, r_c, v, w, q, e_n, delta, v_i)
-            f_f = add(f_i, scale(-f_n, e_n))
+                v_i = impact_speed(m, -dot(add(v, cross(w, r_c)), e_nb))
+            f_n, dd, f_cj = contact_force(m, r_c, v, w, e_nb, delta, v_i)
+            f_f = rotate(q, sub(f_cj, scale(f_n, e_nb)))  # friction alone, in NED
             out[j, k, 1] = dd
             out[j, k, 2] = f_n
             out[j, k, 3] = f_f[0]
             out[j, k, 4] = f_f[1]
             out[j, k, 5] = f_f[2]
+
+
+@njit(cache=True)
+def derivatives_packed(y, cmd, thrust_gain, wrench, packed, walls, latch, dy):
+    """:func:`derivatives` with the model given as ``sitl.physics.model.pack`` arrays."""
+    derivatives(y, cmd, thrust_gain, wrench, unpack(*packed), walls, latch, dy)
+
+
+@njit(cache=True)
+def contact_outputs_packed(y, packed, walls, latch, out):
+    """:func:`contact_outputs` with the model given as ``sitl.physics.model.pack`` arrays."""
+    contact_outputs(y, unpack(*packed), walls, latch, out)

@@ -8,6 +8,12 @@ bumper sticks. The second-order Rosenbrock method of Shampine & Reichelt (MATLAB
 SIAM J. Sci. Comput. 18(1), 1997) is L-stable, so its step is set by accuracy alone; its
 embedded third-order estimate gives error control like ode45's.
 
+Away from the walls there is no contact force and nothing stiff, so a step there uses the
+explicit Bogacki–Shampine 3(2) pair (MATLAB's ode23, 4 derivative evaluations) instead of the
+Rosenbrock step (20 evaluations with its Jacobian). A step is "away" when no bumper is in contact
+and every bumper is more than ``FAR_CLEARANCE`` from every wall at its start; the contact-onset
+check below applies to both kinds of step, so a bumper cannot enter a wall unnoticed.
+
 Contact events. v_i of (2.11) is the penetration rate at the start of each contact of each
 bumper. A step that ends with a new contact deeper than ``onset_tol`` is rejected and retried
 with a step estimated by the secant on δ, so each contact starts within ``onset_tol`` (a few
@@ -22,13 +28,23 @@ import math
 import numpy as np
 from numba import njit
 
-from sitl.physics.contact import bumper_geometry, contact_force, impact_speed
+from sitl.physics.contact import bumper_geometry_body, impact_speed
 from sitl.physics.dynamics import contact_outputs, derivatives
-from sitl.physics.model import N_STATE
+from sitl.physics.model import N_STATE, unpack
+from sitl.physics.quat import add, cross, dot, rotate_inv
 
 # ode23s constants
 _D = 1.0 / (2.0 + math.sqrt(2.0))
 _E32 = 6.0 + math.sqrt(2.0)
+
+# Bogacki–Shampine 3(2) constants
+_BS_A21, _BS_A32 = 0.5, 0.75
+_BS_B = (2.0 / 9.0, 1.0 / 3.0, 4.0 / 9.0)
+_BS_E = (-5.0 / 72.0, 1.0 / 12.0, 1.0 / 9.0, -1.0 / 8.0)  # 3rd minus 2nd order
+
+# m; a bumper this far from every wall cannot reach it within one step of at most 5 ms unless
+# it moves faster than 10 m/s.
+FAR_CLEARANCE = 0.05
 
 # Indices into the ``stats`` counters.
 STAT_STEPS, STAT_REJECTED, STAT_RHS = 0, 1, 2
@@ -89,20 +105,23 @@ def _penetrations(y, m, walls, out):
     q = (y[6], y[7], y[8], y[9])
     for k in range(walls.shape[0]):
         e_n = (walls[k, 0], walls[k, 1], walls[k, 2])
+        e_nb = rotate_inv(q, e_n)
+        clearance_cm = walls[k, 3] - dot(e_n, pos)
         for j in range(4):
-            out[j, k] = bumper_geometry(m, j, pos, q, e_n, walls[k, 3])[0]
+            out[j, k] = bumper_geometry_body(m, j, clearance_cm, e_nb)[0]
 
 
 @njit(cache=True)
 def _penetration_rate(y, m, walls, j, k):
-    """δ̇ of bumper j against wall k, for latching v_i."""
+    """δ̇ of bumper j against wall k (2.23), for latching v_i."""
     pos = (y[0], y[1], y[2])
     v = (y[3], y[4], y[5])
     q = (y[6], y[7], y[8], y[9])
     w = (y[10], y[11], y[12])
     e_n = (walls[k, 0], walls[k, 1], walls[k, 2])
-    delta, r_c = bumper_geometry(m, j, pos, q, e_n, walls[k, 3])
-    return contact_force(m, r_c, v, w, q, e_n, max(delta, 0.0), m.v_i_min)[1]
+    e_nb = rotate_inv(q, e_n)
+    _, r_c = bumper_geometry_body(m, j, walls[k, 3] - dot(e_n, pos), e_nb)
+    return -dot(add(v, cross(w, r_c)), e_nb)
 
 
 @njit(cache=True)
@@ -190,42 +209,73 @@ def advance(
         if not clipped and h < 1e-12:
             raise RuntimeError("integrator step size underflow (state not finite?)")
 
-        # --- one ode23s step ---
-        if need_jacobian:  # f(y) and a forward-difference Jacobian, kept across rejections
-            derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, f0)
-            for i in range(n):
-                dy_i = 1.4901161193847656e-08 * max(abs(y[i]), 1.0)
-                for c in range(n):
-                    y_tmp[c] = y[c]
-                y_tmp[i] += dy_i
-                derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, f1)
-                for r in range(n):
-                    jac_raw[r, i] = (f1[r] - f0[r]) / dy_i
-            stats[STAT_RHS] += n + 1
-            need_jacobian = False
-        for r in range(n):
-            for c in range(n):
-                jac[r, c] = -hs * _D * jac_raw[r, c]
-            jac[r, r] += 1.0
-        _lu_factor(jac, piv)  # W = I − h d J
+        _penetrations(y, m, walls, d_start)
+        # Explicit step when every bumper is clear of every wall (see module docstring).
+        far = True
+        for j in range(4):
+            for k in range(nw):
+                if latch[j, k] > 0.0 or d_start[j, k] > -FAR_CLEARANCE:
+                    far = False
 
-        for i in range(n):
-            k1[i] = f0[i]
-        _lu_solve(jac, piv, k1)
-        for i in range(n):
-            y_tmp[i] = y[i] + 0.5 * hs * k1[i]
-        derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, f1)
-        for i in range(n):
-            k2[i] = f1[i] - k1[i]
-        _lu_solve(jac, piv, k2)
-        for i in range(n):
-            k2[i] += k1[i]
-            y_new[i] = y[i] + hs * k2[i]
-        derivatives(y_new, cmd, thrust_gain, wrench, m, walls, latch, f2)
-        for i in range(n):
-            k3[i] = f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i])
-        _lu_solve(jac, piv, k3)
-        stats[STAT_RHS] += 2
+        if far:  # --- one Bogacki–Shampine step; k1..k3 hold the stages, f2 the last ---
+            if need_jacobian:  # here: just f(y), kept across rejections
+                derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, f0)
+                stats[STAT_RHS] += 1
+                need_jacobian = False
+            for i in range(n):
+                y_tmp[i] = y[i] + hs * _BS_A21 * f0[i]
+            derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, k2)
+            for i in range(n):
+                y_tmp[i] = y[i] + hs * _BS_A32 * k2[i]
+            derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, k3)
+            for i in range(n):
+                y_new[i] = y[i] + hs * (_BS_B[0] * f0[i] + _BS_B[1] * k2[i] + _BS_B[2] * k3[i])
+            derivatives(y_new, cmd, thrust_gain, wrench, m, walls, latch, f2)
+            stats[STAT_RHS] += 3
+            for i in range(n):
+                # k1 holds the error estimate so that the test below serves both methods
+                k1[i] = 6.0 * (
+                    _BS_E[0] * f0[i] + _BS_E[1] * k2[i] + _BS_E[2] * k3[i] + _BS_E[3] * f2[i]
+                )
+                k2[i] = 0.0
+                k3[i] = 0.0
+        else:
+            # --- one ode23s step ---
+            if need_jacobian:  # f(y) and a forward-difference Jacobian, kept across rejections
+                derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, f0)
+                for i in range(n):
+                    dy_i = 1.4901161193847656e-08 * max(abs(y[i]), 1.0)
+                    for c in range(n):
+                        y_tmp[c] = y[c]
+                    y_tmp[i] += dy_i
+                    derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, f1)
+                    for r in range(n):
+                        jac_raw[r, i] = (f1[r] - f0[r]) / dy_i
+                stats[STAT_RHS] += n + 1
+                need_jacobian = False
+            for r in range(n):
+                for c in range(n):
+                    jac[r, c] = -hs * _D * jac_raw[r, c]
+                jac[r, r] += 1.0
+            _lu_factor(jac, piv)  # W = I − h d J
+
+            for i in range(n):
+                k1[i] = f0[i]
+            _lu_solve(jac, piv, k1)
+            for i in range(n):
+                y_tmp[i] = y[i] + 0.5 * hs * k1[i]
+            derivatives(y_tmp, cmd, thrust_gain, wrench, m, walls, latch, f1)
+            for i in range(n):
+                k2[i] = f1[i] - k1[i]
+            _lu_solve(jac, piv, k2)
+            for i in range(n):
+                k2[i] += k1[i]
+                y_new[i] = y[i] + hs * k2[i]
+            derivatives(y_new, cmd, thrust_gain, wrench, m, walls, latch, f2)
+            for i in range(n):
+                k3[i] = f2[i] - _E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i])
+            _lu_solve(jac, piv, k3)
+            stats[STAT_RHS] += 2
 
         err = 0.0
         finite = True
@@ -242,7 +292,6 @@ def advance(
             continue
 
         # --- contact onset: cut the step so that a new contact starts near δ = 0 ---
-        _penetrations(y, m, walls, d_start)
         _penetrations(y_new, m, walls, d_end)
         h_onset = hs
         for j in range(4):
@@ -286,3 +335,15 @@ def advance(
         fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.8 * err ** (-1.0 / 3.0)))
         h = min(hs * fac, h_max) if not clipped else max(h, min(hs * fac, h_max))
     return h
+
+
+@njit(cache=True)
+def advance_packed(
+    y, t0, t1, h, cmd, thrust_gain, wrench, packed, walls, latch, rtol, atol, h_max, onset_tol,
+    peaks, peak_total, events, stats,
+):  # fmt: skip
+    """:func:`advance` with the model given as ``sitl.physics.model.pack`` arrays."""
+    return advance(
+        y, t0, t1, h, cmd, thrust_gain, wrench, unpack(*packed), walls, latch, rtol, atol,
+        h_max, onset_tol, peaks, peak_total, events, stats,
+    )  # fmt: skip
