@@ -87,6 +87,18 @@ def _add_sweep(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_chapter3(sub) -> None:
+    p = sub.add_parser(
+        "chapter3",
+        help="compare our model with thesis Chapter 3 (prints a Markdown table)",
+        description="Run the Chapter 3 sweep, the four §3.5 examples and the §3.2 geometry "
+        "check, and print the thesis's figures beside ours as a Markdown table.",
+    )
+    p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
+    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crp",
@@ -95,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_simulate(sub)
     _add_sweep(sub)
+    _add_chapter3(sub)
     return parser
 
 
@@ -110,6 +123,11 @@ def main(argv: list[str] | None = None) -> int:
             from sitl.commands import sweep
 
             return sweep(args)
+        if args.command == "chapter3":
+            from sitl.chapter3 import report
+
+            print(report(args.vehicle, jobs=args.jobs, progress=not args.quiet))
+            return 0
     except ValueError as exc:  # ParamError is a ValueError: bad input, not a crash
         print(f"crp {args.command}: error: {exc}", file=sys.stderr)
         return 2

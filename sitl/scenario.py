@@ -204,6 +204,11 @@ def _series(t, states, contacts, e_n) -> dict:
     }
 
 
+def _first_time(t: np.ndarray, flags: np.ndarray) -> float:
+    hits = np.flatnonzero(flags)
+    return float(t[hits[0]]) if hits.size else math.nan
+
+
 def first_contact_period(contacts) -> tuple[float, float, list]:
     """Start, end (s) and members of the first contact: the first onset and every contact that
     overlaps it, so that the two bumpers of a ψ = 0 impact count as one contact."""
@@ -258,11 +263,21 @@ def summarize(r: TrialResult, vehicle: Vehicle, crash_time: float, peak_total: f
             "peak_normal_force_total": peak_total,
             "omega_xy_peak": w_peak,
             "omega_xy_peak_time": (float(t_after[k]) - start) if k is not None else math.nan,
+            # which way the first contact turned the vehicle: ζ at the ‖ω_xy‖ peak less ζ at
+            # contact (> 0: toward the wall)
+            "flip_deg": (
+                math.degrees(float(r.zeta[after][k] - np.interp(start, r.t, r.zeta)))
+                if k is not None
+                else math.nan
+            ),
             "zeta_min_deg": math.degrees(float(zeta_after.min())),
             "zeta_max_deg": math.degrees(float(zeta_after.max())),
             "category": classify(zeta_after),
             "n_contacts": len(r.contacts),
             "crash": not math.isnan(crash_time),
+            # first time the CM reaches the ground, inside the crash window or not (there is no
+            # ground in the model: the vehicle falls on through Z = 0)
+            "ground_time": _first_time(r.t[after], r.position[after, 2] >= 0.0) - start,
             "crash_time": crash_time - start if not math.isnan(crash_time) else math.nan,
             "crash_distance": (
                 abs(Wall.thesis(sc.wall_distance).clearance(r.position[-1]))

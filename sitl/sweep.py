@@ -31,8 +31,8 @@ COLUMNS = (
     "crash_time", "crash_distance", "first_contact_time", "first_contact_bumpers",
     "first_contact_duration", "delta_init", "delta_init_pct_diameter",
     "peak_normal_force_bumper", "peak_normal_force_total", "omega_xy_peak",
-    "omega_xy_peak_time", "zeta_at_contact_deg", "speed_at_contact", "zeta_min_deg",
-    "zeta_max_deg", "n_contacts",
+    "omega_xy_peak_time", "flip_deg", "zeta_at_contact_deg", "speed_at_contact", "zeta_min_deg",
+    "zeta_max_deg", "n_contacts", "ground_time",
 )  # fmt: skip
 
 
