@@ -66,13 +66,9 @@ def _add_sweep(sub) -> None:
     p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
     p.add_argument("--psi", type=_floats, default=(0.0, 45.0), help="headings, deg [0,45]")
     p.add_argument("--speeds", type=_floats, help="speeds, m/s [0.5,1,1.5,1.75,2,2.25,2.5]")
-    p.add_argument(
-        "--zeta",
-        type=_floats,
-        metavar="MIN,MAX,STEP",
-        default=(-30.0, 30.0, 2.5),
-        help="ζ grid in degrees [-30,30,2.5]",
-    )
+    p.add_argument("--zeta-min", type=float, default=-30.0, help="ζ grid start, deg [-30]")
+    p.add_argument("--zeta-max", type=float, default=30.0, help="ζ grid end, deg [30]")
+    p.add_argument("--zeta-step", type=float, default=2.5, help="ζ grid step, deg [2.5]")
     p.add_argument(
         "--friction",
         choices=("both", "on", "off"),

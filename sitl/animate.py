@@ -75,7 +75,10 @@ def animate(
     Axis limits are fixed over the whole animation, centred on what is drawn, equal aspect.
     """
     d = result.scenario.wall_distance if wall_distance is None else float(wall_distance)
-    idx = frame_indices(result.t, fps, slowdown, max_frames)
+    # The model has no ground: stop where the CM reaches Z = 0 rather than show it sink.
+    below = np.flatnonzero(result.position[:, 2] >= 0.0)
+    n_end = int(below[0]) + 1 if below.size else len(result.t)
+    idx = frame_indices(result.t[:n_end], fps, slowdown, max_frames)
     circles, rotors = _body_geometry(vehicle)
     t0 = result.summary.get("first_contact_time", math.nan)
     collided = math.isfinite(t0)
@@ -115,7 +118,7 @@ def animate(
         ax.grid(alpha=0.3)
         ax.axvspan(d, mid[0] + half, color="0.85", zorder=0)
         ax.axvline(d, color="0.3", lw=4, zorder=1)
-        ax.plot(*project(result.position), color="0.6", lw=0.8, ls=":")  # CM path
+        ax.plot(*project(result.position[:n_end]), color="0.6", lw=0.8, ls=":")  # CM path
         lines = [ax.plot([], [], color=FREE_COLOUR, lw=1.6)[0] for _ in range(4)]
         arm = ax.plot([], [], color="k", lw=2.0, solid_capstyle="round")[0]
         arrow = FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>", mutation_scale=10, color="g")
@@ -134,7 +137,7 @@ def animate(
         fontsize=7,
     )
     clock = ax_side.text(0.02, 0.97, "", transform=ax_side.transAxes, va="top", fontsize=9)
-    span = float(result.t[-1] - result.t[0])
+    span = float(result.t[n_end - 1] - result.t[0])
     pace = f"{(len(idx) - 1) / (fps * span) if span > 0.0 else slowdown:.2g}× slower"
     fig.draw_without_rendering()
     fig.set_layout_engine("none")  # freeze the layout computed for the first frame

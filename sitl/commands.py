@@ -106,9 +106,12 @@ def simulate(args) -> int:
 def sweep(args) -> int:
     from sitl.sweep import THESIS_SPEEDS, SweepSpec, run_sweep, write_csv, write_json
 
-    if len(args.zeta) != 3 or args.zeta[2] <= 0 or args.zeta[0] > args.zeta[1]:
-        raise ValueError(f"--zeta takes MIN,MAX,STEP with MIN <= MAX and STEP > 0, got {args.zeta}")
-    zetas = tuple(float(z) for z in np.arange(args.zeta[0], args.zeta[1] + 1e-9, args.zeta[2]))
+    lo, hi, step = args.zeta_min, args.zeta_max, args.zeta_step
+    if not (step > 0 and lo <= hi):
+        raise ValueError(
+            f"the ζ grid needs --zeta-min <= --zeta-max and --zeta-step > 0, got {lo}, {hi}, {step}"
+        )
+    zetas = tuple(float(z) for z in np.arange(lo, hi + 1e-9, step))
     frictions = {"both": (None, 0.0), "on": (None,), "off": (0.0,)}[args.friction]
     spec = SweepSpec(
         vehicle=args.vehicle,
