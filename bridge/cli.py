@@ -56,6 +56,13 @@ def _add_simulate(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
+def _add_batch_options(p) -> None:
+    """Options shared by the commands that run many trials."""
+    p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
+    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _add_sweep(sub) -> None:
     p = sub.add_parser(
         "sweep",
@@ -63,7 +70,7 @@ def _add_sweep(sub) -> None:
         description="Run the grid of collisions of thesis Chapter 3 in parallel and write "
         "sweep.csv, plots like Figures 3-1 to 3-3, and with --json sweep.json.",
     )
-    p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
+    _add_batch_options(p)
     p.add_argument("--psi", type=_floats, default=(0.0, 45.0), help="headings, deg [0,45]")
     p.add_argument("--speeds", type=_floats, help="speeds, m/s [0.5,1,1.5,1.75,2,2.25,2.5]")
     p.add_argument("--zeta-min", type=float, default=-30.0, help="ζ grid start, deg [-30]")
@@ -76,11 +83,9 @@ def _add_sweep(sub) -> None:
         help="with the vehicle's μ_C, without (μ_C = 0), or both [both]",
     )
     p.add_argument("--duration", type=float, default=1.5, help="simulated time per trial, s")
-    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
     p.add_argument("--out", default="out/sweep", help="output folder [out/sweep]")
     p.add_argument("--json", action="store_true", help="also write sweep.json")
     p.add_argument("--no-plots", action="store_true", help="do not write the PNGs")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _add_chapter3(sub) -> None:
@@ -90,9 +95,7 @@ def _add_chapter3(sub) -> None:
         description="Run the Chapter 3 sweep, the four §3.5 examples and the §3.2 geometry "
         "check, and print the thesis's figures beside ours as a Markdown table.",
     )
-    p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
-    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_batch_options(p)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -22,6 +22,7 @@ from sitl.autopilot import Autopilot, Setpoint
 from sitl.classify import classify, first_peak, inclination_many
 from sitl.control.gains import ControllerParams, load_controllers
 from sitl.effects import Effect, RotorShutoffOnContact
+from sitl.imu import Imu
 from sitl.paramfile import Field, load_toml, resolve
 from sitl.physics.model import N_STATE, ROTOR, P, Q, V, W
 from sitl.rotations import euler_from_quat_many, quat_from_euler, quat_rotate_many
@@ -103,6 +104,9 @@ class TrialResult:
     contacts: list = field(default_factory=list)
     summary: dict = field(default_factory=dict)
     integrator: dict = field(default_factory=dict)
+    # IMU samples at the control rate when run_trial was given an Imu: "t" (s), "accel"
+    # (m/s², FRD), "gyro" (rad/s, FRD), and the "seed" of its random draws
+    imu: dict | None = None
 
 
 def _start_state(sim: Simulator, sc: CollisionScenario, height: float):
@@ -128,8 +132,13 @@ def run_trial(
     record_dt: float = 0.005,
     effects: list[Effect] | tuple = (),
     settings: IntegratorSettings | None = None,
+    imu: Imu | None = None,
 ) -> TrialResult:
-    """Simulate one collision and measure its response (see module docstring)."""
+    """Simulate one collision and measure its response (see module docstring).
+
+    With ``imu``, the IMU is sampled at every control period (200 Hz) and kept in
+    ``result.imu`` with its seed.
+    """
     ctl = controllers or load_controllers()
     if sc.friction is not None:
         vehicle = vehicle.with_friction(sc.friction)
@@ -155,6 +164,7 @@ def run_trial(
     times = np.zeros(n)
     states = np.zeros((n, N_STATE))
     contact_rec = np.zeros((n, 4, 1, 6))
+    imu_rec: list = []
     e_n = np.asarray(wall.normal)
     switched = False
     crash_time = math.nan
@@ -171,6 +181,8 @@ def run_trial(
         if i == n - 1:
             break
         if i % per_control == 0:
+            if imu is not None:
+                imu_rec.append(imu.sample(sim))
             if sc.after_contact == "position" and sim.contacts and not switched:
                 switched = True
                 target = sim.y[0:3] - sc.target_depth * e_n
@@ -183,6 +195,14 @@ def run_trial(
     peak_total = sim.peak_total_normal_force(start, end if not math.isnan(end) else math.inf)
     result.summary = summarize(result, vehicle, crash_time, peak_total)
     result.integrator = sim.integrator_stats
+    if imu is not None:
+        result.imu = {
+            "t": np.array([x.t for x in imu_rec]),
+            "accel": np.array([x.accel for x in imu_rec]).reshape(-1, 3),
+            "gyro": np.array([x.gyro for x in imu_rec]).reshape(-1, 3),
+            "seed": imu.seed,
+            "noise": imu.noise,
+        }
     return result
 
 

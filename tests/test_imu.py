@@ -57,3 +57,20 @@ def test_noise_has_the_thesis_covariance_and_is_seeded(navi):
     np.testing.assert_array_equal(again.sample(sim).accel - clean, draws[0])
     gyro = np.array([imu.sample(sim).gyro for _ in range(5000)])
     assert gyro.std(axis=0) == pytest.approx([navi.imu.gyro_noise_std] * 3, rel=0.05)
+
+
+def test_trial_records_the_imu_at_200_hz_and_the_collision_spike(navi, controllers):
+    """The accelerometer sees the wall: a horizontal spike of several g at first contact (§5.2)."""
+    from sitl.scenario import CollisionScenario, run_trial
+
+    sc = CollisionScenario(5.0, 1.5, 10.0, duration=0.3)
+    r = run_trial(navi, sc, controllers, imu=Imu(navi.imu, seed=3, noise=False))
+    assert r.imu["seed"] == 3
+    np.testing.assert_allclose(np.diff(r.imu["t"]), 0.005, atol=1e-12)
+    start = r.summary["first_contact_time"]
+    before = r.imu["t"] < start
+    horizontal = np.hypot(r.imu["accel"][:, 0], r.imu["accel"][:, 1])
+    assert horizontal[before].max() < 9.80665 and horizontal[~before].max() > 3 * 9.80665
+    again = run_trial(navi, sc, controllers, imu=Imu(navi.imu, seed=3, noise=True))
+    same = run_trial(navi, sc, controllers, imu=Imu(navi.imu, seed=3, noise=True))
+    np.testing.assert_array_equal(again.imu["accel"], same.imu["accel"])  # seeded: repeatable
