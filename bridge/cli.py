@@ -98,6 +98,53 @@ def _add_chapter3(sub) -> None:
     _add_batch_options(p)
 
 
+def _add_sitl(sub) -> None:
+    p = sub.add_parser(
+        "sitl",
+        help="serve the simulator as a PX4-like autopilot over MAVLink",
+        description="Start the MAVLink SITL: a PX4-like quadrotor (system 1, component 1) "
+        "streaming HIGHRES_IMU and ATTITUDE at 200 Hz, flown by any MAVLink client. "
+        "Endpoints are pymavlink/MAVProxy connection strings; all default to loopback.",
+    )
+    p.add_argument(
+        "--scenario",
+        default="ground",
+        help="params/sitl preset (ground, experiment), a Chapter 3 preset "
+        "(fig3-4 ...) or a TOML file [ground]",
+    )
+    p.add_argument("--vehicle", help="vehicle preset or TOML file [the scenario's]")
+    p.add_argument(
+        "--out",
+        dest="endpoints",
+        action="append",
+        metavar="URL",
+        help="MAVLink endpoint, repeatable [udpout:127.0.0.1:14540 "
+        "(MAVSDK/offboard) and udpout:127.0.0.1:14550 (ground station)]",
+    )
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument(
+        "--realtime",
+        dest="clock",
+        action="store_const",
+        const="realtime",
+        help="pace the simulation to the wall clock (default)",
+    )
+    clock.add_argument(
+        "--lockstep",
+        dest="clock",
+        action="store_const",
+        const="lockstep",
+        help="advance each 200 Hz sample only when the companion's CRP_STATUS "
+        "for it has arrived (or after --lockstep-timeout)",
+    )
+    p.add_argument("--lockstep-timeout", type=float, default=1.0, help="s of wall time [1.0]")
+    p.add_argument("--seed", type=int, default=0, help="noise seed [0]")
+    p.add_argument("--no-noise", action="store_true", help="perfect sensing")
+    p.add_argument("--tlog", help="record every message sent and received to this tlog")
+    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--quiet", action="store_true", help="no console messages")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crp",
@@ -107,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_sweep(sub)
     _add_chapter3(sub)
+    _add_sitl(sub)
     return parser
 
 
@@ -122,6 +170,10 @@ def main(argv: list[str] | None = None) -> int:
             from sitl.commands import sweep
 
             return sweep(args)
+        if args.command == "sitl":
+            from sitl.server.cli import run
+
+            return run(args)
         if args.command == "chapter3":
             from sitl.chapter3 import report
 

@@ -109,7 +109,7 @@ class TrialResult:
     imu: dict | None = None
 
 
-def _start_state(sim: Simulator, sc: CollisionScenario, height: float):
+def start_state(sim: Simulator, sc: CollisionScenario, height: float):
     roll, pitch, yaw = sc.attitude()
     q = quat_from_euler(roll, pitch, yaw)
     wall = sim.walls[0]
@@ -149,7 +149,7 @@ def run_trial(
     sim = Simulator(vehicle, [wall], effects, settings or IntegratorSettings())
     pilot = Autopilot(sim, ctl)
     height = ctl.altitude_setpoint
-    position, velocity, q = _start_state(sim, sc, height)
+    position, velocity, q = start_state(sim, sc, height)
     sim.reset(position=position, velocity_ned=velocity, quaternion=q)
     roll, pitch, yaw = sc.attitude()
     pilot.setpoint = Setpoint(mode="attitude", roll=roll, pitch=pitch, yaw_rate=0.0)

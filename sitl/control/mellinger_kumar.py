@@ -73,11 +73,15 @@ class MellingerKumar:
         r = rotation_matrix(q)
         thrust = max(0.0, float(-f_des @ r[:, 2]))
         r_d = self.desired_attitude(b3_d, yaw_sp)
-        e_r = 0.5 * _vee(r_d.T @ r - r.T @ r_d)
+        return thrust, self.attitude_moment(r, rates, r_d), r_d
+
+    def attitude_moment(self, r, rates, r_d=None, rates_sp=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Body moment (N·m, FRD) tracking attitude ``r_d`` (3×3, body→NED; None to track the
+        body rates ``rates_sp`` alone, rad/s FRD) from the current ``r`` and ``rates``."""
         w = np.asarray(rates, dtype=float)
-        e_w = w  # ω_d = 0 for a position setpoint
-        moment = self.inertia @ (-self.k.kr * e_r - self.k.kw * e_w) + cross3(w, self.inertia @ w)
-        return thrust, moment, r_d
+        e_w = w - (r.T @ r_d @ np.asarray(rates_sp) if r_d is not None else np.asarray(rates_sp))
+        e_r = 0.5 * _vee(r_d.T @ r - r.T @ r_d) if r_d is not None else np.zeros(3)
+        return self.inertia @ (-self.k.kr * e_r - self.k.kw * e_w) + cross3(w, self.inertia @ w)
 
     def reset(self) -> None:
         self.integral[:] = 0.0

@@ -1,0 +1,70 @@
+"""crp's MAVLink dialect (``crp.xml``: common.xml plus the pipeline's messages).
+
+The Python module is built from the XML with pymavlink's own generator, mavgen, the first time it
+is needed, and cached under ``~/.cache/crp/dialect/`` keyed by a hash of the XML and the pymavlink
+version; so it always matches the XML in this folder and the installed pymavlink. Set
+``MAVLINK20=1`` before pymavlink is imported anywhere (``bridge.links`` does) so that
+connections speak MAVLink 2 from the first byte.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.util
+import io
+import os
+import shutil
+import sys
+import tempfile
+from functools import cache
+from importlib.metadata import version
+from pathlib import Path
+from types import ModuleType
+
+os.environ.setdefault("MAVLINK20", "1")
+
+XML = Path(__file__).with_name("crp.xml")
+# Definitions crp.xml includes, taken from pymavlink's own copies.
+_INCLUDES = ("common.xml", "standard.xml", "minimal.xml")
+
+
+def _cache_dir() -> Path:
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    key = hashlib.sha256(XML.read_bytes() + version("pymavlink").encode()).hexdigest()[:16]
+    return base / "crp" / "dialect" / key
+
+
+def build(out: Path) -> Path:
+    """Generate the dialect module into ``out`` (a .py path) with mavgen; returns ``out``."""
+    import pymavlink
+    from pymavlink.generator import mavgen
+
+    src = Path(pymavlink.__file__).parent / "dialects" / "v20"
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in _INCLUDES:
+            shutil.copy(src / name, tmp)
+        shutil.copy(XML, tmp)
+        opts = mavgen.Opts(output=str(out), wire_protocol="2.0", language="Python3", validate=True)
+        log = io.StringIO()  # mavgen narrates every step on stdout
+        with contextlib.redirect_stdout(log):
+            ok = mavgen.mavgen(opts, [str(Path(tmp) / XML.name)])
+        if not ok:
+            raise RuntimeError(f"mavgen failed on {XML}:\n{log.getvalue()}")
+    return out
+
+
+@cache
+def load() -> ModuleType:
+    """The generated dialect module (built on first use, then cached)."""
+    path = _cache_dir() / "crp.py"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.py")
+        build(tmp)
+        tmp.replace(path)  # atomic: parallel processes never import half a file
+    spec = importlib.util.spec_from_file_location("crp_dialect", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # so that its messages pickle and introspect by name
+    spec.loader.exec_module(module)
+    return module

@@ -1,0 +1,96 @@
+"""MAVLink links from connection strings, as pymavlink and MAVProxy write them.
+
+``udpin:HOST:PORT`` listens (replies go to the last sender), ``udpout:HOST:PORT`` sends to a
+fixed peer, ``tcp:HOST:PORT`` connects, ``tcpin:HOST:PORT`` listens, and a device path with an
+optional baud rate (``/dev/ttyUSB0:921600``, ``/dev/ttySAC0``) opens a serial port. Transport is
+pymavlink's; parsing uses crp's dialect, with a parser per link so that interleaved streams
+never mix, and robust parsing, so that a bad frame is reported and skipped rather than raised.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections import Counter
+
+os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
+
+LOOPBACK = ("127.", "localhost", "[::1]", "::1")
+
+
+def host_of(url: str) -> str | None:
+    """The host part of a network connection string, or None for a serial device."""
+    scheme, _, rest = url.partition(":")
+    if scheme not in ("udpin", "udpout", "udp", "tcp", "tcpin", "udpbcast"):
+        return None
+    return rest.rsplit(":", 1)[0]
+
+
+def is_loopback(url: str) -> bool:
+    host = host_of(url)
+    return host is None or host.startswith(LOOPBACK)
+
+
+class Link:
+    """One MAVLink endpoint: raw frames out, parsed messages in."""
+
+    def __init__(self, url: str, dialect, system: int, component: int):
+        from pymavlink import mavutil
+
+        self.url = url
+        self.conn = mavutil.mavlink_connection(
+            url, source_system=system, source_component=component, autoreconnect=True
+        )
+        self.parser = dialect.MAVLink(None, srcSystem=system, srcComponent=component)
+        self.parser.robust_parsing = True
+
+    def fileno(self) -> int | None:
+        fd = getattr(self.conn, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def write(self, buf: bytes) -> None:
+        # No peer yet (udpout with nobody listening) is not an error: a link must not stop the loop.
+        with contextlib.suppress(OSError):
+            self.conn.write(buf)
+
+    def receive(self, dropped: Counter) -> list:
+        """Every complete message waiting on the link; bad input is counted in ``dropped``."""
+        out = []
+        while True:
+            try:
+                data = self.conn.recv()
+            except OSError:
+                return out
+            if not data:
+                return out
+            try:
+                msgs = self.parser.parse_buffer(data) or []
+            except Exception as exc:  # pymavlink raises on some malformed input
+                dropped[f"unparsable ({type(exc).__name__})"] += 1
+                continue
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    dropped[_bad_data_reason(m)] += 1
+                else:
+                    out.append(m)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.close()
+
+
+def _bad_data_reason(msg) -> str:
+    reason = str(getattr(msg, "reason", "bad data"))
+    if "CRC" in reason:
+        return "bad CRC"
+    if "unknown" in reason.lower():
+        return "unknown message id"
+    return "malformed frame"
+
+
+def open_link(url: str, dialect, system: int, component: int, quiet: bool = False) -> Link:
+    """Open ``url``; says so on stderr when it listens beyond this machine."""
+    if not is_loopback(url) and not quiet:
+        print(f"[link] {url}: not a loopback address, reachable from the network", file=sys.stderr)
+    return Link(url, dialect, system, component)

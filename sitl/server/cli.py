@@ -1,0 +1,44 @@
+"""``crp sitl``: build the server from the command line and serve until interrupted."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+from sitl.control.gains import load_controllers
+from sitl.server.server import ServerOptions, SitlServer
+from sitl.server.sitl_scenario import load_sitl_scenario
+from sitl.vehicle import load_vehicle
+
+DEFAULT_ENDPOINTS = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550")
+
+
+def run(args) -> int:
+    scenario = load_sitl_scenario(args.scenario)
+    vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    if args.lockstep_timeout <= 0:
+        raise ValueError(f"--lockstep-timeout must be positive, got {args.lockstep_timeout}")
+    if args.duration is not None and args.duration <= 0:
+        raise ValueError(f"--duration must be positive, got {args.duration}")
+    options = ServerOptions(
+        endpoints=tuple(args.endpoints or DEFAULT_ENDPOINTS),
+        clock=args.clock or "realtime",
+        lockstep_timeout=args.lockstep_timeout,
+        seed=args.seed,
+        noise=not args.no_noise,
+        tlog=args.tlog,
+        quiet=args.quiet,
+    )
+    server = SitlServer(vehicle, load_controllers(), scenario, options)
+    if not args.quiet:
+        print(
+            f"crp sitl: {vehicle.name}, scenario {args.scenario} ({scenario.description}), "
+            f"{options.clock}, seed {options.seed}; MAVLink on {', '.join(options.endpoints)}",
+            file=sys.stderr,
+        )
+    with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C is the normal way to stop
+        server.run(args.duration)
+    if not args.quiet:
+        print(f"crp sitl: stopped at t = {server.sim.t:.2f} s; dropped {dict(server.dropped)}",
+              file=sys.stderr)  # fmt: skip
+    return 0

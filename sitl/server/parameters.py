@@ -1,0 +1,125 @@
+"""The SITL's parameters for the MAVLink parameter protocol: controller gains and failsafes.
+
+Names follow PX4 where PX4 has the parameter (COM_OF_LOSS_T, COM_OBL_RC_ACT, MIS_TAKEOFF_ALT,
+MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_TILTMAX_AIR) and are ours for the thesis's controllers (ATT_*,
+ALT_*, MK_*). A PARAM_SET with an unknown name, a non-finite value or a value out of range
+changes nothing; the server answers with the current value and a STATUSTEXT saying why.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from sitl.server.commander import Commander
+
+REAL32, INT32 = 9, 6  # MAV_PARAM_TYPE
+
+
+@dataclass
+class Param:
+    name: str
+    get: Callable[[], float]
+    set: Callable[[float], None]
+    low: float
+    high: float
+    kind: int = REAL32
+    unit: str = ""
+
+    def encode(self) -> float:
+        """PARAM_VALUE.param_value: the number, or an INT32's bytes read as a float (PX4's
+        byte-wise encoding, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)."""
+        value = self.get()
+        if self.kind == INT32:
+            return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        return float(value)
+
+    def decode(self, raw: float) -> float:
+        if self.kind == INT32:
+            return float(struct.unpack("<i", struct.pack("<f", raw))[0])
+        return float(raw)
+
+
+def _pid_params(prefix: str, pid, scale: float = 1.0) -> list[Param]:
+    out = []
+    for suffix, attr in (("P", "kp"), ("I", "ki"), ("D", "kd")):
+
+        def get(pid=pid, attr=attr):
+            return getattr(pid, attr)
+
+        def put(v, pid=pid, attr=attr):
+            setattr(pid, attr, v)
+
+        out.append(Param(f"{prefix}_{suffix}", get, put, 0.0, 1e4 * scale))
+    return out
+
+
+def _vector_params(name_xy: str, name_z: str, vec) -> list[Param]:
+    def put_xy(v):
+        vec[0] = vec[1] = v
+
+    def put_z(v):
+        vec[2] = v
+
+    return [
+        Param(name_xy, lambda: vec[0], put_xy, 0.0, 1e4),
+        Param(name_z, lambda: vec[2], put_z, 0.0, 1e4),
+    ]
+
+
+def build_params(cmd: Commander) -> dict[str, Param]:
+    """Every parameter of one commander, by name."""
+    att, alt, mk = cmd.attitude, cmd.altitude, cmd.position.k
+    table: list[Param] = []
+    table += _pid_params("ATT_ROLL", att.roll)
+    table += _pid_params("ATT_PITCH", att.pitch)
+    table += [p for p in _pid_params("ATT_YAWRATE", att.yaw_rate) if not p.name.endswith("_D")]
+    table += _pid_params("ALT_POS", alt.outer)
+    table += _pid_params("ALT_VEL", alt.inner)
+    table += _vector_params("MK_XY_P", "MK_Z_P", mk.kp)
+    table += _vector_params("MK_XY_VEL", "MK_Z_VEL", mk.kv)
+    table += _vector_params("MK_XY_I", "MK_Z_I", mk.ki)
+    table += _vector_params("MK_RP_R", "MK_YAW_R", mk.kr)
+    table += _vector_params("MK_RP_W", "MK_YAW_W", mk.kw)
+
+    def put_tilt(v):
+        mk.max_tilt = math.radians(v)
+
+    def failsafe(name):
+        def put(v):
+            cmd.params[name] = v
+
+        return put
+
+    table += [
+        Param("MPC_TILTMAX_AIR", lambda: math.degrees(mk.max_tilt), put_tilt, 20.0, 89.0,
+              unit="deg"),
+        Param("COM_OF_LOSS_T", lambda: cmd.params["COM_OF_LOSS_T"], failsafe("COM_OF_LOSS_T"),
+              0.0, 60.0, unit="s"),
+        Param("COM_OBL_RC_ACT", lambda: cmd.params["COM_OBL_RC_ACT"], failsafe("COM_OBL_RC_ACT"),
+              0, 7, kind=INT32),
+        Param("MIS_TAKEOFF_ALT", lambda: cmd.params["MIS_TAKEOFF_ALT"],
+              failsafe("MIS_TAKEOFF_ALT"), 0.0, 100.0, unit="m"),
+        Param("MPC_TKO_SPEED", lambda: cmd.params["MPC_TKO_SPEED"], failsafe("MPC_TKO_SPEED"),
+              0.1, 5.0, unit="m/s"),
+        Param("MPC_LAND_SPEED", lambda: cmd.params["MPC_LAND_SPEED"],
+              failsafe("MPC_LAND_SPEED"), 0.1, 5.0, unit="m/s"),
+    ]  # fmt: skip
+    return {p.name: p for p in table}
+
+
+def apply_set(table: dict[str, Param], name: str, raw: float) -> tuple[Param | None, str | None]:
+    """Validate and apply a PARAM_SET; returns (param or None, problem or None)."""
+    p = table.get(name)
+    if p is None:
+        return None, f"PARAM_SET: unknown parameter {name!r}"
+    value = p.decode(raw)
+    if not math.isfinite(value) or not p.low <= value <= p.high:
+        rng = f"[{p.low:g}, {p.high:g}]" + (f" {p.unit}" if p.unit else "")
+        return p, f"PARAM_SET {name}: {value!r} rejected, allowed {rng}"
+    if p.kind == INT32 and value != int(value):
+        return p, f"PARAM_SET {name}: {value!r} rejected, an integer is required"
+    p.set(value)
+    return p, None

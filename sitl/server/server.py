@@ -1,0 +1,384 @@
+"""The SITL server: the simulator and the PX4-like commander, served over MAVLink 2.
+
+One loop iteration is one 200 Hz sample of the simulated clock:
+
+1. send the telemetry due at this sample (HIGHRES_IMU, ATTITUDE, … at their stream rates);
+2. wait: in real time until the sample's wall-clock deadline, in lockstep until the companion's
+   CRP_STATUS for this sample's HIGHRES_IMU time stamp arrives (or ``lockstep_timeout`` passes),
+   handling every message that arrives meanwhile;
+3. the commander computes rotor commands from the state and the setpoints received;
+4. the simulator advances one sample (or the vehicle stays on the ground).
+
+Every frame sent and every message received goes into the tlog. Input that is malformed, for
+another system, or invalid (NaN, out of range) is dropped and counted by reason; it never
+reaches the dynamics and never stops the server.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from bridge.dialect import load as load_dialect
+from bridge.links import Link, open_link
+from bridge.tlog import TlogWriter
+from sitl.control.gains import ControllerParams
+from sitl.imu import Imu, ImuSample
+from sitl.rotations import quat_from_euler, quat_rotate_inv
+from sitl.server import telemetry
+from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, OffboardSetpoint
+from sitl.server.parameters import apply_set, build_params
+from sitl.server.px4 import Mode
+from sitl.server.sitl_scenario import SitlScenario
+from sitl.simulator import Simulator, Wall
+from sitl.vehicle import Vehicle
+
+DT = 1.0 / telemetry.SAMPLE_RATE
+TOUCHDOWN_SPEED = 0.3  # m/s: below this vertical speed at Z = 0 the vehicle is landed
+
+
+@dataclass
+class ServerOptions:
+    endpoints: tuple[str, ...] = ("udpout:127.0.0.1:14540",)
+    clock: str = "realtime"  # or "lockstep"
+    lockstep_timeout: float = 1.0  # s of wall time to wait for the companion's status
+    seed: int = 0
+    noise: bool = True
+    tlog: str | None = None
+    system_id: int = 1
+    component_id: int = 1  # MAV_COMP_ID_AUTOPILOT1
+    quiet: bool = False
+
+
+class SitlServer:
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        controllers: ControllerParams,
+        scenario: SitlScenario,
+        options: ServerOptions,
+    ):
+        if options.clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock must be 'realtime' or 'lockstep', got {options.clock!r}")
+        self.opt = options
+        self.dialect = load_dialect()
+        self.scenario = scenario
+        self.sim = Simulator(vehicle, walls=[Wall.thesis(scenario.wall_distance)])
+        self.cmd = Commander(self.sim, controllers)
+        self.params = build_params(self.cmd)
+        self.imu = Imu(vehicle.imu, seed=options.seed, noise=options.noise)
+        self.mav = self.dialect.MAVLink(
+            None, srcSystem=options.system_id, srcComponent=options.component_id
+        )
+        self.links: list[Link] = [
+            open_link(url, self.dialect, options.system_id, options.component_id)
+            for url in options.endpoints
+        ]
+        self.tlog = TlogWriter(options.tlog) if options.tlog else None
+        self.rates = telemetry.StreamRates(self.dialect)
+        self.dropped: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self.sample = 0
+        self.epoch_us = int(time.time() * 1e6)  # SYSTEM_TIME's Unix time at boot
+        self.rotor_cmd = np.zeros(4)
+        self.answered_usec = -1  # time_usec of the newest CRP_STATUS
+        self.companion_seen = False
+        self.lockstep_timeouts = 0
+        self.on_ground = True
+        scenario.apply(self)
+        self.imu_sample = self._sample_imu()
+
+    # ----- output ------------------------------------------------------------------------
+    def send(self, msg) -> None:
+        buf = msg.pack(self.mav)
+        for link in self.links:
+            link.write(buf)
+        if self.tlog:
+            self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), buf)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.send(self.mav.statustext_encode(severity, text[:50].encode()))
+        if not self.opt.quiet:
+            print(f"[sitl {self.sim.t:8.3f} s] {text}", file=sys.stderr)
+
+    def _send_due(self) -> None:
+        for name in self.rates.due(self.sample):
+            msg = telemetry.build(self.mav, name, self)
+            if msg is not None:
+                self.send(msg)
+
+    # ----- input -------------------------------------------------------------------------
+    def poll(self, timeout: float) -> None:
+        """Wait up to ``timeout`` s (wall) for input on any link and handle all of it."""
+        sockets = [link.fileno() for link in self.links if link.fileno() is not None]
+        if timeout > 0 and sockets:
+            select.select(sockets, [], [], timeout)
+        for link in self.links:
+            for msg in link.receive(self.dropped):
+                if self.tlog:
+                    self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), msg.get_msgbuf())
+                try:
+                    self.handle(link, msg)
+                except Exception as exc:  # a bug on one message must not stop the vehicle
+                    self.dropped[f"handler error ({type(exc).__name__})"] += 1
+
+    def _for_us(self, msg) -> bool:
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, self.opt.system_id):
+            self.dropped["for another system"] += 1
+            return False
+        return True
+
+    # Messages addressed to a system (target_system), and the method that handles each.
+    _TARGETED: ClassVar[dict[str, str]] = {
+        "COMMAND_LONG": "_command",
+        "COMMAND_INT": "_command",
+        "SET_ATTITUDE_TARGET": "_attitude_target",
+        "SET_POSITION_TARGET_LOCAL_NED": "_position_target",
+        "PARAM_REQUEST_LIST": "_param_list",
+        "PARAM_REQUEST_READ": "_param_read",
+        "PARAM_SET": "_param_set",
+    }
+
+    def handle(self, link: Link, msg) -> None:
+        kind = msg.get_type()
+        self.received[kind] += 1
+        method = self._TARGETED.get(kind)
+        if method is not None:
+            if self._for_us(msg):
+                getattr(self, method)(msg)
+        elif kind == "CRP_STATUS":
+            self.companion_seen = True
+            self.answered_usec = max(self.answered_usec, int(msg.time_usec))
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            self.send(self.mav.timesync_encode(round(self.sim.t * 1e9), msg.ts1))
+        elif kind == "PING" and msg.target_system == 0:
+            self.send(self.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                           msg.get_srcComponent()))  # fmt: skip
+
+    # ----- parameters ----------------------------------------------------------------------
+    def _param_list(self, msg) -> None:
+        for i, name in enumerate(self.params):
+            self._param_value(name, i)
+
+    def _param_value(self, name: str, index: int | None = None) -> None:
+        p = self.params[name]
+        i = list(self.params).index(name) if index is None else index
+        self.send(
+            self.mav.param_value_encode(name.encode(), p.encode(), p.kind, len(self.params), i)
+        )
+
+    def _param_read(self, msg) -> None:
+        names = list(self.params)
+        pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
+        if msg.param_index >= 0:
+            if msg.param_index < len(names):
+                self._param_value(names[msg.param_index], msg.param_index)
+            else:
+                self.dropped["param index out of range"] += 1
+        elif pid in self.params:
+            self._param_value(pid)
+        else:
+            self.dropped["unknown parameter"] += 1
+            self.statustext(4, f"unknown parameter {pid}")
+
+    def _param_set(self, msg) -> None:
+        pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
+        param, problem = apply_set(self.params, pid, msg.param_value)
+        if problem:
+            self.dropped["invalid PARAM_SET"] += 1
+            self.statustext(4, problem)
+        if param is not None:
+            self._param_value(param.name)  # the value now in force, changed or not
+
+    # ----- commands ------------------------------------------------------------------------
+    def _ack(self, msg, result: int) -> None:
+        self.send(self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
+                                              msg.get_srcComponent()))  # fmt: skip
+
+    def _command(self, msg) -> None:
+        c = msg.command
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if msg.get_type() == "COMMAND_INT":
+            p += [msg.x, msg.y, msg.z]
+        else:
+            p += [msg.param5, msg.param6, msg.param7]
+        t = self.sim.t
+        result = UNSUPPORTED
+        if c == 400:  # MAV_CMD_COMPONENT_ARM_DISARM
+            result = self.cmd.arm(p[0] > 0.5, force=abs(p[1] - 21196) < 0.5)
+        elif c == 22:  # MAV_CMD_NAV_TAKEOFF: param7 is the altitude AMSL (NaN: MIS_TAKEOFF_ALT)
+            alt = p[6] - telemetry.HOME_ALT if math.isfinite(p[6]) else math.nan
+            result = self.cmd.takeoff(alt, t)
+        elif c == 21:  # MAV_CMD_NAV_LAND
+            result = self.cmd.land()
+        elif c == 17:  # MAV_CMD_NAV_LOITER_UNLIM
+            result = self.cmd.request_mode(Mode.HOLD, t)
+        elif c == 176:  # MAV_CMD_DO_SET_MODE: base mode, PX4 main mode, sub mode
+            mode = Mode.from_custom(int(p[1]), int(p[2])) if int(p[0]) & 1 else None
+            if mode is None:
+                self.statustext(4, f"mode {int(p[1])}/{int(p[2])} not available here")
+                result = DENIED
+            elif mode == Mode.LAND:
+                result = self.cmd.land()
+            else:
+                result = self.cmd.request_mode(mode, t)
+        elif c == 511:  # MAV_CMD_SET_MESSAGE_INTERVAL
+            result = ACCEPTED if self.rates.set_interval(p[0], p[1]) else DENIED
+        elif c in (512, 520, 410):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME
+            name = {520: "AUTOPILOT_VERSION", 410: "HOME_POSITION"}.get(c) or _message_name(
+                self.dialect, int(p[0])
+            )
+            out = telemetry.build(self.mav, name, self) if name else None
+            result = ACCEPTED if out is not None else DENIED
+            self._ack(msg, result)
+            if out is not None:
+                self.send(out)
+            self._flush_messages()
+            return
+        self._ack(msg, result)
+        self._flush_messages()
+
+    # ----- setpoints -------------------------------------------------------------------------
+    def _attitude_target(self, msg) -> None:
+        m = msg.type_mask
+        q = np.array(msg.q, dtype=float)
+        rates = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate])
+        use_q, use_thrust = not m & 128, not m & 64
+        use_rates = [not m & 1, not m & 2, not m & 4]
+        if use_q and not (np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-2):
+            self.dropped["invalid setpoint (quaternion)"] += 1
+            return
+        if any(u and not math.isfinite(r) for u, r in zip(use_rates, rates, strict=True)):
+            self.dropped["invalid setpoint (rates)"] += 1
+            return
+        if use_thrust and not (math.isfinite(msg.thrust) and 0.0 <= msg.thrust <= 1.0):
+            self.dropped["invalid setpoint (thrust)"] += 1
+            return
+        self.cmd.setpoint(
+            OffboardSetpoint(
+                kind="attitude",
+                t=self.sim.t,
+                q=q / np.linalg.norm(q) if use_q else None,
+                rates=np.where(use_rates, rates, 0.0) if any(use_rates) else None,
+                thrust=float(msg.thrust) if use_thrust else None,
+            )
+        )
+
+    def _position_target(self, msg) -> None:
+        if msg.coordinate_frame != 1:  # MAV_FRAME_LOCAL_NED
+            self.dropped["setpoint frame not LOCAL_NED"] += 1
+            return
+        m = msg.type_mask
+        pos = np.array([msg.x, msg.y, msg.z], dtype=float)
+        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+        pos[[bool(m & b) for b in (1, 2, 4)]] = np.nan
+        vel[[bool(m & b) for b in (8, 16, 32)]] = np.nan
+        used = np.concatenate([pos[~np.isnan(pos)], vel[~np.isnan(vel)]])
+        if not np.all(np.isfinite(used)) or np.abs(used).max(initial=0.0) > 1e4:
+            self.dropped["invalid setpoint (position/velocity)"] += 1
+            return
+        yaw = None if m & 1024 or not math.isfinite(msg.yaw) else float(msg.yaw)
+        self.cmd.setpoint(
+            OffboardSetpoint(kind="position", t=self.sim.t, position=pos, velocity=vel, yaw=yaw)
+        )
+
+    def _flush_messages(self) -> None:
+        for severity, text in self.cmd.messages:
+            self.statustext(severity, text)
+        self.cmd.messages.clear()
+
+    # ----- the clock ---------------------------------------------------------------------
+    def _sample_imu(self) -> ImuSample:
+        if self.on_ground:
+            # At rest on the ground: the ground carries the weight; the IMU reads −g "up".
+            s = self.imu.sample(self.sim)
+            accel = quat_rotate_inv(self.sim.y[6:10], [0.0, 0.0, -self.sim.model.gravity])
+            if self.imu.noise:
+                accel = accel + (s.accel - self.imu.true_specific_force(self.sim))
+            return ImuSample(s.t, accel, s.gyro)
+        return self.imu.sample(self.sim)
+
+    def _advance(self) -> None:
+        """Commander and physics over one sample, with a simple ground at Z = 0."""
+        self.rotor_cmd = self.cmd.update(self.sim.t)
+        self._flush_messages()
+        sim = self.sim
+        v = sim.vehicle
+        weight = v.mass * sim.model.gravity
+        if self.on_ground and self.cmd.last_thrust <= weight:
+            sim.t += DT  # resting: the ground holds the vehicle still
+            sim.y[13:17] = np.clip(self.rotor_cmd, v.omega_min, v.omega_max)
+            return
+        if self.on_ground:
+            self.on_ground = False
+            self.cmd.lifted_off()
+        sim.step(DT, self.rotor_cmd)
+        if sim.y[2] >= 0.0 and sim.velocity[2] >= 0.0:
+            speed = float(np.linalg.norm(sim.velocity))
+            if speed > 2.0:
+                self.statustext(2, f"ground impact at {speed:.1f} m/s")
+            yaw = math.atan2(2 * (sim.y[6] * sim.y[9] + sim.y[7] * sim.y[8]),
+                             1 - 2 * (sim.y[8] ** 2 + sim.y[9] ** 2))  # fmt: skip
+            sim.reset(position=(sim.y[0], sim.y[1], 0.0), quaternion=quat_from_euler(0, 0, yaw),
+                      rotor_speeds=sim.y[13:17], t=sim.t)  # fmt: skip
+            self.on_ground = True
+            self.cmd.touched_down()
+            self._flush_messages()
+
+    def step(self) -> None:
+        """One 200 Hz sample (see module docstring)."""
+        self.imu_sample = self._sample_imu()
+        self._send_due()
+        self.scenario.tick(self)
+        t_usec = round(self.sim.t * 1e6)
+        if self.opt.clock == "lockstep":
+            deadline = time.perf_counter() + self.opt.lockstep_timeout
+            while self.answered_usec < t_usec:
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0.0:
+                    self.lockstep_timeouts += 1
+                    break
+                self.poll(min(remaining, 0.05))
+        else:
+            self.poll(max(0.0, self._wall_deadline - time.perf_counter()))
+            while time.perf_counter() < self._wall_deadline:  # the last sub-millisecond
+                pass
+            self._wall_deadline += DT
+        self._advance()
+        self.sample += 1
+
+    def run(self, duration: float | None = None) -> None:
+        """Serve until ``duration`` simulated seconds have passed (None: until interrupted)."""
+        self._wall_deadline = time.perf_counter() + DT
+        last_report = time.perf_counter()
+        reported = Counter()
+        end = math.inf if duration is None else self.sim.t + duration
+        try:
+            while self.sim.t < end - 1e-9:
+                self.step()
+                now = time.perf_counter()
+                if now - last_report > 5.0 and self.dropped != reported and not self.opt.quiet:
+                    print(f"[sitl] dropped input: {dict(self.dropped)}", file=sys.stderr)
+                    reported = Counter(self.dropped)
+                    last_report = now
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.tlog:
+            self.tlog.close()
+        for link in self.links:
+            link.close()
+
+
+def _message_name(dialect, msg_id: int) -> str | None:
+    cls = dialect.mavlink_map.get(msg_id)
+    return cls.msgname if cls is not None else None

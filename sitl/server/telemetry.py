@@ -1,0 +1,163 @@
+"""Telemetry messages from the simulated state, and the per-message stream rates.
+
+Values are what a motion-capture-aided PX4 estimator would publish: true state (the thesis's
+simulations assume perfect estimation), with the IMU's noise in HIGHRES_IMU. Time stamps follow
+the simulated clock: ``time_usec``/``time_boot_ms`` since boot, SYSTEM_TIME's Unix time from a
+fixed epoch plus simulated time. NED→geodetic uses a flat earth around the home point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sitl.rotations import euler_from_quat, quat_rotate_inv
+
+# Home: McGill University's Macdonald Engineering Building, where Navi flew (lat, lon deg; m AMSL)
+HOME_LAT, HOME_LON, HOME_ALT = 45.50564, -73.57742, 60.0
+EARTH_RADIUS = 6_371_000.0  # m
+EARTH_FIELD_NED = np.array([0.171, -0.046, 0.522])  # gauss, Montreal (WMM, rounded)
+SAMPLE_RATE = 200.0  # Hz: the simulated clock's tick
+
+# Default stream rates (Hz), as PX4's onboard/offboard link streams them, with the IMU and
+# attitude at the 200 Hz the pipeline needs.
+DEFAULT_RATES = {
+    "HEARTBEAT": 1.0,
+    "HIGHRES_IMU": 200.0,
+    "ATTITUDE": 200.0,
+    "ATTITUDE_QUATERNION": 200.0,
+    "LOCAL_POSITION_NED": 50.0,
+    "GLOBAL_POSITION_INT": 10.0,
+    "SERVO_OUTPUT_RAW": 50.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5,
+}
+
+# The sensors this SITL has, as MAV_SYS_STATUS_SENSOR names
+_SENSORS = ("3D_GYRO", "3D_ACCEL", "3D_MAG", "ABSOLUTE_PRESSURE", "VISION_POSITION",
+            "ANGULAR_RATE_CONTROL", "ATTITUDE_STABILIZATION", "Z_ALTITUDE_CONTROL",
+            "XY_POSITION_CONTROL", "MOTOR_OUTPUTS")  # fmt: skip
+
+
+class StreamRates:
+    """Per-message interval in samples of the 200 Hz clock; 0 means off."""
+
+    def __init__(self, mav_module):
+        self._ids = {name: getattr(mav_module, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_RATES}
+        self._names = {v: k for k, v in self._ids.items()}
+        self.every: dict[str, int] = {}
+        for name in DEFAULT_RATES:
+            self.set_default(name)
+
+    def set_default(self, name: str) -> None:
+        self.every[name] = max(1, round(SAMPLE_RATE / DEFAULT_RATES[name]))
+
+    def name_of(self, msg_id: int) -> str | None:
+        return self._names.get(msg_id)
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: −1 stops, 0 restores the default, else µs."""
+        name = self._names.get(int(msg_id))
+        if name is None or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            self.every[name] = 0
+        elif interval_us == 0:
+            self.set_default(name)
+        else:
+            self.every[name] = max(1, round(interval_us * 1e-6 * SAMPLE_RATE))
+        return True
+
+    def due(self, sample: int) -> list[str]:
+        return [n for n, k in self.every.items() if k and sample % k == 0]
+
+
+def ned_to_geodetic(p_ned) -> tuple[int, int, int]:
+    """(lat degE7, lon degE7, alt mm AMSL) of a NED point relative to home (flat earth)."""
+    lat = HOME_LAT + math.degrees(p_ned[0] / EARTH_RADIUS)
+    lon = HOME_LON + math.degrees(p_ned[1] / (EARTH_RADIUS * math.cos(math.radians(HOME_LAT))))
+    return round(lat * 1e7), round(lon * 1e7), round((HOME_ALT - p_ned[2]) * 1000)
+
+
+def build(mav, name: str, s) -> object | None:
+    """Encode telemetry message ``name`` from the server state ``s`` (see SitlServer)."""
+    sim = s.sim
+    t_us = round(sim.t * 1e6)
+    t_ms = t_us // 1000
+    q = sim.y[6:10]
+    w = sim.y[10:13]
+    if name == "HEARTBEAT":
+        return mav.heartbeat_encode(
+            type=2,  # MAV_TYPE_QUADROTOR
+            autopilot=12,  # MAV_AUTOPILOT_PX4
+            base_mode=s.cmd.mode.base_mode(s.cmd.armed),
+            custom_mode=s.cmd.mode.custom_mode,
+            system_status=4 if s.cmd.armed else 3,  # MAV_STATE_ACTIVE / STANDBY
+        )
+    if name == "HIGHRES_IMU":
+        imu = s.imu_sample
+        mag = quat_rotate_inv(q, EARTH_FIELD_NED)
+        alt = -sim.y[2]
+        pressure = 1013.25 * (1.0 - 2.25577e-5 * (HOME_ALT + alt)) ** 5.25588  # hPa, ISA
+        return mav.highres_imu_encode(
+            t_us, *imu.accel, *imu.gyro, *mag, pressure, 0.0, HOME_ALT + alt, 25.0, 0x1FFF, 0
+        )
+    if name == "ATTITUDE":
+        roll, pitch, yaw = euler_from_quat(q)
+        return mav.attitude_encode(t_ms, roll, pitch, yaw, *w)
+    if name == "ATTITUDE_QUATERNION":
+        return mav.attitude_quaternion_encode(t_ms, *q, *w, [0.0, 0.0, 0.0, 0.0])
+    if name == "LOCAL_POSITION_NED":
+        v = sim.velocity
+        return mav.local_position_ned_encode(t_ms, *sim.y[0:3], *v)
+    if name == "GLOBAL_POSITION_INT":
+        lat, lon, alt = ned_to_geodetic(sim.y[0:3])
+        v = sim.velocity
+        hdg = round(math.degrees(euler_from_quat(q)[2]) % 360.0 * 100) % 36000
+        rel = round(-sim.y[2] * 1000)
+        return mav.global_position_int_encode(
+            t_ms, lat, lon, alt, rel, *(round(x * 100) for x in v), hdg
+        )
+    if name == "SERVO_OUTPUT_RAW":
+        omega_max = sim.vehicle.omega_max
+        pwm = [round(1000 + 1000 * min(max(o / omega_max, 0.0), 1.0)) for o in s.rotor_cmd]
+        return mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+    if name == "SYS_STATUS":
+        mod = s.dialect
+        bits = 0
+        for sensor in _SENSORS:
+            bits |= getattr(mod, f"MAV_SYS_STATUS_SENSOR_{sensor}")
+        # load 25%, a full 4S battery, and the count of dropped input as communication errors
+        dropped = min(sum(s.dropped.values()), 0xFFFF)
+        return mav.sys_status_encode(bits, bits, bits, 250, 16_800, -1, 90, 0, dropped, 0, 0, 0, 0)
+    if name == "EXTENDED_SYS_STATE":
+        from sitl.server.px4 import Mode
+
+        if s.cmd.landed:
+            landed = 1  # MAV_LANDED_STATE_ON_GROUND
+        elif s.cmd.mode == Mode.TAKEOFF:
+            landed = 3
+        elif s.cmd.mode == Mode.LAND:
+            landed = 4
+        else:
+            landed = 2  # IN_AIR
+        return mav.extended_sys_state_encode(0, landed)
+    if name == "SYSTEM_TIME":
+        return mav.system_time_encode(s.epoch_us + t_us, t_ms)
+    if name == "HOME_POSITION":
+        lat, lon, alt = ned_to_geodetic((0.0, 0.0, 0.0))
+        return mav.home_position_encode(
+            lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, t_us
+        )
+    if name == "AUTOPILOT_VERSION":
+        caps = 0
+        for cap in ("PARAM_ENCODE_BYTEWISE", "COMMAND_INT", "SET_ATTITUDE_TARGET",
+                    "SET_POSITION_TARGET_LOCAL_NED", "MAVLINK2"):  # fmt: skip
+            caps |= getattr(s.dialect, f"MAV_PROTOCOL_CAPABILITY_{cap}")
+        return mav.autopilot_version_encode(
+            caps, 1 << 24 | 15 << 16, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
+        )
+    return None
