@@ -82,6 +82,7 @@ class Commander:
             "MPC_LAND_SPEED": MPC_LAND_SPEED,
         }
         self.offboard: OffboardSetpoint | None = None
+        self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
         self.hold_position = np.zeros(3)
         self.hold_yaw = 0.0
         self.altctl_setpoint = (0.0, 0.0, 0.0)  # roll (rad), pitch (rad), yaw rate (rad/s)
@@ -144,10 +145,14 @@ class Commander:
         return ACCEPTED
 
     def takeoff(self, altitude: float, t: float) -> int:
+        """Climb to ``altitude`` (m above home; NaN or below MIS_TAKEOFF_ALT: MIS_TAKEOFF_ALT)."""
         if not self.armed:
             self.say(4, "Takeoff denied: disarmed")
             return DENIED
-        alt = self.params["MIS_TAKEOFF_ALT"] if not math.isfinite(altitude) else altitude
+        # As PX4's navigator: MIS_TAKEOFF_ALT is both the default and the minimum.
+        alt = self.params["MIS_TAKEOFF_ALT"]
+        if math.isfinite(altitude) and altitude > alt:
+            alt = altitude
         self.takeoff_target = np.array([self.sim.y[0], self.sim.y[1], -alt])
         self._ramp_z = self.sim.y[2]
         self.hold_yaw = self._yaw()
@@ -172,6 +177,7 @@ class Commander:
     def update(self, t: float) -> np.ndarray:
         """Rotor speed commands (rad/s) for the next sample at simulated time ``t`` (s)."""
         if self.mode == Mode.OFFBOARD and not self.offboard_fresh(t):
+            self.offboard_lost_at = t
             self._offboard_lost()
         if not self.armed:
             self.last_thrust = 0.0

@@ -41,7 +41,7 @@ from sitl.simulator import Simulator, Wall
 from sitl.vehicle import Vehicle
 
 DT = 1.0 / telemetry.SAMPLE_RATE
-TOUCHDOWN_SPEED = 0.3  # m/s: below this vertical speed at Z = 0 the vehicle is landed
+RESEND_INTERVAL = 0.1  # s of wall time: lockstep re-sends an unanswered sample's HIGHRES_IMU
 
 
 @dataclass
@@ -91,7 +91,9 @@ class SitlServer:
         self.answered_usec = -1  # time_usec of the newest CRP_STATUS
         self.companion_seen = False
         self.lockstep_timeouts = 0
+        self.lockstep_resends = 0
         self.on_ground = True
+        self._wall_deadline = time.perf_counter() + DT
         scenario.apply(self)
         self.imu_sample = self._sample_imu()
 
@@ -340,13 +342,21 @@ class SitlServer:
         self.scenario.tick(self)
         t_usec = round(self.sim.t * 1e6)
         if self.opt.clock == "lockstep":
-            deadline = time.perf_counter() + self.opt.lockstep_timeout
+            # Wait for the companion's CRP_STATUS of this sample. A lost datagram (or a
+            # companion that is just starting) is covered by re-sending this sample's
+            # HIGHRES_IMU every RESEND_INTERVAL; its time stamp lets the companion see the repeat.
+            start = time.perf_counter()
+            resend_at = start + RESEND_INTERVAL
             while self.answered_usec < t_usec:
-                remaining = deadline - time.perf_counter()
-                if remaining <= 0.0:
+                now = time.perf_counter()
+                if now - start >= self.opt.lockstep_timeout:
                     self.lockstep_timeouts += 1
                     break
-                self.poll(min(remaining, 0.05))
+                if now >= resend_at:
+                    self.send(telemetry.build(self.mav, "HIGHRES_IMU", self))
+                    self.lockstep_resends += 1
+                    resend_at = now + RESEND_INTERVAL
+                self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
         else:
             self.poll(max(0.0, self._wall_deadline - time.perf_counter()))
             while time.perf_counter() < self._wall_deadline:  # the last sub-millisecond
@@ -355,9 +365,13 @@ class SitlServer:
         self._advance()
         self.sample += 1
 
+    def start_clock(self) -> None:
+        """Start real-time pacing from now (call before the first :meth:`step`)."""
+        self._wall_deadline = time.perf_counter() + DT
+
     def run(self, duration: float | None = None) -> None:
         """Serve until ``duration`` simulated seconds have passed (None: until interrupted)."""
-        self._wall_deadline = time.perf_counter() + DT
+        self.start_clock()
         last_report = time.perf_counter()
         reported = Counter()
         end = math.inf if duration is None else self.sim.t + duration

@@ -1,0 +1,46 @@
+"""Running the SITL server in a background thread for tests, with a free loopback port."""
+
+from __future__ import annotations
+
+import socket
+import threading
+from contextlib import contextmanager
+
+from sitl.control.gains import load_controllers
+from sitl.server.server import ServerOptions, SitlServer
+from sitl.server.sitl_scenario import load_sitl_scenario
+from sitl.vehicle import load_vehicle
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def running_sitl(scenario="ground", duration=30.0, links=1, **options):
+    """Yield (server, client_urls): the server sends to each URL's port on loopback."""
+    ports = [free_udp_port() for _ in range(links)]
+    sc = load_sitl_scenario(scenario)
+    endpoints = tuple(f"udpout:127.0.0.1:{p}" for p in ports)
+    opts = ServerOptions(endpoints=endpoints, quiet=True, **options)
+    server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
+    stop = threading.Event()
+
+    def serve():
+        end = server.sim.t + duration
+        try:
+            while not stop.is_set() and server.sim.t < end:
+                server.step()
+        finally:
+            server.close()
+
+    server.start_clock()
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield server, [f"udpin:127.0.0.1:{p}" for p in ports]
+    finally:
+        stop.set()
+        thread.join(timeout=10.0)
