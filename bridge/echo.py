@@ -10,11 +10,14 @@ from __future__ import annotations
 import math
 import select
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 
 from bridge.dialect import load as load_dialect
 from bridge.links import Link
+
+SPIN = 0.005  # s after the last message during which the echo polls without sleeping
 
 
 class EchoCompanion:
@@ -34,13 +37,15 @@ class EchoCompanion:
     def send(self, msg) -> None:
         self.link.write(msg.pack(self.mav))
 
-    def poll(self, timeout: float = 0.05) -> None:
-        """Wait up to ``timeout`` s for input, then handle all of it."""
+    def poll(self, timeout: float = 0.05) -> int:
+        """Wait up to ``timeout`` s for input, then handle all of it; returns how many."""
         fd = self.link.fileno()
-        if fd is not None:
+        if fd is not None and timeout > 0.0:
             select.select([fd], [], [], timeout)
         dropped = Counter()
+        handled = 0
         for msg in self.link.receive(dropped):
+            handled += 1
             if self.on_message is not None:
                 self.on_message(self, msg)
             if msg.get_type() == "HIGHRES_IMU":
@@ -49,13 +54,19 @@ class EchoCompanion:
                 self.answered += 1
         for k, v in dropped.items():
             self.dropped[k] = self.dropped.get(k, 0) + v
+        return handled
 
     def start(self) -> EchoCompanion:
         """Answer in a background thread until :meth:`stop`."""
 
         def loop():
+            # While samples are flowing, poll without sleeping: in lockstep the next one is
+            # less than a millisecond away and a wake-up from select costs as much again.
+            last = time.perf_counter()
             while not self._stop.is_set():
-                self.poll(0.02)
+                busy = time.perf_counter() - last < SPIN
+                if self.poll(0.0 if busy else 0.02):
+                    last = time.perf_counter()
 
         self._thread = threading.Thread(target=loop, daemon=True)
         self._thread.start()

@@ -13,6 +13,7 @@ import contextlib
 import os
 import sys
 from collections import Counter
+from collections.abc import Iterator
 
 os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
 
@@ -54,16 +55,17 @@ class Link:
         with contextlib.suppress(OSError):
             self.conn.write(buf)
 
-    def receive(self, dropped: Counter) -> list:
-        """Every complete message waiting on the link; bad input is counted in ``dropped``."""
-        out = []
+    def receive(self, dropped: Counter) -> Iterator:
+        """Every complete message waiting on the link, as it is parsed; bad input is counted
+        in ``dropped``. A generator, so that a caller can answer a message before the
+        datagrams behind it are read (the lockstep round trip depends on it)."""
         while True:
             try:
                 data = self.conn.recv()
             except OSError:
-                return out
+                return
             if not data:
-                return out
+                return
             try:
                 msgs = self.parser.parse_buffer(data) or []
             except Exception as exc:  # pymavlink raises on some malformed input
@@ -73,7 +75,7 @@ class Link:
                 if m.get_type() == "BAD_DATA":
                     dropped[_bad_data_reason(m)] += 1
                 else:
-                    out.append(m)
+                    yield m
 
     def close(self) -> None:
         with contextlib.suppress(OSError):

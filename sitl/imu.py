@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
+from sitl.rotations import cross3, quat_rotate_inv
 from sitl.simulator import Simulator
 from sitl.vehicle import ImuParams
 
@@ -43,14 +43,19 @@ class Imu:
         self._chol = np.linalg.cholesky(params.accel_covariance)
 
     def true_specific_force(self, sim: Simulator) -> np.ndarray:
-        """Noise-free accelerometer reading (m/s², FRD) by (5.7)–(5.8)."""
-        q = sim.y[6:10]
-        a, w_dot = sim.acceleration()
-        omega = quat_rotate(q, sim.y[10:13])  # Ω, NED
-        omega_dot = quat_rotate(q, w_dot)  # Ω̇, NED
-        r_s = quat_rotate(q, self.params.position)  # q ⊙ r_S
-        a_s = a + cross3(omega_dot, r_s) + cross3(omega, cross3(omega, r_s))  # (5.7)
-        return quat_rotate_inv(q, a_s - np.array([0.0, 0.0, sim.model.gravity]))  # (5.8)
+        """Noise-free accelerometer reading (m/s², FRD) by (5.7)–(5.8).
+
+        Evaluated in body axes: q⁻¹ ⊙ (a × b) = (q⁻¹ ⊙ a) × (q⁻¹ ⊙ b), so (5.8) applied to
+        (5.7) is  a_acc = (v̇ + ω × v) + ω̇ × r_S + ω × (ω × r_S) − q⁻¹ ⊙ g  with v, ω the body
+        velocity and rate (v̇ + ω × v is the CM's inertial acceleration in body axes); the same
+        value with one rotation instead of four.
+        """
+        y = sim.y
+        dy = sim.state_derivative()
+        w, r_s = y[10:13], self.params.position
+        a_cm = dy[3:6] + cross3(w, y[3:6])
+        a_s = a_cm + cross3(dy[10:13], r_s) + cross3(w, cross3(w, r_s))  # (5.7), body axes
+        return a_s - quat_rotate_inv(y[6:10], (0.0, 0.0, sim.model.gravity))  # (5.8)
 
     def sample(self, sim: Simulator) -> ImuSample:
         """Sample now, then pass the sample through the simulator's effects' ``imu`` hooks."""

@@ -50,25 +50,26 @@ class MellingerKumar:
     def desired_attitude(self, b3_d: np.ndarray, yaw_sp: float) -> np.ndarray:
         c = np.array([math.cos(yaw_sp), math.sin(yaw_sp), 0.0])
         b2 = cross3(b3_d, c)
-        n = np.linalg.norm(b2)
+        n = math.hypot(*b2)
         b2 = b2 / n if n > 1e-9 else np.array([-math.sin(yaw_sp), math.cos(yaw_sp), 0.0])
         b1 = cross3(b2, b3_d)
-        return np.column_stack([b1, b2, b3_d])
+        return np.array((b1, b2, b3_d)).T  # columns b1, b2, b3_d
 
     def update(self, pos_sp, yaw_sp, pos, vel, q, rates, dt, vel_sp=None, acc_sp=None):
         """Returns (thrust N, moment (3,) N·m FRD, R_d)."""
         e_p = np.asarray(pos, dtype=float) - pos_sp
         e_v = np.asarray(vel, dtype=float) - (np.zeros(3) if vel_sp is None else vel_sp)
         lim = self.k.integral_limit
-        self.integral = np.clip(self.integral + e_p * dt, -lim, lim)
+        # (np.minimum/np.maximum: np.clip costs several times more on a 3-vector)
+        self.integral = np.minimum(lim, np.maximum(-lim, self.integral + e_p * dt))
         a_ref = np.zeros(3) if acc_sp is None else np.asarray(acc_sp, dtype=float)
         a_des = a_ref - self.k.kp * e_p - self.k.ki * self.integral - self.k.kv * e_v
         f_des = self.mass * (a_des - np.array([0.0, 0.0, self.gravity]))
-        b3_d = -f_des / max(np.linalg.norm(f_des), 1e-9)
+        b3_d = -f_des / max(math.hypot(*f_des), 1e-9)
         # Tilt limit: keep b3_d within max_tilt of straight down (+z), as PX4's MPC_TILTMAX.
         tilt = math.acos(min(1.0, max(-1.0, b3_d[2])))
         if tilt > self.k.max_tilt:
-            horiz = b3_d[:2] / max(np.linalg.norm(b3_d[:2]), 1e-12)
+            horiz = b3_d[:2] / max(math.hypot(*b3_d[:2]), 1e-12)
             b3_d = np.array([*(math.sin(self.k.max_tilt) * horiz), math.cos(self.k.max_tilt)])
         r = rotation_matrix(q)
         thrust = max(0.0, float(-f_des @ r[:, 2]))

@@ -39,6 +39,11 @@ def run(args) -> int:
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C is the normal way to stop
         server.run(args.duration)
     if not args.quiet:
-        print(f"crp sitl: stopped at t = {server.sim.t:.2f} s; dropped {dict(server.dropped)}",
-              file=sys.stderr)  # fmt: skip
+        lockstep = (
+            f"; lockstep time-outs {server.lockstep_timeouts}, re-sends {server.lockstep_resends}"
+            if options.clock == "lockstep"
+            else ""
+        )
+        print(f"crp sitl: stopped at t = {server.sim.t:.2f} s; dropped {dict(server.dropped)}"
+              f"{lockstep}", file=sys.stderr)  # fmt: skip
     return 0

@@ -38,6 +38,7 @@ COM_OBL_RC_ACT = 0  # position
 MIS_TAKEOFF_ALT = 2.5  # m
 MPC_TKO_SPEED = 1.5  # m/s
 MPC_LAND_SPEED = 0.7  # m/s
+TAKEOFF_BRAKE = 1.0  # m/s², deceleration of the take-off target near the take-off altitude
 
 
 @dataclass
@@ -70,7 +71,8 @@ class Commander:
             controllers.mellinger_kumar, v.mass, v.inertia, sim.model.gravity
         )
         self.mixer = Mixer(v)
-        self.thrust_max = 4.0 * v.k_t * v.omega_max**2
+        self.thrust_max = 4.0 * v.k_t * v.omega_max**2  # N
+        self.hover_thrust = v.mass * sim.model.gravity / self.thrust_max  # normalized, 0..1
         self.armed = False
         self.landed = True
         self.mode = Mode.POSCTL
@@ -206,7 +208,11 @@ class Commander:
         that speed as feed-forward, as PX4's smooth take-off and landing do.
         """
         if self.mode == Mode.TAKEOFF:
-            speed = self.params["MPC_TKO_SPEED"]
+            # The target climbs at MPC_TKO_SPEED and brakes at TAKEOFF_BRAKE (v² = 2 a d) on
+            # the way in, so that the vehicle arrives without overshoot, as PX4's smoothed
+            # take-off does; a target that stops dead would leave the controller overshooting.
+            remaining = self._ramp_z - self.takeoff_target[2]
+            speed = min(self.params["MPC_TKO_SPEED"], math.sqrt(2.0 * TAKEOFF_BRAKE * remaining))
             self._ramp_z = max(self.takeoff_target[2], self._ramp_z - speed * self.dt)
             climbing = self._ramp_z > self.takeoff_target[2]
             if not climbing and abs(pos[2] - self.takeoff_target[2]) < 0.1:

@@ -4,6 +4,9 @@ Names follow PX4 where PX4 has the parameter (COM_OF_LOSS_T, COM_OBL_RC_ACT, MIS
 MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_TILTMAX_AIR) and are ours for the thesis's controllers (ATT_*,
 ALT_*, MK_*). A PARAM_SET with an unknown name, a non-finite value or a value out of range
 changes nothing; the server answers with the current value and a STATUSTEXT saying why.
+
+MPC_THR_HOVER is read-only here: PX4 learns it (or is told it); in the SITL it follows from the
+vehicle, m g / (4 k_t Ω_max²), the normalized thrust of SET_ATTITUDE_TARGET that hovers.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ REAL32, INT32 = 9, 6  # MAV_PARAM_TYPE
 class Param:
     name: str
     get: Callable[[], float]
-    set: Callable[[float], None]
+    set: Callable[[float], None] | None  # None: read-only
     low: float
     high: float
     kind: int = REAL32
@@ -94,6 +97,7 @@ def build_params(cmd: Commander) -> dict[str, Param]:
         return put
 
     table += [
+        Param("MPC_THR_HOVER", lambda: cmd.hover_thrust, None, 0.0, 1.0),
         Param("MPC_TILTMAX_AIR", lambda: math.degrees(mk.max_tilt), put_tilt, 20.0, 89.0,
               unit="deg"),
         Param("COM_OF_LOSS_T", lambda: cmd.params["COM_OF_LOSS_T"], failsafe("COM_OF_LOSS_T"),
@@ -116,6 +120,8 @@ def apply_set(table: dict[str, Param], name: str, raw: float) -> tuple[Param | N
     if p is None:
         return None, f"PARAM_SET: unknown parameter {name!r}"
     value = p.decode(raw)
+    if p.set is None:
+        return p, f"PARAM_SET {name}: read-only, it follows from the vehicle"
     if not math.isfinite(value) or not p.low <= value <= p.high:
         rng = f"[{p.low:g}, {p.high:g}]" + (f" {p.unit}" if p.unit else "")
         return p, f"PARAM_SET {name}: {value!r} rejected, allowed {rng}"

@@ -42,6 +42,8 @@ from sitl.vehicle import Vehicle
 
 DT = 1.0 / telemetry.SAMPLE_RATE
 RESEND_INTERVAL = 0.1  # s of wall time: lockstep re-sends an unanswered sample's HIGHRES_IMU
+LOCKSTEP_SPIN = 0.002  # s of wall time that lockstep polls without sleeping for an answer
+BATCH_BYTES = 1200  # largest datagram of batched telemetry: below a 1500-byte Ethernet MTU
 
 
 @dataclass
@@ -92,6 +94,7 @@ class SitlServer:
         self.companion_seen = False
         self.lockstep_timeouts = 0
         self.lockstep_resends = 0
+        self._batch: bytearray | None = None  # frames of the sample being sent, or None
         self.on_ground = True
         self._wall_deadline = time.perf_counter() + DT
         scenario.apply(self)
@@ -99,11 +102,21 @@ class SitlServer:
 
     # ----- output ------------------------------------------------------------------------
     def send(self, msg) -> None:
+        """Send to every link (at once, or with the sample's batch) and record in the tlog."""
         buf = msg.pack(self.mav)
-        for link in self.links:
-            link.write(buf)
         if self.tlog:
             self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), buf)
+        if self._batch is None:
+            self._write(buf)
+            return
+        if len(self._batch) + len(buf) > BATCH_BYTES:
+            self._write(bytes(self._batch))
+            self._batch.clear()
+        self._batch += buf
+
+    def _write(self, buf: bytes) -> None:
+        for link in self.links:
+            link.write(buf)
 
     def statustext(self, severity: int, text: str) -> None:
         self.send(self.mav.statustext_encode(severity, text[:50].encode()))
@@ -111,10 +124,23 @@ class SitlServer:
             print(f"[sitl {self.sim.t:8.3f} s] {text}", file=sys.stderr)
 
     def _send_due(self) -> None:
-        for name in self.rates.due(self.sample):
-            msg = telemetry.build(self.mav, name, self)
-            if msg is not None:
-                self.send(msg)
+        # HIGHRES_IMU goes first and alone, so that a lockstep companion starts on it while
+        # the rest is built; the rest of the sample goes out in one datagram, as PX4's mavlink
+        # module packs its UDP datagrams (MAVLink parsers read any number of frames from one).
+        due = self.rates.due(self.sample)
+        if "HIGHRES_IMU" in due:
+            self.send(telemetry.build(self.mav, "HIGHRES_IMU", self))
+            due.remove("HIGHRES_IMU")
+        self._batch = bytearray()
+        try:
+            for name in due:
+                msg = telemetry.build(self.mav, name, self)
+                if msg is not None:
+                    self.send(msg)
+        finally:
+            batch, self._batch = self._batch, None
+            if batch:
+                self._write(bytes(batch))
 
     # ----- input -------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -356,7 +382,10 @@ class SitlServer:
                     self.send(telemetry.build(self.mav, "HIGHRES_IMU", self))
                     self.lockstep_resends += 1
                     resend_at = now + RESEND_INTERVAL
-                self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
+                if now - start < LOCKSTEP_SPIN:
+                    self.poll(0.0)  # the answer is usually µs away: a sleep costs more
+                else:
+                    self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
         else:
             self.poll(max(0.0, self._wall_deadline - time.perf_counter()))
             while time.perf_counter() < self._wall_deadline:  # the last sub-millisecond

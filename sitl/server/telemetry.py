@@ -37,9 +37,12 @@ DEFAULT_RATES = {
 }
 
 # The sensors this SITL has, as MAV_SYS_STATUS_SENSOR names
-_SENSORS = ("3D_GYRO", "3D_ACCEL", "3D_MAG", "ABSOLUTE_PRESSURE", "VISION_POSITION",
-            "ANGULAR_RATE_CONTROL", "ATTITUDE_STABILIZATION", "Z_ALTITUDE_CONTROL",
-            "XY_POSITION_CONTROL", "MOTOR_OUTPUTS")  # fmt: skip
+# MAV_SYS_STATUS_SENSOR bits: the sensors and controllers of a mocap-aided PX4 quadrotor, and
+# the pre-arm check (the bit MAVSDK's health.is_armable reads). No GPS: the thesis flew indoors.
+_SENSORS = ("SENSOR_3D_GYRO", "SENSOR_3D_ACCEL", "SENSOR_3D_MAG", "SENSOR_ABSOLUTE_PRESSURE",
+            "SENSOR_VISION_POSITION", "SENSOR_ANGULAR_RATE_CONTROL",
+            "SENSOR_ATTITUDE_STABILIZATION", "SENSOR_Z_ALTITUDE_CONTROL",
+            "SENSOR_XY_POSITION_CONTROL", "SENSOR_MOTOR_OUTPUTS", "PREARM_CHECK")  # fmt: skip
 
 
 class StreamRates:
@@ -129,7 +132,7 @@ def build(mav, name: str, s) -> object | None:
         mod = s.dialect
         bits = 0
         for sensor in _SENSORS:
-            bits |= getattr(mod, f"MAV_SYS_STATUS_SENSOR_{sensor}")
+            bits |= getattr(mod, f"MAV_SYS_STATUS_{sensor}")
         # load 25%, a full 4S battery, and the count of dropped input as communication errors
         dropped = min(sum(s.dropped.values()), 0xFFFF)
         return mav.sys_status_encode(bits, bits, bits, 250, 16_800, -1, 90, 0, dropped, 0, 0, 0, 0)

@@ -1,0 +1,139 @@
+"""Timing benchmark of the MAVLink SITL (not a test: it prints its figures).
+
+1. Real time: ``crp sitl --realtime`` in its own process; a pymavlink client on UDP loopback
+   timestamps every HIGHRES_IMU and ATTITUDE on arrival for ``--window`` s (10 s) after a
+   1 s settling period. Printed: each message's rate (target 200 ± 2 Hz) and the p50/p99/max
+   gap between consecutive arrivals (target p99 < 7 ms).
+2. Lockstep: ``crp sitl --lockstep`` in its own process, flying the §4.2.2 experiment preset,
+   with the minimal echo companion (``bridge.echo``, one CRP_STATUS per HIGHRES_IMU) in this
+   process over UDP loopback. Printed: simulated seconds per wall-clock second (target ≥ 10×)
+   and the server's lockstep time-outs (should be 0).
+
+Usage: python benchmarks/bench_sitl.py [--window 10] [--lockstep-duration 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil
+
+from bridge.echo import EchoCompanion
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def crp_command() -> list[str]:
+    """The ``crp`` console script of this interpreter's environment."""
+    script = Path(sys.executable).with_name("crp")
+    if script.exists():
+        return [str(script)]
+    found = shutil.which("crp")
+    if found is None:
+        sys.exit("bench_sitl: no `crp` script found; install the project (pip install -e .)")
+    return [found]
+
+
+def start_sitl(port: int, *args: str) -> subprocess.Popen:
+    cmd = [*crp_command(), "sitl", "--out", f"udpout:127.0.0.1:{port}", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def gap_stats(arrivals: list[float]) -> tuple[float, float, float, float]:
+    """(rate Hz, p50 gap ms, p99 gap ms, max gap ms) of arrival times (s)."""
+    t = np.asarray(arrivals)
+    gaps = np.diff(t) * 1e3
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    return rate, float(np.percentile(gaps, 50)), float(np.percentile(gaps, 99)), float(gaps.max())
+
+
+def bench_realtime(window: float) -> None:
+    port = free_udp_port()
+    client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    proc = start_sitl(port, "--realtime", "--scenario", "experiment", "--quiet",
+                      "--duration", str(window + 5.0))  # fmt: skip
+    try:
+        if client.recv_match(type="HEARTBEAT", blocking=True, timeout=60.0) is None:
+            sys.exit(f"bench_sitl: the SITL did not start: {proc.stderr.read()}")
+        settle_end = time.perf_counter() + 1.0
+        while time.perf_counter() < settle_end:
+            client.recv_match(blocking=True, timeout=0.1)
+        arrivals: dict[str, list[float]] = {"HIGHRES_IMU": [], "ATTITUDE": []}
+        stamps: list[int] = []
+        end = time.perf_counter() + window
+        while time.perf_counter() < end:
+            m = client.recv_match(type=["HIGHRES_IMU", "ATTITUDE"], blocking=True, timeout=0.1)
+            if m is None:
+                continue
+            arrivals[m.get_type()].append(time.perf_counter())
+            if m.get_type() == "HIGHRES_IMU":
+                stamps.append(m.time_usec)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        client.close()
+    print(f"real time, {window:g} s window, SITL in its own process, client on UDP loopback:")
+    for name, t in arrivals.items():
+        rate, p50, p99, worst = gap_stats(t)
+        print(f"  {name:<12} {rate:7.2f} Hz (target 200 ± 2)   gap p50 {p50:5.2f} ms, "
+              f"p99 {p99:5.2f} ms (target < 7), max {worst:6.2f} ms")  # fmt: skip
+    steps = np.diff(stamps)
+    print(f"  HIGHRES_IMU time_usec steps: {np.unique(steps).tolist()} µs "
+          f"(simulated clock; a missing sample would show as 10000)")  # fmt: skip
+
+
+def bench_lockstep(duration: float) -> None:
+    port = free_udp_port()
+    times: list[tuple[float, int]] = []
+
+    def record(_echo, msg):
+        if msg.get_type() == "HIGHRES_IMU":
+            times.append((time.perf_counter(), msg.time_usec))
+
+    echo = EchoCompanion(f"udpin:127.0.0.1:{port}", on_message=record).start()
+    proc = start_sitl(port, "--lockstep", "--scenario", "experiment",
+                      "--duration", str(duration))  # fmt: skip
+    try:
+        proc.wait(timeout=600)
+    finally:
+        echo.stop()
+    if len(times) < 2:
+        sys.exit(f"bench_sitl: no lockstep samples arrived: {proc.stderr.read()}")
+    wall = times[-1][0] - times[0][0]
+    simulated = (times[-1][1] - times[0][1]) * 1e-6
+    print("lockstep, §4.2.2 experiment preset, echo companion in another process, UDP loopback:")
+    print(f"  {simulated:.2f} simulated s in {wall:.2f} wall s: {simulated / wall:.1f}x real time "
+          f"(target >= 10x); {echo.answered} samples answered")  # fmt: skip
+    for line in proc.stderr.read().strip().splitlines()[1:]:  # after the start-up banner
+        print(f"  server: {line}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--window", type=float, default=10.0, help="real-time window, s [10]")
+    ap.add_argument("--lockstep-duration", type=float, default=30.0, help="simulated s [30]")
+    args = ap.parse_args()
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    )
+    bench_realtime(args.window)
+    bench_lockstep(args.lockstep_duration)
+
+
+if __name__ == "__main__":
+    main()
