@@ -114,6 +114,13 @@ def _add_sitl(sub) -> None:
     )
     p.add_argument("--vehicle", help="vehicle preset or TOML file [the scenario's]")
     p.add_argument(
+        "--wall-distance",
+        type=float,
+        metavar="M",
+        help="put the wall (the thesis's YZ plane, facing the vehicle) at X = M metres "
+        "north of home [the scenario's, 1.5]",
+    )
+    p.add_argument(
         "--out",
         dest="endpoints",
         action="append",

@@ -212,6 +212,11 @@ def test_bad_input_is_dropped_and_counted():
         assert d["invalid setpoint (thrust)"] == 2 and d["invalid setpoint (quaternion)"] == 1
         assert server.cmd.offboard is None  # nothing invalid reached the commander
         assert np.all(np.isfinite(server.sim.y))
+        # and the client is told, within a simulated second
+        said = wait(c, "STATUSTEXT", 3.0, lambda m: m.text.startswith("dropped input"))
+        assert (
+            said.severity == 4 and said.text.split(": ")[1][0].isdigit()
+        )  # "dropped input: 200 …"
 
 
 def test_tlog_records_both_directions(tmp_path):
@@ -228,3 +233,18 @@ def test_tlog_records_both_directions(tmp_path):
         stamps.append(m._timestamp)
     assert {"HEARTBEAT", "HIGHRES_IMU", "COMMAND_LONG", "COMMAND_ACK"} <= kinds
     assert np.all(np.diff(stamps) >= 0)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--wall-distance", "0.2"], "within the vehicle's bumper reach"),
+        (["--wall-distance", "-1"], "--wall-distance must be in [0.1, 1000] m"),
+        (["--lockstep", "--lockstep-timeout", "0"], "--lockstep-timeout must be positive"),
+    ],
+)
+def test_crp_sitl_rejects_bad_options_with_a_reason(argv, message, capsys):
+    from bridge.cli import main
+
+    assert main(["sitl", "--quiet", "--duration", "0.1", *argv]) == 2
+    assert message in capsys.readouterr().err

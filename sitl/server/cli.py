@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import sys
 
+import numpy as np
+
 from sitl.control.gains import load_controllers
 from sitl.server.server import ServerOptions, SitlServer
 from sitl.server.sitl_scenario import load_sitl_scenario
@@ -16,6 +18,16 @@ DEFAULT_ENDPOINTS = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550")
 def run(args) -> int:
     scenario = load_sitl_scenario(args.scenario)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    if args.wall_distance is not None:
+        if not 0.1 <= args.wall_distance <= 1000.0:
+            raise ValueError(f"--wall-distance must be in [0.1, 1000] m, got {args.wall_distance}")
+        scenario.wall_distance = args.wall_distance
+    reach = float(np.max(np.linalg.norm(vehicle.bumper_centre, axis=1))) + vehicle.bumper_radius
+    if scenario.kind != "collision" and scenario.wall_distance - scenario.start[0] <= reach:
+        raise ValueError(
+            f"the wall at X = {scenario.wall_distance:g} m is within the vehicle's bumper reach "
+            f"({reach:.2f} m) of the start X = {scenario.start[0]:g} m; move it further north"
+        )
     if args.lockstep_timeout <= 0:
         raise ValueError(f"--lockstep-timeout must be positive, got {args.lockstep_timeout}")
     if args.duration is not None and args.duration <= 0:

@@ -43,6 +43,7 @@ from sitl.vehicle import Vehicle
 DT = 1.0 / telemetry.SAMPLE_RATE
 RESEND_INTERVAL = 0.1  # s of wall time: lockstep re-sends an unanswered sample's HIGHRES_IMU
 LOCKSTEP_SPIN = 0.002  # s of wall time that lockstep polls without sleeping for an answer
+DROP_REPORT_SAMPLES = 200  # report dropped input at most once per simulated second
 BATCH_BYTES = 1200  # largest datagram of batched telemetry: below a 1500-byte Ethernet MTU
 
 
@@ -95,6 +96,7 @@ class SitlServer:
         self.lockstep_timeouts = 0
         self.lockstep_resends = 0
         self._batch: bytearray | None = None  # frames of the sample being sent, or None
+        self._reported: Counter[str] = Counter()  # dropped input already reported
         self.on_ground = True
         self._wall_deadline = time.perf_counter() + DT
         scenario.apply(self)
@@ -393,6 +395,18 @@ class SitlServer:
             self._wall_deadline += DT
         self._advance()
         self.sample += 1
+        if self.sample % DROP_REPORT_SAMPLES == 0 and self.dropped != self._reported:
+            self._report_drops()
+
+    def _report_drops(self) -> None:
+        """Say what was dropped since the last report: STATUSTEXT to the clients, and console."""
+        new = self.dropped - self._reported
+        self._reported = Counter(self.dropped)
+        summary = ", ".join(f"{n} {why}" for why, n in new.most_common())
+        self.send(self.mav.statustext_encode(4, f"dropped input: {summary}"[:50].encode()))
+        if not self.opt.quiet:
+            print(f"[sitl {self.sim.t:8.3f} s] dropped input since the last report: {summary}; "
+                  f"in all {dict(self.dropped)}", file=sys.stderr)  # fmt: skip
 
     def start_clock(self) -> None:
         """Start real-time pacing from now (call before the first :meth:`step`)."""
@@ -401,17 +415,10 @@ class SitlServer:
     def run(self, duration: float | None = None) -> None:
         """Serve until ``duration`` simulated seconds have passed (None: until interrupted)."""
         self.start_clock()
-        last_report = time.perf_counter()
-        reported = Counter()
         end = math.inf if duration is None else self.sim.t + duration
         try:
             while self.sim.t < end - 1e-9:
                 self.step()
-                now = time.perf_counter()
-                if now - last_report > 5.0 and self.dropped != reported and not self.opt.quiet:
-                    print(f"[sitl] dropped input: {dict(self.dropped)}", file=sys.stderr)
-                    reported = Counter(self.dropped)
-                    last_report = now
         finally:
             self.close()
 
