@@ -72,6 +72,12 @@ def test_commands_are_all_acknowledged():
         t = [wait(c, "LOCAL_POSITION_NED").time_boot_ms for _ in range(20)]
         assert np.median(np.diff(t)) == 10
         assert command(c, 511, 99999, 10_000) == 2  # not a stream of ours: denied
+        # COMMAND_INT is answered as COMMAND_LONG is (frame, x, y unused by these commands)
+        c.mav.command_int_send(1, 1, 0, 512, 0, 0, 242, 0, 0, 0, 0, 0, 0)  # HOME_POSITION
+        ack = wait(c, "COMMAND_ACK", cond=lambda m: m.command == 512)
+        assert ack.result == 0 and wait(c, "HOME_POSITION").latitude != 0
+        c.mav.command_int_send(1, 1, 0, 31337, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert wait(c, "COMMAND_ACK", cond=lambda m: m.command == 31337).result == 3
         c.mav.timesync_send(0, 123456789)
         assert wait(c, "TIMESYNC", cond=lambda m: m.ts1 == 123456789).tc1 > 0
         assert command(c, 400, 0) == 0  # disarm on the ground
