@@ -152,6 +152,51 @@ def _add_sitl(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no console messages")
 
 
+def _add_onboard(sub) -> None:
+    p = sub.add_parser(
+        "onboard",
+        help="run the Collision Recovery Pipeline as a companion process over MAVLink",
+        description="The companion-computer process: reads HIGHRES_IMU and ATTITUDE(_QUATERNION) "
+        "at 200 Hz, runs the pipeline on every sample, publishes CRP_STATUS, STATUSTEXT events, "
+        "SET_ATTITUDE_TARGET and the offboard mode switches.",
+    )
+    p.add_argument(
+        "--connect",
+        required=True,
+        metavar="URL",
+        help="MAVLink connection string: udpin:127.0.0.1:14540 (SITL), /dev/ttySAC0:921600 "
+        "(serial to a Pixhawk), tcp:HOST:PORT ...",
+    )
+    p.add_argument("--params", help="pipeline parameter file [params/pipeline.toml]")
+    p.add_argument("--tlog", help="flight recorder: a tlog file, or a directory for a dated one")
+    p.add_argument(
+        "--no-characterization",
+        action="store_true",
+        help="the thesis's pipeline without characterization: upright at once",
+    )
+    p.add_argument("--lever-arm", action="store_true", help="wall normal by (5.4) instead of (5.1)")
+    p.add_argument("--no-named-value-float", action="store_true",
+                   help="do not mirror the status as NAMED_VALUE_FLOAT")  # fmt: skip
+    p.add_argument("--system-id", type=int, default=1, help="the vehicle's system id [1]")
+    p.add_argument("--component-id", type=int, default=191, help="this component's id [191]")
+    p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
+    p.add_argument("--quiet", action="store_true", help="no console messages")
+
+
+def _add_replay(sub) -> None:
+    p = sub.add_parser(
+        "replay",
+        help="feed a logged flight (tlog) through the onboard process",
+        description="Replay a tlog through the same onboard process and write its outputs to a "
+        "new tlog; the same log gives the same output frames, byte for byte.",
+    )
+    p.add_argument("tlog", help="input tlog (from crp sitl, crp onboard, QGC or MAVProxy)")
+    p.add_argument("--out", help="output tlog [<input>-replay.tlog]")
+    p.add_argument("--params", help="pipeline parameter file [params/pipeline.toml]")
+    p.add_argument("--no-characterization", action="store_true")
+    p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crp",
@@ -162,6 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sweep(sub)
     _add_chapter3(sub)
     _add_sitl(sub)
+    _add_onboard(sub)
+    _add_replay(sub)
     return parser
 
 
@@ -181,6 +228,14 @@ def main(argv: list[str] | None = None) -> int:
             from sitl.server.cli import run
 
             return run(args)
+        if args.command == "onboard":
+            from bridge.onboard import run as run_onboard
+
+            return run_onboard(args)
+        if args.command == "replay":
+            from bridge.replay import run as run_replay
+
+            return run_replay(args)
         if args.command == "chapter3":
             from sitl.chapter3 import report
 

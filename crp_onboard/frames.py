@@ -1,0 +1,96 @@
+"""Attitude and frame helpers of the flight code (numpy only; the simulator has its own).
+
+Frames as everywhere in crp: NED inertial, FRD body, SI units. Quaternions are Hamilton
+``(w, x, y, z)`` rotating FRD body components into NED components, as MAVLink's
+ATTITUDE_QUATERNION. The thesis's inertial Z axis points up; in NED "up" is ``UP = (0, 0, −1)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+G = 9.80665  # m/s², standard gravity: the unit of the thesis's "1 g" threshold (5.2)
+UP = np.array([0.0, 0.0, -1.0])  # NED: the thesis's e_Z
+
+
+def cross(a, b) -> np.ndarray:
+    """a × b of 3-vectors (np.cross is slow on tiny arrays)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def rotate(q, v) -> np.ndarray:
+    """q ⊙ v: FRD body components of ``v`` to NED components."""
+    w, x, y, z = q
+    t = 2.0 * cross((x, y, z), v)
+    return np.asarray(v, dtype=float) + w * t + cross((x, y, z), t)
+
+
+def rotate_inv(q, v) -> np.ndarray:
+    """q⁻¹ ⊙ v: NED components of ``v`` to FRD body components."""
+    return rotate((q[0], -q[1], -q[2], -q[3]), v)
+
+
+def from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Quaternion from PX4's Z-Y-X Euler angles (rad)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def yaw_of(q) -> float:
+    """Heading ψ (rad) of a quaternion, Z-Y-X."""
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def tilt_of(q) -> float:
+    """Angle (rad) between the body −z axis (thrust) and straight up."""
+    _, x, y, _ = q
+    cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # (body z in NED)·(NED z)
+    return math.acos(max(-1.0, min(1.0, cos_tilt)))
+
+
+def from_rotation_matrix(r: np.ndarray) -> np.ndarray:
+    """Quaternion (w ≥ 0) of a body→NED rotation matrix (Shepperd's branch choice)."""
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0.0 else -q
+
+
+def attitude_with_thrust_along(direction, yaw: float) -> np.ndarray:
+    """The attitude whose thrust axis (body −z) points along ``direction`` (NED) and whose
+    heading is as close to ``yaw`` (rad) as that allows: b3 = −direction, b1 in the plane of
+    b3 and the heading, as a position controller builds its attitude setpoint."""
+    d = np.asarray(direction, dtype=float)
+    b3 = -d / np.linalg.norm(d)
+    heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    b2 = cross(b3, heading)
+    n = math.hypot(*b2)
+    b2 = b2 / n if n > 1e-9 else np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    b1 = cross(b2, b3)
+    return from_rotation_matrix(np.array((b1, b2, b3)).T)

@@ -1,0 +1,117 @@
+"""The typed messages the pipeline nodes exchange on the bus (crp's uORB topics).
+
+Times are the autopilot's ``time_usec`` (µs since its boot) of the IMU sample a message was
+computed from, so that a replayed flight gives the same messages as the live one. Vectors are
+numpy arrays: NED for inertial quantities, FRD for body quantities, SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+
+class Phase(IntEnum):
+    """Pipeline phase; the values are the crp dialect's CRP_PHASE enum (bridge/dialect/crp.xml)."""
+
+    IDLE = 0
+    IDENTIFIED = 1
+    CHARACTERIZED = 2
+    REORIENT_THRUST = 3
+    REORIENT_UPRIGHT = 4
+    RECOVERED = 5
+    ABORTED = 6
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One 200 Hz input sample: IMU plus the autopilot's attitude estimate q̂ paired with it."""
+
+    time_usec: int
+    accel: np.ndarray  # ã_acc, specific force at the IMU, m/s², FRD
+    gyro: np.ndarray  # ω̂, rad/s, FRD
+    q: np.ndarray  # q̂, (w, x, y, z) FRD → NED
+
+
+@dataclass(frozen=True)
+class CollisionDetected:
+    """§5.2: the collision detection flag rose at ``time_usec`` = t_D."""
+
+    time_usec: int
+    wall_normal: np.ndarray  # ê_N by (5.3), NED unit vector (horizontal), away from the wall
+    accel: np.ndarray  # â by (5.1), NED m/s², at t_D
+    accel_wall_normal: np.ndarray  # the acceleration (5.3) used: (5.1), or (5.4) if selected
+
+
+@dataclass(frozen=True)
+class DetectionFlag:
+    """§5.2 per sample: the collision detection flag, latched once per spike."""
+
+    time_usec: int
+    collision: bool
+    horizontal_accel: float  # ‖[â_X, â_Y]‖, m/s²
+
+
+@dataclass(frozen=True)
+class Indicators:
+    """§5.3.1's four collision response indicators (the fuzzy inputs), in the thesis's units."""
+
+    inclination_deg: float  # 1: pre-collision ζ by (3.1) from q̂ two samples before t_D
+    accel_xy_g: float  # 2: ‖[ã_x, ã_y]‖ in g, at t_D + 8 ms
+    flip_angle_deg: float  # 3: η by (5.5), at t_D + 8 ms
+    omega_xy: float  # 4: ‖[p̂, q̂]‖ in rad/s, at t_D + 12 ms
+    times_usec: tuple[int, int, int, int] = (0, 0, 0, 0)  # the sample each was taken at
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.inclination_deg, self.accel_xy_g, self.flip_angle_deg, self.omega_xy)
+
+
+@dataclass(frozen=True)
+class Characterized:
+    """§5.3: the Collision Response Intensity (CRI) in [−1, 1]; > 0 flips toward the wall."""
+
+    time_usec: int
+    cri: float
+    indicators: Indicators
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """What SET_ATTITUDE_TARGET carries: attitude and/or FRD body rates, thrust 0..1."""
+
+    time_usec: int
+    q: np.ndarray | None  # (w, x, y, z) FRD → NED, or None to command rates only
+    body_rates: np.ndarray | None  # rad/s FRD, or None
+    thrust: float  # normalized collective thrust, 0..1 (PX4's convention)
+    recovery: bool  # True for recovery setpoints, False for the benign pre-collision stream
+
+
+@dataclass(frozen=True)
+class PhaseChange:
+    """The pipeline entered ``phase``; ``text`` is what the process says in STATUSTEXT."""
+
+    time_usec: int
+    phase: Phase
+    text: str
+    severity: int = 6  # MAV_SEVERITY: 6 INFO, 4 WARNING, 2 CRITICAL
+
+
+@dataclass(frozen=True)
+class ModeRequest:
+    """Ask the autopilot for a flight mode: ``offboard`` at detection, ``hold`` at the end."""
+
+    time_usec: int
+    mode: str  # "offboard", "hold" or "position"
+
+
+@dataclass
+class Status:
+    """The per-sample status (the CRP_STATUS message), assembled by the pipeline."""
+
+    time_usec: int = 0
+    collision: bool = False
+    cri: float = float("nan")
+    wall_normal: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    phase: Phase = Phase.IDLE

@@ -1,0 +1,157 @@
+"""Pipeline parameters: dataclasses with the thesis's values as defaults, and their loader.
+
+``params/pipeline.toml`` holds them (sections ``identification``, ``characterization``,
+``reorientation`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong type or a
+value out of range raises :class:`PipelineParamError` naming the file, the key, the value and
+what is allowed, and nothing is loaded. (The simulator has its own, richer validator; the flight
+code keeps to the standard library and numpy.)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_FILE = Path(__file__).resolve().parent.parent / "params" / "pipeline.toml"
+
+
+class PipelineParamError(ValueError):
+    """A bad pipeline parameter file or value."""
+
+
+@dataclass
+class IdentificationParams:
+    threshold_g: float = 1.0  # (5.2), g
+    lever_arm: bool = False  # use (5.4) for the wall normal
+    imu_position: np.ndarray = field(
+        default_factory=lambda: np.array([0.019, 0.0081, -0.048])
+    )  # r_S, m FRD from the CM (§5.5.1)
+
+
+@dataclass
+class CharacterizationParams:
+    enabled: bool = True  # False: the thesis's pipeline without characterization
+    q_samples_before: int = 2  # indicator 1 uses q̂ this many samples before t_D
+    accel_time_us: int = 8000  # indicator 2, after t_D
+    flip_time_us: int = 8000  # indicator 3, after t_D
+    omega_time_us: int = 12000  # indicator 4, after t_D
+
+
+@dataclass
+class ReorientationParams:
+    a_ref_gain: float = 0.75  # (5.9), × g
+    hover_thrust: float = 0.5  # normalized; the process reads PX4's MPC_THR_HOVER at start-up
+    max_thrust: float = 0.9  # normalized cap of the stage-1 thrust
+    stage1_tolerance: float = 0.3  # rad, thrust axis to a_ref − g
+    upright_tolerance: float = 0.3  # rad of tilt
+    rate_tolerance: float = 0.5  # rad/s, every body rate
+    timeout: float = 3.0  # s after t_D
+    handback_mode: str = "hold"  # "hold" (PX4 Hold) or "position" (PX4 Position)
+    benign_every: int = 4  # samples between benign setpoints while idle (50 Hz at 200 Hz)
+
+
+@dataclass
+class PipelineParams:
+    identification: IdentificationParams = field(default_factory=IdentificationParams)
+    characterization: CharacterizationParams = field(default_factory=CharacterizationParams)
+    reorientation: ReorientationParams = field(default_factory=ReorientationParams)
+    fuzzy: dict = field(default_factory=dict)  # the Mamdani system, see crp_onboard.fuzzy
+    source: str = ""
+
+
+# key: (low, high) for numbers, or the allowed strings
+_RANGES = {
+    "threshold_g": (0.1, 20.0),
+    "imu_position": (-1.0, 1.0),
+    "q_samples_before": (0, 50),
+    "accel_time_us": (1, 200_000),
+    "flip_time_us": (1, 200_000),
+    "omega_time_us": (1, 200_000),
+    "a_ref_gain": (0.0, 2.0),
+    "hover_thrust": (0.05, 0.95),
+    "max_thrust": (0.1, 1.0),
+    "stage1_tolerance": (0.01, 1.5),
+    "upright_tolerance": (0.01, 1.5),
+    "rate_tolerance": (0.01, 20.0),
+    "timeout": (0.1, 60.0),
+    "handback_mode": ("hold", "position"),
+    "benign_every": (1, 200),
+}
+
+
+def _coerce(where: str, key: str, value, default):
+    allowed = _RANGES.get(key)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise PipelineParamError(f"{where}.{key} = {value!r}: must be true or false")
+        return value
+    if isinstance(default, str):
+        if value not in allowed:
+            raise PipelineParamError(f"{where}.{key} = {value!r}: allowed {', '.join(allowed)}")
+        return value
+    if isinstance(default, np.ndarray):
+        arr = np.asarray(value, dtype=float) if isinstance(value, list) else None
+        if arr is None or arr.shape != default.shape or not np.all(np.isfinite(arr)):
+            raise PipelineParamError(f"{where}.{key} = {value!r}: must be {default.size} numbers")
+        lo, hi = allowed
+        if np.any(arr < lo) or np.any(arr > hi):
+            raise PipelineParamError(f"{where}.{key} = {value!r}: each in [{lo}, {hi}]")
+        return arr
+    kind = int if isinstance(default, int) else float
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or (kind is int and not isinstance(value, int))
+    ):
+        raise PipelineParamError(f"{where}.{key} = {value!r}: must be {kind.__name__}")
+    lo, hi = allowed
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise PipelineParamError(f"{where}.{key} = {value!r}: allowed [{lo}, {hi}]")
+    return kind(value)
+
+
+def _section(where: str, cls, data: dict):
+    obj = cls()
+    names = {f.name for f in fields(cls)}
+    for key, value in data.items():
+        if key not in names:
+            raise PipelineParamError(
+                f"{where}: unknown key {key!r}; allowed: {', '.join(sorted(names))}"
+            )
+        setattr(obj, key, _coerce(where, key, value, getattr(obj, key)))
+    return obj
+
+
+def params_from_dict(data: dict, source: str = "<dict>") -> PipelineParams:
+    """Validated :class:`PipelineParams` from a dict laid out like params/pipeline.toml."""
+    sections = {
+        "identification": IdentificationParams,
+        "characterization": CharacterizationParams,
+        "reorientation": ReorientationParams,
+    }
+    unknown = set(data) - set(sections) - {"fuzzy", "description"}
+    if unknown:
+        raise PipelineParamError(f"{source}: unknown section(s) {sorted(unknown)}")
+    out = PipelineParams(source=source)
+    for name, cls in sections.items():
+        setattr(out, name, _section(f"{source}: [{name}]", cls, data.get(name, {})))
+    if "fuzzy" not in data:
+        raise PipelineParamError(f"{source}: missing section [fuzzy] (the Mamdani system)")
+    out.fuzzy = data["fuzzy"]
+    return out
+
+
+def load_params(path: str | Path | None = None) -> PipelineParams:
+    """Load and validate a pipeline parameter file (default: params/pipeline.toml)."""
+    p = Path(path) if path is not None else DEFAULT_FILE
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise PipelineParamError(f"{p}: no such pipeline parameter file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise PipelineParamError(f"{p}: not valid TOML: {exc}") from None
+    return params_from_dict(data, str(p))

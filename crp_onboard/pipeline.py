@@ -1,0 +1,91 @@
+"""The Collision Recovery Pipeline (thesis Figure 5–1) wired on one bus, a sample at a time.
+
+This is the whole flight code without I/O: the companion process (``bridge.onboard``) feeds it
+the paired MAVLink samples and sends what it returns; a Monte Carlo campaign feeds it simulated
+samples directly. Both get the same outputs for the same samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from crp_onboard.bus import Bus
+from crp_onboard.characterization import CollisionCharacterization
+from crp_onboard.fuzzy import from_dict
+from crp_onboard.identification import CollisionIdentification
+from crp_onboard.messages import (
+    AttitudeSetpoint,
+    Characterized,
+    CollisionDetected,
+    ModeRequest,
+    Phase,
+    PhaseChange,
+    Sample,
+    Status,
+)
+from crp_onboard.params import PipelineParams, load_params
+from crp_onboard.reorientation import ReorientationControl
+
+
+@dataclass
+class StepOutput:
+    """Everything one sample produced."""
+
+    status: Status
+    setpoint: AttitudeSetpoint | None = None
+    phases: list[PhaseChange] = field(default_factory=list)
+    modes: list[ModeRequest] = field(default_factory=list)
+    detected: CollisionDetected | None = None
+    characterized: Characterized | None = None
+
+
+class Pipeline:
+    """Identification → Characterization → Re-orientation, each a node on one :class:`Bus`."""
+
+    def __init__(self, params: PipelineParams | None = None, keep_log: bool = False):
+        self.params = params if params is not None else load_params()
+        p = self.params
+        self.bus = Bus(keep_log=keep_log)
+        self.identification = CollisionIdentification(self.bus, p.identification)
+        self.fuzzy = from_dict(p.fuzzy)
+        self.characterization = (
+            CollisionCharacterization(self.bus, p.characterization, self.fuzzy)
+            if p.characterization.enabled
+            else None
+        )
+        self.reorientation = ReorientationControl(
+            self.bus, p.reorientation, characterization=p.characterization.enabled
+        )
+        self.bus.subscribe("recovered", self.identification.clear)
+        self.status = Status()
+
+    def step(self, sample: Sample) -> StepOutput:
+        """Run every node on one sample; returns what it produced, in bus order."""
+        self.bus.publish("sample", sample)
+        out = StepOutput(status=self.status)
+        for topic, msg in self.bus.spin():
+            if topic == "setpoint":
+                out.setpoint = msg
+            elif topic == "phase":
+                out.phases.append(msg)
+            elif topic == "mode":
+                out.modes.append(msg)
+            elif topic == "collision_detected":
+                out.detected = msg
+                self.status.wall_normal = msg.wall_normal
+            elif topic == "characterized":
+                out.characterized = msg
+                self.status.cri = msg.cri
+            elif topic == "detection_flag":
+                self.status.collision = msg.collision
+        st = self.status
+        st.time_usec = sample.time_usec
+        st.phase = self.reorientation.phase
+        out.status = Status(st.time_usec, st.collision, st.cri, st.wall_normal.copy(), st.phase)
+        if st.phase in (Phase.RECOVERED, Phase.ABORTED) and out.phases:
+            # The collision is over: the next status starts clean (the phase says how it ended).
+            st.cri, st.wall_normal = math.nan, np.full(3, np.nan)
+        return out

@@ -1,0 +1,153 @@
+"""Re-orientation Control (thesis §5.4, §5.6.1): from the CRI back to upright flight.
+
+The thesis summarizes Dicker's phase; what it fixes is used as written, the rest is ours:
+
+- a_ref = 0.75 g · CRI · ê_N if CRI ≥ 0, else 0                                       (5.9)
+- stage 1 points the thrust along a_ref − g (NED, g = +g e_Z↓): the attitude whose body −z is
+  along f = a_ref − g, heading kept, collective thrust m‖f‖ (normalized: hover · ‖f‖/g), so the
+  vertical component still carries the weight;
+- stage 2 brings the vehicle upright (thrust straight up, heading kept, hover thrust).
+
+Setpoints are SET_ATTITUDE_TARGET attitudes with thrust (PX4's attitude controller turns them
+into body rates and rotor speeds, as the thesis's phase 3 fed its attitude controller).
+
+Completion (ours, after Dicker's recovery simulation, see ../shared/thesis-notes.md): stage 1
+ends when the thrust axis is within ``stage1_tolerance`` of f; stage 2 ends (recovered) when the
+tilt is within ``upright_tolerance`` and every body rate is below ``rate_tolerance``; then
+control goes back to the autopilot's position hold. If recovery has not completed
+``timeout`` s after t_D the pipeline aborts and hands back all the same (the thesis counts a
+recovery not done within 3 s as failed). Without characterization (the thesis's comparison)
+stage 1 is skipped and stage 2 starts at detection.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from crp_onboard.bus import Bus
+from crp_onboard.frames import UP, G, attitude_with_thrust_along, from_euler, rotate, yaw_of
+from crp_onboard.messages import (
+    AttitudeSetpoint,
+    Characterized,
+    CollisionDetected,
+    ModeRequest,
+    Phase,
+    PhaseChange,
+    Sample,
+)
+from crp_onboard.params import ReorientationParams
+
+GRAVITY_NED = np.array([0.0, 0.0, G])
+
+
+def reference_acceleration(cri: float, e_n, gain: float = 0.75) -> np.ndarray:
+    """a_ref (NED, m/s²) by (5.9)."""
+    if cri >= 0.0:
+        return gain * G * cri * np.asarray(e_n, dtype=float)
+    return np.zeros(3)
+
+
+def thrust_axis(q) -> np.ndarray:
+    """The direction of thrust (body −z) in NED."""
+    return rotate(q, (0.0, 0.0, -1.0))
+
+
+class ReorientationControl:
+    """Subscribes to ``sample``, ``collision_detected`` and ``characterized``; publishes
+    ``setpoint`` every sample (the benign stream while idle), ``phase`` changes, ``mode``
+    requests and ``recovered`` (which clears the detection flag)."""
+
+    def __init__(self, bus: Bus, params: ReorientationParams, characterization: bool = True):
+        self.bus = bus
+        self.p = params
+        self.characterization = characterization
+        self.phase = Phase.IDLE
+        self.t_detect = 0
+        self.yaw = 0.0
+        self.e_n = np.full(3, np.nan)
+        self.f_stage1 = -GRAVITY_NED
+        self._samples = 0
+        self._last: Sample | None = None  # the sample being processed
+        bus.subscribe("collision_detected", self.on_detected)
+        bus.subscribe("characterized", self.on_characterized)
+        bus.subscribe("sample", self.on_sample)
+
+    # ----- events -------------------------------------------------------------------------
+    def _enter(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
+        self.phase = phase
+        self.bus.publish("phase", PhaseChange(t, phase, text, severity))
+
+    def on_detected(self, d: CollisionDetected) -> None:
+        if self.phase not in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED):
+            return
+        self.t_detect, self.e_n = d.time_usec, d.wall_normal
+        self._enter(d.time_usec, Phase.IDENTIFIED,
+                    f"CRP: collision, e_N {d.wall_normal[0]:+.2f} {d.wall_normal[1]:+.2f}",
+                    severity=4)  # fmt: skip
+        self.bus.publish("mode", ModeRequest(d.time_usec, "offboard"))
+        if not self.characterization:
+            self._enter(d.time_usec, Phase.REORIENT_UPRIGHT, "CRP: upright (no characterization)")
+            self._control(self._last)
+
+    def on_characterized(self, c: Characterized) -> None:
+        if self.phase != Phase.IDENTIFIED:
+            return
+        self._enter(c.time_usec, Phase.CHARACTERIZED, f"CRP: CRI {c.cri:+.2f}")
+        a_ref = reference_acceleration(c.cri, self.e_n, self.p.a_ref_gain)  # (5.9)
+        self.f_stage1 = a_ref - GRAVITY_NED
+        self._enter(c.time_usec, Phase.REORIENT_THRUST, "CRP: stage 1, thrust along a_ref - g")
+        self._control(self._last)  # engage in this very sample: the response time counts
+
+    # ----- per sample ---------------------------------------------------------------------
+    def on_sample(self, s: Sample) -> None:
+        self._samples += 1
+        self._last = s
+        t = s.time_usec
+        if self.phase in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED):
+            self.yaw = yaw_of(s.q)  # the heading to keep: the last one before a collision
+        if self.phase in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED, Phase.IDENTIFIED):
+            # The benign stream: PX4 enters offboard only with live setpoints, so they flow
+            # before any collision (from the first sample on); they hold the current attitude
+            # at hover thrust, and are acted on only between detection and the first recovery
+            # setpoint, while characterization is under way.
+            if self.phase == Phase.IDENTIFIED or (self._samples - 1) % self.p.benign_every == 0:
+                self.bus.publish("setpoint", AttitudeSetpoint(t, s.q, None, self.p.hover_thrust,
+                                                              recovery=False))  # fmt: skip
+            return
+        self._control(s)
+
+    def _control(self, s: Sample) -> None:
+        """The recovery setpoint of one sample (or the end of a stage)."""
+        t = s.time_usec
+        if (t - self.t_detect) * 1e-6 > self.p.timeout:
+            self._finish(t, Phase.ABORTED, f"CRP: aborted, not upright {self.p.timeout:g} s after "
+                         "detection", severity=2)  # fmt: skip
+            return
+        if self.phase == Phase.REORIENT_THRUST:
+            f = self.f_stage1
+            error = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ f) / np.linalg.norm(f))))
+            if error < self.p.stage1_tolerance:
+                self._enter(t, Phase.REORIENT_UPRIGHT, "CRP: stage 2, upright")
+            else:
+                q_d = attitude_with_thrust_along(f, self.yaw)
+                thrust = min(self.p.max_thrust, self.p.hover_thrust * float(np.linalg.norm(f)) / G)
+                self.bus.publish("setpoint", AttitudeSetpoint(t, q_d, None, thrust, True))
+                return
+        # stage 2: upright
+        tilt = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ UP))))
+        if (
+            tilt < self.p.upright_tolerance
+            and float(np.max(np.abs(s.gyro))) < self.p.rate_tolerance
+        ):
+            recovery_ms = (t - self.t_detect) / 1000.0
+            self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
+            return
+        q_d = from_euler(0.0, 0.0, self.yaw)
+        self.bus.publish("setpoint", AttitudeSetpoint(t, q_d, None, self.p.hover_thrust, True))
+
+    def _finish(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
+        self._enter(t, phase, text, severity)
+        self.bus.publish("mode", ModeRequest(t, self.p.handback_mode))
+        self.bus.publish("recovered", phase)
