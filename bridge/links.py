@@ -28,6 +28,25 @@ def host_of(url: str) -> str | None:
     return rest.rsplit(":", 1)[0]
 
 
+READ_CHUNK = 4096  # bytes per read of a stream link
+DEFAULT_BAUD = 921600  # a Pixhawk TELEM port set up for a companion computer
+
+
+def serial_device(url: str) -> tuple[str | None, int]:
+    """(device, baud) of a serial connection string (``/dev/ttySAC0:921600``, MAVProxy's
+    ``/dev/ttyUSB0,57600``, ``COM3:115200``, or a bare device at DEFAULT_BAUD), or (None, 0)
+    for a network one."""
+    if host_of(url) is not None:
+        return None, 0
+    for sep in (",", ":"):
+        device, found, baud = url.rpartition(sep)
+        if found and baud.isdigit() and device:
+            if not 50 <= int(baud) <= 12_000_000:
+                raise ValueError(f"{url}: baud rate {baud} out of range [50, 12000000]")
+            return device, int(baud)
+    return url, DEFAULT_BAUD
+
+
 def is_loopback(url: str) -> bool:
     host = host_of(url)
     return host is None or host.startswith(LOOPBACK)
@@ -40,9 +59,16 @@ class Link:
         from pymavlink import mavutil
 
         self.url = url
-        self.conn = mavutil.mavlink_connection(
-            url, source_system=system, source_component=component, autoreconnect=True
-        )
+        device, baud = serial_device(url)
+        if device is not None:
+            self.conn = mavutil.mavlink_connection(
+                device, baud=baud, source_system=system, source_component=component,
+                autoreconnect=True,
+            )  # fmt: skip
+        else:
+            self.conn = mavutil.mavlink_connection(
+                url, source_system=system, source_component=component, autoreconnect=True
+            )
         self.parser = dialect.MAVLink(None, srcSystem=system, srcComponent=component)
         self.parser.robust_parsing = True
 
@@ -61,7 +87,9 @@ class Link:
         datagrams behind it are read (the lockstep round trip depends on it)."""
         while True:
             try:
-                data = self.conn.recv()
+                # all that is waiting (pymavlink's default reads a serial port a header at a
+                # time: thousands of system calls a second at 200 Hz); datagrams come whole
+                data = self.conn.recv(READ_CHUNK)
             except OSError:
                 return
             if not data:
@@ -96,3 +124,48 @@ def open_link(url: str, dialect, system: int, component: int, quiet: bool = Fals
     if not is_loopback(url) and not quiet:
         print(f"[link] {url}: not a loopback address, reachable from the network", file=sys.stderr)
     return Link(url, dialect, system, component)
+
+
+class InProcessLink:
+    """A link to a peer in this process, for deterministic runs without sockets.
+
+    ``peer`` is anything with a ``mav`` (a dialect MAVLink object to pack with) and a
+    ``handle(message) -> list of messages`` (``bridge.onboard.OnboardCore`` is one). Frames
+    written to the link are parsed as a socket's would be and handed to the peer at once; its
+    replies are packed, and come back, parsed, from :meth:`receive`. Every value therefore
+    crosses the same float32 fields as over UDP, so a run over this link and a lockstep run
+    over UDP see the same numbers.
+    """
+
+    url = "in-process"
+
+    def __init__(self, peer, dialect):
+        self.peer = peer
+        self._to_peer = dialect.MAVLink(None)
+        self._to_peer.robust_parsing = True
+        self._from_peer = dialect.MAVLink(None)
+        self._from_peer.robust_parsing = True
+        self._inbox = bytearray()
+
+    def fileno(self) -> None:
+        return None
+
+    def write(self, buf: bytes) -> None:
+        for msg in self._to_peer.parse_buffer(buf) or []:
+            if msg.get_type() == "BAD_DATA":
+                continue
+            for reply in self.peer.handle(msg):
+                self._inbox += reply.pack(self.peer.mav)
+
+    def receive(self, dropped: Counter) -> Iterator:
+        data, self._inbox = bytes(self._inbox), bytearray()
+        if not data:
+            return
+        for m in self._from_peer.parse_buffer(data) or []:
+            if m.get_type() == "BAD_DATA":
+                dropped[_bad_data_reason(m)] += 1
+            else:
+                yield m
+
+    def close(self) -> None:
+        pass

@@ -89,6 +89,8 @@ class OnboardCore:
         self.wanted_mode: str | None = None
         self.mode_accepted = True
         self._mode_asked_usec = 0
+        self._last_imu_usec = -1
+        self._last_status = None  # the CRP_STATUS of the newest sample, to answer repeats
 
     # ----- input --------------------------------------------------------------------------
     def handle(self, msg) -> list:
@@ -112,6 +114,12 @@ class OnboardCore:
                 self.hover_thrust_known = True
             return out
         if kind == "HIGHRES_IMU":
+            if int(msg.time_usec) <= self._last_imu_usec:
+                # A repeat (the SITL's lockstep re-sends an unanswered sample): answer it again,
+                # never process it twice.
+                self.timeline.counts["repeated HIGHRES_IMU"] += 1
+                return [self._last_status] if self._last_status is not None else []
+            self._last_imu_usec = int(msg.time_usec)
             accel = (msg.xacc, msg.yacc, msg.zacc)
             gyro = (msg.xgyro, msg.ygyro, msg.zgyro)
             if not all(map(math.isfinite, accel + gyro)):
@@ -182,8 +190,10 @@ class OnboardCore:
                 and t - self._mode_asked_usec >= MODE_RETRY_US):  # fmt: skip
             out.append(self._mode_command(t))
         e_n = [float(x) for x in st.wall_normal]
-        out.append(self.mav.crp_status_encode(t, float(st.cri), e_n, int(st.collision),
-                                              int(st.phase)))  # fmt: skip
+        self._last_status = self.mav.crp_status_encode(
+            t, float(st.cri), e_n, int(st.collision), int(st.phase)
+        )
+        out.append(self._last_status)
         if self.opt.named_value_float:
             ms = (t // 1000) & 0xFFFFFFFF
             out.append(self.mav.named_value_float_encode(ms, b"crp_flag", float(st.collision)))
@@ -218,6 +228,8 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
     """Serve the pipeline on ``url`` until interrupted (or ``duration`` s of wall time)."""
     core = OnboardCore(params, options)
     link = open_link(url, core.dialect, options.system_id, options.component_id, options.quiet)
+    if not options.quiet:
+        print(f"crp onboard: listening on {url}", file=sys.stderr, flush=True)
     writer = TlogWriter(_tlog_path(tlog)) if tlog else None
     dropped: Counter = Counter()
     end = math.inf if duration is None else time.monotonic() + duration

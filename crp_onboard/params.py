@@ -10,13 +10,19 @@ code keeps to the standard library and numpy.)
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
-DEFAULT_FILE = Path(__file__).resolve().parent.parent / "params" / "pipeline.toml"
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10 (an ODROID's Ubuntu 22.04): the same parser, from PyPI
+    import tomli as tomllib
+
+# params/pipeline.toml, shipped inside the package (a link in the source tree, a file in the
+# wheel) so that an installed companion computer finds it without a checkout
+DEFAULT_FILE = Path(__file__).with_name("pipeline.toml")
 
 
 class PipelineParamError(ValueError):

@@ -44,3 +44,35 @@ def running_sitl(scenario="ground", duration=30.0, links=1, **options):
     finally:
         stop.set()
         thread.join(timeout=10.0)
+
+
+@contextmanager
+def onboard_process(url: str, *args: str, timeout: float = 60.0):
+    """Start ``crp onboard --connect url`` as a separate process; yield it once it listens."""
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    crp = Path(sys.executable).with_name("crp")
+    cmd = [str(crp), "onboard", "--connect", url, *args]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    lines = []
+    end = time.monotonic() + timeout
+    try:
+        while time.monotonic() < end:
+            line = proc.stderr.readline()
+            if not line and proc.poll() is not None:
+                raise RuntimeError(f"crp onboard exited: {''.join(lines)}")
+            lines.append(line)
+            if "listening on" in line:
+                break
+        else:
+            raise RuntimeError(f"crp onboard did not start: {''.join(lines)}")
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()

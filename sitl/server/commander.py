@@ -38,6 +38,7 @@ COM_OBL_RC_ACT = 0  # position
 MIS_TAKEOFF_ALT = 2.5  # m
 MPC_TKO_SPEED = 1.5  # m/s
 MPC_LAND_SPEED = 0.7  # m/s
+MPC_ACC_HOR_MAX = 5.0  # m/s², PX4's default limit of horizontal acceleration in position control
 TAKEOFF_BRAKE = 1.0  # m/s², deceleration of the take-off target near the take-off altitude
 
 
@@ -82,6 +83,7 @@ class Commander:
             "MIS_TAKEOFF_ALT": MIS_TAKEOFF_ALT,
             "MPC_TKO_SPEED": MPC_TKO_SPEED,
             "MPC_LAND_SPEED": MPC_LAND_SPEED,
+            "MPC_ACC_HOR_MAX": MPC_ACC_HOR_MAX,
         }
         self.offboard: OffboardSetpoint | None = None
         self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
@@ -196,8 +198,9 @@ class Commander:
         else:
             target, vel_sp, yaw = self._guidance(pos)
             thrust, moment, _ = self.position.update(
-                target, yaw, pos, vel, q, rates, self.dt, vel_sp
-            )
+                target, yaw, pos, vel, q, rates, self.dt, vel_sp,
+                acc_xy_max=self.params["MPC_ACC_HOR_MAX"],
+            )  # fmt: skip
         self.last_thrust = thrust
         return self.mixer.rotor_speeds(thrust, moment)
 
@@ -243,7 +246,10 @@ class Commander:
         target = np.where(np.isnan(sp.position), pos, sp.position)
         vel_sp = np.where(np.isnan(sp.velocity), 0.0, sp.velocity)
         yaw = self._yaw() if sp.yaw is None else sp.yaw
-        thrust, moment, _ = self.position.update(target, yaw, pos, vel, q, rates, self.dt, vel_sp)
+        thrust, moment, _ = self.position.update(
+            target, yaw, pos, vel, q, rates, self.dt, vel_sp,
+            acc_xy_max=self.params["MPC_ACC_HOR_MAX"],
+        )  # fmt: skip
         return thrust, moment
 
     def _offboard_lost(self) -> None:

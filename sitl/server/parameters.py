@@ -1,9 +1,10 @@
 """The SITL's parameters for the MAVLink parameter protocol: controller gains and failsafes.
 
 Names follow PX4 where PX4 has the parameter (COM_OF_LOSS_T, COM_OBL_RC_ACT, MIS_TAKEOFF_ALT,
-MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_TILTMAX_AIR) and are ours for the thesis's controllers (ATT_*,
-ALT_*, MK_*). A PARAM_SET with an unknown name, a non-finite value or a value out of range
-changes nothing; the server answers with the current value and a STATUSTEXT saying why.
+MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_TILTMAX_AIR, MPC_ACC_HOR_MAX) and are ours for the thesis's
+controllers (ATT_*, ALT_*, MK_*). A PARAM_SET with an unknown name, a non-finite value or a value
+out of range changes nothing; the server answers with the current value and a STATUSTEXT saying
+why.
 
 MPC_THR_HOVER is read-only here: PX4 learns it (or is told it); in the SITL it follows from the
 vehicle, m g / (4 k_t Ω_max²), the normalized thrust of SET_ATTITUDE_TARGET that hovers.
@@ -108,6 +109,8 @@ def build_params(cmd: Commander) -> dict[str, Param]:
               failsafe("MIS_TAKEOFF_ALT"), 0.0, 100.0, unit="m"),
         Param("MPC_TKO_SPEED", lambda: cmd.params["MPC_TKO_SPEED"], failsafe("MPC_TKO_SPEED"),
               0.1, 5.0, unit="m/s"),
+        Param("MPC_ACC_HOR_MAX", lambda: cmd.params["MPC_ACC_HOR_MAX"],
+              failsafe("MPC_ACC_HOR_MAX"), 2.0, 15.0, unit="m/s²"),
         Param("MPC_LAND_SPEED", lambda: cmd.params["MPC_LAND_SPEED"],
               failsafe("MPC_LAND_SPEED"), 0.1, 5.0, unit="m/s"),
     ]  # fmt: skip

@@ -3,7 +3,8 @@
 One loop iteration is one 200 Hz sample of the simulated clock:
 
 1. send the telemetry due at this sample (HIGHRES_IMU, ATTITUDE, … at their stream rates);
-2. wait: in real time until the sample's wall-clock deadline, in lockstep until the companion's
+2. wait: in real time until the sample's wall-clock deadline ("free": not at all; for in-process
+   runs), in lockstep until the companion's
    CRP_STATUS for this sample's HIGHRES_IMU time stamp arrives (or ``lockstep_timeout`` passes),
    handling every message that arrives meanwhile;
 3. the commander computes rotor commands from the state and the setpoints received;
@@ -45,12 +46,16 @@ RESEND_INTERVAL = 0.1  # s of wall time: lockstep re-sends an unanswered sample'
 LOCKSTEP_SPIN = 0.002  # s of wall time that lockstep polls without sleeping for an answer
 DROP_REPORT_SAMPLES = 200  # report dropped input at most once per simulated second
 BATCH_BYTES = 1200  # largest datagram of batched telemetry: below a 1500-byte Ethernet MTU
+# What a companion pairs into one pipeline sample: sent together, ahead of the rest.
+COMPANION_INPUTS = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
 
 
 @dataclass
 class ServerOptions:
     endpoints: tuple[str, ...] = ("udpout:127.0.0.1:14540",)
-    clock: str = "realtime"  # or "lockstep"
+    # "realtime", "lockstep", or "free": as fast as it goes, handling what has arrived (for
+    # in-process runs, e.g. with a companion on a bridge.links.InProcessLink)
+    clock: str = "realtime"
     lockstep_timeout: float = 1.0  # s of wall time to wait for the companion's status
     seed: int = 0
     noise: bool = True
@@ -68,8 +73,10 @@ class SitlServer:
         scenario: SitlScenario,
         options: ServerOptions,
     ):
-        if options.clock not in ("realtime", "lockstep"):
-            raise ValueError(f"clock must be 'realtime' or 'lockstep', got {options.clock!r}")
+        if options.clock not in ("realtime", "lockstep", "free"):
+            raise ValueError(
+                f"clock must be 'realtime', 'lockstep' or 'free', got {options.clock!r}"
+            )
         self.opt = options
         self.dialect = load_dialect()
         self.scenario = scenario
@@ -126,23 +133,28 @@ class SitlServer:
             print(f"[sitl {self.sim.t:8.3f} s] {text}", file=sys.stderr)
 
     def _send_due(self) -> None:
-        # HIGHRES_IMU goes first and alone, so that a lockstep companion starts on it while
-        # the rest is built; the rest of the sample goes out in one datagram, as PX4's mavlink
-        # module packs its UDP datagrams (MAVLink parsers read any number of frames from one).
+        # The companion's inputs (HIGHRES_IMU and the attitude) go first, in one datagram, so
+        # that a lockstep companion starts on them while the rest is built; the rest of the
+        # sample follows in a second datagram, as PX4's mavlink module packs its UDP datagrams
+        # (MAVLink parsers read any number of frames from one).
         due = self.rates.due(self.sample)
-        if "HIGHRES_IMU" in due:
-            self.send(telemetry.build(self.mav, "HIGHRES_IMU", self))
-            due.remove("HIGHRES_IMU")
-        self._batch = bytearray()
+        first = [n for n in COMPANION_INPUTS if n in due]
+        rest = [n for n in due if n not in COMPANION_INPUTS]
         try:
-            for name in due:
-                msg = telemetry.build(self.mav, name, self)
-                if msg is not None:
-                    self.send(msg)
+            for names in (first, rest):
+                self._flush_batch()
+                self._batch = bytearray()
+                for name in names:
+                    msg = telemetry.build(self.mav, name, self)
+                    if msg is not None:
+                        self.send(msg)
         finally:
-            batch, self._batch = self._batch, None
-            if batch:
-                self._write(bytes(batch))
+            self._flush_batch()
+
+    def _flush_batch(self) -> None:
+        batch, self._batch = self._batch, None
+        if batch:
+            self._write(bytes(batch))
 
     # ----- input -------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -388,6 +400,8 @@ class SitlServer:
                     self.poll(0.0)  # the answer is usually µs away: a sleep costs more
                 else:
                     self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
+        elif self.opt.clock == "free":
+            self.poll(0.0)
         else:
             self.poll(max(0.0, self._wall_deadline - time.perf_counter()))
             while time.perf_counter() < self._wall_deadline:  # the last sub-millisecond
@@ -407,6 +421,10 @@ class SitlServer:
         if not self.opt.quiet:
             print(f"[sitl {self.sim.t:8.3f} s] dropped input since the last report: {summary}; "
                   f"in all {dict(self.dropped)}", file=sys.stderr)  # fmt: skip
+
+    def attach(self, link) -> None:
+        """Add a link (e.g. ``bridge.links.InProcessLink`` to a companion in this process)."""
+        self.links.append(link)
 
     def start_clock(self) -> None:
         """Start real-time pacing from now (call before the first :meth:`step`)."""

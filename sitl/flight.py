@@ -1,0 +1,126 @@
+"""One SITL flight with a companion, recorded: the loop the end-to-end tests, ``crp demo`` and
+the recovery Monte Carlo share.
+
+The companion is either a separate process listening on a UDP port (``crp onboard``; the server
+then runs in lockstep and sends to that port), or the onboard process's core in this process
+over a :class:`bridge.links.InProcessLink` (free-running clock, no sockets: the same frames,
+faster), or none (the vehicle flies on, unaware of the collision, as in Chapter 3). Everything
+the companion sends is recorded as the server received it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sitl.classify import classify, inclination_many
+from sitl.control.gains import load_controllers
+from sitl.rotations import quat_rotate_many
+from sitl.scenario import CLASSIFY_WINDOW
+from sitl.server.server import ServerOptions, SitlServer
+from sitl.server.sitl_scenario import load_sitl_scenario
+from sitl.vehicle import load_vehicle
+
+
+@dataclass
+class Flight:
+    """A recorded flight: per-sample state (NED/FRD, SI) and what the companion sent."""
+
+    scenario: str
+    t: list = field(default_factory=list)  # s
+    state: list = field(default_factory=list)  # simulator state vectors
+    mode: list = field(default_factory=list)  # PX4 mode name per sample
+    status: list = field(default_factory=list)  # CRP_STATUS as received, in order
+    setpoints: list = field(default_factory=list)  # SET_ATTITUDE_TARGET as received
+    first_contact: float = math.nan  # s
+    wall_normal: np.ndarray = field(default_factory=lambda: np.array([-1.0, 0.0, 0.0]))
+    server: SitlServer | None = None
+
+    @property
+    def quaternions(self) -> np.ndarray:
+        return np.array(self.state)[:, 6:10]
+
+    @property
+    def positions(self) -> np.ndarray:
+        return np.array(self.state)[:, 0:3]
+
+    def tilt(self) -> np.ndarray:
+        """Angle (rad) between the thrust axis and straight up, per sample."""
+        q = self.quaternions
+        up = quat_rotate_many(q, np.tile([0.0, 0.0, -1.0], (len(q), 1)))
+        return np.arccos(np.clip(-up[:, 2], -1.0, 1.0))
+
+    def zeta(self) -> np.ndarray:
+        """Inclination ζ (rad) by (3.1), per sample."""
+        return inclination_many(self.quaternions, self.wall_normal)
+
+    def category(self) -> str:
+        """§3.4's response category from ζ after the first contact (as ``run_trial`` does)."""
+        if math.isnan(self.first_contact):
+            return "none"
+        t = np.array(self.t)
+        sel = (t >= self.first_contact) & (t <= self.first_contact + CLASSIFY_WINDOW)
+        return classify(self.zeta()[sel])
+
+    def detection_time(self) -> float:
+        """t_D (s): the first CRP_STATUS with the collision flag set."""
+        return next((m.time_usec * 1e-6 for m in self.status if m.collision), math.nan)
+
+    def cri(self) -> float:
+        return next((m.cri for m in self.status if not math.isnan(m.cri)), math.nan)
+
+    def phases(self) -> list[int]:
+        return sorted({m.phase for m in self.status})
+
+
+def fly(scenario: str, duration: float, companion: str | None = None, seed: int = 0,
+        noise: bool = True, tlog: str | None = None, params=None) -> Flight:  # fmt: skip
+    """Fly ``scenario`` (a params/sitl or params/scenarios preset, or a file) for ``duration``
+    simulated seconds. ``companion``: a UDP port number as a string (lockstep with a process
+    listening there), ``"inprocess"`` (the onboard core in this process, with ``params`` or
+    params/pipeline.toml), or None."""
+    sc = load_sitl_scenario(scenario)
+    endpoints: tuple[str, ...] = ()
+    clock = "free"
+    if companion not in (None, "inprocess"):
+        endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
+    opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
+                         tlog=tlog)  # fmt: skip
+    server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
+    if companion == "inprocess":
+        from bridge.links import InProcessLink
+        from bridge.onboard import OnboardCore, OnboardOptions
+        from crp_onboard.params import load_params
+
+        core = OnboardCore(params or load_params(), OnboardOptions(quiet=True), server.dialect)
+        server.attach(InProcessLink(core, server.dialect))
+    flight = Flight(scenario=scenario, server=server)
+    flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)
+    handle = server.handle
+
+    def record(link, msg):
+        kind = msg.get_type()
+        if kind == "CRP_STATUS":
+            flight.status.append(msg)
+        elif kind == "SET_ATTITUDE_TARGET":
+            flight.setpoints.append(msg)
+        handle(link, msg)
+
+    server.handle = record
+    flight.t.append(server.sim.t)  # the starting state is sample 0 of the record
+    flight.state.append(server.sim.y.copy())
+    flight.mode.append(server.cmd.mode.name)
+    try:
+        end = server.sim.t + duration
+        while server.sim.t < end - 1e-9:
+            server.step()
+            flight.t.append(server.sim.t)
+            flight.state.append(server.sim.y.copy())
+            flight.mode.append(server.cmd.mode.name)
+            if math.isnan(flight.first_contact) and server.sim.contacts:
+                flight.first_contact = server.sim.contacts[0].t_start
+    finally:
+        server.close()
+    return flight

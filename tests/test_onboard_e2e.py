@@ -1,0 +1,100 @@
+"""End to end: the SITL in lockstep and ``crp onboard`` as a separate process over UDP.
+
+The vehicle hits the wall at 2 m/s, in the §4.2.2 experiment set-up (position control into a
+target inside the wall) and in the Chapter 3 attitude-controlled set-up (§3.5's runs, ψ = 45°,
+ζ = ±25°); the companion must detect the collision within 2 samples of first contact, publish a
+CRI whose sign matches the response category (found by flying the same scenario without a
+companion), take over in offboard and bring the vehicle upright. The in-process path and a
+replay of the flight's tlog must give the companion's outputs exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bridge.dialect import load as load_dialect
+from bridge.onboard import OnboardOptions
+from bridge.replay import read_tlog, replay
+from crp_onboard.params import load_params
+from sitl.flight import fly
+from tests.sitl_harness import free_udp_port, onboard_process
+
+SAMPLE = 0.005  # s
+CASES = {  # scenario: (flight duration s, expected CRI sign, the uncontrolled category)
+    "experiment": (4.5, -1, ("AB", "AS")),
+    "fig3-5": (1.5, +1, ("TB", "TS")),
+    "fig3-4": (1.5, -1, ("AB", "AS")),
+}
+
+
+def _fly_with_process(scenario, duration, tlog=None):
+    port = free_udp_port()
+    with onboard_process(f"udpin:127.0.0.1:{port}"):
+        return fly(scenario, duration, companion=str(port), tlog=tlog)
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    out = {}
+    for name, (duration, _, _) in CASES.items():
+        tlog = str(tmp_path_factory.mktemp(name) / "sitl.tlog")
+        out[name] = (_fly_with_process(name, duration, tlog), tlog)
+    return out
+
+
+@pytest.mark.parametrize("scenario", list(CASES))
+def test_collision_is_detected_characterized_and_recovered(flights, scenario):
+    flight, _ = flights[scenario]
+    _, sign, categories = CASES[scenario]
+    server = flight.server
+    assert server.lockstep_timeouts == 0 and not server.dropped
+    # 2 m/s at the wall (±0.15 m/s): the speed the issue asks for
+    t_c = flight.first_contact
+    k_c = int(np.searchsorted(flight.t, t_c)) - 1  # the last sample before contact
+    v = np.array(flight.state)[k_c, 3:6]  # body velocity; its norm is the speed
+    assert np.linalg.norm(v) == pytest.approx(2.0, abs=0.15)
+    # detected within 2 samples of first contact
+    t_d = flight.detection_time()
+    assert 0.0 <= t_d - t_c <= 2 * SAMPLE + 1e-9
+    # the CRI sign matches the category the same collision has without recovery
+    uncontrolled = fly(scenario, CASES[scenario][0], companion=None)
+    assert uncontrolled.category() in categories
+    assert math.copysign(1.0, flight.cri()) == sign
+    # the companion took over in offboard, and handed back in Hold when upright
+    modes = [m for i, m in enumerate(flight.mode) if i == 0 or m != flight.mode[i - 1]]
+    assert modes[-2:] == ["OFFBOARD", "HOLD"]
+    assert 5 in flight.phases()  # CRP_PHASE_RECOVERED
+    tilt = flight.tilt()
+    assert tilt[-1] < 0.3 and np.max(tilt) > 0.3  # it was knocked over, and is upright again
+    assert np.max(flight.positions[:, 2]) < 0.0  # never touched the ground
+
+
+def test_response_time_is_within_the_thesis_budget(flights):
+    """First contact to first recovery setpoint: the thesis measured ~24 ms on Navi (§5.5.5),
+    within a 50 ms budget; at 200 Hz ours is t_D − t_C plus the 15 ms of characterization.
+    The first recovery setpoint goes out with the first status in a re-orientation stage."""
+    for scenario, (flight, _) in flights.items():
+        engaged = next(m.time_usec * 1e-6 for m in flight.status if m.phase in (3, 4))
+        assert engaged - flight.first_contact <= 0.030, scenario
+
+
+def test_in_process_pipeline_gives_the_same_outputs_as_the_process_over_udp(flights):
+    udp, _ = flights["fig3-5"]
+    local = fly("fig3-5", CASES["fig3-5"][0], companion="inprocess")
+    assert len(local.status) == len(udp.status) > 250
+    assert [m.get_msgbuf() for m in local.status] == [m.get_msgbuf() for m in udp.status]
+    assert [m.get_msgbuf() for m in local.setpoints] == [m.get_msgbuf() for m in udp.setpoints]
+    assert local.cri() == udp.cri()
+
+
+def test_replay_of_the_flight_tlog_reproduces_the_companion_exactly(flights, tmp_path):
+    _, tlog = flights["experiment"]
+    out = tmp_path / "replay.tlog"
+    replay(tlog, out, load_params(), OnboardOptions(quiet=True))
+    dialect = load_dialect()
+    sent = [m.get_msgbuf() for _, m in read_tlog(tlog, dialect) if m.get_srcComponent() == 191]
+    replayed = [m.get_msgbuf() for _, m in read_tlog(out, dialect)]
+    assert len(sent) > 1000 and replayed == sent
