@@ -197,6 +197,23 @@ def _add_replay(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
 
 
+def _add_demo(sub) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="the whole stack: the SITL and crp onboard over UDP, a wall hit and its recovery",
+        description="Serve the SITL in lockstep and run `crp onboard` as a second process "
+        "against it over UDP; print the collision timeline, and write a plot and both tlogs.",
+    )
+    p.add_argument(
+        "--scenario",
+        default="experiment",
+        help="params/sitl or Chapter 3 preset, or a file [experiment: §4.2.2]",
+    )
+    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds [5]")
+    p.add_argument("--seed", type=int, default=0, help="IMU noise seed [0]")
+    p.add_argument("--out", default="out/demo", help="output folder [out/demo]")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crp",
@@ -209,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sitl(sub)
     _add_onboard(sub)
     _add_replay(sub)
+    _add_demo(sub)
     return parser
 
 
@@ -236,6 +254,10 @@ def main(argv: list[str] | None = None) -> int:
             from bridge.replay import run as run_replay
 
             return run_replay(args)
+        if args.command == "demo":
+            from sitl.demo import run as run_demo
+
+            return run_demo(args)
         if args.command == "chapter3":
             from sitl.chapter3 import report
 

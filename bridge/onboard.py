@@ -271,8 +271,19 @@ def _tlog_path(tlog: str) -> Path:
     return p
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM (systemd's stop, ``kill``) ends the process as Ctrl-C does: tlog closed."""
+    import signal
+
+    def stop(_signum, _frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
+
+
 def run(args) -> int:
     """``crp onboard`` from parsed arguments."""
+    _stop_on_sigterm()
     params = load_params(args.params)
     if args.no_characterization:
         params.characterization.enabled = False

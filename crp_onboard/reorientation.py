@@ -6,7 +6,8 @@ The thesis summarizes Dicker's phase; what it fixes is used as written, the rest
 - stage 1 points the thrust along a_ref − g (NED, g = +g e_Z↓): the attitude whose body −z is
   along f = a_ref − g, heading kept, collective thrust m‖f‖ (normalized: hover · ‖f‖/g), so the
   vertical component still carries the weight;
-- stage 2 brings the vehicle upright (thrust straight up, heading kept, hover thrust).
+- stage 2 brings the vehicle upright (thrust straight up, heading kept, hover thrust over the
+  cosine of the tilt: the vertical share carries the weight, see :meth:`upright_thrust`).
 
 Setpoints are SET_ATTITUDE_TARGET attitudes with thrust (PX4's attitude controller turns them
 into body rates and rotor speeds, as the thesis's phase 3 fed its attitude controller).
@@ -145,7 +146,17 @@ class ReorientationControl:
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
         q_d = from_euler(0.0, 0.0, self.yaw)
-        self.bus.publish("setpoint", AttitudeSetpoint(t, q_d, None, self.p.hover_thrust, True))
+        self.bus.publish(
+            "setpoint", AttitudeSetpoint(t, q_d, None, self.upright_thrust(tilt), True)
+        )
+
+    def upright_thrust(self, tilt: float) -> float:
+        """Stage-2 thrust: hover thrust over cos(tilt), so that the weight stays carried while
+        the vehicle rights itself, up to ``max_thrust``; beyond 60° of tilt (and upside down)
+        just hover thrust, which then mostly turns the vehicle rather than lifting it."""
+        c = math.cos(tilt)
+        thrust = self.p.hover_thrust / c if c > 0.5 else self.p.hover_thrust
+        return min(self.p.max_thrust, thrust)
 
     def _finish(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
         self._enter(t, phase, text, severity)

@@ -49,8 +49,10 @@ def test_identity_telemetry_and_clock():
         stamps = [wait(c, "HIGHRES_IMU").time_usec for _ in range(50)]
         steps = np.diff(stamps)
         assert np.all(steps % 5000 == 0) and np.median(steps) == 5000  # 200 Hz, simulated clock
-        imu = wait(c, "HIGHRES_IMU")
-        assert imu.zacc == pytest.approx(-G, abs=1.0)  # on the ground: −g on body z
+        # on the ground: −g on body z; z noise σ is 1.13 m/s² (Q_acc), so average 40 samples
+        # (σ of the mean 0.18 m/s²: the 1 m/s² tolerance is over 5σ)
+        zacc = np.mean([wait(c, "HIGHRES_IMU").zacc for _ in range(40)])
+        assert zacc == pytest.approx(-G, abs=1.0)
         for kind in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SYS_STATUS",
                      "EXTENDED_SYS_STATE", "SERVO_OUTPUT_RAW", "SYSTEM_TIME"):  # fmt: skip
             wait(c, kind)
@@ -144,8 +146,9 @@ def test_offboard_rules_follow_px4():
 
 def test_pymavlink_script_flies_the_experiment_into_the_wall():
     """§4.2.2 by a plain pymavlink script: take off, hover at a start point, then a position
-    target inside the wall; the collision shows in HIGHRES_IMU as a spike above 1 g."""
-    with running_sitl("ground", duration=60.0) as (server, (url,)):
+    target inside the wall; the collision shows in HIGHRES_IMU as a spike above 1 g. Noise off:
+    Q_acc's y noise (σ 2.4 m/s²) alone passes 1 g now and then, and the spike must be the wall's."""
+    with running_sitl("ground", duration=60.0, noise=False) as (server, (url,)):
         c = client(url)
         _arm_and_take_off(c, server)
         start, target = (0.2, 0.0, -2.0), (1.8, 0.0, -2.0)  # the wall is the plane X = 1.5
@@ -162,7 +165,7 @@ def test_pymavlink_script_flies_the_experiment_into_the_wall():
         stream(start, 0.3)
         assert command(c, 176, 1, 6) == 0
         stream(start, 2.0)
-        peak = 0.0
+        peak, peak_usec = 0.0, 0
         end = time.monotonic() + 4.0
         while time.monotonic() < end and peak <= G:
             c.mav.set_position_target_local_ned_send(
@@ -170,10 +173,11 @@ def test_pymavlink_script_flies_the_experiment_into_the_wall():
             )
             for _ in range(10):
                 m = c.recv_match(type="HIGHRES_IMU", blocking=True, timeout=0.1)
-                if m is not None:
-                    peak = max(peak, math.hypot(m.xacc, m.yacc))
+                if m is not None and math.hypot(m.xacc, m.yacc) > peak:
+                    peak, peak_usec = math.hypot(m.xacc, m.yacc), m.time_usec
         assert peak > G
         assert server.sim.contacts and server.sim.contacts[0].bumper in (0, 3)  # fore bumpers
+        assert 0.0 <= peak_usec * 1e-6 - server.sim.contacts[0].t_start < 0.02  # the wall's
 
 
 def test_lockstep_is_deterministic_and_waits_for_the_companion():
