@@ -30,9 +30,9 @@ CASES = {  # scenario: (flight duration s, expected CRI sign, the uncontrolled c
 }
 
 
-def _fly_with_process(scenario, duration, tlog=None):
+def _fly_with_process(scenario, duration, tlog, onboard_tlog):
     port = free_udp_port()
-    with onboard_process(f"udpin:127.0.0.1:{port}"):
+    with onboard_process(f"udpin:127.0.0.1:{port}", "--tlog", onboard_tlog):
         return fly(scenario, duration, companion=str(port), tlog=tlog)
 
 
@@ -40,8 +40,9 @@ def _fly_with_process(scenario, duration, tlog=None):
 def flights(tmp_path_factory):
     out = {}
     for name, (duration, _, _) in CASES.items():
-        tlog = str(tmp_path_factory.mktemp(name) / "sitl.tlog")
-        out[name] = (_fly_with_process(name, duration, tlog), tlog)
+        folder = tmp_path_factory.mktemp(name)
+        tlog, onboard_tlog = str(folder / "sitl.tlog"), str(folder / "onboard.tlog")
+        out[name] = (_fly_with_process(name, duration, tlog, onboard_tlog), tlog)
     return out
 
 
@@ -98,3 +99,19 @@ def test_replay_of_the_flight_tlog_reproduces_the_companion_exactly(flights, tmp
     sent = [m.get_msgbuf() for _, m in read_tlog(tlog, dialect) if m.get_srcComponent() == 191]
     replayed = [m.get_msgbuf() for _, m in read_tlog(out, dialect)]
     assert len(sent) > 1000 and replayed == sent
+
+
+def test_the_flight_recorder_keeps_every_message_in_and_out(flights):
+    """crp onboard --tlog: what it received and what it sent, complete after it is stopped."""
+    _, tlog = flights["experiment"]
+    dialect = load_dialect()
+    onboard = list(read_tlog(tlog.replace("sitl.tlog", "onboard.tlog"), dialect))
+    sitl = list(read_tlog(tlog, dialect))
+    sent_by_sitl = [m.get_msgbuf() for _, m in sitl if m.get_srcComponent() == 1]
+    received = [m.get_msgbuf() for _, m in onboard if m.get_srcComponent() == 1]
+    assert received == sent_by_sitl  # every frame the SITL sent, in order
+    sent = [m.get_msgbuf() for _, m in onboard if m.get_srcComponent() == 191]
+    got = [m.get_msgbuf() for _, m in sitl if m.get_srcComponent() == 191]
+    assert sent[: len(got)] == got and len(sent) - len(got) < 10  # the last few in flight
+    stamps = [t for t, _ in onboard]
+    assert stamps == sorted(stamps)

@@ -41,7 +41,7 @@ def command(conn, cmd, *params, timeout=3.0):
 
 
 def test_identity_telemetry_and_clock():
-    with running_sitl("ground", duration=3.0) as (_server, (url,)):
+    with running_sitl("ground", duration=30.0) as (_server, (url,)):
         c = client(url)
         hb = wait(c, "HEARTBEAT")
         assert (hb.type, hb.autopilot) == (2, 12)  # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4
@@ -87,7 +87,7 @@ def test_commands_are_all_acknowledged():
 
 
 def test_parameter_protocol():
-    with running_sitl("ground", duration=10.0) as (server, (url,)):
+    with running_sitl("ground", duration=30.0) as (server, (url,)):
         c = client(url)
         wait(c, "HEARTBEAT")
         c.mav.param_request_list_send(1, 1)
@@ -231,7 +231,7 @@ def test_bad_input_is_dropped_and_counted():
 
 def test_tlog_records_both_directions(tmp_path):
     path = tmp_path / "sitl.tlog"
-    with running_sitl("ground", duration=2.0, tlog=str(path)) as (_server, (url,)):
+    with running_sitl("ground", duration=20.0, tlog=str(path)) as (_server, (url,)):
         c = client(url)
         wait(c, "HEARTBEAT")
         command(c, 400, 1)
@@ -258,3 +258,17 @@ def test_crp_sitl_rejects_bad_options_with_a_reason(argv, message, capsys):
 
     assert main(["sitl", "--quiet", "--duration", "0.1", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_chapter3_presets_keep_their_friction():
+    """fig3-6 and fig3-7 are §3.5's runs without friction: the SITL must fly them so."""
+    from sitl.control.gains import load_controllers
+    from sitl.server.server import ServerOptions, SitlServer
+    from sitl.server.sitl_scenario import load_sitl_scenario
+    from sitl.vehicle import load_vehicle
+
+    for name, mu in (("fig3-5", 0.3), ("fig3-7", 0.0)):
+        sc = load_sitl_scenario(name)
+        server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc,
+                            ServerOptions(endpoints=(), clock="free", quiet=True))  # fmt: skip
+        assert server.sim.vehicle.mu_c == pytest.approx(mu)

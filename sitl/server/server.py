@@ -80,6 +80,8 @@ class SitlServer:
         self.opt = options
         self.dialect = load_dialect()
         self.scenario = scenario
+        if scenario.collision is not None and scenario.collision.friction is not None:
+            vehicle = vehicle.with_friction(scenario.collision.friction)  # e.g. fig3-6: μ_C = 0
         self.sim = Simulator(vehicle, walls=[Wall.thesis(scenario.wall_distance)])
         self.cmd = Commander(self.sim, controllers)
         self.params = build_params(self.cmd)
