@@ -34,6 +34,31 @@ def rotate_inv(q, v) -> np.ndarray:
     return rotate((q[0], -q[1], -q[2], -q[3]), v)
 
 
+def multiply(a, b) -> np.ndarray:
+    """Hamilton product a ⊗ b (apply b, then a)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def attitude_error(q, q_d) -> np.ndarray:
+    """Rotation vector (rad, FRD) that takes attitude ``q`` to ``q_d``, the short way round."""
+    e = multiply((q[0], -q[1], -q[2], -q[3]), q_d)  # q⁻¹ ⊗ q_d, in body axes
+    if e[0] < 0.0:
+        e = -e
+    s = math.sqrt(e[1] * e[1] + e[2] * e[2] + e[3] * e[3])
+    if s < 1e-12:
+        return np.zeros(3)
+    return (2.0 * math.atan2(s, e[0]) / s) * e[1:]
+
+
 def from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """Quaternion from PX4's Z-Y-X Euler angles (rad)."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)

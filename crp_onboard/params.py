@@ -58,6 +58,9 @@ class ReorientationParams:
     timeout: float = 3.0  # s after t_D
     handback_mode: str = "hold"  # "hold" (PX4 Hold) or "position" (PX4 Position)
     benign_every: int = 4  # samples between benign setpoints while idle (50 Hz at 200 Hz)
+    setpoint_kind: str = "attitude"  # "attitude" or "rates" (FRD body rates)
+    rate_gain: float = 6.0  # 1/s, body rates per rad of attitude error ("rates" only)
+    max_rate: float = 8.0  # rad/s, limit of the commanded body rate ("rates" only)
 
 
 @dataclass
@@ -86,6 +89,9 @@ _RANGES = {
     "timeout": (0.1, 60.0),
     "handback_mode": ("hold", "position"),
     "benign_every": (1, 200),
+    "setpoint_kind": ("attitude", "rates"),
+    "rate_gain": (0.1, 50.0),
+    "max_rate": (0.5, 40.0),
 }
 
 

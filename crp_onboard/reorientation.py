@@ -9,8 +9,11 @@ The thesis summarizes Dicker's phase; what it fixes is used as written, the rest
 - stage 2 brings the vehicle upright (thrust straight up, heading kept, hover thrust over the
   cosine of the tilt: the vertical share carries the weight, see :meth:`upright_thrust`).
 
-Setpoints are SET_ATTITUDE_TARGET attitudes with thrust (PX4's attitude controller turns them
-into body rates and rotor speeds, as the thesis's phase 3 fed its attitude controller).
+Setpoints are SET_ATTITUDE_TARGET with thrust, either attitudes (``setpoint_kind = "attitude"``,
+the default: PX4's attitude controller turns them into body rates) or FRD body rates
+(``"rates"``: ω = k · e_R, the rotation vector from the current to the desired attitude times
+``rate_gain``, limited to ``max_rate``), the desired body angular velocities the thesis's
+phase 3 hands to the rate controller.
 
 Completion (ours, after Dicker's recovery simulation, see ../shared/thesis-notes.md): stage 1
 ends when the thrust axis is within ``stage1_tolerance`` of f; stage 2 ends (recovered) when the
@@ -28,7 +31,15 @@ import math
 import numpy as np
 
 from crp_onboard.bus import Bus
-from crp_onboard.frames import UP, G, attitude_with_thrust_along, from_euler, rotate, yaw_of
+from crp_onboard.frames import (
+    UP,
+    G,
+    attitude_error,
+    attitude_with_thrust_along,
+    from_euler,
+    rotate,
+    yaw_of,
+)
 from crp_onboard.messages import (
     AttitudeSetpoint,
     Characterized,
@@ -134,7 +145,7 @@ class ReorientationControl:
             else:
                 q_d = attitude_with_thrust_along(f, self.yaw)
                 thrust = min(self.p.max_thrust, self.p.hover_thrust * float(np.linalg.norm(f)) / G)
-                self.bus.publish("setpoint", AttitudeSetpoint(t, q_d, None, thrust, True))
+                self._publish(s, q_d, thrust)
                 return
         # stage 2: upright
         tilt = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ UP))))
@@ -145,10 +156,19 @@ class ReorientationControl:
             recovery_ms = (t - self.t_detect) / 1000.0
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
-        q_d = from_euler(0.0, 0.0, self.yaw)
-        self.bus.publish(
-            "setpoint", AttitudeSetpoint(t, q_d, None, self.upright_thrust(tilt), True)
-        )
+        self._publish(s, from_euler(0.0, 0.0, self.yaw), self.upright_thrust(tilt))
+
+    def _publish(self, s: Sample, q_d: np.ndarray, thrust: float) -> None:
+        """The recovery setpoint toward attitude ``q_d``, as an attitude or as body rates."""
+        if self.p.setpoint_kind == "rates":
+            rates = self.p.rate_gain * attitude_error(s.q, q_d)
+            n = float(np.linalg.norm(rates))
+            if n > self.p.max_rate:
+                rates *= self.p.max_rate / n
+            sp = AttitudeSetpoint(s.time_usec, None, rates, thrust, recovery=True)
+        else:
+            sp = AttitudeSetpoint(s.time_usec, q_d, None, thrust, recovery=True)
+        self.bus.publish("setpoint", sp)
 
     def upright_thrust(self, tilt: float) -> float:
         """Stage-2 thrust: hover thrust over cos(tilt), so that the weight stays carried while

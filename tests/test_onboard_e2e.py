@@ -115,3 +115,16 @@ def test_the_flight_recorder_keeps_every_message_in_and_out(flights):
     assert sent[: len(got)] == got and len(sent) - len(got) < 10  # the last few in flight
     stamps = [t for t, _ in onboard]
     assert stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize("scenario", ["fig3-5", "fig3-4"])
+def test_body_rate_setpoints_recover_too(scenario):
+    """setpoint_kind = "rates": the recovery goes out as FRD body rates (attitude ignored)."""
+    params = load_params()
+    params.reorientation.setpoint_kind = "rates"
+    flight = fly(scenario, 2.0, companion="inprocess", params=params)
+    recovery = [m for m in flight.setpoints if m.type_mask & 0b1000_0000]  # attitude ignored
+    assert len(recovery) > 20
+    assert max(math.hypot(m.body_roll_rate, m.body_pitch_rate) for m in recovery) > 1.0
+    assert 5 in flight.phases() and flight.tilt()[-1] < 0.3
+    assert np.max(flight.positions[:, 2]) < 0.0
