@@ -79,6 +79,11 @@ def timeline(flight: Flight, plain: Flight) -> str:
         f"  recovery time {t_end - t_c:.3f} s, height loss {loss:+.2f} m, horizontal drift "
         f"{drift:.2f} m; tilt {tilt_end:.1f} deg at the end"
     )
+    hit = np.flatnonzero(pos[i_c:, 2] >= -1e-3)
+    if hit.size:
+        lines.append(f"  with the companion the vehicle reaches the ground "
+                     f"{flight.t[i_c + hit[0]] - t_c:.2f} s after contact: a crash, whatever the "
+                     "pipeline reports")  # fmt: skip
     ground = np.flatnonzero(plain.positions[:, 2] >= -1e-3)
     fate = (f"reaches the ground {plain.t[ground[0]] - t_c:.2f} s after contact"
             if ground.size else "stays in the air")  # fmt: skip
