@@ -214,6 +214,27 @@ def _add_demo(sub) -> None:
     p.add_argument("--out", default="out/demo", help="output folder [out/demo]")
 
 
+def _add_montecarlo(sub) -> None:
+    p = sub.add_parser(
+        "montecarlo",
+        help="the Monte Carlo campaigns of thesis §5.5 and §5.6 (Table 5-2)",
+        description="Phase verification (no recovery: detection, wall normal, fuzzy inputs, CRI) "
+        "and full-pipeline recovery (with and without characterization) over Table 5-2's initial "
+        "conditions; per-trial CSV, JSON summary, plots and an HTML report.",
+    )
+    p.add_argument("--campaign", choices=("phase", "full", "all"), default="all")
+    p.add_argument("--trials", type=int, default=1000, help="trials per campaign [1000]")
+    p.add_argument("--seed", type=int, default=1, help="seed of the draws and the IMU noise [1]")
+    p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
+    p.add_argument("--noise", action="store_true", help="our IMU noise (the thesis: perfect)")
+    p.add_argument("--jobs", type=int, help="local worker processes [all cores]")
+    p.add_argument("--scheduler", metavar="URL",
+                   help="run on a Dask cluster instead, e.g. tcp://HOST:8786")  # fmt: skip
+    p.add_argument("--out", default="out/montecarlo", help="output folder [out/montecarlo]")
+    p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crp",
@@ -227,6 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_onboard(sub)
     _add_replay(sub)
     _add_demo(sub)
+    _add_montecarlo(sub)
     return parser
 
 
@@ -254,6 +276,10 @@ def main(argv: list[str] | None = None) -> int:
             from bridge.replay import run as run_replay
 
             return run_replay(args)
+        if args.command == "montecarlo":
+            from sitl.montecarlo_report import run as run_montecarlo
+
+            return run_montecarlo(args)
         if args.command == "demo":
             from sitl.demo import run as run_demo
 

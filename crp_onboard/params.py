@@ -55,6 +55,7 @@ class ReorientationParams:
     stage1_tolerance: float = 0.3  # rad, thrust axis to a_ref − g
     upright_tolerance: float = 0.3  # rad of tilt
     rate_tolerance: float = 0.5  # rad/s, every body rate
+    settle_time: float = 0.05  # s the upright criteria must hold before recovery is complete
     timeout: float = 3.0  # s after t_D
     handback_mode: str = "hold"  # "hold" (PX4 Hold) or "position" (PX4 Position)
     benign_every: int = 4  # samples between benign setpoints while idle (50 Hz at 200 Hz)
@@ -86,6 +87,7 @@ _RANGES = {
     "stage1_tolerance": (0.01, 1.5),
     "upright_tolerance": (0.01, 1.5),
     "rate_tolerance": (0.01, 20.0),
+    "settle_time": (0.0, 2.0),
     "timeout": (0.1, 60.0),
     "handback_mode": ("hold", "position"),
     "benign_every": (1, 200),

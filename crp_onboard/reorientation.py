@@ -17,7 +17,8 @@ phase 3 hands to the rate controller.
 
 Completion (ours, after Dicker's recovery simulation, see ../shared/thesis-notes.md): stage 1
 ends when the thrust axis is within ``stage1_tolerance`` of f; stage 2 ends (recovered) when the
-tilt is within ``upright_tolerance`` and every body rate is below ``rate_tolerance``; then
+tilt has stayed within ``upright_tolerance`` and every body rate below ``rate_tolerance`` for
+``settle_time``; then
 control goes back to the autopilot's position hold. If recovery has not completed
 ``timeout`` s after t_D the pipeline aborts and hands back all the same (the thesis counts a
 recovery not done within 3 s as failed). Without characterization (the thesis's comparison)
@@ -82,6 +83,7 @@ class ReorientationControl:
         self.f_stage1 = -GRAVITY_NED
         self._samples = 0
         self._last: Sample | None = None  # the sample being processed
+        self._upright_since: int | None = None  # µs: since when the stage-2 criteria hold
         bus.subscribe("collision_detected", self.on_detected)
         bus.subscribe("characterized", self.on_characterized)
         bus.subscribe("sample", self.on_sample)
@@ -94,6 +96,7 @@ class ReorientationControl:
     def on_detected(self, d: CollisionDetected) -> None:
         if self.phase not in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED):
             return
+        self._upright_since = None
         self.t_detect, self.e_n = d.time_usec, d.wall_normal
         self._enter(d.time_usec, Phase.IDENTIFIED,
                     f"CRP: collision, e_N {d.wall_normal[0]:+.2f} {d.wall_normal[1]:+.2f}",
@@ -149,10 +152,14 @@ class ReorientationControl:
                 return
         # stage 2: upright
         tilt = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ UP))))
-        if (
-            tilt < self.p.upright_tolerance
-            and float(np.max(np.abs(s.gyro))) < self.p.rate_tolerance
-        ):
+        steady = float(np.max(np.abs(s.gyro))) < self.p.rate_tolerance
+        if not (tilt < self.p.upright_tolerance and steady):
+            self._upright_since = None
+        elif self._upright_since is None:
+            self._upright_since = t
+        # Upright and steady for settle_time, not for one sample: at the instant of impact a
+        # vehicle is often still upright and slow, a moment before the contact turns it.
+        if self._upright_since is not None and t - self._upright_since >= self.p.settle_time * 1e6:
             recovery_ms = (t - self.t_detect) / 1000.0
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return

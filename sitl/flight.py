@@ -75,19 +75,21 @@ class Flight:
         return sorted({m.phase for m in self.status})
 
 
-def fly(scenario: str, duration: float, companion: str | None = None, seed: int = 0,
-        noise: bool = True, tlog: str | None = None, params=None) -> Flight:  # fmt: skip
-    """Fly ``scenario`` (a params/sitl or params/scenarios preset, or a file) for ``duration``
-    simulated seconds. ``companion``: a UDP port number as a string (lockstep with a process
-    listening there), ``"inprocess"`` (the onboard core in this process, with ``params`` or
-    params/pipeline.toml), or None."""
-    sc = load_sitl_scenario(scenario)
+def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
+        noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
+        until=None) -> Flight:  # fmt: skip
+    """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
+    for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
+    with a process listening there), ``"inprocess"`` (the onboard core in this process, with
+    ``params`` or params/pipeline.toml), or None. ``until(flight)``, if given, is asked after
+    every sample and ends the flight early when it returns True."""
+    sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
     if companion not in (None, "inprocess"):
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
-                         tlog=tlog)  # fmt: skip
+                         tlog=tlog, ground=ground)  # fmt: skip
     server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
     if companion == "inprocess":
         from bridge.links import InProcessLink
@@ -96,7 +98,8 @@ def fly(scenario: str, duration: float, companion: str | None = None, seed: int 
 
         core = OnboardCore(params or load_params(), OnboardOptions(quiet=True), server.dialect)
         server.attach(InProcessLink(core, server.dialect))
-    flight = Flight(scenario=scenario, server=server)
+    flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
+                    server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)
     handle = server.handle
 
@@ -121,6 +124,8 @@ def fly(scenario: str, duration: float, companion: str | None = None, seed: int 
             flight.mode.append(server.cmd.mode.name)
             if math.isnan(flight.first_contact) and server.sim.contacts:
                 flight.first_contact = server.sim.contacts[0].t_start
+            if until is not None and until(flight):
+                break
     finally:
         server.close()
     return flight

@@ -64,9 +64,13 @@ def indicators_of(result, identification: IdentificationParams | None = None) ->
     values = keep.inputs or (math.nan,) * 4
     out.update(dict(zip(NAMES, values, strict=True)))
     if detected:
-        out["wall_normal_error_deg"] = math.degrees(
-            math.acos(max(-1.0, min(1.0, float(detected[0].wall_normal @ [-1.0, 0.0, 0.0]))))
-        )
+        e = detected[0].wall_normal
+        # signed angle from the true e_N = −X to ê_N about NED z (down), as yaw is signed:
+        # positive clockwise seen from above; atan2((e_N × ê_N)_z, e_N · ê_N)
+        true = np.array([-1.0, 0.0, 0.0])
+        cross_z = true[0] * e[1] - true[1] * e[0]
+        out["wall_normal_error_deg"] = math.degrees(math.atan2(cross_z, float(true @ e)))
+        out["wall_normal_x"], out["wall_normal_y"] = float(e[0]), float(e[1])
     return out
 
 

@@ -47,6 +47,23 @@ class CollisionScenario:
     after_contact: str = "attitude"  # or "position": Mellinger–Kumar, target inside the wall
     target_depth: float = 0.5  # m into the wall of the position target (after_contact="position")
     rotor_shutoff: tuple[float, float, float, float] | None = None  # Spiri: decay constants, s
+    # Table 5–2's parameterization: when both are set, the attitude is (roll, pitch, ψ) as given
+    # (Z-Y-X, degrees) instead of the pure inclination ζ, which is then that attitude's ζ (3.1)
+    roll_deg: float | None = None
+    pitch_deg: float | None = None
+
+    @classmethod
+    def from_euler(cls, roll_deg: float, pitch_deg: float, yaw_deg: float, speed: float,
+                   **kw) -> CollisionScenario:  # fmt: skip
+        """A collision at Euler angles (deg; Table 5–2: roll ±15°, pitch ±45°, yaw ±45°) and
+        incoming speed (m/s), against the thesis wall (normal −X)."""
+        from sitl.classify import inclination
+        from sitl.rotations import quat_from_euler
+
+        q = quat_from_euler(math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
+        zeta = math.degrees(inclination(q, (-1.0, 0.0, 0.0)))
+        return cls(zeta_deg=zeta, speed=speed, psi_deg=yaw_deg, roll_deg=roll_deg,
+                   pitch_deg=pitch_deg, **kw)  # fmt: skip
 
     def __post_init__(self) -> None:
         problems = []
@@ -78,6 +95,9 @@ class CollisionScenario:
         ``φ = −asin(sin ψ sin ζ)`` and ``θ = atan2(−cos ψ sin ζ, cos ζ)``. For ψ = 0 this is
         θ = −ζ, φ = 0, as §3.1.3 states.
         """
+        if self.roll_deg is not None and self.pitch_deg is not None:
+            return (math.radians(self.roll_deg), math.radians(self.pitch_deg),
+                    math.radians(self.psi_deg))  # fmt: skip
         z, p = math.radians(self.zeta_deg), math.radians(self.psi_deg)
         roll = -math.asin(math.sin(p) * math.sin(z))
         pitch = math.atan2(-math.cos(p) * math.sin(z), math.cos(z))

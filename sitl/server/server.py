@@ -56,6 +56,8 @@ class ServerOptions:
     # "realtime", "lockstep", or "free": as fast as it goes, handling what has arrived (for
     # in-process runs, e.g. with a companion on a bridge.links.InProcessLink)
     clock: str = "realtime"
+    # False: no ground, the vehicle cannot crash (§5.6.2's "infinite height" for recovery trials)
+    ground: bool = True
     lockstep_timeout: float = 1.0  # s of wall time to wait for the companion's status
     seed: int = 0
     noise: bool = True
@@ -365,7 +367,7 @@ class SitlServer:
             self.on_ground = False
             self.cmd.lifted_off()
         sim.step(DT, self.rotor_cmd)
-        if sim.y[2] >= 0.0 and sim.velocity[2] >= 0.0:
+        if self.opt.ground and sim.y[2] >= 0.0 and sim.velocity[2] >= 0.0:
             speed = float(np.linalg.norm(sim.velocity))
             if speed > 2.0:
                 self.statustext(2, f"ground impact at {speed:.1f} m/s")

@@ -1,0 +1,308 @@
+"""``crp montecarlo``: the Monte Carlo campaigns of thesis §5.5 and §5.6.
+
+Initial conditions are drawn uniformly from Table 5–2 (roll ±15°, pitch ±45°, yaw ±45°, incoming
+speed 0.5–2.5 m/s) with ``numpy.random.default_rng(seed)``; trial ``i`` gets the ``i``-th draw and
+IMU noise seed ``seed + 1 + i``, so any trial can be re-run alone and a campaign is the same on
+any number of workers. Both campaigns sense as §5.5.1 does (the accelerometer at r_S by
+(5.7)–(5.8), estimates equal to the truth) unless ``noise`` adds our IMU model's noise.
+
+* **phase** (§5.5.1): no recovery, the §3.1.2 attitude and altitude controllers before and after
+  the collision (``run_trial``); the flight code's Identification and Characterization nodes
+  compute t_D, ê_N and the four indicators from the IMU record, and the CRI with both rule sets,
+  rule set 1 only and rule set 2 only (Figure 5–9).
+* **full** (§5.6.2): the same collisions flown by the SITL with the onboard process in this
+  process (``sitl.flight``, in-process link), with or without characterization, no ground
+  ("infinite height"); a trial fails if the pipeline has not completed within 3 s of first contact.
+
+Trials that never touch the wall are counted and left out of the statistics, as the thesis does.
+Trials run in worker processes (``jobs``), or on a Dask cluster given its scheduler address.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+TABLE_5_2 = {"roll": (-15.0, 15.0), "pitch": (-45.0, 45.0), "yaw": (-45.0, 45.0),
+             "speed": (0.5, 2.5)}  # fmt: skip
+RECOVERY_LIMIT = 3.0  # s after first contact (§5.6.2)
+KINDS = ("phase", "full")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One trial's inputs: everything needed to re-run it alone."""
+
+    index: int
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+    speed: float  # m/s toward the wall
+    kind: str  # "phase" or "full"
+    vehicle: str = "navi"
+    characterization: bool = True
+    noise: bool = False
+    noise_seed: int = 0
+
+
+def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
+                characterization: bool = True, noise: bool = False) -> list[Trial]:  # fmt: skip
+    """``n`` trials of Table 5–2 from ``seed``."""
+    if kind not in KINDS:
+        raise ValueError(f"campaign kind {kind!r}: allowed {', '.join(KINDS)}")
+    if not 1 <= n <= 1_000_000:
+        raise ValueError(f"--trials {n}: allowed 1 to 1000000")
+    rng = np.random.default_rng(seed)
+    cols = [rng.uniform(lo, hi, n) for lo, hi in TABLE_5_2.values()]
+    return [
+        Trial(
+            i,
+            float(cols[0][i]),
+            float(cols[1][i]),
+            float(cols[2][i]),
+            float(cols[3][i]),
+            kind,
+            vehicle,
+            characterization,
+            noise,
+            seed + 1 + i,
+        )
+        for i in range(n)
+    ]
+
+
+# ----- one trial -----------------------------------------------------------------------------
+_CACHE: dict = {}
+
+
+def _vehicle(name: str):
+    from sitl.vehicle import load_vehicle
+
+    if name not in _CACHE:
+        _CACHE[name] = load_vehicle(name)
+    return _CACHE[name]
+
+
+def _fuzzy_variants():
+    """The CRI systems of Figure 5–9: both rule sets, rule set 1 only, rule set 2 only."""
+    if "fuzzy" not in _CACHE:
+        from crp_onboard.fuzzy import from_dict
+        from crp_onboard.params import load_params
+
+        spec = load_params().fuzzy
+        _CACHE["fuzzy"] = {
+            "cri": from_dict(spec),
+            "cri_rs1": from_dict(spec, rule_sets=["1"]),
+            "cri_rs2": from_dict(spec, rule_sets=["2"]),
+        }
+    return _CACHE["fuzzy"]
+
+
+def _scenario(t: Trial, duration: float):
+    from sitl.scenario import CollisionScenario
+
+    return CollisionScenario.from_euler(t.roll_deg, t.pitch_deg, t.yaw_deg, t.speed,
+                                        duration=duration)  # fmt: skip
+
+
+def run_phase_trial(t: Trial) -> dict:
+    """§5.5.1: no recovery; Identification and Characterization on the IMU record."""
+    from sitl.imu import Imu
+    from sitl.indicator_study import indicators_of
+    from sitl.scenario import run_trial
+
+    vehicle = _vehicle(t.vehicle)
+    sc = _scenario(t, 1.5)
+    imu = Imu(vehicle.imu, seed=t.noise_seed, noise=t.noise)
+    r = run_trial(vehicle, sc, record_dt=0.005, imu=imu)
+    s = r.summary
+    row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": bool(s.get("collided"))}
+    if not row["collided"]:
+        return row
+    row |= {
+        "first_contact_time": s["first_contact_time"],
+        "zeta_at_contact_deg": s["zeta_at_contact_deg"],
+        "speed_at_contact": s["speed_at_contact"],
+        "category": s["category"],
+        "omega_xy_peak": s["omega_xy_peak"],
+    }
+    ind = indicators_of(r)
+    row |= ind
+    row["detection_delay_ms"] = 1e3 * (ind["t_detect"] - s["first_contact_time"])
+    x = [ind[k] for k in ("inclination_deg", "accel_xy_g", "flip_angle_deg", "omega_xy")]
+    for name, system in _fuzzy_variants().items():
+        row[name] = system.evaluate(x) if all(map(math.isfinite, x)) else math.nan
+    return row
+
+
+def run_full_trial(t: Trial) -> dict:
+    """§5.6.2: the SITL with the onboard pipeline, no ground; success within 3 s of contact."""
+    from crp_onboard.params import load_params
+    from sitl.flight import fly
+    from sitl.server.sitl_scenario import SitlScenario
+
+    sc = _scenario(t, RECOVERY_LIMIT + 1.0)
+    sitl_sc = SitlScenario(kind="collision", vehicle=t.vehicle, description=f"trial {t.index}",
+                           wall_distance=sc.wall_distance, collision=sc)  # fmt: skip
+    params = load_params()
+    params.characterization.enabled = t.characterization
+    params.reorientation.timeout = RECOVERY_LIMIT
+
+    def done(f) -> bool:
+        if math.isnan(f.first_contact):
+            return f.t[-1] > 1.0  # no contact within 1 s: this trial does not collide
+        last = f.status[-1] if f.status else None
+        return (last is not None and last.phase in (5, 6)) or (
+            f.t[-1] > f.first_contact + RECOVERY_LIMIT + 0.05
+        )
+
+    f = fly(sitl_sc, RECOVERY_LIMIT + 1.5, companion="inprocess", seed=t.noise_seed,
+            noise=t.noise, params=params, ground=False, until=done)  # fmt: skip
+    row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": not math.isnan(f.first_contact)}
+    if not row["collided"]:
+        return row
+    t_c = f.first_contact
+    end = next((m for m in f.status if m.phase in (5, 6)), None)
+    t_end = end.time_usec * 1e-6 if end is not None else math.nan
+    success = end is not None and end.phase == 5 and t_end - t_c <= RECOVERY_LIMIT
+    times = np.array(f.t)
+    pos = f.positions
+    i_c = int(np.searchsorted(times, t_c))
+    i_e = min(int(np.searchsorted(times, t_end)), len(times) - 1) if success else len(times) - 1
+    e_n = f.wall_normal
+    moved = pos[i_e] - pos[i_c]
+    row |= {
+        "first_contact_time": t_c,
+        "t_detect": f.detection_time(),
+        "detection_delay_ms": 1e3 * (f.detection_time() - t_c),
+        "cri": f.cri(),
+        "success": bool(success),
+        "end_phase": end.phase if end is not None else 0,
+        "recovery_time": t_end - t_c if success else math.nan,
+        "horizontal_drift": float(np.hypot(moved[0], moved[1])) if success else math.nan,
+        # how far it ended from the wall compared with contact, along e_N (> 0: away)
+        "drift_away_from_wall": float(moved @ e_n) if success else math.nan,
+        "height_loss": float(moved[2]) if success else math.nan,  # NED: > 0 fell
+    }
+    return row
+
+
+def run_trial_row(t: Trial) -> dict:
+    return run_phase_trial(t) if t.kind == "phase" else run_full_trial(t)
+
+
+# ----- campaigns -----------------------------------------------------------------------------
+def run_campaign(trials: list[Trial], jobs: int | None = None, scheduler: str | None = None,
+                 progress: bool = True) -> list[dict]:  # fmt: skip
+    """Every trial's row, in trial order; local worker processes, or a Dask cluster."""
+    bar = _bar(len(trials), progress, f"{trials[0].kind} campaign" if trials else "campaign")
+    try:
+        if scheduler is not None:
+            rows = _run_dask(trials, scheduler, bar.update)
+        else:
+            rows = _run_local(trials, jobs or os.cpu_count() or 1, bar.update)
+    finally:
+        bar.close()
+    return rows
+
+
+def _run_local(trials: list[Trial], jobs: int, tick: Callable[[int], object]) -> list[dict]:
+    if jobs == 1:
+        out = []
+        for t in trials:
+            out.append(run_trial_row(t))
+            tick(1)
+        return out
+    from concurrent.futures import ProcessPoolExecutor
+
+    out = []
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for row in pool.map(run_trial_row, trials, chunksize=4):
+            out.append(row)
+            tick(1)
+    return out
+
+
+def _run_dask(trials: list[Trial], scheduler, tick: Callable[[int], object]) -> list[dict]:
+    """On a Dask cluster (``tcp://HOST:8786``, or a ``distributed.Client``)."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ValueError(
+            "--scheduler needs Dask: pip install 'crp[cluster]' (dask[distributed])"
+        ) from None
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    try:
+        futures = client.map(run_trial_row, trials, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        out: list[dict | None] = [None] * len(trials)
+        for fut in as_completed(futures):
+            out[index[fut.key]] = fut.result()
+            tick(1)
+        return out  # type: ignore[return-value]
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+def _bar(total: int, enabled: bool, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="trial", disable=not enabled)
+
+
+# ----- statistics ----------------------------------------------------------------------------
+def _median(values: Iterable[float]) -> float:
+    v = np.array([x for x in values if x is not None and math.isfinite(x)])
+    return float(np.median(v)) if v.size else math.nan
+
+
+def _corr(x: np.ndarray, y: np.ndarray) -> float:
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 3:
+        return math.nan
+    return float(np.corrcoef(x[ok], y[ok])[0, 1])
+
+
+def summarize(rows: list[dict]) -> dict:
+    """The campaign's headline figures (those the thesis reports for the same campaign)."""
+    hit = [r for r in rows if r.get("collided")]
+    out: dict = {"trials": len(rows), "collided": len(hit), "not_colliding": len(rows) - len(hit)}
+    if not hit:
+        return out
+    kind = hit[0]["kind"]
+    out["median_detection_delay_ms"] = _median(r["detection_delay_ms"] for r in hit)
+    out["max_detection_delay_ms"] = float(np.nanmax([r["detection_delay_ms"] for r in hit]))
+    if kind == "phase":
+        err = np.array([r.get("wall_normal_error_deg", math.nan) for r in hit])
+        out["median_wall_normal_error_deg"] = _median(err)
+        out["within_12_deg"] = float(np.mean(np.abs(err[np.isfinite(err)]) <= 12.0))
+        w = np.array([r["omega_xy_peak"] for r in hit])
+        for name in ("cri", "cri_rs1", "cri_rs2"):
+            c = np.array([r.get(name, math.nan) for r in hit])
+            out[f"corr_abs_{name}_omega_peak"] = _corr(np.abs(c), w)
+        signs = {"AB": -1, "AS": -1, "TS": 1, "TB": 1}
+        agree = [math.copysign(1, r["cri"]) == signs[r["category"]] for r in hit
+                 if r["category"] in signs and math.isfinite(r.get("cri", math.nan))
+                 and r["cri"] != 0.0]  # fmt: skip
+        out["cri_sign_matches_category"] = float(np.mean(agree)) if agree else math.nan
+        out["categories"] = {c: sum(r["category"] == c for r in hit) for c in
+                             ("AB", "AS", "L", "TS", "TB")}  # fmt: skip
+        return out
+    ok = [r for r in hit if r["success"]]
+    out["success_rate"] = len(ok) / len(hit)
+    fail = [r for r in hit if not r["success"]]
+    out["failures"] = len(fail)
+    out["failures_with_zeta_above_28_deg"] = sum(r["zeta_deg"] > 28.0 for r in fail)
+    out["median_recovery_time_s"] = _median(r["recovery_time"] for r in ok)
+    out["median_horizontal_drift_m"] = _median(r["horizontal_drift"] for r in ok)
+    drift = [r["horizontal_drift"] for r in ok]
+    out["min_horizontal_drift_m"] = float(min(drift)) if drift else math.nan
+    away = [r["drift_away_from_wall"] for r in ok]
+    out["min_drift_away_from_wall_m"] = float(min(away)) if away else math.nan
+    out["median_height_loss_m"] = _median(r["height_loss"] for r in ok)
+    return out
