@@ -235,6 +235,23 @@ def _add_montecarlo(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _add_reconstruct(sub) -> None:
+    # Defined here, not in sitl.reconstruct: building the parser must not import the simulator
+    # (the onboard computer has the `crp` command but not the simulator's dependencies).
+    p = sub.add_parser(
+        "reconstruct",
+        help="re-simulate the Chapter 4 experiments (Table 4-2, Appendix A)",
+        description="Re-simulate the thesis's Spiri (Table 4-2) and Navi (Appendix A) wall "
+        "collisions from their initial conditions and print the thesis's experiment and "
+        "simulation values beside ours, with summary statistics.",
+    )
+    p.add_argument("--vehicle", choices=("navi", "spiri", "both"), default="both", help="[both]")
+    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
+    p.add_argument("--csv", metavar="PATH", help="also write every row to this CSV file")
+    p.add_argument("--json", metavar="PATH", help="also write rows and summaries as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="crp",
@@ -249,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay(sub)
     _add_demo(sub)
     _add_montecarlo(sub)
+    _add_reconstruct(sub)
     return parser
 
 
@@ -276,6 +294,10 @@ def main(argv: list[str] | None = None) -> int:
             from bridge.replay import run as run_replay
 
             return run_replay(args)
+        if args.command == "reconstruct":
+            from sitl.reconstruct import run as run_reconstruct
+
+            return run_reconstruct(args)
         if args.command == "montecarlo":
             from sitl.montecarlo_report import run as run_montecarlo
 

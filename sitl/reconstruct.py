@@ -574,22 +574,6 @@ def write_json(results: dict[str, list[dict[str, Any]]], path: Path) -> Path:
     return path
 
 
-def add_parser(subparsers) -> None:
-    """Register ``crp reconstruct``."""
-    p = subparsers.add_parser(
-        "reconstruct",
-        help="re-simulate the Chapter 4 experiments (Table 4-2, Appendix A)",
-        description="Re-simulate the thesis's Spiri (Table 4-2) and Navi (Appendix A) wall "
-        "collisions from their initial conditions and print the thesis's experiment and "
-        "simulation values beside ours, with summary statistics.",
-    )
-    p.add_argument("--vehicle", choices=("navi", "spiri", "both"), default="both", help="[both]")
-    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
-    p.add_argument("--csv", metavar="PATH", help="also write every row to this CSV file")
-    p.add_argument("--json", metavar="PATH", help="also write rows and summaries as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
 def run(args) -> int:
     """``crp reconstruct``: print the tables and summaries, write CSV/JSON if asked."""
     choice = getattr(args, "vehicle", "both")

@@ -69,7 +69,11 @@ def test_collision_is_detected_characterized_and_recovered(flights, scenario):
     assert modes[-2:] == ["OFFBOARD", "HOLD"]
     assert 5 in flight.phases()  # CRP_PHASE_RECOVERED
     tilt = flight.tilt()
-    assert tilt[-1] < 0.3 and np.max(tilt) > 0.3  # it was knocked over, and is upright again
+    t_rec = next(m.time_usec * 1e-6 for m in flight.status if m.phase == 5)
+    k_rec = int(np.searchsorted(flight.t, t_rec))
+    # knocked over, and upright again when the pipeline says so (after that, PX4's Hold may
+    # tilt the vehicle again to brake)
+    assert np.max(tilt[:k_rec]) > 0.3 and tilt[k_rec] < 0.3
     assert np.max(flight.positions[:, 2]) < 0.0  # never touched the ground
 
 

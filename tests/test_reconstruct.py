@@ -207,8 +207,9 @@ def test_spiri_power_off_turns_every_trial_toward_the_wall(spiri_rows):
 
 
 def test_run_prints_tables_and_writes_csv_and_json(tmp_path, capsys):
-    parser = argparse.ArgumentParser()
-    rec.add_parser(parser.add_subparsers(dest="command"))
+    from bridge.cli import build_parser
+
+    parser = build_parser()
     files = ["--csv", str(tmp_path / "r.csv"), "--json", str(tmp_path / "r.json")]
     args = parser.parse_args(
         ["reconstruct", "--vehicle", "spiri", "--jobs", "2", "--quiet", *files]
