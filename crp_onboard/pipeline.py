@@ -57,8 +57,9 @@ class Pipeline:
             else None
         )
         self.reorientation = ReorientationControl(
-            self.bus, p.reorientation, characterization=p.characterization.enabled
-        )
+            self.bus, p.reorientation, characterization=p.characterization.enabled,
+            imu_position=p.identification.imu_position,
+        )  # fmt: skip
         self.bus.subscribe("recovered", self.identification.clear)
         self.status = Status()
 

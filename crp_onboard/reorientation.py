@@ -51,6 +51,7 @@ from crp_onboard.messages import (
     Sample,
 )
 from crp_onboard.params import ReorientationParams
+from crp_onboard.vertical import VerticalVelocity
 
 GRAVITY_NED = np.array([0.0, 0.0, G])
 
@@ -72,7 +73,8 @@ class ReorientationControl:
     ``setpoint`` every sample (the benign stream while idle), ``phase`` changes, ``mode``
     requests and ``recovered`` (which clears the detection flag)."""
 
-    def __init__(self, bus: Bus, params: ReorientationParams, characterization: bool = True):
+    def __init__(self, bus: Bus, params: ReorientationParams, characterization: bool = True,
+                 imu_position=(0.019, 0.0081, -0.048)):  # fmt: skip
         self.bus = bus
         self.p = params
         self.characterization = characterization
@@ -84,6 +86,7 @@ class ReorientationControl:
         self._samples = 0
         self._last: Sample | None = None  # the sample being processed
         self._upright_since: int | None = None  # µs: since when the stage-2 criteria hold
+        self.v_z = VerticalVelocity(imu_position)  # fall since t_D, for vertical damping
         bus.subscribe("collision_detected", self.on_detected)
         bus.subscribe("characterized", self.on_characterized)
         bus.subscribe("sample", self.on_sample)
@@ -97,6 +100,7 @@ class ReorientationControl:
         if self.phase not in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED):
             return
         self._upright_since = None
+        self.v_z.reset(self._last)
         self.t_detect, self.e_n = d.time_usec, d.wall_normal
         self._enter(d.time_usec, Phase.IDENTIFIED,
                     f"CRP: collision, e_N {d.wall_normal[0]:+.2f} {d.wall_normal[1]:+.2f}",
@@ -136,6 +140,7 @@ class ReorientationControl:
     def _control(self, s: Sample) -> None:
         """The recovery setpoint of one sample (or the end of a stage)."""
         t = s.time_usec
+        self.v_z.update(s)
         if (t - self.t_detect) * 1e-6 > self.p.timeout:
             self._finish(t, Phase.ABORTED, f"CRP: aborted, not upright {self.p.timeout:g} s after "
                          "detection", severity=2)  # fmt: skip
@@ -148,7 +153,7 @@ class ReorientationControl:
             else:
                 q_d = attitude_with_thrust_along(f, self.yaw)
                 thrust = min(self.p.max_thrust, self.p.hover_thrust * float(np.linalg.norm(f)) / G)
-                self._publish(s, q_d, thrust)
+                self._publish(s, q_d, self._unpin(s, thrust))
                 return
         # stage 2: upright
         tilt = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ UP))))
@@ -163,7 +168,7 @@ class ReorientationControl:
             recovery_ms = (t - self.t_detect) / 1000.0
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
-        self._publish(s, from_euler(0.0, 0.0, self.yaw), self.upright_thrust(tilt))
+        self._publish(s, from_euler(0.0, 0.0, self.yaw), self._unpin(s, self.upright_thrust(tilt)))
 
     def _publish(self, s: Sample, q_d: np.ndarray, thrust: float) -> None:
         """The recovery setpoint toward attitude ``q_d``, as an attitude or as body rates."""
@@ -184,6 +189,22 @@ class ReorientationControl:
         c = math.cos(tilt)
         thrust = self.p.hover_thrust / c if c > 0.5 else self.p.hover_thrust
         return min(self.p.max_thrust, thrust)
+
+    def _damped(self, thrust: float) -> float:
+        """Thrust scaled by (g + k v_Z)/g: more while falling, less while climbing (ours; the
+        thesis does not stabilize vertical velocity), within [0.5, 1.5] of the undamped."""
+        scale = 1.0 + self.p.vertical_damping * self.v_z.v / G
+        return min(self.p.max_thrust, thrust * min(1.5, max(0.5, scale)))
+
+    def _unpin(self, s: Sample, thrust: float) -> float:
+        """Less thrust while the thrust axis points into the wall (more than ``pinned_angle``
+        from ê_N's opposite... i.e. within it of −ê_N): pressed flat against the wall, thrust
+        only adds normal force and friction, and the attitude loop cannot turn the vehicle
+        (the thesis's "stuck" cases of Figure 5–13, ζ > 28°)."""
+        into_wall = float(thrust_axis(s.q) @ -self.e_n)
+        if into_wall > math.cos(self.p.pinned_angle):
+            return self.p.pinned_thrust * self.p.hover_thrust
+        return self._damped(thrust)
 
     def _finish(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
         self._enter(t, phase, text, severity)

@@ -56,9 +56,11 @@ class MellingerKumar:
         return np.array((b1, b2, b3_d)).T  # columns b1, b2, b3_d
 
     def update(self, pos_sp, yaw_sp, pos, vel, q, rates, dt, vel_sp=None, acc_sp=None,
-               acc_xy_max: float | None = None):  # fmt: skip
+               acc_xy_max: float | None = None,
+               acc_z_limits: tuple[float, float] | None = None):  # fmt: skip
         """Returns (thrust N, moment (3,) N·m FRD, R_d). ``acc_xy_max`` (m/s²) limits the
-        horizontal part of a_des, as PX4's MPC_ACC_HOR_MAX does (None: no limit)."""
+        horizontal part of a_des, as PX4's MPC_ACC_HOR_MAX does, and ``acc_z_limits`` = (up,
+        down) (m/s²) its vertical part, as MPC_ACC_UP_MAX and MPC_ACC_DOWN_MAX (None: none)."""
         e_p = np.asarray(pos, dtype=float) - pos_sp
         e_v = np.asarray(vel, dtype=float) - (np.zeros(3) if vel_sp is None else vel_sp)
         lim = self.k.integral_limit
@@ -66,6 +68,8 @@ class MellingerKumar:
         self.integral = np.minimum(lim, np.maximum(-lim, self.integral + e_p * dt))
         a_ref = np.zeros(3) if acc_sp is None else np.asarray(acc_sp, dtype=float)
         a_des = a_ref - self.k.kp * e_p - self.k.ki * self.integral - self.k.kv * e_v
+        if acc_z_limits is not None:
+            a_des[2] = min(acc_z_limits[1], max(-acc_z_limits[0], a_des[2]))  # NED: −z is up
         if acc_xy_max is not None:
             a_xy = math.hypot(a_des[0], a_des[1])
             if a_xy > acc_xy_max:

@@ -39,6 +39,8 @@ MIS_TAKEOFF_ALT = 2.5  # m
 MPC_TKO_SPEED = 1.5  # m/s
 MPC_LAND_SPEED = 0.7  # m/s
 MPC_ACC_HOR_MAX = 5.0  # m/s², PX4's default limit of horizontal acceleration in position control
+MPC_ACC_UP_MAX = 4.0  # m/s², PX4's default limits of vertical acceleration, up and down
+MPC_ACC_DOWN_MAX = 3.0
 TAKEOFF_BRAKE = 1.0  # m/s², deceleration of the take-off target near the take-off altitude
 
 
@@ -84,6 +86,8 @@ class Commander:
             "MPC_TKO_SPEED": MPC_TKO_SPEED,
             "MPC_LAND_SPEED": MPC_LAND_SPEED,
             "MPC_ACC_HOR_MAX": MPC_ACC_HOR_MAX,
+            "MPC_ACC_UP_MAX": MPC_ACC_UP_MAX,
+            "MPC_ACC_DOWN_MAX": MPC_ACC_DOWN_MAX,
         }
         self.offboard: OffboardSetpoint | None = None
         self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
@@ -200,6 +204,7 @@ class Commander:
             thrust, moment, _ = self.position.update(
                 target, yaw, pos, vel, q, rates, self.dt, vel_sp,
                 acc_xy_max=self.params["MPC_ACC_HOR_MAX"],
+                acc_z_limits=(self.params["MPC_ACC_UP_MAX"], self.params["MPC_ACC_DOWN_MAX"]),
             )  # fmt: skip
         self.last_thrust = thrust
         return self.mixer.rotor_speeds(thrust, moment)
@@ -249,6 +254,7 @@ class Commander:
         thrust, moment, _ = self.position.update(
             target, yaw, pos, vel, q, rates, self.dt, vel_sp,
             acc_xy_max=self.params["MPC_ACC_HOR_MAX"],
+            acc_z_limits=(self.params["MPC_ACC_UP_MAX"], self.params["MPC_ACC_DOWN_MAX"]),
         )  # fmt: skip
         return thrust, moment
 

@@ -111,6 +111,10 @@ def build_params(cmd: Commander) -> dict[str, Param]:
               0.1, 5.0, unit="m/s"),
         Param("MPC_ACC_HOR_MAX", lambda: cmd.params["MPC_ACC_HOR_MAX"],
               failsafe("MPC_ACC_HOR_MAX"), 2.0, 15.0, unit="m/s²"),
+        Param("MPC_ACC_UP_MAX", lambda: cmd.params["MPC_ACC_UP_MAX"],
+              failsafe("MPC_ACC_UP_MAX"), 1.0, 15.0, unit="m/s²"),
+        Param("MPC_ACC_DOWN_MAX", lambda: cmd.params["MPC_ACC_DOWN_MAX"],
+              failsafe("MPC_ACC_DOWN_MAX"), 1.0, 15.0, unit="m/s²"),
         Param("MPC_LAND_SPEED", lambda: cmd.params["MPC_LAND_SPEED"],
               failsafe("MPC_LAND_SPEED"), 0.1, 5.0, unit="m/s"),
     ]  # fmt: skip
