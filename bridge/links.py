@@ -71,6 +71,10 @@ class Link:
             )
         self.parser = dialect.MAVLink(None, srcSystem=system, srcComponent=component)
         self.parser.robust_parsing = True
+        # A UDP datagram holds whole frames: what is left of a broken one at its end must not
+        # swallow the start of the next datagram (a serial stream has no such boundary).
+        self.datagrams = url.split(":", 1)[0] in ("udpin", "udpout", "udp", "udpbcast")
+        self._empty_length = dialect.HEADER_LEN_V1 + 2  # the parser's state with nothing held
 
     def fileno(self) -> int | None:
         fd = getattr(self.conn, "fd", None)
@@ -99,6 +103,11 @@ class Link:
             except Exception as exc:  # pymavlink raises on some malformed input
                 dropped[f"unparsable ({type(exc).__name__})"] += 1
                 continue
+            if self.datagrams and self.parser.buf_len() > 0:
+                dropped["truncated frame"] += 1
+                self.parser.buf = bytearray()
+                self.parser.buf_index = 0
+                self.parser.expected_length = self._empty_length
             for m in msgs:
                 if m.get_type() == "BAD_DATA":
                     dropped[_bad_data_reason(m)] += 1

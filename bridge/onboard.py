@@ -31,6 +31,7 @@ import numpy as np
 from bridge.dialect import load as load_dialect
 from bridge.links import open_link
 from bridge.tlog import TlogWriter
+from crp_onboard.messages import Phase
 from crp_onboard.pairing import Pairer
 from crp_onboard.params import PipelineParams, load_params
 from crp_onboard.pipeline import Pipeline, StepOutput
@@ -140,6 +141,13 @@ class OnboardCore:
         return out
 
     # ----- output -------------------------------------------------------------------------
+    @property
+    def recovering(self) -> bool:
+        """True between a detection and the end of its recovery."""
+        return self.pipeline.reorientation.phase in (Phase.IDENTIFIED, Phase.CHARACTERIZED,
+                                                     Phase.REORIENT_THRUST,
+                                                     Phase.REORIENT_UPRIGHT)  # fmt: skip
+
     def _startup_requests(self) -> list:
         sysid, comp = self.target
         out = []
@@ -234,6 +242,10 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
     dropped: Counter = Counter()
     end = math.inf if duration is None else time.monotonic() + duration
     printed = 0
+    last_sample = time.monotonic()
+    samples_seen = 0
+    warned = False
+    stale_after = params.reorientation.stale_after
     try:
         while time.monotonic() < end:
             fd = link.fileno()
@@ -248,6 +260,19 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
                     link.write(buf)
                     if writer:
                         writer.write(now_us, buf)
+            # The watchdog of the live link: samples that stop mid-recovery are said at once
+            # (the core aborts when they resume, from their time stamps).
+            now = time.monotonic()
+            if core.timeline.samples != samples_seen:
+                samples_seen, last_sample, warned = core.timeline.samples, now, False
+            elif core.recovering and not warned and now - last_sample > stale_after:
+                warned = True
+                text = f"CRP: IMU stopped {1e3 * (now - last_sample):.0f} ms, not commanding"
+                buf = core.mav.statustext_encode(2, text[:50].encode()).pack(core.mav)
+                link.write(buf)
+                if writer:
+                    writer.write(int(time.time() * 1e6), buf)
+                core.timeline.events.append((core.pipeline.status.time_usec, text))
             if not options.quiet and len(core.timeline.events) > printed:
                 for t, text in core.timeline.events[printed:]:
                     print(f"[onboard {t / 1e6:9.3f} s] {text}", file=sys.stderr)
@@ -259,6 +284,9 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
         if writer:
             writer.close()
     core.timeline.counts.update(dropped)
+    if not options.quiet and core.timeline.counts:
+        print(f"crp onboard: dropped or repeated input: {dict(core.timeline.counts)}",
+              file=sys.stderr)  # fmt: skip
     return core.timeline
 
 

@@ -58,6 +58,7 @@ class ReorientationParams:
     pinned_angle: float = math.radians(40.0)  # rad: thrust axis this close to the wall's normal
     pinned_thrust: float = 0.3  # × hover thrust while pinned against the wall
     vertical_damping: float = 0.0  # 1/s: thrust × (g + k v_Z)/g during recovery (0: off)
+    stale_after: float = 0.05  # s without an IMU sample that aborts a recovery
     settle_time: float = 0.05  # s the upright criteria must hold before recovery is complete
     timeout: float = 3.0  # s after t_D
     handback_mode: str = "hold"  # "hold" (PX4 Hold) or "position" (PX4 Position)
@@ -91,6 +92,7 @@ _RANGES = {
     "upright_tolerance": (0.01, 1.5),
     "rate_tolerance": (0.01, 20.0),
     "settle_time": (0.0, 2.0),
+    "stale_after": (0.006, 5.0),
     "vertical_damping": (0.0, 20.0),
     "pinned_angle": (0.0, 1.6),
     "pinned_thrust": (0.0, 1.0),

@@ -122,8 +122,17 @@ class ReorientationControl:
     # ----- per sample ---------------------------------------------------------------------
     def on_sample(self, s: Sample) -> None:
         self._samples += 1
+        gap = s.time_usec - self._last.time_usec if self._last is not None else 0
         self._last = s
         t = s.time_usec
+        recovering = self.phase in (Phase.IDENTIFIED, Phase.CHARACTERIZED,
+                                    Phase.REORIENT_THRUST, Phase.REORIENT_UPRIGHT)  # fmt: skip
+        if recovering and gap > self.p.stale_after * 1e6:
+            # Samples stopped mid-recovery: the state it was steering on is stale. Stop, and
+            # ask for the hand-back mode (PX4's offboard timeout may already have acted).
+            self._finish(t, Phase.ABORTED, f"CRP: aborted, no IMU for {gap / 1000:.0f} ms",
+                         severity=2)  # fmt: skip
+            return
         if self.phase in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED):
             self.yaw = yaw_of(s.q)  # the heading to keep: the last one before a collision
         if self.phase in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED, Phase.IDENTIFIED):

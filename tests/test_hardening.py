@@ -1,0 +1,158 @@
+"""Bad input and faults on the flight path: nothing crashes, nothing stale steers."""
+
+from __future__ import annotations
+
+import math
+import signal
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from bridge.dialect import load as load_dialect
+from bridge.onboard import OnboardOptions
+from bridge.replay import TlogError, read_tlog, replay
+from crp_onboard.frames import G, from_euler, rotate_inv
+from crp_onboard.messages import Phase, Sample
+from crp_onboard.params import load_params
+from crp_onboard.pipeline import Pipeline
+from sitl.flight import fly
+from tests.sitl_harness import free_udp_port, onboard_process, running_sitl
+
+
+def _sample(k, accel, gyro=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0)):
+    return Sample(k * 5000, np.asarray(accel, float), np.asarray(gyro, float), np.asarray(q))
+
+
+def test_samples_that_stop_mid_recovery_abort_it_and_hand_back():
+    pipeline = Pipeline(load_params())
+    rest = rotate_inv((1, 0, 0, 0), (0.0, 0.0, -G))
+    hit = rotate_inv((1, 0, 0, 0), (-6.0 * G, 0.0, -G))
+    q = from_euler(0.0, math.radians(-10.0), 0.0)
+    for k in range(25):  # a collision, then recovery under way
+        out = pipeline.step(_sample(k, hit if 20 <= k < 23 else rest, (0, -3.0, 0), q))
+    assert pipeline.reorientation.phase in (Phase.REORIENT_THRUST, Phase.REORIENT_UPRIGHT)
+    out = pipeline.step(_sample(25 + 20, rest, (0, -3.0, 0), q))  # 100 ms later
+    assert [p.phase for p in out.phases] == [Phase.ABORTED]
+    assert "no IMU for 105 ms" in out.phases[0].text
+    assert [m.mode for m in out.modes] == ["hold"]
+    assert out.setpoint is None or not out.setpoint.recovery  # no more recovery commands
+    after = pipeline.step(_sample(25 + 21, rest, (0, 0, 0), q))
+    assert not after.status.collision and after.status.phase == Phase.ABORTED  # flag cleared
+
+
+def test_a_damaged_tlog_replays_up_to_the_damage_and_says_where(tmp_path):
+    tlog = tmp_path / "flight.tlog"
+    fly("fig3-5", 0.6, companion="inprocess", tlog=str(tlog), noise=False)
+    data = tlog.read_bytes()
+    dialect = load_dialect()
+    records = list(read_tlog(tlog, dialect))
+    # cut in the middle of a record two thirds of the way in
+    cut = len(data) * 2 // 3
+    (tmp_path / "cut.tlog").write_bytes(data[:cut])
+    out = tmp_path / "cut-replay.tlog"
+    with pytest.raises(TlogError, match=r"cut\.tlog: byte \d+: truncated record"):
+        replay(tmp_path / "cut.tlog", out, load_params(), OnboardOptions(quiet=True))
+    assert out.stat().st_size > 0  # everything before the damage was processed and written
+    # a corrupt byte where a frame should start
+    seen = 0
+    for k in range(len(records)):
+        seen += 8 + len(records[k][1].get_msgbuf())
+        if seen > len(data) // 2:
+            break
+    bad = bytearray(data)
+    bad[seen + 8] = 0x55
+    (tmp_path / "bad.tlog").write_bytes(bytes(bad))
+    with pytest.raises(TlogError, match=rf"bad\.tlog: byte {seen + 8}: not a MAVLink frame"):
+        list(read_tlog(tmp_path / "bad.tlog", dialect))
+
+
+def _garbage(rng, n):
+    """Random bytes, truncated and CRC-damaged frames, unknown ids, NaN fields."""
+    dialect = load_dialect()
+    mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    good = mav.highres_imu_encode(1, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0xFFFF).pack(mav)
+    nan_imu = mav.highres_imu_encode(2, math.nan, 0, math.inf, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                     0xFFFF).pack(mav)  # fmt: skip
+    kinds = []
+    for i in range(n):
+        k = i % 5
+        if k == 0:
+            kinds.append(rng.integers(0, 256, rng.integers(1, 280), dtype=np.uint8).tobytes())
+        elif k == 1:
+            kinds.append(good[: rng.integers(1, len(good))])  # truncated
+        elif k == 2:
+            b = bytearray(good)
+            b[-1] ^= 0xFF  # bad CRC
+            kinds.append(bytes(b))
+        elif k == 3:
+            b = bytearray(good)
+            b[7:10] = (60000).to_bytes(3, "little")  # an id no dialect has
+            kinds.append(bytes(b))
+        else:
+            kinds.append(nan_imu)
+    return kinds
+
+
+def test_onboard_process_survives_100k_bad_frames_and_answers_the_next_sample():
+    port = free_udp_port()
+    rng = np.random.default_rng(7)
+    with onboard_process(f"udpin:127.0.0.1:{port}", "--no-named-value-float") as proc:
+        dialect = load_dialect()
+        mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(5.0)
+            for frame in _garbage(rng, 100_000):
+                s.sendto(frame, ("127.0.0.1", port))
+            t_us = 10_000_000
+            imu = mav.highres_imu_encode(t_us, 0, 0, -9.80665, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                         0xFFFF).pack(mav)  # fmt: skip
+            att = mav.attitude_quaternion_encode(t_us // 1000, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+            parser = dialect.MAVLink(None)
+            answered = None
+            end = time.monotonic() + 60.0
+            while answered is None and time.monotonic() < end:
+                s.sendto(imu + att, ("127.0.0.1", port))
+                try:
+                    data = s.recv(65536)
+                except TimeoutError:
+                    continue
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "CRP_STATUS" and m.time_usec == t_us:
+                        answered = m
+            assert answered is not None, "crp onboard no longer answers"
+            assert answered.collision == 0 and answered.phase == 0  # bad input did not trip it
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0
+    assert "dropped or repeated input" in err and "bad CRC" in err and "non-finite" in err
+
+
+def test_sitl_survives_100k_bad_frames_and_answers_the_next_command():
+    from pymavlink import mavutil
+
+    rng = np.random.default_rng(8)
+    with running_sitl("ground", duration=300.0) as (server, (url,)):
+        client = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+        assert client.recv_match(type="HEARTBEAT", blocking=True, timeout=10) is not None
+        for i, frame in enumerate(_garbage(rng, 100_000)):
+            client.write(frame)
+            if i % 2000 == 1999:
+                time.sleep(0.01)  # let the server read: the kernel drops what overflows
+        ack = None
+        for _ in range(5):  # the command protocol's retransmission, as clients do
+            client.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # arm
+            end = time.monotonic() + 2.0
+            while ack is None and time.monotonic() < end:
+                m = client.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+                if m is not None and m.command == 400:
+                    ack = m
+            if ack is not None:
+                break
+        assert ack is not None and ack.result == 0  # still answering, correctly
+        assert server.sim.t > 0 and np.all(np.isfinite(server.sim.y))
+        dropped = dict(server.dropped)
+        assert sum(dropped.values()) > 30_000, dropped
+        assert dropped.get("bad CRC", 0) > 0 and dropped.get("malformed frame", 0) > 0, dropped
