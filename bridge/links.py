@@ -178,3 +178,73 @@ class InProcessLink:
 
     def close(self) -> None:
         pass
+
+
+class FaultyLink:
+    """Puts a lossy, jittery network between the SITL and an in-process peer, reproducibly.
+
+    Wraps an :class:`InProcessLink`. Each datagram the SITL writes is dropped with probability
+    ``drop``, else delivered after a delay drawn uniformly from [0, ``jitter``] samples of the
+    simulated clock (``now()`` gives the current sample index), so that datagrams also overtake
+    each other; with ``reorder`` > 0, that share of datagrams is held back one extra sample, in
+    bursts. The peer's replies cross the same faults on the way back. Every draw comes from
+    ``numpy.random.default_rng(seed)``.
+    """
+
+    url = "in-process (faulty)"
+
+    def __init__(self, inner: InProcessLink, now, drop: float = 0.0, jitter: int = 0,
+                 reorder: float = 0.0, seed: int = 0):  # fmt: skip
+        import numpy as np
+
+        if not 0.0 <= drop < 1.0 or jitter < 0 or not 0.0 <= reorder < 1.0:
+            raise ValueError(f"faults: drop {drop} must be in [0, 1), jitter {jitter} samples "
+                             f">= 0, reorder {reorder} in [0, 1)")  # fmt: skip
+        self.inner = inner
+        self.now = now
+        self.drop, self.jitter, self.reorder = drop, jitter, reorder
+        self.rng = np.random.default_rng(seed)
+        self._to_peer: list[tuple[int, int, bytes]] = []  # (due sample, order, datagram)
+        self._to_sitl: list[tuple[int, int, bytes]] = []
+        self._order = 0
+        self.counts: Counter = Counter()
+
+    def fileno(self) -> None:
+        return None
+
+    def _schedule(self, queue: list, buf: bytes, direction: str) -> None:
+        if self.rng.random() < self.drop:
+            self.counts[f"dropped {direction}"] += 1
+            return
+        delay = int(self.rng.integers(0, self.jitter + 1)) if self.jitter else 0
+        if self.reorder and self.rng.random() < self.reorder:
+            delay += 1
+            self.counts[f"held back {direction}"] += 1
+        self._order += 1
+        queue.append((self.now() + delay, self._order, buf))
+
+    def _due(self, queue: list) -> list[bytes]:
+        now = self.now()
+        ready = sorted(item for item in queue if item[0] <= now)
+        queue[:] = [item for item in queue if item[0] > now]
+        return [buf for _, _, buf in ready]
+
+    def write(self, buf: bytes) -> None:
+        self._schedule(self._to_peer, buf, "to companion")
+        self._deliver()
+
+    def _deliver(self) -> None:
+        for buf in self._due(self._to_peer):
+            self.inner.write(buf)
+            reply, self.inner._inbox = bytes(self.inner._inbox), bytearray()
+            if reply:
+                self._schedule(self._to_sitl, reply, "to SITL")
+
+    def receive(self, dropped: Counter) -> Iterator:
+        self._deliver()
+        for buf in self._due(self._to_sitl):
+            self.inner._inbox += buf
+        yield from self.inner.receive(dropped)
+
+    def close(self) -> None:
+        pass

@@ -77,12 +77,13 @@ class Flight:
 
 def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
-        until=None) -> Flight:  # fmt: skip
+        until=None, faults: dict | None = None) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
     ``params`` or params/pipeline.toml), or None. ``until(flight)``, if given, is asked after
-    every sample and ends the flight early when it returns True."""
+    every sample and ends the flight early when it returns True. ``faults`` (in-process only):
+    ``bridge.links.FaultyLink`` settings (drop, jitter, reorder, seed) between the two."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
@@ -97,7 +98,12 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         from crp_onboard.params import load_params
 
         core = OnboardCore(params or load_params(), OnboardOptions(quiet=True), server.dialect)
-        server.attach(InProcessLink(core, server.dialect))
+        link = InProcessLink(core, server.dialect)
+        if faults:
+            from bridge.links import FaultyLink
+
+            link = FaultyLink(link, lambda: server.sample, **faults)
+        server.attach(link)
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
                     server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)

@@ -156,3 +156,87 @@ def test_sitl_survives_100k_bad_frames_and_answers_the_next_command():
         dropped = dict(server.dropped)
         assert sum(dropped.values()) > 30_000, dropped
         assert dropped.get("bad CRC", 0) > 0 and dropped.get("malformed frame", 0) > 0, dropped
+
+
+def test_detection_survives_packet_loss_jitter_and_reordering():
+    """The SITL and the onboard core behind a faulty link (seeded), over a fixed set of
+    Table 5–2 collisions: the pipeline still detects within Δt_R,MAX = 50 ms."""
+    from sitl.link_faults import study
+
+    res = study(trials=10, seed=3)
+    assert res["clean"]["detection_rate"] == 1.0
+    assert res["20% loss"]["detection_rate"] == 1.0
+    assert res["50% loss"]["detection_rate"] >= 0.8
+    assert res["0-20 ms jitter"]["detection_rate"] == 1.0
+    assert res["reordering bursts (20%)"]["detection_rate"] == 1.0
+    # loss and jitter cost time, not correctness
+    assert res["50% loss"]["median_delay_ms"] >= res["clean"]["median_delay_ms"]
+    assert all(r["recovery_rate"] >= 0.7 for r in res.values())
+
+
+def test_faulty_link_is_reproducible_and_checks_its_settings():
+    from bridge.links import FaultyLink, InProcessLink
+
+    with pytest.raises(ValueError, match=r"drop 1.5 must be in \[0, 1\)"):
+        FaultyLink(InProcessLink(None, load_dialect()), lambda: 0, drop=1.5)
+    a = fly("fig3-5", 0.3, companion="inprocess", noise=False, faults={"drop": 0.3, "seed": 4})
+    b = fly("fig3-5", 0.3, companion="inprocess", noise=False, faults={"drop": 0.3, "seed": 4})
+    assert [m.get_msgbuf() for m in a.status] == [m.get_msgbuf() for m in b.status]
+    assert 0 < len(a.status) < 0.9 * len(a.t)  # replies were really lost
+
+
+def test_companion_killed_mid_recovery_falls_back_and_a_restart_resumes_cleanly(tmp_path):
+    """SIGKILL the companion during a recovery: the SITL's offboard timeout (COM_OF_LOSS_T)
+    takes the vehicle to position control, the flight recorder is readable up to about the
+    last 100 ms, and a new companion picks up without a spurious detection."""
+    from sitl.control.gains import load_controllers
+    from sitl.server.server import ServerOptions, SitlServer
+    from sitl.server.sitl_scenario import load_sitl_scenario
+    from sitl.vehicle import load_vehicle
+
+    port = free_udp_port()
+    tlog = tmp_path / "onboard.tlog"
+    sc = load_sitl_scenario("experiment")  # 2.8 s of flight before the wall: a real recording
+    opts = ServerOptions(endpoints=(f"udpout:127.0.0.1:{port}",), clock="lockstep",
+                         lockstep_timeout=0.02, quiet=True, noise=False)  # fmt: skip
+    server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
+    status: list = []
+    handle = server.handle
+
+    def record(link, msg):
+        if msg.get_type() == "CRP_STATUS":
+            status.append(msg)
+        handle(link, msg)
+
+    server.handle = record
+    with onboard_process(f"udpin:127.0.0.1:{port}", "--tlog", str(tlog)) as first:
+        while not (status and status[-1].phase in (3, 4)) and server.sim.t < 5.0:
+            server.step()
+        assert status and status[-1].phase in (3, 4), "no recovery under way"
+        assert server.cmd.mode.name == "OFFBOARD"
+        first.kill()
+        killed_at = time.time()
+        first.wait(timeout=10)
+    t_kill = server.sim.t
+    while server.sim.t < t_kill + 1.5:
+        server.step()
+    assert server.cmd.mode.name == "POSCTL"  # COM_OBL_RC_ACT 0: Position
+    late = server.cmd.offboard_lost_at - server.cmd.offboard.t
+    assert 1.0 < late <= 1.0 + 0.005 + 1e-9  # COM_OF_LOSS_T after the last setpoint
+    # the recorder: every complete record readable, at most the unflushed last ~100 ms missing
+    stamps = []
+    try:
+        for usec, _ in read_tlog(tlog, load_dialect()):
+            stamps.append(usec)
+    except TlogError:
+        pass  # a record cut by the kill, at the very end
+    assert stamps and killed_at - stamps[-1] * 1e-6 < 0.3
+    # a new companion: the vehicle is flying in Position mode, and it must not see a collision
+    before = len(status)
+    with onboard_process(f"udpin:127.0.0.1:{port}"):
+        t_restart = server.sim.t
+        while server.sim.t < t_restart + 2.0:
+            server.step()
+    server.close()
+    fresh = status[before:]
+    assert len(fresh) > 300 and all(m.collision == 0 and m.phase == 0 for m in fresh)
