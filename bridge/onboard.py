@@ -115,17 +115,17 @@ class OnboardCore:
                 self.hover_thrust_known = True
             return out
         if kind == "HIGHRES_IMU":
-            if int(msg.time_usec) <= self._last_imu_usec:
-                # A repeat (the SITL's lockstep re-sends an unanswered sample): answer it again,
-                # never process it twice.
-                self.timeline.counts["repeated HIGHRES_IMU"] += 1
-                return [self._last_status] if self._last_status is not None else []
-            self._last_imu_usec = int(msg.time_usec)
             accel = (msg.xacc, msg.yacc, msg.zacc)
             gyro = (msg.xgyro, msg.ygyro, msg.zgyro)
             if not all(map(math.isfinite, accel + gyro)):
                 self.timeline.counts["non-finite HIGHRES_IMU"] += 1
                 return out
+            if int(msg.time_usec) <= self._last_imu_usec:
+                # A repeat (the SITL's lockstep re-sends an unanswered sample) or a time stamp
+                # that went backwards: answer with the last status, never process it again.
+                self.timeline.counts["repeated or older HIGHRES_IMU"] += 1
+                return [self._last_status] if self._last_status is not None else []
+            self._last_imu_usec = int(msg.time_usec)
             samples = self.pairer.imu(int(msg.time_usec), accel, gyro)
         elif kind == "ATTITUDE_QUATERNION":
             samples = self.pairer.attitude_quaternion(
