@@ -148,8 +148,18 @@ def _add_sitl(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed [0]")
     p.add_argument("--no-noise", action="store_true", help="perfect sensing")
     p.add_argument("--tlog", help="record every message sent and received to this tlog")
+    _add_signing(p, default_link=0)
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--quiet", action="store_true", help="no console messages")
+
+
+def _add_signing(p, default_link: int) -> None:
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: a key file readable only by its owner (64 hex "
+                   "digits, or a passphrase as MAVProxy takes it); then nothing unsigned is "
+                   "accepted")  # fmt: skip
+    p.add_argument("--signing-link-id", type=int, default=default_link,
+                   help=f"this end's signing link id [{default_link}]")  # fmt: skip
 
 
 def _add_onboard(sub) -> None:
@@ -177,6 +187,7 @@ def _add_onboard(sub) -> None:
     p.add_argument("--lever-arm", action="store_true", help="wall normal by (5.4) instead of (5.1)")
     p.add_argument("--no-named-value-float", action="store_true",
                    help="do not mirror the status as NAMED_VALUE_FLOAT")  # fmt: skip
+    _add_signing(p, default_link=1)
     p.add_argument("--system-id", type=int, default=1, help="the vehicle's system id [1]")
     p.add_argument("--component-id", type=int, default=191, help="this component's id [191]")
     p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")

@@ -121,6 +121,8 @@ class Link:
 
 def _bad_data_reason(msg) -> str:
     reason = str(getattr(msg, "reason", "bad data"))
+    if "signature" in reason.lower():
+        return "bad or missing signature"
     if "CRC" in reason:
         return "bad CRC"
     if "unknown" in reason.lower():

@@ -30,6 +30,7 @@ import numpy as np
 
 from bridge.dialect import load as load_dialect
 from bridge.links import open_link
+from bridge.signing import signing_from_args
 from bridge.tlog import TlogWriter
 from crp_onboard.messages import Phase
 from crp_onboard.pairing import Pairer
@@ -53,6 +54,7 @@ class OnboardOptions:
     named_value_float: bool = True
     request_streams: bool = True
     quiet: bool = False
+    signing: object | None = None  # bridge.signing.Signing: sign all, accept only signed
 
 
 @dataclass
@@ -77,6 +79,10 @@ class OnboardCore:
         self.mav = self.dialect.MAVLink(
             None, srcSystem=self.opt.system_id, srcComponent=self.opt.component_id
         )
+        if self.opt.signing is not None:
+            from bridge.signing import apply
+
+            apply(self.mav, self.opt.signing)
         self.params = params
         self.pipeline = Pipeline(params)
         self.pairer = Pairer()
@@ -236,8 +242,13 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
     """Serve the pipeline on ``url`` until interrupted (or ``duration`` s of wall time)."""
     core = OnboardCore(params, options)
     link = open_link(url, core.dialect, options.system_id, options.component_id, options.quiet)
+    if options.signing is not None:
+        from bridge.signing import apply
+
+        apply(link.parser, options.signing, sign_outgoing=False)  # nothing unsigned gets in
     if not options.quiet:
-        print(f"crp onboard: listening on {url}", file=sys.stderr, flush=True)
+        signed = ", MAVLink 2 signing on" if options.signing is not None else ""
+        print(f"crp onboard: listening on {url}{signed}", file=sys.stderr, flush=True)
     writer = TlogWriter(_tlog_path(tlog)) if tlog else None
     dropped: Counter = Counter()
     end = math.inf if duration is None else time.monotonic() + duration
@@ -322,6 +333,7 @@ def run(args) -> int:
         component_id=args.component_id,
         named_value_float=not args.no_named_value_float,
         quiet=args.quiet,
+        signing=signing_from_args(args.signing_key, args.signing_link_id),
     )
     if not args.quiet:
         print(f"crp onboard: pipeline {params.source}; MAVLink on {args.connect} as "

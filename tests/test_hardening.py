@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import socket
 import time
@@ -240,3 +241,125 @@ def test_companion_killed_mid_recovery_falls_back_and_a_restart_resumes_cleanly(
     server.close()
     fresh = status[before:]
     assert len(fresh) > 300 and all(m.collision == 0 and m.phase == 0 for m in fresh)
+
+
+def eventually(cond, timeout: float = 5.0) -> bool:
+    """Poll ``cond`` until it holds (the server runs in another thread)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return cond()
+
+
+def _signed_client(url, key: bytes, link_id: int, system=1, component=191):
+    from pymavlink import mavutil
+
+    from bridge.signing import Signing, apply
+
+    c = mavutil.mavlink_connection(url, source_system=system, source_component=component,
+                                   dialect="common")  # fmt: skip
+    apply(c.mav, Signing(key, link_id))
+    return c
+
+
+def test_signing_key_files_must_be_private(tmp_path):
+    from bridge.signing import load_key, write_key
+
+    key = write_key(tmp_path / "key", "correct horse battery staple")
+    assert len(load_key(key)) == 32
+    os.chmod(key, 0o644)
+    with pytest.raises(ValueError, match=r"readable by others \(mode 644\).*chmod 600"):
+        load_key(key)
+    hexkey = tmp_path / "hex"
+    hexkey.write_text("ab" * 32)
+    os.chmod(hexkey, 0o600)
+    assert load_key(hexkey) == bytes([0xAB] * 32)
+
+
+def test_with_signing_the_sitl_takes_commands_only_signed_from_the_companion(tmp_path):
+    from bridge.signing import Signing, load_key, write_key
+
+    key = load_key(write_key(tmp_path / "key", "crp test key"))
+    with running_sitl("ground", duration=60.0, signing=Signing(key, 0)) as (server, (url,)):
+        companion = _signed_client(url, key, link_id=1)
+        hb = companion.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+        assert hb is not None  # the SITL's own frames are signed and verify
+
+        def arm(conn, frames=None):
+            msg = conn.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            buf = msg.pack(conn.mav)
+            conn.write(buf)
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:
+                m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
+                if m is not None and m.command == 400:
+                    return buf, m.result
+            return buf, None
+
+        # unsigned: rejected and counted, the vehicle stays disarmed (one socket for every
+        # case: a second client on the same UDP port would not be heard)
+        companion.mav.signing.sign_outgoing = False
+        _, result = arm(companion)
+        assert result is None and not server.cmd.armed
+        assert server.dropped["bad or missing signature"] >= 1
+        companion.mav.signing.sign_outgoing = True
+        # signed by the companion: accepted
+        buf, result = arm(companion)
+        assert result == 0 and server.cmd.armed
+        # the same signed frame replayed: its time stamp is not newer, rejected
+        before = server.dropped["bad or missing signature"]
+        companion.write(buf)
+        assert eventually(lambda: server.dropped["bad or missing signature"] == before + 1)
+        # a forged signature: rejected
+        forged = bytearray(buf)
+        forged[-1] ^= 0x5A
+        companion.write(bytes(forged))
+        assert eventually(lambda: server.dropped["bad or missing signature"] == before + 2)
+        # correctly signed, but from a ground station's ids: not allowed to command
+        companion.mav.srcSystem, companion.mav.srcComponent = 255, 190
+        companion.mav.command_long_send(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0)  # disarm
+        assert eventually(lambda: server.dropped["command not from the companion"] >= 1)
+        assert server.cmd.armed
+
+
+def test_with_signing_the_companion_accepts_nothing_unsigned(tmp_path):
+    from bridge.signing import Signing, apply, load_key, write_key
+
+    key_file = write_key(tmp_path / "key", "crp test key")
+    key = load_key(key_file)
+    port = free_udp_port()
+    dialect = load_dialect()
+    autopilot = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    apply(autopilot, Signing(key, 0))
+    args = ("--signing-key", str(key_file), "--no-named-value-float")
+    with (
+        onboard_process(f"udpin:127.0.0.1:{port}", *args),
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s,
+    ):
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.3)
+        checker = dialect.MAVLink(None)
+        apply(checker, Signing(key, 9), sign_outgoing=False)  # verifies what comes back
+
+        def sample(t_us, signed):
+            autopilot.signing.sign_outgoing = signed
+            imu = autopilot.highres_imu_encode(t_us, 0, 0, -9.80665, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                               0, 0xFFFF)  # fmt: skip
+            att = autopilot.attitude_quaternion_encode(t_us // 1000, 1, 0, 0, 0, 0, 0, 0)
+            s.sendto(imu.pack(autopilot) + att.pack(autopilot), ("127.0.0.1", port))
+            answers = []
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end:
+                try:
+                    data = s.recv(65536)
+                except TimeoutError:
+                    continue
+                answers += [m for m in checker.parse_buffer(data) or []
+                            if m.get_type() == "CRP_STATUS"]  # fmt: skip
+            return answers
+
+        assert sample(1_000_000, signed=False) == []  # unsigned: ignored
+        got = sample(1_005_000, signed=True)
+        assert [m.time_usec for m in got] == [1_005_000]  # signed: answered, and signed back

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 
+from bridge.signing import signing_from_args
 from sitl.control.gains import load_controllers
 from sitl.server.server import ServerOptions, SitlServer
 from sitl.server.sitl_scenario import load_sitl_scenario
@@ -40,12 +41,14 @@ def run(args) -> int:
         noise=not args.no_noise,
         tlog=args.tlog,
         quiet=args.quiet,
+        signing=signing_from_args(args.signing_key, args.signing_link_id),
     )
     server = SitlServer(vehicle, load_controllers(), scenario, options)
     if not args.quiet:
         print(
             f"crp sitl: {vehicle.name}, scenario {args.scenario} ({scenario.description}), "
-            f"{options.clock}, seed {options.seed}; MAVLink on {', '.join(options.endpoints)}",
+            f"{options.clock}, seed {options.seed}; MAVLink on {', '.join(options.endpoints)}"
+            + ("; MAVLink 2 signing on" if options.signing is not None else ""),
             file=sys.stderr,
         )
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C is the normal way to stop

@@ -64,6 +64,10 @@ class ServerOptions:
     tlog: str | None = None
     system_id: int = 1
     component_id: int = 1  # MAV_COMP_ID_AUTOPILOT1
+    # MAVLink 2 signing (bridge.signing.Signing): everything sent is signed, nothing unsigned is
+    # accepted, and setpoints, commands and PARAM_SET only from the companion's ids
+    signing: object | None = None
+    companion: tuple[int, int] = (1, 191)  # (system, component) of the companion computer
     quiet: bool = False
 
 
@@ -95,6 +99,12 @@ class SitlServer:
             open_link(url, self.dialect, options.system_id, options.component_id)
             for url in options.endpoints
         ]
+        if options.signing is not None:
+            from bridge.signing import apply
+
+            apply(self.mav, options.signing)
+            for link in self.links:
+                apply(link.parser, options.signing, sign_outgoing=False)
         self.tlog = TlogWriter(options.tlog) if options.tlog else None
         self.rates = telemetry.StreamRates(self.dialect)
         self.dropped: Counter[str] = Counter()
@@ -197,6 +207,16 @@ class SitlServer:
         kind = msg.get_type()
         self.received[kind] += 1
         method = self._TARGETED.get(kind)
+        if (
+            method is not None
+            and self.opt.signing is not None
+            and kind != "PARAM_REQUEST_LIST"
+            and kind != "PARAM_REQUEST_READ"
+            and (msg.get_srcSystem(), msg.get_srcComponent()) != self.opt.companion
+        ):
+            # signed, but not by the companion: with signing on only it may command
+            self.dropped["command not from the companion"] += 1
+            return
         if method is not None:
             if self._for_us(msg):
                 getattr(self, method)(msg)
@@ -428,6 +448,10 @@ class SitlServer:
 
     def attach(self, link) -> None:
         """Add a link (e.g. ``bridge.links.InProcessLink`` to a companion in this process)."""
+        if self.opt.signing is not None and hasattr(link, "parser"):
+            from bridge.signing import apply
+
+            apply(link.parser, self.opt.signing, sign_outgoing=False)
         self.links.append(link)
 
     def start_clock(self) -> None:
