@@ -77,7 +77,7 @@ class Flight:
 
 def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
-        until=None, faults: dict | None = None) -> Flight:  # fmt: skip
+        until=None, faults: dict | None = None, signing=None) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -90,7 +90,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     if companion not in (None, "inprocess"):
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
-                         tlog=tlog, ground=ground)  # fmt: skip
+                         tlog=tlog, ground=ground, signing=signing)  # fmt: skip
     server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
     if companion == "inprocess":
         from bridge.links import InProcessLink

@@ -363,3 +363,57 @@ def test_with_signing_the_companion_accepts_nothing_unsigned(tmp_path):
         assert sample(1_000_000, signed=False) == []  # unsigned: ignored
         got = sample(1_005_000, signed=True)
         assert [m.time_usec for m in got] == [1_005_000]  # signed: answered, and signed back
+
+
+def _udp_samples(mav, s, port, k0, n, spike=False):
+    """Send n paired IMU + attitude samples (from sample index k0) to crp onboard."""
+    for k in range(k0, k0 + n):
+        t_us = 1_000_000 + 5000 * k
+        accel = (-6.0 * G, 0.0, -G) if spike and k < k0 + 3 else (0.0, 0.0, -G)
+        gyro_y = -3.0 if spike else 0.0
+        imu = mav.highres_imu_encode(t_us, *accel, 0.0, gyro_y, 0.0, 0, 0, 0, 0, 0, 0, 0,
+                                     0xFFFF)  # fmt: skip
+        att = mav.attitude_quaternion_encode(t_us // 1000, 1, 0, 0, 0, 0, 0, 0)
+        s.sendto(imu.pack(mav) + att.pack(mav), ("127.0.0.1", port))
+        time.sleep(0.002)
+
+
+def test_samples_stopping_mid_recovery_are_said_at_once_by_the_live_process():
+    port = free_udp_port()
+    dialect = load_dialect()
+    mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    with (
+        onboard_process(f"udpin:127.0.0.1:{port}", "--no-named-value-float"),
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s,
+    ):
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.1)
+        _udp_samples(mav, s, port, 0, 20)  # hover
+        _udp_samples(mav, s, port, 20, 6, spike=True)  # the wall, then nothing more
+        parser = dialect.MAVLink(None)
+        texts = []
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and not any("IMU stopped" in t for t in texts):
+            try:
+                data = s.recv(65536)
+            except TimeoutError:
+                continue
+            texts += [m.text for m in parser.parse_buffer(data) or []
+                      if m.get_type() == "STATUSTEXT"]  # fmt: skip
+    assert any("collision" in t for t in texts), texts
+    assert any("IMU stopped" in t and "not commanding" in t for t in texts), texts
+
+
+def test_a_signed_collision_end_to_end(tmp_path):
+    """SITL and crp onboard both signing, in lockstep over UDP: the pipeline works unchanged."""
+    from bridge.signing import Signing, load_key, write_key
+
+    key_file = write_key(tmp_path / "key", "crp end to end")
+    port = free_udp_port()
+    with onboard_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file)):
+        flight = fly("fig3-5", 1.0, companion=str(port), noise=False,
+                     signing=Signing(load_key(key_file), 0))  # fmt: skip
+    server = flight.server
+    assert server.lockstep_timeouts == 0 and not server.dropped
+    assert flight.detection_time() - flight.first_contact <= 0.010 + 1e-9
+    assert flight.cri() > 0 and "OFFBOARD" in flight.mode
