@@ -246,6 +246,19 @@ def _add_montecarlo(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _add_gap(sub) -> None:
+    p = sub.add_parser(
+        "gap",
+        help="sim-to-real gap diagnosis from per-trial features (the thesis's Appendix A)",
+        description="Features-only gap diagnosis: re-simulate each experiment trial, show where "
+        "simulation and experiment disagree (sign test across trials, trends), and rank "
+        "candidate contact effects by leave-one-out held-out shrink of the gap.",
+    )
+    p.add_argument("--vehicle", choices=("navi",), default="navi")
+    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
+    p.add_argument("--json", metavar="PATH", help="also write the report as JSON")
+
+
 def _add_reconstruct(sub) -> None:
     # Defined here, not in sitl.reconstruct: building the parser must not import the simulator
     # (the onboard computer has the `crp` command but not the simulator's dependencies).
@@ -278,6 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo(sub)
     _add_montecarlo(sub)
     _add_reconstruct(sub)
+    _add_gap(sub)
     return parser
 
 
@@ -305,6 +319,17 @@ def main(argv: list[str] | None = None) -> int:
             from bridge.replay import run as run_replay
 
             return run_replay(args)
+        if args.command == "gap":
+            import json
+
+            from sitl.gap_features import diagnose, format_report
+
+            report = diagnose(args.vehicle, args.jobs)
+            print(format_report(report))
+            if args.json:
+                with open(args.json, "w") as f:
+                    json.dump(report, f, indent=2)
+            return 0
         if args.command == "reconstruct":
             from sitl.reconstruct import run as run_reconstruct
 

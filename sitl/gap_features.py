@@ -1,0 +1,179 @@
+"""Sim-to-real gap diagnosis, features-only mode: per-trial initial conditions and observed
+event features (e.g. the thesis's Appendix A), no flight logs.
+
+For each trial the simulator re-flies the collision from its initial conditions
+(``sitl.reconstruct``); the residuals simulated − observed of each feature show *where* the gap
+is (mean, a sign test across trials for consistency, and the trend with speed and ζ). Then each
+candidate effect, a physically bounded one-parameter change of the contact model, is fitted by
+leave-one-out across trials: for each held-out trial the parameter is chosen on the others
+(on a grid of simulated values shared by all folds, so that every fold is fitted the same way),
+and the held-out residual is kept. The ranking is by the held-out gap's shrink; the verdict
+names an effect only if it halves the held-out gap, says *no effect needed* when the residuals
+are not systematic, and *unexplained* otherwise.
+
+Usage: python -m sitl.gap_features [--vehicle navi] [--jobs N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+
+# feature: (observed column, simulated summary key, scale for the combined residual)
+FEATURES = {
+    "delta_init": ("exp_delta_init_m", "delta_init", 1e-3),  # 1 mm
+    "first_contact_duration": ("exp_duration_s", "first_contact_duration", 2e-3),  # 2 ms: a
+    # frame of the thesis's 500 frame/s camera
+}
+# candidate: (vehicle field, grid of values as multiples of nominal ("scale") or absolute)
+CANDIDATES = {
+    "contact stiffness k (×)": ("k_contact", "scale", np.geomspace(0.25, 16.0, 13)),
+    "contact exponent n": ("n_contact", "abs", np.linspace(0.4, 1.6, 13)),
+    "restitution e": ("restitution", "abs", np.linspace(0.1, 0.95, 12)),
+    "wall friction μ_C": ("mu_c", "abs", np.linspace(0.0, 0.8, 9)),
+}
+
+
+def _sim(task) -> tuple[float, float]:
+    from sitl.scenario import run_trial
+    from sitl.vehicle import load_vehicle
+
+    vehicle_name, field, value, sc = task
+    v = load_vehicle(vehicle_name)
+    if field is not None:
+        v = replace(v, **{field: value})
+    s = run_trial(v, sc).summary
+    return (s.get("delta_init", math.nan), s.get("first_contact_duration", math.nan))
+
+
+def _simulate_all(tasks, jobs):
+    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count()) as pool:
+        return list(pool.map(_sim, tasks, chunksize=4))
+
+
+def _sign_test(r: np.ndarray) -> float:
+    """Two-sided sign test p-value that residuals are centred on 0."""
+    r = r[np.isfinite(r) & (r != 0)]
+    n, k = len(r), int(np.sum(r > 0))
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(0, min(k, n - k) + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None = None,
+             candidates: tuple[str, ...] | None = None) -> dict:  # fmt: skip
+    """The report (see module docstring); ``limit`` trials and some ``candidates`` for a quick
+    look (and the tests)."""
+    from sitl.reconstruct import load_experiments, scenario_for
+    from sitl.vehicle import load_vehicle
+
+    trials = load_experiments(vehicle)[:limit]
+    scs = [scenario_for(vehicle, t) for t in trials]
+    obs = np.array([[t[FEATURES[f][0]] for f in FEATURES] for t in trials], dtype=float)
+    scale = np.array([FEATURES[f][2] for f in FEATURES])
+    nominal = load_vehicle(vehicle)
+
+    base = np.array(_simulate_all([(vehicle, None, None, sc) for sc in scs], jobs))
+    resid = base - obs
+    where = {}
+    speed = np.array([t["speed_m_s"] for t in trials])
+    zeta = np.array([t["zeta_deg"] for t in trials])
+    for j, f in enumerate(FEATURES):
+        r = resid[:, j]
+        where[f] = {
+            "mean_residual": float(np.nanmean(r)),
+            "positive_in": f"{int(np.sum(r > 0))}/{int(np.sum(np.isfinite(r)))}",
+            "sign_test_p": _sign_test(r),
+            "slope_per_m_s": float(np.polyfit(speed, r, 1)[0]),
+            "slope_per_deg_zeta": float(np.polyfit(zeta, r, 1)[0]),
+        }
+    systematic = any(w["sign_test_p"] < 0.01 for w in where.values())
+
+    def gap(r):  # RMS of the scaled residuals over trials and features
+        return float(np.sqrt(np.nanmean((r / scale) ** 2)))
+
+    before = gap(resid)
+    ranking = []
+    for name, (field, kind, grid) in CANDIDATES.items():
+        if candidates is not None and name not in candidates:
+            continue
+        nominal_value = getattr(nominal, field)
+        values = grid * nominal_value if kind == "scale" else grid
+        tasks = [(vehicle, field, float(v), sc) for v in values for sc in scs]
+        sims = np.array(_simulate_all(tasks, jobs)).reshape(len(values), len(scs), len(FEATURES))
+        held, chosen = [], []
+        for i in range(len(scs)):
+            train = [k for k in range(len(scs)) if k != i]
+            errs = [gap(sims[g, train] - obs[train]) for g in range(len(values))]
+            g_best = int(np.nanargmin(errs))
+            chosen.append(values[g_best])
+            held.append(sims[g_best, i] - obs[i])
+        after = gap(np.array(held))
+        ranking.append({
+            "effect": name,
+            "params": {field: float(np.median(chosen)), "range_over_folds": [
+                float(np.min(chosen)), float(np.max(chosen))], "nominal": float(nominal_value)},
+            "heldout_gap_before": before,
+            "heldout_gap_after": after,
+            "shrink": 1.0 - after / before if before > 0 else 0.0,
+        })  # fmt: skip
+    ranking.sort(key=lambda r: -r["shrink"])
+    best = ranking[0]
+    if not systematic:
+        verdict = None
+        reason = "no effect needed: the residuals are not systematic (sign test p >= 0.01)"
+    elif best["shrink"] >= 0.5:
+        verdict = best["effect"]
+        reason = f"{best['effect']} halves the held-out gap ({100 * best['shrink']:.0f}% shrink)"
+        rivals = [r["effect"] for r in ranking[1:] if r["shrink"] >= best["shrink"] - 0.05]
+        if rivals:  # these data cannot tell them apart: say so rather than pick one
+            reason += f"; low confidence: {' and '.join(rivals)} as good within 5 points"
+    else:
+        verdict = None
+        reason = "unexplained: no candidate halves the held-out gap"
+    return {"vehicle": vehicle, "trials": len(trials), "where": where, "ranking": ranking,
+            "verdict": verdict, "reason": reason}  # fmt: skip
+
+
+def format_report(rep: dict) -> str:
+    lines = [f"features-only gap diagnosis, {rep['vehicle']}, {rep['trials']} trials", "where:"]
+    for f, w in rep["where"].items():
+        lines.append(
+            f"  {f}: mean sim - real {w['mean_residual']:+.4g}, positive in {w['positive_in']},"
+            f" sign test p {w['sign_test_p']:.2g}, slope {w['slope_per_m_s']:+.3g} per m/s, "
+            f"{w['slope_per_deg_zeta']:+.3g} per deg ζ"
+        )
+    lines.append("ranking (leave-one-out held-out gap, scaled RMS):")
+    for r in rep["ranking"]:
+        (field, value), *_ = r["params"].items()
+        lo, hi = r["params"]["range_over_folds"]
+        lines.append(f"  {r['effect']:<26} {r['heldout_gap_before']:7.2f} -> "
+                     f"{r['heldout_gap_after']:7.2f}  shrink {100 * r['shrink']:5.1f}%   "
+                     f"{field} = {value:.4g} (folds {lo:.4g}..{hi:.4g}; nominal "
+                     f"{r['params']['nominal']:.4g})")  # fmt: skip
+    lines.append(f"verdict: {rep['verdict']} ({rep['reason']})")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vehicle", default="navi", choices=("navi",))
+    ap.add_argument("--jobs", type=int)
+    ap.add_argument("--json", help="write the report here")
+    args = ap.parse_args()
+    rep = diagnose(args.vehicle, args.jobs)
+    print(format_report(rep))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rep, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,26 @@
+"""Features-only gap diagnosis on the thesis's Appendix A (Navi): where, which effect."""
+
+from __future__ import annotations
+
+from sitl.gap_features import _sign_test, diagnose
+
+
+def test_sign_test():
+    import numpy as np
+
+    assert _sign_test(np.ones(10)) < 0.01  # ten of ten positive: systematic
+    assert _sign_test(np.array([1, -1] * 5, dtype=float)) == 1.0
+
+
+def test_appendix_a_gap_is_systematic_and_a_stiffer_contact_explains_it():
+    rep = diagnose("navi", jobs=2, limit=8,
+                   candidates=("contact stiffness k (×)", "restitution e"))  # fmt: skip
+    w = rep["where"]
+    # the thesis's §4.2.4 finding, found again: simulation deflects more and longer, every trial
+    assert w["delta_init"]["mean_residual"] > 0.005 and w["delta_init"]["sign_test_p"] < 0.01
+    assert w["first_contact_duration"]["mean_residual"] > 0.015
+    best, other = rep["ranking"]
+    assert best["effect"] == "contact stiffness k (×)" and best["shrink"] >= 0.5
+    assert best["params"]["k_contact"] > best["params"]["nominal"]  # stiffer than Table 3-1
+    assert other["shrink"] < 0.5
+    assert rep["verdict"] == "contact stiffness k (×)"
