@@ -59,6 +59,18 @@ class Link:
         from pymavlink import mavutil
 
         self.url = url
+        try:
+            self._open(url, mavutil, system, component)
+        except OSError as exc:  # no such port, in use, no permission (dialout?), bad address
+            raise ValueError(f"{url}: cannot open the link: {exc}") from None
+        self.parser = dialect.MAVLink(None, srcSystem=system, srcComponent=component)
+        self.parser.robust_parsing = True
+        # A UDP datagram holds whole frames: what is left of a broken one at its end must not
+        # swallow the start of the next datagram (a serial stream has no such boundary).
+        self.datagrams = url.split(":", 1)[0] in ("udpin", "udpout", "udp", "udpbcast")
+        self._empty_length = dialect.HEADER_LEN_V1 + 2  # the parser's state with nothing held
+
+    def _open(self, url: str, mavutil, system: int, component: int) -> None:
         device, baud = serial_device(url)
         if device is not None:
             self.conn = mavutil.mavlink_connection(
@@ -69,12 +81,6 @@ class Link:
             self.conn = mavutil.mavlink_connection(
                 url, source_system=system, source_component=component, autoreconnect=True
             )
-        self.parser = dialect.MAVLink(None, srcSystem=system, srcComponent=component)
-        self.parser.robust_parsing = True
-        # A UDP datagram holds whole frames: what is left of a broken one at its end must not
-        # swallow the start of the next datagram (a serial stream has no such boundary).
-        self.datagrams = url.split(":", 1)[0] in ("udpin", "udpout", "udp", "udpbcast")
-        self._empty_length = dialect.HEADER_LEN_V1 + 2  # the parser's state with nothing held
 
     def fileno(self) -> int | None:
         fd = getattr(self.conn, "fd", None)

@@ -63,3 +63,11 @@ def test_a_serial_link_reads_and_writes_frames_through_a_pty():
         link.close()
         os.close(master)
         os.close(slave)
+
+
+def test_a_port_that_cannot_be_opened_is_a_clear_error(capsys):
+    from bridge.cli import main
+
+    assert main(["onboard", "--connect", "/dev/ttyNOPE:921600", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "/dev/ttyNOPE:921600: cannot open the link" in err
