@@ -254,7 +254,13 @@ def _add_gap(sub) -> None:
         "simulation and experiment disagree (sign test across trials, trends), and rank "
         "candidate contact effects by leave-one-out held-out shrink of the gap.",
     )
-    p.add_argument("--vehicle", choices=("navi",), default="navi")
+    p.add_argument(
+        "--vehicle",
+        choices=("navi", "spiri"),
+        default="navi",
+        help="navi: Appendix A's δ_init and first-contact duration; spiri: Table 4-2's "
+        "response categories [navi]",
+    )
     p.add_argument("--jobs", type=int, help="worker processes [all cores]")
     p.add_argument("--json", metavar="PATH", help="also write the report as JSON")
 
@@ -322,10 +328,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "gap":
             import json
 
-            from sitl.gap_features import diagnose, format_report
+            from sitl import gap_features as gf
 
-            report = diagnose(args.vehicle, args.jobs)
-            print(format_report(report))
+            if args.vehicle == "spiri":
+                report = gf.diagnose_spiri(args.jobs)
+                print(gf.format_spiri(report))
+            else:
+                report = gf.diagnose(args.vehicle, args.jobs)
+                print(gf.format_report(report))
             if args.json:
                 with open(args.json, "w") as f:
                     json.dump(report, f, indent=2)

@@ -177,3 +177,102 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+# ----- Spiri, Table 4–2: categories only ------------------------------------------------------
+DIRECTION = {"AB": "away", "AS": "away", "L": "level", "TS": "toward", "TB": "toward"}
+SPIRI_CANDIDATES = {
+    # (fore τ, aft τ) of the rotor speeds' decay to zero after first contact (§4.1.4)
+    "rotor shut-off after contact": [
+        (f, a) for f in (0.02, 0.05, 0.1, 0.2) for a in (0.1, 0.2, 0.4, 0.8, 1.6)
+    ],
+    "contact stiffness k (×)": [("k_contact", s) for s in (0.25, 0.5, 2.0, 4.0, 8.0)],
+    "restitution e": [("restitution", e) for e in (0.1, 0.3, 0.5, 0.7, 0.95)],
+    "wall friction μ_C": [("mu_c", m) for m in (0.0, 0.15, 0.45, 0.6, 0.8)],
+}
+
+
+def _spiri_sim(task) -> str:
+    from sitl.reconstruct import scenario_for
+    from sitl.scenario import run_trial
+    from sitl.vehicle import load_vehicle
+
+    trial, effect, value = task
+    v = load_vehicle("spiri")
+    sc = scenario_for("spiri", trial, shutoff=False)
+    if effect == "rotor shut-off after contact":
+        fore, aft = value
+        sc = replace(sc, rotor_shutoff=(fore, aft, aft, fore))
+    elif effect is not None:
+        field, x = value
+        v = replace(v, **{field: getattr(v, field) * x if field == "k_contact" else x})
+    return run_trial(v, sc).summary.get("category", "none")
+
+
+def diagnose_spiri(jobs: int | None = None) -> dict:
+    """Which effect makes Spiri's simulated categories agree with Table 4–2's experiments:
+    leave-one-out on the flip direction (toward, away, level) of each trial."""
+    from sitl.reconstruct import load_experiments
+
+    trials = load_experiments("spiri")
+    truth = [DIRECTION[t["exp_category"]] for t in trials]
+    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count()) as pool:
+        base = list(pool.map(_spiri_sim, [(t, None, None) for t in trials]))
+        n = len(trials)
+
+        def rate(cats, idx) -> float:
+            return sum(DIRECTION.get(cats[i], "none") != truth[i] for i in idx) / len(idx)
+
+        before = rate(base, range(n))
+        ranking = []
+        for effect, grid in SPIRI_CANDIDATES.items():
+            tasks = [(t, effect, g) for g in grid for t in trials]
+            cats = list(pool.map(_spiri_sim, tasks, chunksize=2))
+            table = [cats[k * n:(k + 1) * n] for k in range(len(grid))]  # fmt: skip
+            held, chosen = [], []
+            for i in range(n):
+                train = [k for k in range(n) if k != i]
+                k_best = min(range(len(grid)), key=lambda k: rate(table[k], train))
+                chosen.append(grid[k_best])
+                held.append(DIRECTION.get(table[k_best][i], "none") != truth[i])
+            after = sum(held) / n
+            ranking.append({
+                "effect": effect, "chosen_per_fold": chosen,
+                "heldout_gap_before": before, "heldout_gap_after": after,
+                "shrink": 1.0 - after / before if before > 0 else 0.0,
+                "categories_at_the_most_chosen": table[max(
+                    range(len(grid)), key=lambda k: chosen.count(grid[k]))],
+            })  # fmt: skip
+    ranking.sort(key=lambda r: -r["shrink"])
+    best = ranking[0]
+    if before == 0:
+        verdict, reason = None, "no effect needed: the directions already agree"
+    elif best["shrink"] >= 0.5:
+        verdict = best["effect"]
+        reason = f"{verdict} removes {100 * best['shrink']:.0f}% of the held-out disagreement"
+        rivals = [r["effect"] for r in ranking[1:] if r["shrink"] >= best["shrink"] - 0.05]
+        if rivals:
+            reason += f"; low confidence: {' and '.join(rivals)} as good"
+    else:
+        verdict, reason = None, "unexplained: no candidate halves the held-out disagreement"
+    return {
+        "vehicle": "spiri",
+        "trials": n,
+        "experiment": [t["exp_category"] for t in trials],
+        "without_effect": base,
+        "ranking": ranking,
+        "verdict": verdict,
+        "reason": reason,
+    }
+
+
+def format_spiri(rep: dict) -> str:
+    lines = [f"Spiri, Table 4-2 ({rep['trials']} trials), flip direction vs experiment:",
+             f"  experiment:     {' '.join(rep['experiment'])}",
+             f"  ours, no effect: {' '.join(rep['without_effect'])}"]  # fmt: skip
+    for r in rep["ranking"]:
+        lines.append(f"  {r['effect']:<30} held-out disagreement {r['heldout_gap_before']:.2f} -> "
+                     f"{r['heldout_gap_after']:.2f} (shrink {100 * r['shrink']:.0f}%): "
+                     f"{' '.join(r['categories_at_the_most_chosen'])}")  # fmt: skip
+    lines.append(f"verdict: {rep['verdict']} ({rep['reason']})")
+    return "\n".join(lines)

@@ -24,3 +24,15 @@ def test_appendix_a_gap_is_systematic_and_a_stiffer_contact_explains_it():
     assert best["params"]["k_contact"] > best["params"]["nominal"]  # stiffer than Table 3-1
     assert other["shrink"] < 0.5
     assert rep["verdict"] == "contact stiffness k (×)"
+
+
+def test_spiri_categories_name_the_rotor_shutoff():
+    """Thesis §4.1.4: without the ESC power-off our Spiri does not flip toward the wall as the
+    experiments did; the diagnosis must name the shut-off, and agree once it is added."""
+    from sitl.gap_features import diagnose_spiri
+
+    rep = diagnose_spiri(jobs=2)
+    assert rep["ranking"][0]["heldout_gap_before"] > 0.5  # most trials disagree without it
+    best = rep["ranking"][0]
+    assert rep["verdict"] == "rotor shut-off after contact" and best["shrink"] >= 0.5
+    assert all(r["shrink"] < best["shrink"] for r in rep["ranking"][1:])
