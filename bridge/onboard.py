@@ -32,7 +32,7 @@ from bridge.dialect import load as load_dialect
 from bridge.links import open_link
 from bridge.signing import signing_from_args
 from bridge.tlog import TlogWriter
-from crp_onboard.messages import Phase
+from crp_onboard.messages import RECOVERING
 from crp_onboard.pairing import Pairer
 from crp_onboard.params import PipelineParams, load_params
 from crp_onboard.pipeline import Pipeline, StepOutput
@@ -150,9 +150,7 @@ class OnboardCore:
     @property
     def recovering(self) -> bool:
         """True between a detection and the end of its recovery."""
-        return self.pipeline.reorientation.phase in (Phase.IDENTIFIED, Phase.CHARACTERIZED,
-                                                     Phase.REORIENT_THRUST,
-                                                     Phase.REORIENT_UPRIGHT)  # fmt: skip
+        return self.pipeline.reorientation.phase in RECOVERING
 
     def _startup_requests(self) -> list:
         sysid, comp = self.target

@@ -13,6 +13,7 @@ import numpy as np
 
 G = 9.80665  # m/s², standard gravity: the unit of the thesis's "1 g" threshold (5.2)
 UP = np.array([0.0, 0.0, -1.0])  # NED: the thesis's e_Z
+GRAVITY_NED = np.array([0.0, 0.0, G])  # g, NED m/s²
 
 
 def cross(a, b) -> np.ndarray:

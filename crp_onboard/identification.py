@@ -23,11 +23,23 @@ import math
 import numpy as np
 
 from crp_onboard.bus import Bus
-from crp_onboard.frames import G, cross, rotate
+from crp_onboard.frames import GRAVITY_NED, G, cross, rotate
 from crp_onboard.messages import CollisionDetected, DetectionFlag, Sample
 from crp_onboard.params import IdentificationParams
 
-GRAVITY_NED = np.array([0.0, 0.0, G])
+
+def inertial_acceleration(s: Sample) -> np.ndarray:
+    """â by (5.1), NED m/s²."""
+    return rotate(s.q, s.accel) + GRAVITY_NED
+
+
+def cm_acceleration(s: Sample, a_hat: np.ndarray, gyro_before, dt: float, imu_position):
+    """â' by (5.4), NED m/s²: the CM acceleration from the IMU's â (5.1), with ω̂̇ by
+    differencing the gyro over the ``dt`` s since ``gyro_before`` (rad/s, FRD)."""
+    omega = rotate(s.q, s.gyro)  # Ω̂
+    omega_dot = rotate(s.q, (s.gyro - gyro_before) / dt)  # Ω̂̇ (q̂ ⊙ ω̂̇)
+    r = rotate(s.q, -np.asarray(imu_position))  # q̂ ⊙ (−r_S)
+    return a_hat + cross(omega_dot, r) + cross(omega, cross(omega, r))
 
 
 class CollisionIdentification:
@@ -45,17 +57,14 @@ class CollisionIdentification:
 
     def inertial_acceleration(self, s: Sample) -> np.ndarray:
         """â by (5.1), NED m/s²."""
-        return rotate(s.q, s.accel) + GRAVITY_NED
+        return inertial_acceleration(s)
 
     def lever_arm_corrected(self, s: Sample, a_hat: np.ndarray) -> np.ndarray:
         """â' by (5.4), NED m/s²: the CM acceleration from the IMU's."""
         if self._last_gyro is None or s.time_usec <= self._last_time:
             return a_hat
         dt = (s.time_usec - self._last_time) * 1e-6
-        omega = rotate(s.q, s.gyro)  # Ω̂
-        omega_dot = rotate(s.q, (s.gyro - self._last_gyro) / dt)  # Ω̂̇ (q̂ ⊙ ω̂̇)
-        r = rotate(s.q, -self.p.imu_position)  # q̂ ⊙ (−r_S)
-        return a_hat + cross(omega_dot, r) + cross(omega, cross(omega, r))
+        return cm_acceleration(s, a_hat, self._last_gyro, dt, self.p.imu_position)
 
     def on_sample(self, s: Sample) -> None:
         a_hat = self.inertial_acceleration(s)

@@ -25,6 +25,11 @@ class Phase(IntEnum):
     ABORTED = 6
 
 
+# between a detection and the end of its recovery
+RECOVERING = frozenset({Phase.IDENTIFIED, Phase.CHARACTERIZED, Phase.REORIENT_THRUST,
+                        Phase.REORIENT_UPRIGHT})  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Sample:
     """One 200 Hz input sample: IMU plus the autopilot's attitude estimate q̂ paired with it."""

@@ -33,6 +33,7 @@ import numpy as np
 
 from crp_onboard.bus import Bus
 from crp_onboard.frames import (
+    GRAVITY_NED,
     UP,
     G,
     attitude_error,
@@ -42,6 +43,7 @@ from crp_onboard.frames import (
     yaw_of,
 )
 from crp_onboard.messages import (
+    RECOVERING,
     AttitudeSetpoint,
     Characterized,
     CollisionDetected,
@@ -52,8 +54,6 @@ from crp_onboard.messages import (
 )
 from crp_onboard.params import ReorientationParams
 from crp_onboard.vertical import VerticalVelocity
-
-GRAVITY_NED = np.array([0.0, 0.0, G])
 
 
 def reference_acceleration(cri: float, e_n, gain: float = 0.75) -> np.ndarray:
@@ -97,7 +97,7 @@ class ReorientationControl:
         self.bus.publish("phase", PhaseChange(t, phase, text, severity))
 
     def on_detected(self, d: CollisionDetected) -> None:
-        if self.phase not in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED):
+        if self.phase in RECOVERING:
             return
         self._upright_since = None
         self.v_z.reset(self._last)
@@ -125,15 +125,13 @@ class ReorientationControl:
         gap = s.time_usec - self._last.time_usec if self._last is not None else 0
         self._last = s
         t = s.time_usec
-        recovering = self.phase in (Phase.IDENTIFIED, Phase.CHARACTERIZED,
-                                    Phase.REORIENT_THRUST, Phase.REORIENT_UPRIGHT)  # fmt: skip
-        if recovering and gap > self.p.stale_after * 1e6:
+        if self.phase in RECOVERING and gap > self.p.stale_after * 1e6:
             # Samples stopped mid-recovery: the state it was steering on is stale. Stop, and
             # ask for the hand-back mode (PX4's offboard timeout may already have acted).
             self._finish(t, Phase.ABORTED, f"CRP: aborted, no IMU for {gap / 1000:.0f} ms",
                          severity=2)  # fmt: skip
             return
-        if self.phase in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED):
+        if self.phase not in RECOVERING:
             self.yaw = yaw_of(s.q)  # the heading to keep: the last one before a collision
         if self.phase in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED, Phase.IDENTIFIED):
             # The benign stream: PX4 enters offboard only with live setpoints, so they flow

@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from crp_onboard.frames import G, cross, rotate
+from crp_onboard.identification import cm_acceleration, inertial_acceleration
 from crp_onboard.messages import Sample
-
-GRAVITY_NED = np.array([0.0, 0.0, G])
 
 
 class VerticalVelocity:
@@ -39,10 +37,7 @@ class VerticalVelocity:
             self._last = s
             return self.v
         dt = (s.time_usec - last.time_usec) * 1e-6
-        omega = rotate(s.q, s.gyro)
-        omega_dot = rotate(s.q, (s.gyro - last.gyro) / dt)
-        r = rotate(s.q, -self.r_s)
-        a = rotate(s.q, s.accel) + GRAVITY_NED + cross(omega_dot, r) + cross(omega, cross(omega, r))
+        a = cm_acceleration(s, inertial_acceleration(s), last.gyro, dt, self.r_s)
         self.v += float(a[2]) * dt
         self._last = s
         return self.v

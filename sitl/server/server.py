@@ -203,15 +203,16 @@ class SitlServer:
         "PARAM_SET": "_param_set",
     }
 
+    # what changes the vehicle: with signing on, only the companion may send these
+    _COMMANDING = frozenset(_TARGETED) - {"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ"}
+
     def handle(self, link: Link, msg) -> None:
         kind = msg.get_type()
         self.received[kind] += 1
         method = self._TARGETED.get(kind)
         if (
-            method is not None
+            kind in self._COMMANDING
             and self.opt.signing is not None
-            and kind != "PARAM_REQUEST_LIST"
-            and kind != "PARAM_REQUEST_READ"
             and (msg.get_srcSystem(), msg.get_srcComponent()) != self.opt.companion
         ):
             # signed, but not by the companion: with signing on only it may command
