@@ -20,6 +20,15 @@ os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (
 LOOPBACK = ("127.", "localhost", "[::1]", "::1")
 
 
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port nobody is bound to right now (for tests, demos and benchmarks)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
 def host_of(url: str) -> str | None:
     """The host part of a network connection string, or None for a serial device."""
     scheme, _, rest = url.partition(":")

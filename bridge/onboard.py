@@ -308,6 +308,27 @@ def _tlog_path(tlog: str) -> Path:
     return p
 
 
+def spawn(url: str, *args: str, timeout: float = 60.0):
+    """Start ``crp onboard --connect url ARGS`` (the one next to this interpreter) as a separate
+    process and return it once it listens; its stderr stays a pipe."""
+    import subprocess
+
+    crp = Path(sys.executable).with_name("crp")
+    cmd = [str(crp), "onboard", "--connect", url, *args]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    lines: list[str] = []
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        line = proc.stderr.readline()
+        if not line and proc.poll() is not None:
+            raise RuntimeError(f"crp onboard exited: {''.join(lines)}")
+        lines.append(line)
+        if "listening on" in line:
+            return proc
+    proc.kill()
+    raise RuntimeError(f"crp onboard did not start: {''.join(lines)}")
+
+
 def _stop_on_sigterm() -> None:
     """SIGTERM (systemd's stop, ``kill``) ends the process as Ctrl-C does: tlog closed."""
     import signal

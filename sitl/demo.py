@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import signal
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,30 +19,6 @@ from sitl.flight import Flight, fly
 
 PHASES = {1: "identified", 2: "characterized", 3: "stage 1: thrust along a_ref - g",
           4: "stage 2: upright", 5: "recovered", 6: "aborted"}  # fmt: skip
-
-
-def _start_onboard(port: int, tlog: Path):
-    import subprocess
-
-    crp = Path(sys.executable).with_name("crp")
-    cmd = [str(crp), "onboard", "--connect", f"udpin:127.0.0.1:{port}", "--tlog", str(tlog)]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    lines = []
-    while True:
-        line = proc.stderr.readline()
-        if not line:
-            raise RuntimeError("crp onboard did not start:\n" + "".join(lines))
-        lines.append(line)
-        if "listening on" in line:
-            return proc
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def timeline(flight: Flight, plain: Flight) -> str:
@@ -131,8 +106,11 @@ def plot(flight: Flight, plain: Flight, path: Path) -> Path:
 def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    port = _free_port()
-    onboard = _start_onboard(port, out / "onboard.tlog")
+    from bridge.links import free_udp_port
+    from bridge.onboard import spawn
+
+    port = free_udp_port()
+    onboard = spawn(f"udpin:127.0.0.1:{port}", "--tlog", str(out / "onboard.tlog"))
     try:
         print(f"crp demo: SITL ({args.scenario}, lockstep) and crp onboard (pid {onboard.pid}) "
               f"over UDP 127.0.0.1:{port}")  # fmt: skip

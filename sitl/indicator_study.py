@@ -47,7 +47,7 @@ class _Keep:
 def indicators_of(result, identification: IdentificationParams | None = None) -> dict:
     """t_D and the four indicators the flight code computes from a trial's IMU record."""
     bus = Bus()
-    ident = CollisionIdentification(bus, identification or IdentificationParams())
+    CollisionIdentification(bus, identification or IdentificationParams())  # it subscribes
     keep = _Keep()
     CollisionCharacterization(bus, CharacterizationParams(), keep)
     detected = []
@@ -59,7 +59,6 @@ def indicators_of(result, identification: IdentificationParams | None = None) ->
         bus.spin()
         if keep.inputs is not None:
             break
-    del ident
     out = {"t_detect": detected[0].time_usec * 1e-6 if detected else math.nan}
     values = keep.inputs or (math.nan,) * 4
     out.update(dict(zip(NAMES, values, strict=True)))

@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 from contextlib import contextmanager
 
+from bridge.links import free_udp_port
+from bridge.onboard import spawn
 from sitl.control.gains import load_controllers
 from sitl.server.server import ServerOptions, SitlServer
 from sitl.server.sitl_scenario import load_sitl_scenario
 from sitl.vehicle import load_vehicle
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @contextmanager
@@ -50,25 +45,9 @@ def running_sitl(scenario="ground", duration=30.0, links=1, **options):
 def onboard_process(url: str, *args: str, timeout: float = 60.0):
     """Start ``crp onboard --connect url`` as a separate process; yield it once it listens."""
     import subprocess
-    import sys
-    import time
-    from pathlib import Path
 
-    crp = Path(sys.executable).with_name("crp")
-    cmd = [str(crp), "onboard", "--connect", url, *args]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-    lines = []
-    end = time.monotonic() + timeout
+    proc = spawn(url, *args, timeout=timeout)
     try:
-        while time.monotonic() < end:
-            line = proc.stderr.readline()
-            if not line and proc.poll() is not None:
-                raise RuntimeError(f"crp onboard exited: {''.join(lines)}")
-            lines.append(line)
-            if "listening on" in line:
-                break
-        else:
-            raise RuntimeError(f"crp onboard did not start: {''.join(lines)}")
         yield proc
     finally:
         proc.terminate()
