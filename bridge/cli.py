@@ -249,20 +249,40 @@ def _add_montecarlo(sub) -> None:
 def _add_gap(sub) -> None:
     p = sub.add_parser(
         "gap",
-        help="sim-to-real gap diagnosis from per-trial features (the thesis's Appendix A)",
-        description="Features-only gap diagnosis: re-simulate each experiment trial, show where "
-        "simulation and experiment disagree (sign test across trials, trends), and rank "
-        "candidate contact effects by leave-one-out held-out shrink of the gap.",
+        help="sim-to-real gap diagnosis: where simulation and flights disagree, and why",
+        description="Diagnose the gap between the simulation and logged flights. With LOGDIR (a "
+        "folder of tlogs and manifest.toml): re-simulate every trial closed-loop, show where "
+        "the logs and the simulation disagree, rank the library's candidate effects by their "
+        "leave-one-out held-out shrink of the gap, and write OUT/report.json and "
+        "OUT/report.html. 'crp gap effects' lists the library. Without LOGDIR: the "
+        "features-only diagnosis of the thesis's experiments (--vehicle) or of a CSV of "
+        "per-trial conditions and features (--features).",
     )
+    p.add_argument("logdir", nargs="?", metavar="LOGDIR|effects",
+                   help="folder with manifest.toml and the trial tlogs, or 'effects'")  # fmt: skip
+    p.add_argument("--out", default="out/gap", help="output folder [out/gap]")
+    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the noise replicas (recorded in the report) [0]")  # fmt: skip
+    p.add_argument("--replicas", type=int, default=6,
+                   help="sensor-noise re-simulations per trial for the noise band [6]")  # fmt: skip
+    p.add_argument("--effects", metavar="A,B", help="only these library effects [all]")
+    p.add_argument("--effects-module", action="append", default=[], metavar="MODULE|FILE.py",
+                   help="import a module that registers more candidate effects (repeatable; "
+                   "docs/gap-effects.md)")  # fmt: skip
+    p.add_argument("--no-forward", action="store_true", help="rank single effects only")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--vehicle",
         choices=("navi", "spiri"),
         default="navi",
-        help="navi: Appendix A's δ_init and first-contact duration; spiri: Table 4-2's "
-        "response categories [navi]",
+        help="features-only: navi: Appendix A's δ_init and first-contact duration; spiri: "
+        "Table 4-2's response categories [navi]",
     )
-    p.add_argument("--jobs", type=int, help="worker processes [all cores]")
-    p.add_argument("--json", metavar="PATH", help="also write the report as JSON")
+    p.add_argument("--features", metavar="CSV",
+                   help="features-only: per-trial initial conditions and observed features, in "
+                   "the columns of params/experiments/navi_appendix_a.csv")  # fmt: skip
+    p.add_argument("--json", metavar="PATH", help="features-only: also write the report as JSON")
 
 
 def _add_reconstruct(sub) -> None:
@@ -326,20 +346,9 @@ def main(argv: list[str] | None = None) -> int:
 
             return run_replay(args)
         if args.command == "gap":
-            import json
+            from sitl.gap.cli import run as run_gap
 
-            from sitl import gap_features as gf
-
-            if args.vehicle == "spiri":
-                report = gf.diagnose_spiri(args.jobs)
-                print(gf.format_spiri(report))
-            else:
-                report = gf.diagnose(args.vehicle, args.jobs)
-                print(gf.format_report(report))
-            if args.json:
-                with open(args.json, "w") as f:
-                    json.dump(report, f, indent=2)
-            return 0
+            return run_gap(args)
         if args.command == "reconstruct":
             from sitl.reconstruct import run as run_reconstruct
 

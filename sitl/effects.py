@@ -1,6 +1,6 @@
 """Plug-in effects: what the thesis model leaves out, added without editing the core.
 
-An effect is an object with any of four hooks; the base class's defaults change nothing, so a
+An effect is an object with any of five hooks; the base class's defaults change nothing, so a
 subclass overrides only what it needs. Each hook gets a read-only :class:`Snapshot` of the
 vehicle. The simulator samples the hooks at the start of every ``Simulator.step`` (200 Hz in a
 closed-loop run) and holds their outputs until the next sample, like any discrete-time plug-in;
@@ -13,7 +13,13 @@ hook                returns                                                     
 ``thrust_gain``     per-rotor multipliers on k_t Ω² (4,), or None                 —
 ``motor_command``   the commanded rotor speeds after the effect (4,)              rad/s
 ``imu``             the IMU sample after the effect (``sitl.imu.ImuSample``)      FRD
+``estimate``        the attitude estimate ``(q, rates)`` the autopilot publishes  FRD → NED
 =================== ============================================================= ==========
+
+``estimate`` changes what ATTITUDE and ATTITUDE_QUATERNION report (and so what a companion
+sees), not the state the SITL's own controllers use: its controllers fly on the true state, as
+the thesis's simulations assume perfect estimation. A user's effect library for ``crp gap``
+(``sitl.gap.candidates``) wraps effects with bounded parameters; see docs/gap-effects.md.
 
 Example, a steady wind gust pushing north with 0.5 N::
 
@@ -45,6 +51,9 @@ class Snapshot:
     rotor_speeds: np.ndarray  # rad/s
     in_contact: np.ndarray  # (4, n_walls) bool
     first_contact_time: float  # s, NaN before the first contact
+    # (4, n_walls, 6) per bumper and wall: δ (m), δ̇ (m/s), F_n (N), friction force NED (N);
+    # None while no bumper touches a wall (see Simulator.contact_state)
+    contact: np.ndarray | None = None
 
 
 class Effect:
@@ -63,6 +72,9 @@ class Effect:
 
     def imu(self, snap: Snapshot, sample, rng: np.random.Generator):
         return sample
+
+    def estimate(self, snap: Snapshot, q: np.ndarray, rates: np.ndarray):
+        return q, rates
 
 
 class RotorShutoffOnContact(Effect):

@@ -77,13 +77,17 @@ class Flight:
 
 def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
-        until=None, faults: dict | None = None, signing=None) -> Flight:  # fmt: skip
+        until=None, faults: dict | None = None, signing=None, vehicle=None,
+        effects: list | None = None, messages: list | None = None) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
     ``params`` or params/pipeline.toml), or None. ``until(flight)``, if given, is asked after
     every sample and ends the flight early when it returns True. ``faults`` (in-process only):
-    ``bridge.links.FaultyLink`` settings (drop, jitter, reorder, seed) between the two."""
+    ``bridge.links.FaultyLink`` settings (drop, jitter, reorder, seed) between the two.
+    ``vehicle`` (a ``sitl.vehicle.Vehicle``) replaces the scenario's; ``effects`` are
+    ``sitl.effects.Effect`` plug-ins added to the simulator. ``messages``, if given, receives
+    every message sent and received, in order, as a tlog would hold them (crp gap's logs)."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
@@ -91,7 +95,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
                          tlog=tlog, ground=ground, signing=signing)  # fmt: skip
-    server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
+    server = SitlServer(vehicle or load_vehicle(sc.vehicle), load_controllers(), sc, opts,
+                        effects=effects)  # fmt: skip
     if companion == "inprocess":
         from bridge.links import InProcessLink
         from bridge.onboard import OnboardCore, OnboardOptions
@@ -109,7 +114,18 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)
     handle = server.handle
 
+    if messages is not None:
+        send = server.send
+
+        def send_recorded(msg):
+            send(msg)
+            messages.append(msg)
+
+        server.send = send_recorded
+
     def record(link, msg):
+        if messages is not None:
+            messages.append(msg)
         kind = msg.get_type()
         if kind == "CRP_STATUS":
             flight.status.append(msg)

@@ -68,13 +68,15 @@ def _sign_test(r: np.ndarray) -> float:
 
 
 def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None = None,
-             candidates: tuple[str, ...] | None = None) -> dict:  # fmt: skip
+             candidates: tuple[str, ...] | None = None,
+             features: str | None = None) -> dict:  # fmt: skip
     """The report (see module docstring); ``limit`` trials and some ``candidates`` for a quick
-    look (and the tests)."""
+    look (and the tests); ``features``: a CSV of the same columns as
+    params/experiments/navi_appendix_a.csv instead of the thesis's own trials."""
     from sitl.reconstruct import load_experiments, scenario_for
     from sitl.vehicle import load_vehicle
 
-    trials = load_experiments(vehicle)[:limit]
+    trials = load_experiments(vehicle, features)[:limit]
     scs = [scenario_for(vehicle, t) for t in trials]
     obs = np.array([[t[FEATURES[f][0]] for f in FEATURES] for t in trials], dtype=float)
     scale = np.array([FEATURES[f][2] for f in FEATURES])

@@ -211,6 +211,7 @@ class Simulator:
 
     def snapshot(self) -> Snapshot:
         first = self.contacts[0].t_start if self.contacts else math.nan
+        touching = self.latch > 0.0
         return Snapshot(
             t=self.t,
             position=self.position,
@@ -218,8 +219,9 @@ class Simulator:
             quaternion=self.quaternion,
             body_rates=self.body_rates,
             rotor_speeds=self.rotor_speeds,
-            in_contact=self.in_contact(),
+            in_contact=touching,
             first_contact_time=first,
+            contact=self.contact_state() if touching.any() else None,
         )
 
     # ----- derived quantities ------------------------------------------------------------

@@ -78,6 +78,7 @@ class SitlServer:
         controllers: ControllerParams,
         scenario: SitlScenario,
         options: ServerOptions,
+        effects: list | None = None,
     ):
         if options.clock not in ("realtime", "lockstep", "free"):
             raise ValueError(
@@ -88,7 +89,9 @@ class SitlServer:
         self.scenario = scenario
         if scenario.collision is not None and scenario.collision.friction is not None:
             vehicle = vehicle.with_friction(scenario.collision.friction)  # e.g. fig3-6: μ_C = 0
-        self.sim = Simulator(vehicle, walls=[Wall.thesis(scenario.wall_distance)])
+        wall = scenario.wall if scenario.wall is not None else Wall.thesis(scenario.wall_distance)
+        # effects (sitl.effects): what the thesis model leaves out, e.g. for crp gap's library
+        self.sim = Simulator(vehicle, walls=[wall], effects=list(effects or []))
         self.cmd = Commander(self.sim, controllers)
         self.params = build_params(self.cmd)
         self.imu = Imu(vehicle.imu, seed=options.seed, noise=options.noise)
@@ -122,6 +125,7 @@ class SitlServer:
         self._wall_deadline = time.perf_counter() + DT
         scenario.apply(self)
         self.imu_sample = self._sample_imu()
+        self.estimate = self._estimate()
 
     # ----- output ------------------------------------------------------------------------
     def send(self, msg) -> None:
@@ -373,6 +377,16 @@ class SitlServer:
             return ImuSample(s.t, accel, s.gyro)
         return self.imu.sample(self.sim)
 
+    def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """The attitude estimate (q body→NED, rates FRD rad/s) that ATTITUDE* report: the true
+        state, through the effects' ``estimate`` hooks."""
+        q, w = self.sim.y[6:10].copy(), self.sim.y[10:13].copy()
+        if self.sim.effects:
+            snap = self.sim.snapshot()
+            for eff in self.sim.effects:
+                q, w = eff.estimate(snap, q, w)
+        return np.asarray(q, dtype=float), np.asarray(w, dtype=float)
+
     def _advance(self) -> None:
         """Commander and physics over one sample, with a simple ground at Z = 0."""
         self.rotor_cmd = self.cmd.update(self.sim.t)
@@ -403,6 +417,7 @@ class SitlServer:
     def step(self) -> None:
         """One 200 Hz sample (see module docstring)."""
         self.imu_sample = self._sample_imu()
+        self.estimate = self._estimate()
         self._send_due()
         self.scenario.tick(self)
         t_usec = round(self.sim.t * 1e6)

@@ -19,6 +19,7 @@ from sitl.paramfile import PARAMS_DIR, Field, ParamError, load_toml
 from sitl.rotations import quat_from_euler
 from sitl.scenario import CollisionScenario, load_scenario, start_state
 from sitl.server.px4 import Mode
+from sitl.simulator import Wall
 
 SCHEMA = {
     "description": Field("str", optional=True, default=""),
@@ -43,6 +44,11 @@ class SitlScenario:
     target: np.ndarray | None = None  # m NED
     target_time: float = 0.0  # s
     collision: CollisionScenario | None = None
+    wall: Wall | None = None  # None: the thesis wall at wall_distance (normal −X)
+    # kind "state": start from this state (crp gap's re-simulation of a logged trial), then
+    # hold ``hold_attitude`` in altitude mode (§3.1.2), or fly to ``target`` in position mode
+    state: dict | None = None
+    hold_attitude: tuple[float, float, float] | None = None  # roll, pitch (rad), yaw rate (rad/s)
     _target_sent: bool = False
 
     def apply(self, server) -> None:
@@ -58,6 +64,24 @@ class SitlScenario:
             cmd.altctl_setpoint = (roll, pitch, 0.0)
             cmd.altitude.height_sp = height
             sim.reset(position=pos, velocity_ned=vel, quaternion=q, rotor_speeds=cmd.update(0.0))
+            return
+        if self.kind == "state":
+            st = self.state
+            sim.reset(position=st["position"], velocity_ned=st["velocity"],
+                      quaternion=st["quaternion"], body_rates=st["rates"])  # fmt: skip
+            cmd.armed, cmd.landed, server.on_ground = True, False, False
+            if self.hold_attitude is not None:
+                cmd.set_mode(Mode.ALTCTL)
+                cmd.altctl_setpoint = tuple(self.hold_attitude)
+                cmd.altitude.height_sp = st.get("altitude", -float(st["position"][2]))
+            else:
+                cmd.set_mode(Mode.POSCTL)
+                cmd._capture_hold()
+                cmd.position_target = np.asarray(self.target, dtype=float)
+                self._target_sent = True
+            sim.reset(position=st["position"], velocity_ned=st["velocity"],
+                      quaternion=st["quaternion"], body_rates=st["rates"],
+                      rotor_speeds=cmd.update(0.0))  # fmt: skip
             return
         q = quat_from_euler(0.0, 0.0, self.yaw)
         if self.kind == "ground":

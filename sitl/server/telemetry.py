@@ -1,7 +1,8 @@
 """Telemetry messages from the simulated state, and the per-message stream rates.
 
 Values are what a motion-capture-aided PX4 estimator would publish: true state (the thesis's
-simulations assume perfect estimation), with the IMU's noise in HIGHRES_IMU. Time stamps follow
+simulations assume perfect estimation), with the IMU's noise in HIGHRES_IMU; ATTITUDE* report
+``s.estimate``, the true attitude through the effects' ``estimate`` hooks. Time stamps follow
 the simulated clock: ``time_usec``/``time_boot_ms`` since boot, SYSTEM_TIME's Unix time from a
 fixed epoch plus simulated time. NED→geodetic uses a flat earth around the home point.
 """
@@ -91,7 +92,6 @@ def build(mav, name: str, s) -> object | None:
     t_us = round(sim.t * 1e6)
     t_ms = t_us // 1000
     q = sim.y[6:10]
-    w = sim.y[10:13]
     if name == "HEARTBEAT":
         return mav.heartbeat_encode(
             type=2,  # MAV_TYPE_QUADROTOR
@@ -109,10 +109,12 @@ def build(mav, name: str, s) -> object | None:
             t_us, *imu.accel, *imu.gyro, *mag, pressure, 0.0, HOME_ALT + alt, 25.0, 0x1FFF, 0
         )
     if name == "ATTITUDE":
-        roll, pitch, yaw = euler_from_quat(q)
-        return mav.attitude_encode(t_ms, roll, pitch, yaw, *w)
+        q_est, w_est = s.estimate
+        roll, pitch, yaw = euler_from_quat(q_est)
+        return mav.attitude_encode(t_ms, roll, pitch, yaw, *w_est)
     if name == "ATTITUDE_QUATERNION":
-        return mav.attitude_quaternion_encode(t_ms, *q, *w, [0.0, 0.0, 0.0, 0.0])
+        q_est, w_est = s.estimate
+        return mav.attitude_quaternion_encode(t_ms, *q_est, *w_est, [0.0, 0.0, 0.0, 0.0])
     if name == "LOCAL_POSITION_NED":
         v = sim.velocity
         return mav.local_position_ned_encode(t_ms, *sim.y[0:3], *v)

@@ -1,0 +1,554 @@
+"""``crp gap LOGDIR``: where the simulation and the logged flights disagree, which effect of the
+library explains it, and by how much it shrinks on held-out trials.
+
+Steps (modules of ``sitl.gap``): read the manifest and logs; find each trial's first contact
+and pre-impact state (``events``); re-simulate every trial closed-loop with the nominal model,
+with sensor-noise replicas (the noise band), and at every grid point of every candidate
+(``resim``, in parallel worker processes, memoized); residuals per bin, window and feature
+(``residuals``); leave-one-out fits, ranking, forward selection and verdict (``fit``); the
+report (``report``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sitl.gap import events, fit, residuals
+from sitl.gap.candidates import LIBRARY
+from sitl.gap.flightlog import SIGNAL_NAMES, SIGNALS, LogError, TrialLog, read_log
+from sitl.gap.manifest import Manifest, load_manifest
+from sitl.gap.resim import Cache, TrialSetup, resimulate, setup_for
+
+REPLICAS = 6  # sensor-noise re-simulations per trial for the noise band
+REFINE_TOP = 3  # candidates whose fits are refined between grid points
+
+
+@dataclass
+class Trial:
+    name: str
+    log_path: Path
+    log: TrialLog
+    t_c: float
+    duration: float
+    pre: events.PreImpact
+    setup: TrialSetup
+    al: residuals.Aligned
+    real_binned: np.ndarray
+    features: dict
+    recovery: tuple[float, float] | None
+    noise: np.ndarray | None = None  # (bins, 15) variance of a bin-mean residual
+    expected: float = 1.0  # E₀: the mean z² noise alone gives (residuals.bin_noise)
+    # aligned replica signals minus the noise-free simulation's, (N, 15) each
+    deviations: list = field(default_factory=list)
+
+
+def _resim_task(task) -> TrialLog:
+    setup, chosen, seed = task
+    return resimulate(setup, chosen, seed)
+
+
+class Runner:
+    """Runs re-simulations in worker processes, through a cache."""
+
+    def __init__(self, jobs: int | None, cache: Cache | None, progress: bool):
+        self.jobs = jobs or os.cpu_count() or 1
+        self.cache = cache if cache is not None else Cache()
+        self.progress = progress
+        self.pool: ProcessPoolExecutor | None = None
+        self.simulated = 0
+
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+    def run(self, tasks: list[tuple], desc: str) -> list[TrialLog]:
+        keys = [setup.key(chosen, seed) for setup, chosen, seed in tasks]
+        out: list[TrialLog | None] = [self.cache.get(k) for k in keys]
+        todo = [i for i, log in enumerate(out) if log is None]
+        if todo:
+            bar = _bar(len(todo), self.progress, desc)
+            if self.jobs == 1:
+                results = (_resim_task(tasks[i]) for i in todo)
+            else:
+                if self.pool is None:
+                    self.pool = ProcessPoolExecutor(max_workers=self.jobs)
+                chunk = max(1, min(8, len(todo) // (4 * self.jobs)))
+                results = self.pool.map(_resim_task, [tasks[i] for i in todo], chunksize=chunk)
+            for i, log in zip(todo, results, strict=True):
+                out[i] = log
+                self.cache.put(keys[i], log)
+                bar.update(1)
+            bar.close()
+            self.simulated += len(todo)
+        return out  # type: ignore[return-value]
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _bar(total: int, enabled: bool, desc: str):
+    if not enabled:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _NoBar()
+    return tqdm(total=total, desc=desc, unit="sim", file=sys.stderr, leave=False)
+
+
+# ----- trials --------------------------------------------------------------------------------
+def load_trials(m: Manifest) -> list[Trial]:
+    """Read every log of the manifest and reconstruct its first contact and set-up."""
+    trials, problems = [], []
+    for entry in m.trials:
+        try:
+            log = read_log(entry.log, entry.name)
+        except (LogError, ValueError) as exc:
+            problems.append(str(exc))
+            continue
+        t_c, dur = events.first_contact(log, after=float(log.imu_t[0]) + 0.02)
+        if not math.isfinite(t_c):
+            problems.append(
+                f"{entry.log}: no accelerometer spike above 1 g (no wall contact to align on)"
+            )
+            continue
+        if log.pos_t[-1] < t_c + 0.1:
+            problems.append(
+                f"{entry.log}: motion capture ends {log.pos_t[-1] - t_c:.2f} s after "
+                "first contact; need at least 0.1 s"
+            )
+            continue
+        pre = events.pre_impact(log, t_c, m.wall_normal)
+        setup = setup_for(entry.name, log, t_c, m, entry)
+        t_end = min(t_c + m.after_contact, float(log.imu_t[-1]))
+        al = residuals.align(log, t_c, setup.t0, t_end)
+        feats = events.features(log, t_c, dur, m.wall_normal)
+        recovery = None
+        if math.isfinite(feats["time to detection"]) and math.isfinite(feats["recovery time"]):
+            recovery = (feats["time to detection"] * 1e-3, feats["recovery time"] * 1e-3)
+        trials.append(
+            Trial(
+                entry.name,
+                entry.log,
+                log,
+                t_c,
+                dur,
+                pre,
+                setup,
+                al,
+                residuals.bin_means(al, al.real),
+                feats,
+                recovery,
+            )
+        )
+    if problems:
+        raise LogError("\n".join(problems))
+    if len(trials) < 3:
+        raise LogError(f"{m.path}: {len(trials)} usable trials; leave-one-out needs at least 3")
+    return trials
+
+
+def _aligned(trial: Trial, sim: TrialLog) -> tuple[np.ndarray, float]:
+    t_c, _ = events.first_contact(sim, after=trial.setup.t0 + 0.02)
+    return residuals.sim_on(trial.al, sim, t_c), t_c
+
+
+def _gap(trial: Trial, sim: TrialLog) -> float:
+    s, _ = _aligned(trial, sim)
+    return residuals.trial_gap(
+        residuals.bin_means(trial.al, s), trial.real_binned, trial.noise, trial.expected
+    )
+
+
+# ----- the diagnosis ---------------------------------------------------------------------------
+def diagnose(
+    folder: str | Path,
+    jobs: int | None = None,
+    seed: int = 0,
+    replicas: int = REPLICAS,
+    effects: list[str] | None = None,
+    cache: Cache | None = None,
+    progress: bool = True,
+    forward: bool = True,
+) -> tuple[dict, dict]:
+    """The report (``report.json``'s content) and the plotted series of a trial folder.
+
+    ``effects``: library names to try [all]; ``seed``: the noise replicas' seeds are
+    ``1000·seed + 1 … + replicas``; ``cache`` may be shared between calls.
+    """
+    start = time.perf_counter()
+    m = load_manifest(folder)
+    names = effects or list(LIBRARY)
+    unknown = [n for n in names if n not in LIBRARY]
+    if unknown:
+        raise ValueError(f"unknown effect(s) {', '.join(unknown)} (crp gap effects lists them)")
+    trials = load_trials(m)
+    replica_seeds = [1000 * seed + 1 + k for k in range(replicas)]
+    from sitl.vehicle import load_vehicle
+
+    vehicle = load_vehicle(m.vehicle)
+    with Runner(jobs, cache, progress) as runner:
+        # nominal model, noise-free, and its sensor-noise replicas
+        tasks = [(t.setup, (), None) for t in trials]
+        tasks += [(t.setup, (), s) for t in trials for s in replica_seeds]
+        logs = runner.run(tasks, "nominal + noise replicas")
+        nominal = logs[: len(trials)]
+        for i, t in enumerate(trials):
+            reps = logs[len(trials) + i * replicas : len(trials) + (i + 1) * replicas]
+            s_nominal = _aligned(t, nominal[i])[0]
+            t.deviations = [_aligned(t, r)[0] - s_nominal for r in reps]
+            t.noise, t.expected = residuals.bin_noise(t.al, t.deviations)
+        before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
+        baseline = residuals.systematic(before)
+
+        # every candidate at every grid point
+        fits: dict[str, fit.Fit] = {}
+        for name in names:
+            fits[name] = _fit_candidate(runner, trials, vehicle, name, chosen=[])
+        # the leaders, refined between grid points and scored held-out by re-simulation
+        for f in sorted(fits.values(), key=lambda f: f.heldout_after)[:REFINE_TOP]:
+            _refine(runner, trials, vehicle, f, chosen=[])
+        ranking = sorted(fits.values(), key=lambda f: f.heldout_after)
+        ranked = [_ranked(f, vehicle) for f in ranking]
+
+        selection, selected = _forward(runner, trials, vehicle, ranking, baseline, forward)
+        effect, status, explanation = fit.verdict(baseline, ranked, selected)
+        after_effect = effect or (ranked[0]["effect"] if ranked else None)
+        after_logs = None
+        if after_effect is not None and after_effect in fits:
+            f = fits[after_effect]
+            chosen = [(after_effect, f.best_values)]
+            after_logs = runner.run([(t.setup, chosen, None) for t in trials], "fitted")
+        where = _where(trials, nominal, after_logs, m, effect, fits)
+        series = _series(trials, nominal, after_logs)
+        simulated = runner.simulated
+        hits = runner.cache.hits
+    report = {
+        "mode": "logs",
+        "manifest": str(m.path),
+        "vehicle": vehicle.name,
+        "n_trials": len(trials),
+        "folds": "leave-one-out",
+        "seeds": {
+            "noise_replicas": replica_seeds,
+            "trial_logs": {t.name: e.seed for t, e in zip(trials, m.trials, strict=False)},
+        },
+        "elapsed_s": time.perf_counter() - start,
+        "simulations": simulated,
+        "cache_hits": hits,
+        "trials": [
+            {
+                "name": t.name,
+                "log": str(t.log_path),
+                "t_contact": t.t_c,
+                "speed": t.pre.speed,
+                "zeta_deg": t.pre.zeta_deg,
+                "psi_deg": t.pre.psi_deg,
+                "heldout_gap_nominal": float(g),
+            }
+            for t, g in zip(trials, before, strict=True)
+        ],
+        "where": where,
+        "ranking": ranked,
+        "selection": selection,
+        "verdict": effect,
+        "status": status,
+        "explanation": explanation,
+    }
+    return report, series
+
+
+def _fit_candidate(
+    runner: Runner, trials: list[Trial], vehicle, name: str, chosen: list
+) -> fit.Fit:
+    cand = LIBRARY[name]
+    grid = cand.grid(vehicle)
+    nominal = grid.index(cand.nominal(vehicle))
+    tasks = [(t.setup, [*chosen, (name, pt)], None) for pt in grid for t in trials]
+    logs = runner.run(tasks, name)
+    n = len(trials)
+    gaps = np.array(
+        [[_gap(t, logs[g * n + j]) for j, t in enumerate(trials)] for g in range(len(grid))]
+    )
+    return fit.leave_one_out(name, grid, gaps, nominal)
+
+
+def _refine(runner: Runner, trials: list[Trial], vehicle, f: fit.Fit, chosen: list) -> None:
+    """Replace the fold fits by their values refined between grid points, each scored on its
+    held-out trial by a re-simulation there."""
+    axes = {p.name: list(p.grid_for(vehicle)) for p in LIBRARY[f.effect].parameters}
+    per_fold, best = fit.refined_folds(f, axes)
+    logs = runner.run(
+        [(t.setup, [*chosen, (f.effect, v)], None) for t, v in zip(trials, per_fold, strict=True)],
+        f.effect + " refined",
+    )
+    f.after = np.array([_gap(t, log) for t, log in zip(trials, logs, strict=True)])
+    f.fold_values, f.best_values, f.refined = per_fold, best, True
+
+
+def _ranked(f: fit.Fit, vehicle) -> dict:
+    cand = LIBRARY[f.effect]
+    axes = {p.name: list(p.grid_for(vehicle)) for p in cand.parameters}
+    values = fit.refined_values(f, axes)
+    for name in values:
+        values[name]["value"] = f.best_values[name]
+    return {
+        "effect": f.effect,
+        "subsystem": cand.subsystem,
+        "description": cand.description,
+        "params": {
+            p.name: {
+                **values[p.name],
+                "unit": p.unit,
+                "grid_point": f.grid[f.best][p.name],
+                "nominal": p.nominal_value(vehicle),
+            }
+            for p in cand.parameters
+        },
+        "heldout_gap_before": f.heldout_before,
+        "heldout_gap_after": f.heldout_after,
+        "shrink": f.shrink,
+        "improved_trials": f.improved,
+        "n": len(f.after),
+        "sign_p": f.sign_p,
+        "p": f.p,
+        "test": "one-sided Wilcoxon signed-rank on the held-out improvement",
+        "confidence": fit.confidence(f),
+        "fold_values": f.fold_values,
+        "refined": f.refined,
+    }
+
+
+def _forward(
+    runner, trials, vehicle, ranking: list[fit.Fit], baseline: float, enabled: bool
+) -> tuple[list[dict], list[str]]:
+    """Forward selection: add the best effect while it earns its place on held-out data (its
+    fold fits shrink the remaining held-out gap by ADD_SHRINK, improving trials consistently),
+    until the gap is within noise or MAX_EFFECTS are in. Effects already chosen stay at their
+    all-trial fit."""
+    if not ranking or fit.confidence(ranking[0]) == "none":
+        return [], []
+    first = ranking[0]
+    chosen = [(first.effect, first.best_values)]
+    selected = [first.effect]
+    steps = [
+        {
+            "effects": list(selected),
+            "heldout_gap": first.heldout_after,
+            "shrink": first.shrink,
+            "accepted": True,
+        }
+    ]
+    current = first.heldout_after
+    pool = [f.effect for f in ranking[1:] if f.shrink >= fit.TENTATIVE_SHRINK][:4]
+    while enabled and pool and len(selected) < fit.MAX_EFFECTS and current > fit.NOISE_GAP:
+        tries = [_fit_candidate(runner, trials, vehicle, name, chosen) for name in pool]
+        best = min(tries, key=lambda f: f.heldout_after)
+        _refine(runner, trials, vehicle, best, chosen)
+        gain = 1.0 - best.heldout_after / current if current > 0 else 0.0
+        # earns its place: shrinks what is left by ADD_SHRINK, consistently over the folds
+        ok = gain >= fit.ADD_SHRINK and best.p <= fit.NAME_P
+        steps.append(
+            {
+                "effects": [*selected, best.effect],
+                "heldout_gap": best.heldout_after,
+                "shrink": 1.0 - best.heldout_after / baseline if baseline > 0 else 0.0,
+                "gain_over_previous": gain,
+                "accepted": ok,
+            }
+        )
+        if not ok:
+            break
+        chosen.append((best.effect, best.best_values))
+        selected.append(best.effect)
+        current = best.heldout_after
+        pool.remove(best.effect)
+    return steps, selected
+
+
+# ----- where -----------------------------------------------------------------------------------
+# which subsystem a systematic cell points to, when no effect is named: (window, signal kind)
+_POINTS_TO = {
+    ("approach", "imu"): "sensing and estimation",
+    ("approach", "attitude"): "sensing and estimation",
+    ("approach", "motion"): "propulsion",
+    ("first contact", None): "contact mechanics",
+    ("0-50 ms", None): "contact mechanics",
+    ("50-150 ms", "motion"): "propulsion",
+    ("150-500 ms", "motion"): "propulsion",
+    ("50-150 ms", None): "control and latency",
+    ("150-500 ms", None): "control and latency",
+    ("recovery", None): "control and latency",
+}
+
+
+def _kind(signal: str) -> str:
+    if signal.startswith(("accel", "gyro")):
+        return "imu"
+    if signal in ("roll", "pitch", "yaw"):
+        return "attitude"
+    return "motion"
+
+
+def _stats(x) -> dict:
+    from scipy import stats
+
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    p, k, n = fit.sign_test_two_sided(x)
+    if len(x) < 2:
+        return {
+            "mean": float(x.mean()) if len(x) else math.nan,
+            "ci95": [math.nan, math.nan],
+            "sign_p": p,
+            "positive": k,
+            "n": n,
+            "t_p": math.nan,
+        }
+    mean, se = float(x.mean()), float(x.std(ddof=1) / math.sqrt(len(x)))
+    half = float(stats.t.ppf(0.975, len(x) - 1)) * se
+    t_p = (
+        float(2 * stats.t.sf(abs(mean) / se, len(x) - 1)) if se > 0 else (0.0 if mean != 0 else 1.0)
+    )
+    return {
+        "mean": mean,
+        "ci95": [mean - half, mean + half],
+        "sign_p": p,
+        "positive": k,
+        "n": n,
+        "t_p": t_p,
+    }
+
+
+def _where(
+    trials: list[Trial],
+    nominal: list[TrialLog],
+    after: list[TrialLog] | None,
+    m: Manifest,
+    effect: str | None,
+    fits: dict,
+) -> dict:
+    from scipy import stats
+
+    cells = []
+    votes: dict[str, float] = {}
+    aligned = [_aligned(t, s)[0] for t, s in zip(trials, nominal, strict=True)]
+    for w in residuals.WINDOWS:
+        per_trial, zs = [], []
+        for t, s in zip(trials, aligned, strict=True):
+            mask = residuals.window_masks(t.al, t.duration, t.recovery)[w]
+            if not mask.any():
+                per_trial.append(np.full(len(SIGNALS), np.nan))
+                zs.append(np.full(len(SIGNALS), np.nan))
+                continue
+            r = np.nanmean(t.al.real[mask] - s[mask], axis=0)
+            per_trial.append(r)
+            zs.append(r / np.sqrt(residuals.window_noise(t.al, mask, t.deviations)))
+        per_trial, zs = np.array(per_trial), np.array(zs)
+        for i, sig in enumerate(SIGNAL_NAMES):
+            st = _stats(per_trial[:, i])
+            z = float(np.nanmean(zs[:, i])) if np.isfinite(zs[:, i]).any() else math.nan
+            sysm = bool(st["t_p"] < 0.01 and abs(z) >= 1.0)
+            cells.append(
+                {"signal": sig, "window": w, "unit": SIGNALS[sig], **st, "z": z, "systematic": sysm}
+            )
+            if sysm:
+                key = (w, _kind(sig)) if (w, _kind(sig)) in _POINTS_TO else (w, None)
+                sub = _POINTS_TO.get(key)
+                if sub:
+                    votes[sub] = votes.get(sub, 0.0) + abs(z)
+    feats = []
+    nominal_feats = [
+        events.features(s, *events.first_contact(s, after=t.setup.t0 + 0.02), m.wall_normal)
+        for t, s in zip(trials, nominal, strict=True)
+    ]
+    after_feats = (
+        [
+            events.features(s, *events.first_contact(s, after=t.setup.t0 + 0.02), m.wall_normal)
+            for t, s in zip(trials, after, strict=True)
+        ]
+        if after is not None
+        else None
+    )
+    covariates = {
+        "speed": [t.pre.speed for t in trials],
+        "zeta": [t.pre.zeta_deg for t in trials],
+        "psi": [t.pre.psi_deg for t in trials],
+    }
+    for name, unit in events.FEATURES.items():
+        real = np.array([t.features[name] for t in trials])
+        sim = np.array([f[name] for f in nominal_feats])
+        res = real - sim
+        st = _stats(res)
+        dep = {}
+        for cov, values in covariates.items():
+            ok = np.isfinite(res)
+            if ok.sum() >= 4 and np.ptp(res[ok]) > 0:
+                r, p = stats.spearmanr(np.asarray(values)[ok], res[ok])
+                dep[cov] = {"r": float(r), "p": float(p)}
+            else:
+                dep[cov] = {"r": math.nan, "p": math.nan}
+        feats.append(
+            {
+                "feature": name,
+                "unit": unit,
+                "real": real.tolist(),
+                "sim": sim.tolist(),
+                "sim_after": [f[name] for f in after_feats] if after_feats else None,
+                "residual_mean": st["mean"],
+                "ci95": st["ci95"],
+                "sign_p": st["sign_p"],
+                "t_p": st["t_p"],
+                "systematic": bool(st["t_p"] < 0.01),
+                "dependence": dep,
+            }
+        )
+    subsystem = (
+        LIBRARY[effect].subsystem if effect else (max(votes, key=votes.get) if votes else None)
+    )
+    return {
+        "gap": residuals.systematic([_gap(t, s) for t, s in zip(trials, nominal, strict=True)]),
+        "subsystem": subsystem,
+        "subsystem_from": "the named effect" if effect else "the systematic cells' windows",
+        "windows": list(residuals.WINDOWS),
+        "signals": list(SIGNAL_NAMES),
+        "cells": cells,
+        "features": feats,
+    }
+
+
+def _series(trials: list[Trial], nominal, after) -> dict:
+    out = {}
+    for i, t in enumerate(trials):
+        s_before = _aligned(t, nominal[i])[0]
+        s_after = _aligned(t, after[i])[0] if after is not None else None
+        band = residuals.sample_band(t.deviations, t.al)
+        out[t.name] = {
+            "t": t.al.tau.tolist(),
+            "signals": {
+                sig: {
+                    "real": t.al.real[:, k].tolist(),
+                    "before": s_before[:, k].tolist(),
+                    "after": s_after[:, k].tolist() if s_after is not None else None,
+                    "band": band[:, k].tolist(),
+                }
+                for k, sig in enumerate(SIGNAL_NAMES)
+            },
+        }
+    return out

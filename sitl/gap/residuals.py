@@ -1,0 +1,169 @@
+"""Real minus simulated, aligned at first contact: per signal, per 25 ms bin and per window,
+in units of the noise that the simulation itself says the comparison has.
+
+Alignment: τ = t − t_C on each side, t_C from each log's own accelerometer spike
+(``sitl.gap.events.first_contact``). The noise of a bin mean has two parts, and the larger
+is taken: the mean square, over re-simulations with sensor noise (replicas with different noise
+seeds, which carry IMU noise through the onboard code's closed loop), of the replica's bin mean
+minus the noise-free simulation's (the residual a noisy flight of the simulated vehicle itself
+would show, including where noise changes a discrete decision such as the sample a collision is
+detected at), and the log's own measurement noise (from sample-to-sample differences before
+contact) over the bin.
+A floor per unit keeps noise-free signals (motion capture in a simulated log) from weighing in
+beyond what matters.
+
+The gap of a trial is ``mean(z²) − E₀`` over its bins and signals, z the bin mean residual
+over its noise (floor included) and E₀ what the median noise replica gives: about 0 when the
+residual is noise alone, > 0 when it is systematic. A set of trials'
+gap is reported as ``sqrt(max(median gap, 0))``: the systematic RMS residual in noise units of
+the typical trial. The median, because one trial can diverge from every simulation for a
+reason no model change fixes (a flight whose detector fired on a noise spike, say): it should
+not decide the verdict for the others.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.gap.flightlog import SIGNALS, TrialLog
+
+BIN = 0.025  # s
+# The issue's windows, τ in s from first contact; "first contact" and "recovery" are per trial
+WINDOWS = ("approach", "first contact", "0-50 ms", "50-150 ms", "150-500 ms", "recovery")
+# the smallest residual that matters, per unit (1 σ floor of a bin mean)
+FLOOR = {"m/s²": 0.05, "rad/s": 0.005, "rad": 0.002, "m": 0.002, "m/s": 0.01}
+_FLOOR = np.array([FLOOR[u] for u in SIGNALS.values()])
+POOL_BINS = 2  # replica variance pooled over ±2 neighbouring bins (more degrees of freedom)
+
+
+@dataclass
+class Aligned:
+    """One trial's real signals on its own IMU samples, τ relative to first contact."""
+
+    tau: np.ndarray  # (N,) s
+    real: np.ndarray  # (N, 15)
+    bins: np.ndarray  # (N,) bin index of each sample
+    n_bins: int
+    t_c: float  # s, real first contact
+    measurement_var: np.ndarray  # (15,) per-sample measurement noise variance of the real log
+
+
+def align(real: TrialLog, t_c: float, t0: float, t_end: float) -> Aligned:
+    sel = (real.imu_t >= t0 - 1e-9) & (real.imu_t <= t_end + 1e-9)
+    t = real.imu_t[sel]
+    tau = t - t_c
+    sig = real.signals(t)
+    start = math.floor(tau[0] / BIN)
+    bins = np.floor(tau / BIN).astype(int) - start
+    pre = real.imu_t < t_c - 0.02
+    before = real.signals(real.imu_t[pre]) if pre.sum() > 5 else sig
+    # white-noise variance from first differences: var(x_k − x_{k−1}) = 2σ²
+    var = np.nanvar(np.diff(before, axis=0), axis=0) / 2.0
+    return Aligned(
+        tau=tau, real=sig, bins=bins, n_bins=int(bins.max()) + 1, t_c=t_c, measurement_var=var
+    )
+
+
+def sim_on(al: Aligned, sim: TrialLog, t_c_sim: float) -> np.ndarray:
+    """The simulated signals at the real samples' τ, aligned on the simulation's own t_C (the
+    real one if the simulation has no spike)."""
+    t_c = t_c_sim if math.isfinite(t_c_sim) else al.t_c
+    return sim.signals(t_c + al.tau)
+
+
+def bin_means(al: Aligned, x: np.ndarray) -> np.ndarray:
+    """(n_bins, 15) means of x (N, 15) per bin (NaN where a bin has no finite sample)."""
+    out = np.full((al.n_bins, x.shape[1]), np.nan)
+    for b in range(al.n_bins):
+        sel = al.bins == b
+        if sel.any():
+            with np.errstate(invalid="ignore"):
+                out[b] = np.nanmean(x[sel], axis=0) if np.isfinite(x[sel]).any() else np.nan
+    return out
+
+
+def bin_noise(al: Aligned, deviations: list[np.ndarray]) -> tuple[np.ndarray, float]:
+    """(noise, expected): the (n_bins, 15) variance of a bin-mean residual (see module
+    docstring), and E₀, the mean z² over bins and signals that the median replica gives
+    against it: what noise alone gives. The median, because noise changes the closed loop's
+    discrete decisions now and then, and a replica that diverged must not set the level for
+    a flight that did not. ``deviations``: each replica's signals minus the noise-free
+    simulation's, (N, 15) each."""
+    counts = np.bincount(al.bins, minlength=al.n_bins).astype(float)
+    meas = al.measurement_var[None, :] / np.maximum(counts[:, None], 1.0)
+    if deviations:
+        means = np.array([bin_means(al, r) for r in deviations])  # (K, bins, 15)
+        rep = np.nanmean(means**2, axis=0)
+        pooled = np.array(
+            [
+                np.nanmean(rep[max(0, b - POOL_BINS) : b + POOL_BINS + 1], axis=0)
+                for b in range(al.n_bins)
+            ]
+        )
+    else:
+        means = np.zeros((0, al.n_bins, meas.shape[1]))
+        pooled = np.zeros_like(meas)
+    noise = np.fmax(pooled, meas) + _FLOOR[None, :] ** 2
+    levels = [float(np.nanmean(m**2 / noise)) for m in means]
+    return noise, float(np.median(levels)) if levels else 1.0
+
+
+def trial_gap(
+    sim_binned: np.ndarray, real_binned: np.ndarray, noise: np.ndarray, expected: float
+) -> float:
+    """mean(z²) − E₀ over the trial's bins and signals (``bin_noise``)."""
+    z2 = (real_binned - sim_binned) ** 2 / noise
+    return float(np.nanmean(z2)) - expected
+
+
+def systematic(gaps) -> float:
+    """A set of trial gaps as the systematic RMS residual in noise units (median trial)."""
+    g = np.asarray(list(gaps), dtype=float)
+    g = g[~np.isnan(g)]
+    return math.sqrt(max(float(np.median(g)), 0.0)) if len(g) else math.nan
+
+
+def window_masks(
+    al: Aligned, first_contact_duration: float, recovery: tuple[float, float] | None
+) -> dict[str, np.ndarray]:
+    """Sample masks of the windows, τ in s (recovery: detection to recovered, from the real
+    CRP_STATUS; without one, 0.5 s to the end)."""
+    tau = al.tau
+    dur = first_contact_duration if math.isfinite(first_contact_duration) else 0.05
+    rec = recovery if recovery is not None else (0.5, tau[-1])
+    return {
+        "approach": tau < 0.0,
+        "first contact": (tau >= 0.0) & (tau <= dur),
+        "0-50 ms": (tau >= 0.0) & (tau < 0.05),
+        "50-150 ms": (tau >= 0.05) & (tau < 0.15),
+        "150-500 ms": (tau >= 0.15) & (tau < 0.5),
+        "recovery": (tau >= rec[0]) & (tau <= rec[1]),
+    }
+
+
+def window_noise(al: Aligned, mask: np.ndarray, deviations: list[np.ndarray]) -> np.ndarray:
+    """(15,) variance of a window-mean residual: replica deviations or measurement noise,
+    floored."""
+    n = max(int(mask.sum()), 1)
+    meas = al.measurement_var / n
+    if deviations and mask.any():
+        rep = np.nanmean([np.nanmean(r[mask], axis=0) ** 2 for r in deviations], axis=0)
+    else:
+        rep = np.zeros_like(meas)
+    return np.fmax(rep, meas) + _FLOOR**2
+
+
+def sample_band(deviations: list[np.ndarray], al: Aligned) -> np.ndarray:
+    """(N, 15) 1-σ band of a single-sample residual: RMS replica deviation (smoothed over ±2
+    samples) or measurement noise, for the report's plots."""
+    meas = np.broadcast_to(al.measurement_var, al.real.shape)
+    if deviations:
+        var = np.nanmean(np.array(deviations) ** 2, axis=0)
+        kernel = np.ones(5) / 5.0
+        var = np.array([np.convolve(var[:, i], kernel, mode="same") for i in range(var.shape[1])]).T
+    else:
+        var = np.zeros_like(meas)
+    return np.sqrt(np.fmax(var, meas))

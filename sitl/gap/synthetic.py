@@ -1,0 +1,217 @@
+"""Simulated "flight" logs with a withheld effect: the data the diagnosis is tested on.
+
+Each trial flies the SITL with the onboard process's core into the thesis wall in altitude mode
+holding an attitude (§3.1.2), from a quarter of a second away, with Navi's sensor noise (Q_acc
+of §5.2), one library effect (or a user's ``sitl.effects.Effect``) switched on, and records a
+tlog as a real vehicle's companion would. Speeds, inclinations ζ and headings ψ are drawn from
+``seed``; trial i's IMU noise seed is ``seed + 1 + i``; both are written into the manifest,
+which is all (with the tlogs) that the diagnosis is given. ``python -m sitl.gap.synthetic``
+writes a folder to try ``crp gap`` on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+APPROACH_TIME = 0.25  # s from the start to first contact, at the trial's speed
+AFTER_CONTACT = 0.95  # s recorded after it
+WALL_DISTANCE = 1.5  # m, the thesis wall X = 1.5 (normal −X)
+
+
+# Withheld strengths per library effect: physically plausible, visible above Navi's sensor
+# noise in these trials, and off the library's grid points (except where a parameter is
+# discrete). The first of each is what tests/test_gap_logs.py withholds; benchmarks/bench_gap.py
+# runs all of them.
+WITHHELD: dict[str, list[dict[str, float]]] = {
+    "rotor-shutoff": [{"rate": 6.0}, {"rate": 12.0}],
+    "contact-thrust-loss": [{"fraction": 0.5}, {"fraction": 0.7}],
+    "wall-effect": [{"coefficient": 0.15}, {"coefficient": -0.25}],
+    "rotor-drag": [{"coefficient": 0.05}, {"coefficient": 0.03}],
+    "airframe-drag": [{"cd_area": 0.15}, {"cd_area": 0.06}],
+    "transverse-compliance": [{"compliance": 1.0}, {"compliance": 0.5}],
+    "contact-stiffness": [{"k_scale": 2.0, "n_scale": 1.0}, {"k_scale": 0.5, "n_scale": 1.0}],
+    "contact-restitution": [{"e": 0.6}, {"e": 0.4}],
+    "wall-friction": [{"mu_c": 0.05}, {"mu_c": 0.75}],
+    "motor-dynamics": [
+        {"time_constant": 0.04, "latency": 15.0},
+        {"time_constant": 0.0, "latency": 30.0},
+    ],
+    # the real IMU at the CM, r_S of §5.5.1 forgotten: (−19, ·, +48) mm off
+    "imu-position": [{"dx": -19.0, "dz": 48.0}, {"dx": 30.0, "dz": -25.0}],
+    "imu-misalignment": [{"roll": 3.0, "pitch": -3.0}, {"roll": 0.0, "pitch": 2.5}],
+    "imu-latency": [{"latency": 25.0}, {"latency": 10.0}],
+    "attitude-estimate": [
+        {"lag": 40.0, "heading_error": 4.0},
+        {"lag": 0.0, "heading_error": -5.0},
+        {"lag": 40.0, "heading_error": 0.0},
+    ],
+}
+
+
+@dataclass(frozen=True)
+class SyntheticTrial:
+    name: str
+    speed: float  # m/s towards the wall at the start
+    zeta_deg: float
+    psi_deg: float
+    seed: int  # IMU noise
+
+
+ZETA_RANGE = (-6.0, 18.0)  # deg
+
+
+def draw(n: int, seed: int, zeta_range: tuple[float, float] = ZETA_RANGE) -> list[SyntheticTrial]:
+    """n trials over speed 1.2–2.6 m/s, ζ in ``zeta_range`` (deg), ψ −30…30° (a Latin
+    hypercube, so that even 8 trials cover each range), from ``seed``."""
+    rng = np.random.default_rng(seed)
+    cols = []
+    for lo, hi in ((1.2, 2.6), zeta_range, (-30.0, 30.0)):
+        u = (rng.permutation(n) + rng.uniform(size=n)) / n
+        cols.append(lo + (hi - lo) * u)
+    return [
+        SyntheticTrial(
+            f"t{i + 1:02d}",
+            round(float(cols[0][i]), 3),
+            round(float(cols[1][i]), 2),
+            round(float(cols[2][i]), 2),
+            seed + 1 + i,
+        )
+        for i in range(n)
+    ]
+
+
+def generate(
+    out: str | Path,
+    effect: tuple[str, dict] | None = None,
+    n: int = 8,
+    seed: int = 1,
+    vehicle: str = "navi",
+    noise: bool = True,
+    effects: list | None = None,
+    jobs: int | None = None,
+    zeta_range: tuple[float, float] = ZETA_RANGE,
+) -> Path:
+    """Write ``n`` trial tlogs and ``manifest.toml`` into ``out``; returns the folder.
+
+    ``effect``: a library candidate and its values, e.g. ``("rotor-drag", {"coefficient":
+    0.05})``; ``effects``: extra ``sitl.effects.Effect`` factories (callables of no argument,
+    so that each trial gets fresh state), e.g. an effect not in the library.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    from sitl.gap.manifest import write_manifest
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    trials = draw(n, seed, zeta_range)
+    tasks = [(t, effect, vehicle, noise, effects, str(out)) for t in trials]
+    if jobs == 1 or effects:  # user factories need not pickle
+        rows = [_fly(task) for task in tasks]
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            rows = list(pool.map(_fly, tasks))
+    note = "no effect" if effect is None else f"{effect[0]} {effect[1]}"
+    if effects:
+        note += " + user effects"
+    write_manifest(
+        out / "manifest.toml",
+        {
+            "vehicle": vehicle,
+            "companion": True,
+            "wall": {"normal": [-1.0, 0.0, 0.0], "point": [WALL_DISTANCE, 0.0, 0.0]},
+            "setup": {"mode": "attitude", "before_contact": 0.5, "after_contact": 0.8},
+        },
+        [
+            {
+                "log": f"{t.name}.tlog",
+                "hold_attitude_deg": list(r["hold"]),
+                "altitude": r["altitude"],
+                "seed": t.seed,
+                "note": f"synthetic (seed {seed}, zeta range {list(zeta_range)}): speed "
+                f"{t.speed} m/s, zeta {t.zeta_deg} deg, psi {t.psi_deg} deg; withheld: {note}",
+            }
+            for t, r in zip(trials, rows, strict=True)
+        ],
+    )
+    return out
+
+
+def _fly(task) -> dict:
+    from sitl.control.gains import load_controllers
+    from sitl.flight import fly
+    from sitl.gap.candidates import Context, apply
+    from sitl.scenario import CollisionScenario
+    from sitl.server.sitl_scenario import SitlScenario
+    from sitl.simulator import Wall
+    from sitl.vehicle import load_vehicle
+
+    t, effect, vehicle_name, noise, factories, out = task
+    sc = CollisionScenario(
+        zeta_deg=t.zeta_deg,
+        speed=t.speed,
+        psi_deg=t.psi_deg,
+        wall_distance=WALL_DISTANCE,
+        gap=t.speed * APPROACH_TIME,
+        duration=APPROACH_TIME + AFTER_CONTACT,
+    )
+    sitl_sc = SitlScenario(
+        kind="collision",
+        vehicle=vehicle_name,
+        wall_distance=WALL_DISTANCE,
+        description=t.name,
+        collision=sc,
+    )
+    vehicle = load_vehicle(vehicle_name)
+    change = apply(Context(vehicle, (Wall.thesis(WALL_DISTANCE),)), [effect] if effect else [])
+    effects = change.effects + [make() for make in factories or ()]
+    fly(
+        sitl_sc,
+        APPROACH_TIME + AFTER_CONTACT,
+        companion="inprocess",
+        seed=t.seed,
+        noise=noise,
+        tlog=str(Path(out) / f"{t.name}.tlog"),
+        vehicle=change.vehicle,
+        effects=effects,
+    )
+    roll, pitch, _ = sc.attitude()
+    return {
+        "hold": (round(math.degrees(roll), 6), round(math.degrees(pitch), 6)),
+        "altitude": load_controllers().altitude_setpoint,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="Write simulated trial logs with a withheld effect.")
+    ap.add_argument("out", help="folder to write the tlogs and manifest.toml into")
+    ap.add_argument("--effect", help="a library effect (crp gap effects), e.g. rotor-drag")
+    ap.add_argument(
+        "--value",
+        action="append",
+        default=[],
+        metavar="NAME=X",
+        help="its parameter values, e.g. coefficient=0.05 (repeatable)",
+    )
+    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--no-noise", action="store_true")
+    args = ap.parse_args(argv)
+    effect = None
+    if args.effect:
+        values = {}
+        for kv in args.value:
+            k, _, x = kv.partition("=")
+            values[k] = float(x)
+        effect = (args.effect, values)
+    path = generate(args.out, effect, args.trials, args.seed, noise=not args.no_noise)
+    print(f"wrote {args.trials} trials and {path / 'manifest.toml'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
