@@ -27,7 +27,7 @@ NOISE_GAP = 0.25  # systematic RMS (noise units) below which no effect is needed
 NAME_SHRINK = 0.5  # held-out shrink for a confident name ...
 NAME_P = 0.05  # ... with the held-out improvement this consistent across trials (Fit.p)
 TENTATIVE_SHRINK = 0.2  # below this, "unexplained"
-ADD_SHRINK = 0.25  # forward selection: an added effect must shrink the remaining gap this much
+ADD_SHRINK = 0.5  # forward selection: an added effect must shrink the remaining gap this much
 MAX_EFFECTS = 3
 
 
