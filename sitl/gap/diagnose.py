@@ -235,7 +235,7 @@ def diagnose(
             f = fits[after_effect]
             chosen = [(after_effect, f.best_values)]
             after_logs = runner.run([(t.setup, chosen, None) for t in trials], "fitted")
-        where = _where(trials, nominal, after_logs, m, effect, fits)
+        where = _where(trials, nominal, after_logs, m, effect)
         series = _series(trials, nominal, after_logs)
         simulated = runner.simulated
         hits = runner.cache.hits
@@ -442,7 +442,6 @@ def _where(
     after: list[TrialLog] | None,
     m: Manifest,
     effect: str | None,
-    fits: dict,
 ) -> dict:
     from scipy import stats
 
