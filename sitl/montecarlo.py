@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from sitl.progress import progress_bar
+
 TABLE_5_2 = {"roll": (-15.0, 15.0), "pitch": (-45.0, 45.0), "yaw": (-45.0, 45.0),
              "speed": (0.5, 2.5)}  # fmt: skip
 RECOVERY_LIMIT = 3.0  # s after first contact (§5.6.2)
@@ -199,7 +201,9 @@ def run_trial_row(t: Trial) -> dict:
 def run_campaign(trials: list[Trial], jobs: int | None = None, scheduler: str | None = None,
                  progress: bool = True) -> list[dict]:  # fmt: skip
     """Every trial's row, in trial order; local worker processes, or a Dask cluster."""
-    bar = _bar(len(trials), progress, f"{trials[0].kind} campaign" if trials else "campaign")
+    bar = progress_bar(
+        len(trials), progress, f"{trials[0].kind} campaign" if trials else "campaign"
+    )
     try:
         if scheduler is not None:
             rows = _run_dask(trials, scheduler, bar.update)
@@ -247,12 +251,6 @@ def _run_dask(trials: list[Trial], scheduler, tick: Callable[[int], object]) -> 
     finally:
         if client is not scheduler:
             client.close()
-
-
-def _bar(total: int, enabled: bool, desc: str):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="trial", disable=not enabled)
 
 
 # ----- statistics ----------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sitl.progress import progress_bar
 from sitl.scenario import CollisionScenario, run_trial
 from sitl.vehicle import load_vehicle
 
@@ -70,7 +71,7 @@ def run_sweep(spec: SweepSpec, jobs: int | None = None, progress: bool = True) -
     load_vehicle(spec.vehicle)  # fail here, once, on a bad vehicle name or file
     tasks = [(spec.vehicle, sc) for sc in spec.scenarios()]
     jobs = jobs or os.cpu_count() or 1
-    bar = _progress(len(tasks), progress, f"sweep {spec.vehicle}")
+    bar = progress_bar(len(tasks), progress, f"sweep {spec.vehicle}")
     rows: list[dict] = []
     if jobs == 1:
         for t in tasks:
@@ -83,12 +84,6 @@ def run_sweep(spec: SweepSpec, jobs: int | None = None, progress: bool = True) -
                 bar.update(1)
     bar.close()
     return rows
-
-
-def _progress(total: int, enabled: bool, desc: str):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="trial", disable=not enabled)
 
 
 def _cell(v) -> str:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from sitl.gap.candidates import LIBRARY
 from sitl.gap.flightlog import SIGNAL_NAMES, SIGNALS, LogError, TrialLog, read_log
 from sitl.gap.manifest import Manifest, load_manifest
 from sitl.gap.resim import Cache, TrialSetup, resimulate, setup_for
+from sitl.progress import progress_bar
 
 REPLICAS = 6  # sensor-noise re-simulations per trial for the noise band
 REFINE_TOP = 3  # candidates whose fits are refined between grid points
@@ -46,6 +46,8 @@ class Trial:
     recovery: tuple[float, float] | None
     noise: np.ndarray | None = None  # (bins, 15) variance of a bin-mean residual
     expected: float = 1.0  # E₀: the mean z² noise alone gives (residuals.bin_noise)
+    # the nominal noise-free simulation's signals at the real samples, (N, 15)
+    nominal: np.ndarray | None = None
     # aligned replica signals minus the noise-free simulation's, (N, 15) each
     deviations: list = field(default_factory=list)
 
@@ -77,7 +79,7 @@ class Runner:
         out: list[TrialLog | None] = [self.cache.get(k) for k in keys]
         todo = [i for i, log in enumerate(out) if log is None]
         if todo:
-            bar = _bar(len(todo), self.progress, desc)
+            bar = progress_bar(len(todo), self.progress, desc, unit="sim", leave=False)
             if self.jobs == 1:
                 results = (_resim_task(tasks[i]) for i in todo)
             else:
@@ -92,24 +94,6 @@ class Runner:
             bar.close()
             self.simulated += len(todo)
         return out  # type: ignore[return-value]
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _bar(total: int, enabled: bool, desc: str):
-    if not enabled:
-        return _NoBar()
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return _NoBar()
-    return tqdm(total=total, desc=desc, unit="sim", file=sys.stderr, leave=False)
 
 
 # ----- trials --------------------------------------------------------------------------------
@@ -211,8 +195,8 @@ def diagnose(
         nominal = logs[: len(trials)]
         for i, t in enumerate(trials):
             reps = logs[len(trials) + i * replicas : len(trials) + (i + 1) * replicas]
-            s_nominal = _aligned(t, nominal[i])[0]
-            t.deviations = [_aligned(t, r)[0] - s_nominal for r in reps]
+            t.nominal = _aligned(t, nominal[i])[0]
+            t.deviations = [_aligned(t, r)[0] - t.nominal for r in reps]
             t.noise, t.expected = residuals.bin_noise(t.al, t.deviations)
         before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
         baseline = residuals.systematic(before)
@@ -235,8 +219,8 @@ def diagnose(
             f = fits[after_effect]
             chosen = [(after_effect, f.best_values)]
             after_logs = runner.run([(t.setup, chosen, None) for t in trials], "fitted")
-        where = _where(trials, nominal, after_logs, m, effect)
-        series = _series(trials, nominal, after_logs)
+        where = _where(trials, nominal, after_logs, m, effect, baseline)
+        series = _series(trials, after_logs)
         simulated = runner.simulated
         hits = runner.cache.hits
     report = {
@@ -442,15 +426,16 @@ def _where(
     after: list[TrialLog] | None,
     m: Manifest,
     effect: str | None,
+    baseline: float,
 ) -> dict:
     from scipy import stats
 
     cells = []
     votes: dict[str, float] = {}
-    aligned = [_aligned(t, s)[0] for t, s in zip(trials, nominal, strict=True)]
     for w in residuals.WINDOWS:
         per_trial, zs = [], []
-        for t, s in zip(trials, aligned, strict=True):
+        for t in trials:
+            s = t.nominal
             mask = residuals.window_masks(t.al, t.duration, t.recovery)[w]
             if not mask.any():
                 per_trial.append(np.full(len(SIGNALS), np.nan))
@@ -522,7 +507,7 @@ def _where(
         LIBRARY[effect].subsystem if effect else (max(votes, key=votes.get) if votes else None)
     )
     return {
-        "gap": residuals.systematic([_gap(t, s) for t, s in zip(trials, nominal, strict=True)]),
+        "gap": baseline,
         "subsystem": subsystem,
         "subsystem_from": "the named effect" if effect else "the systematic cells' windows",
         "windows": list(residuals.WINDOWS),
@@ -532,10 +517,10 @@ def _where(
     }
 
 
-def _series(trials: list[Trial], nominal, after) -> dict:
+def _series(trials: list[Trial], after) -> dict:
     out = {}
     for i, t in enumerate(trials):
-        s_before = _aligned(t, nominal[i])[0]
+        s_before = t.nominal
         s_after = _aligned(t, after[i])[0] if after is not None else None
         band = residuals.sample_band(t.deviations, t.al)
         out[t.name] = {
