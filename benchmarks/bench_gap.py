@@ -28,7 +28,7 @@ from sitl.effects import Effect
 from sitl.gap.diagnose import diagnose
 from sitl.gap.resim import Cache
 from sitl.gap.synthetic import WITHHELD, generate
-from sitl.imu import ImuSample
+from sitl.sensors.imu import ImuSample
 
 STRENGTHS = WITHHELD  # the first strength of each is the test suite's
 

@@ -25,9 +25,9 @@ import numpy as np
 
 from bridge.dialect import load as load_dialect
 from bridge.onboard import OnboardCore, OnboardOptions
-from bridge.replay import read_tlog
+from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
-from sitl.flight import fly
+from sitl.studies.flight import fly
 
 
 def record_flight(path: Path) -> None:

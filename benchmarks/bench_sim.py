@@ -34,7 +34,8 @@ def _best_of(fn, repeat: int) -> float:
 
 
 def bench_collision(repeat: int) -> tuple[float, dict]:
-    from sitl.scenario import load_scenario, run_trial
+    from sitl.scenario import load_scenario
+    from sitl.trial import run_trial
     from sitl.vehicle import load_vehicle
 
     name, sc, _ = load_scenario("fig3-5")
@@ -48,7 +49,7 @@ def bench_collision(repeat: int) -> tuple[float, dict]:
 
 
 def bench_hover(repeat: int) -> float:
-    from sitl.autopilot import Autopilot
+    from sitl.control.autopilot import Autopilot
     from sitl.control.gains import load_controllers
     from sitl.simulator import Simulator
     from sitl.vehicle import load_vehicle

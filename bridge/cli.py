@@ -286,8 +286,8 @@ def _add_gap(sub) -> None:
 
 
 def _add_reconstruct(sub) -> None:
-    # Defined here, not in sitl.reconstruct: building the parser must not import the simulator
-    # (the onboard computer has the `crp` command but not the simulator's dependencies).
+    # Defined here, not in sitl.studies.reconstruct: building the parser must not import the
+    # simulator (the onboard computer has the `crp` command but not the simulator's dependencies).
     p = sub.add_parser(
         "reconstruct",
         help="re-simulate the Chapter 4 experiments (Table 4-2, Appendix A)",
@@ -326,11 +326,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "simulate":
-            from sitl.commands import simulate
+            from sitl.studies.commands import simulate
 
             return simulate(args)
         if args.command == "sweep":
-            from sitl.commands import sweep
+            from sitl.studies.commands import sweep
 
             return sweep(args)
         if args.command == "sitl":
@@ -350,19 +350,19 @@ def main(argv: list[str] | None = None) -> int:
 
             return run_gap(args)
         if args.command == "reconstruct":
-            from sitl.reconstruct import run as run_reconstruct
+            from sitl.studies.reconstruct import run as run_reconstruct
 
             return run_reconstruct(args)
         if args.command == "montecarlo":
-            from sitl.montecarlo_report import run as run_montecarlo
+            from sitl.studies.montecarlo_report import run as run_montecarlo
 
             return run_montecarlo(args)
         if args.command == "demo":
-            from sitl.demo import run as run_demo
+            from sitl.studies.demo import run as run_demo
 
             return run_demo(args)
         if args.command == "chapter3":
-            from sitl.chapter3 import report
+            from sitl.studies.chapter3 import report
 
             print(report(args.vehicle, jobs=args.jobs, progress=not args.quiet))
             return 0

@@ -12,7 +12,7 @@ hook                returns                                                     
 ``wrench``          ``(force, moment)`` added at the CM, or None                  FRD, N, N·m
 ``thrust_gain``     per-rotor multipliers on k_t Ω² (4,), or None                 —
 ``motor_command``   the commanded rotor speeds after the effect (4,)              rad/s
-``imu``             the IMU sample after the effect (``sitl.imu.ImuSample``)      FRD
+``imu``             the IMU sample after the effect (``sitl.sensors.imu.ImuSample``)      FRD
 ``estimate``        the attitude estimate ``(q, rates)`` the autopilot publishes  FRD → NED
 =================== ============================================================= ==========
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from sitl.scenario import CollisionScenario, load_scenario, run_trial
+from sitl.scenario import CollisionScenario, load_scenario
+from sitl.trial import run_trial
 
 
 def test_most_direct_two_bumper_contact(navi, controllers):

@@ -13,7 +13,7 @@ import pytest
 
 from bridge.cli import main
 from sitl.classify import classify, first_peak
-from sitl.sweep import SweepSpec, run_sweep
+from sitl.studies.sweep import SweepSpec, run_sweep
 
 
 def test_simulate_prints_summary_and_writes_plot(tmp_path, capsys):

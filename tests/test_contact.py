@@ -162,7 +162,8 @@ def test_latched_impact_speed_is_the_onset_rate(navi):
 
 def test_integration_converges(navi, controllers):
     """Tightening every tolerance tenfold changes peak deflection and force by < 1%."""
-    from sitl.scenario import CollisionScenario, run_trial
+    from sitl.scenario import CollisionScenario
+    from sitl.trial import run_trial
 
     sc = CollisionScenario(zeta_deg=-25.0, speed=2.0, psi_deg=45.0, duration=0.3)
     base = IntegratorSettings()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sitl.gap_features import _sign_test, diagnose
+from sitl.gap.features import _sign_test, diagnose
 
 
 def test_sign_test():
@@ -29,7 +29,7 @@ def test_appendix_a_gap_is_systematic_and_a_stiffer_contact_explains_it():
 def test_spiri_categories_name_the_rotor_shutoff():
     """Thesis §4.1.4: without the ESC power-off our Spiri does not flip toward the wall as the
     experiments did; the diagnosis must name the shut-off, and agree once it is added."""
-    from sitl.gap_features import diagnose_spiri
+    from sitl.gap.features import diagnose_spiri
 
     rep = diagnose_spiri(jobs=2)
     assert rep["ranking"][0]["heldout_gap_before"] > 0.5  # most trials disagree without it

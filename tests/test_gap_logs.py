@@ -26,9 +26,9 @@ from sitl.gap.flightlog import read_log
 from sitl.gap.manifest import load_manifest
 from sitl.gap.resim import Cache, resimulate, setup_for
 from sitl.gap.synthetic import WITHHELD, generate
-from sitl.imu import ImuSample
 from sitl.paramfile import ParamError
 from sitl.rotations import quat_from_euler
+from sitl.sensors.imu import ImuSample
 from sitl.simulator import Wall
 from sitl.unmodelled.aerodynamics import AIR_DENSITY, AirframeDrag, RotorDrag
 from sitl.unmodelled.propulsion import ActuatorLatency, ContactThrustLoss, WallEffect

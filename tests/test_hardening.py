@@ -13,12 +13,13 @@ import pytest
 
 from bridge.dialect import load as load_dialect
 from bridge.onboard import OnboardOptions
-from bridge.replay import TlogError, read_tlog, replay
+from bridge.replay import replay
+from bridge.tlog import TlogError, read_tlog
 from crp_onboard.frames import G, from_euler, rotate_inv
 from crp_onboard.messages import Phase, Sample
 from crp_onboard.params import load_params
 from crp_onboard.pipeline import Pipeline
-from sitl.flight import fly
+from sitl.studies.flight import fly
 from tests.sitl_harness import free_udp_port, onboard_process, running_sitl
 
 
@@ -162,7 +163,7 @@ def test_sitl_survives_100k_bad_frames_and_answers_the_next_command():
 def test_detection_survives_packet_loss_jitter_and_reordering():
     """The SITL and the onboard core behind a faulty link (seeded), over a fixed set of
     Table 5–2 collisions: the pipeline still detects within Δt_R,MAX = 50 ms."""
-    from sitl.link_faults import study
+    from sitl.studies.link_faults import study
 
     res = study(trials=10, seed=3)
     assert res["clean"]["detection_rate"] == 1.0

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sitl.imu import Imu
 from sitl.rotations import quat_from_euler, quat_rotate_inv
+from sitl.sensors.imu import Imu
 from sitl.simulator import Simulator
 
 
@@ -22,7 +22,7 @@ def test_free_fall_reads_zero_specific_force(navi):
 
 
 def test_hover_reads_thrust_per_mass(navi, controllers):
-    from sitl.autopilot import Autopilot
+    from sitl.control.autopilot import Autopilot
 
     sim = Simulator(navi, walls=[])
     pilot = Autopilot(sim, controllers)
@@ -61,7 +61,8 @@ def test_noise_has_the_thesis_covariance_and_is_seeded(navi):
 
 def test_trial_records_the_imu_at_200_hz_and_the_collision_spike(navi, controllers):
     """The accelerometer sees the wall: a horizontal spike of several g at first contact (§5.2)."""
-    from sitl.scenario import CollisionScenario, run_trial
+    from sitl.scenario import CollisionScenario
+    from sitl.trial import run_trial
 
     sc = CollisionScenario(5.0, 1.5, 10.0, duration=0.3)
     r = run_trial(navi, sc, controllers, imu=Imu(navi.imu, seed=3, noise=False))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sitl.montecarlo import TABLE_5_2, draw_trials, run_campaign, summarize
+from sitl.studies.montecarlo import TABLE_5_2, draw_trials, run_campaign, summarize
 
 
 def same(rows_a: list[dict], rows_b: list[dict]) -> bool:

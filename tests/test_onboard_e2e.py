@@ -17,9 +17,10 @@ import pytest
 
 from bridge.dialect import load as load_dialect
 from bridge.onboard import OnboardOptions
-from bridge.replay import read_tlog, replay
+from bridge.replay import replay
+from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
-from sitl.flight import fly
+from sitl.studies.flight import fly
 from tests.sitl_harness import free_udp_port, onboard_process
 
 SAMPLE = 0.005  # s

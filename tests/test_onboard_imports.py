@@ -247,7 +247,7 @@ CHECKER_CASES = {
         "bridge.echo",
         """\
         def f():
-            from sitl.commands import simulate
+            from sitl.studies.commands import simulate
         """,
         [(2, "sitl")],
     ),
@@ -258,7 +258,7 @@ CHECKER_CASES = {
         class C:
             from sitl import chapter3
         def main():
-            from sitl.commands import simulate
+            from sitl.studies.commands import simulate
             import scipy
         """,
         [(1, "sitl"), (3, "sitl"), (6, "scipy")],
@@ -335,7 +335,7 @@ class Blocker(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Blocker())
 
 # The blocker must work, or the rest proves nothing.
-for name in ("scipy.linalg", "sitl.commands"):
+for name in ("scipy.linalg", "sitl.studies.commands"):
     try:
         importlib.import_module(name)
     except ImportError:

@@ -12,7 +12,7 @@ import statistics
 
 import pytest
 
-from sitl import reconstruct as rec
+from sitl.studies import reconstruct as rec
 
 NAVI_FILE = rec.DATA_FILES["navi"]
 SPIRI_FILE = rec.DATA_FILES["spiri"]

@@ -71,7 +71,7 @@ def test_free_fall_accelerates_at_g(navi):
 def test_hover_thrust_balances_gravity(navi, controllers):
     """Closed loop at 200 Hz: the autopilot settles at the altitude setpoint with the rotors
     carrying exactly the weight, and stays there."""
-    from sitl.autopilot import Autopilot
+    from sitl.control.autopilot import Autopilot
 
     sim = Simulator(navi, walls=[])
     pilot = Autopilot(sim, controllers)

@@ -124,7 +124,7 @@ def write_simulated_logs(rep: dict, logdir: str, folder: Path) -> Path:
 
 
 def _features_only(args) -> int:
-    from sitl import gap_features as gf
+    from sitl.gap import features as gf
 
     if args.vehicle == "spiri":
         report = gf.diagnose_spiri(args.jobs)

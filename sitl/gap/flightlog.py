@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.dialect import load as load_dialect
-from bridge.replay import read_tlog
+from bridge.tlog import read_tlog
 from sitl.rotations import euler_from_quat_many
 
 # name → unit: the residual signals of crp gap, in column order

@@ -100,10 +100,10 @@ def resimulate(
     sitl.gap.candidates) and return its log. ``noise_seed`` None: perfect sensing. ``tlog``:
     also write the flight's tlog there (times from the re-simulation's start)."""
     from crp_onboard.params import load_params
-    from sitl.flight import fly
     from sitl.gap.candidates import LIBRARY, Context, apply
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.simulator import Wall
+    from sitl.studies.flight import fly
     from sitl.vehicle import load_vehicle
 
     if setup.vehicle not in _VEHICLES:

@@ -143,11 +143,11 @@ def generate(
 
 def _fly(task) -> dict:
     from sitl.control.gains import load_controllers
-    from sitl.flight import fly
     from sitl.gap.candidates import Context, apply
     from sitl.scenario import CollisionScenario
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.simulator import Wall
+    from sitl.studies.flight import fly
     from sitl.vehicle import load_vehicle
 
     t, effect, vehicle_name, noise, factories, out = task

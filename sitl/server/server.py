@@ -31,8 +31,8 @@ from bridge.dialect import load as load_dialect
 from bridge.links import Link, open_link
 from bridge.tlog import TlogWriter
 from sitl.control.gains import ControllerParams
-from sitl.imu import Imu, ImuSample
 from sitl.rotations import quat_from_euler, quat_rotate_inv
+from sitl.sensors.imu import Imu, ImuSample
 from sitl.server import telemetry
 from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, OffboardSetpoint
 from sitl.server.parameters import apply_set, build_params

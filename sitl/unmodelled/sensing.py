@@ -8,8 +8,8 @@ from collections import deque
 import numpy as np
 
 from sitl.effects import Effect, Snapshot
-from sitl.imu import ImuSample
 from sitl.rotations import quat_from_euler, quat_multiply, rotation_matrix
+from sitl.sensors.imu import ImuSample
 
 
 class ImuMisalignment(Effect):

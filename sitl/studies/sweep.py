@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from sitl.progress import progress_bar
-from sitl.scenario import CollisionScenario, run_trial
+from sitl.scenario import CollisionScenario
+from sitl.trial import run_trial
 from sitl.vehicle import load_vehicle
 
 # Seven speeds, 0.5 to 2.5 m/s (§3.1.3). The text names 1.75, 2.00, 2.25 and 2.50 m/s among

@@ -11,7 +11,7 @@ any number of workers. Both campaigns sense as §5.5.1 does (the accelerometer a
   compute t_D, ê_N and the four indicators from the IMU record, and the CRI with both rule sets,
   rule set 1 only and rule set 2 only (Figure 5–9).
 * **full** (§5.6.2): the same collisions flown by the SITL with the onboard process in this
-  process (``sitl.flight``, in-process link), with or without characterization, no ground
+  process (``sitl.studies.flight``, in-process link), with or without characterization, no ground
   ("infinite height"); a trial fails if the pipeline has not completed within 3 s of first contact.
 
 Trials that never touch the wall are counted and left out of the statistics, as the thesis does.
@@ -113,9 +113,9 @@ def _scenario(t: Trial, duration: float):
 
 def run_phase_trial(t: Trial) -> dict:
     """§5.5.1: no recovery; Identification and Characterization on the IMU record."""
-    from sitl.imu import Imu
-    from sitl.indicator_study import indicators_of
-    from sitl.scenario import run_trial
+    from sitl.sensors.imu import Imu
+    from sitl.studies.indicator_study import indicators_of
+    from sitl.trial import run_trial
 
     vehicle = _vehicle(t.vehicle)
     sc = _scenario(t, 1.5)
@@ -144,8 +144,8 @@ def run_phase_trial(t: Trial) -> dict:
 def run_full_trial(t: Trial) -> dict:
     """§5.6.2: the SITL with the onboard pipeline, no ground; success within 3 s of contact."""
     from crp_onboard.params import load_params
-    from sitl.flight import fly
     from sitl.server.sitl_scenario import SitlScenario
+    from sitl.studies.flight import fly
 
     sc = _scenario(t, RECOVERY_LIMIT + 1.0)
     sitl_sc = SitlScenario(kind="collision", vehicle=t.vehicle, description=f"trial {t.index}",

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.flight import Flight, fly
+from sitl.studies.flight import Flight, fly
 
 PHASES = {1: "identified", 2: "characterized", 3: "stage 1: thrust along a_ref - g",
           4: "stage 2: upright", 5: "recovered", 6: "aborted"}  # fmt: skip

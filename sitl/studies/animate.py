@@ -4,7 +4,7 @@ The side view is seen from the +Y side: X (NED, towards the wall) to the right, 
 The top view is seen from above: X to the right, so NED Y points down the page. Each bumper is
 drawn as its circle (centre r_B, radius R_b, plane spanned by û, ŵ of
 :meth:`Vehicle.bumper_frames`) rotated from FRD to NED by the recorded attitude; it turns red
-while its normal force is positive. Like :mod:`sitl.plots`, this draws on a bare
+while its normal force is positive. Like :mod:`sitl.studies.plots`, this draws on a bare
 :class:`~matplotlib.figure.Figure`, without pyplot or a GUI backend."""
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch
 
-from sitl.plots import trial_title
 from sitl.rotations import rotation_matrix
-from sitl.scenario import TrialResult
+from sitl.studies.plots import trial_title
+from sitl.trial import TrialResult
 from sitl.vehicle import Vehicle
 
 CIRCLE_POINTS = 48

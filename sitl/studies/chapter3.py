@@ -1,7 +1,7 @@
 """Thesis Chapter 3 beside ours: every figure the README compares, computed from a fresh sweep.
 
-``crp chapter3`` runs the Chapter 3 grid (``sitl.sweep``), the four example runs of §3.5 and the
-geometry check of §3.2, and prints a Markdown table: thesis value, ours, and how ours was
+``crp chapter3`` runs the Chapter 3 grid (``sitl.studies.sweep``), the four example runs of §3.5 and
+the geometry check of §3.2, and prints a Markdown table: thesis value, ours, and how ours was
 measured.
 """
 
@@ -15,8 +15,9 @@ from scipy.optimize import brentq
 
 from sitl.physics.contact import bumper_geometry
 from sitl.rotations import quat_from_euler, quat_rotate
-from sitl.scenario import CollisionScenario, load_scenario, run_trial
-from sitl.sweep import SweepSpec, run_sweep
+from sitl.scenario import CollisionScenario, load_scenario
+from sitl.studies.sweep import SweepSpec, run_sweep
+from sitl.trial import run_trial
 from sitl.vehicle import Vehicle, load_vehicle
 
 

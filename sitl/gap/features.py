@@ -2,16 +2,16 @@
 event features (e.g. the thesis's Appendix A), no flight logs.
 
 For each trial the simulator re-flies the collision from its initial conditions
-(``sitl.reconstruct``); the residuals simulated − observed of each feature show *where* the gap
-is (mean, a sign test across trials for consistency, and the trend with speed and ζ). Then each
-candidate effect, a physically bounded one-parameter change of the contact model, is fitted by
+(``sitl.studies.reconstruct``); the residuals simulated − observed of each feature show *where*
+the gap is (mean, a sign test across trials for consistency, and the trend with speed and ζ). Then
+each candidate effect, a physically bounded one-parameter change of the contact model, is fitted by
 leave-one-out across trials: for each held-out trial the parameter is chosen on the others
 (on a grid of simulated values shared by all folds, so that every fold is fitted the same way),
 and the held-out residual is kept. The ranking is by the held-out gap's shrink; the verdict
 names an effect only if it halves the held-out gap, says *no effect needed* when the residuals
 are not systematic, and *unexplained* otherwise.
 
-Usage: python -m sitl.gap_features [--vehicle navi] [--jobs N]
+Usage: python -m sitl.gap.features [--vehicle navi] [--jobs N]
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ CANDIDATES = {
 
 
 def _sim(task) -> tuple[float, float]:
-    from sitl.scenario import run_trial
+    from sitl.trial import run_trial
     from sitl.vehicle import load_vehicle
 
     vehicle_name, field, value, sc = task
@@ -73,7 +73,7 @@ def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None =
     """The report (see module docstring); ``limit`` trials and some ``candidates`` for a quick
     look (and the tests); ``features``: a CSV of the same columns as
     params/experiments/navi_appendix_a.csv instead of the thesis's own trials."""
-    from sitl.reconstruct import load_experiments, scenario_for
+    from sitl.studies.reconstruct import load_experiments, scenario_for
     from sitl.vehicle import load_vehicle
 
     trials = load_experiments(vehicle, features)[:limit]
@@ -195,8 +195,8 @@ SPIRI_CANDIDATES = {
 
 
 def _spiri_sim(task) -> str:
-    from sitl.reconstruct import scenario_for
-    from sitl.scenario import run_trial
+    from sitl.studies.reconstruct import scenario_for
+    from sitl.trial import run_trial
     from sitl.vehicle import load_vehicle
 
     trial, effect, value = task
@@ -214,7 +214,7 @@ def _spiri_sim(task) -> str:
 def diagnose_spiri(jobs: int | None = None) -> dict:
     """Which effect makes Spiri's simulated categories agree with Table 4–2's experiments:
     leave-one-out on the flip direction (toward, away, level) of each trial."""
-    from sitl.reconstruct import load_experiments
+    from sitl.studies.reconstruct import load_experiments
 
     trials = load_experiments("spiri")
     truth = [DIRECTION[t["exp_category"]] for t in trials]

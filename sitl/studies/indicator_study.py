@@ -7,7 +7,7 @@ the IMU at r_S by (5.7)–(5.8), noise-free, and every estimate equal to its tru
 code's own Identification and Characterization nodes compute the indicators; the response
 category is the simulator's (§3.4). The result feeds the sets in params/pipeline.toml.
 
-Usage: python -m sitl.indicator_study [--trials 400] [--seed 1] [--jobs N] [--csv out.csv]
+Usage: python -m sitl.studies.indicator_study [--trials 400] [--seed 1] [--jobs N] [--csv out.csv]
 """
 
 from __future__ import annotations
@@ -25,8 +25,9 @@ from crp_onboard.characterization import CollisionCharacterization
 from crp_onboard.identification import CollisionIdentification
 from crp_onboard.messages import Sample
 from crp_onboard.params import CharacterizationParams, IdentificationParams
-from sitl.imu import Imu
-from sitl.scenario import CollisionScenario, run_trial
+from sitl.scenario import CollisionScenario
+from sitl.sensors.imu import Imu
+from sitl.trial import run_trial
 from sitl.vehicle import load_vehicle
 
 CATEGORIES = ("AB", "AS", "L", "TS", "TB")

@@ -18,9 +18,9 @@ import numpy as np
 from sitl.classify import classify, inclination_many
 from sitl.control.gains import load_controllers
 from sitl.rotations import quat_rotate_many
-from sitl.scenario import CLASSIFY_WINDOW
 from sitl.server.server import ServerOptions, SitlServer
 from sitl.server.sitl_scenario import load_sitl_scenario
+from sitl.trial import CLASSIFY_WINDOW
 from sitl.vehicle import load_vehicle
 
 

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from sitl.scenario import TrialResult
+from sitl.trial import TrialResult
 
 CATEGORY_COLOURS = {
     "AB": "#08306b",  # away, big: dark blue

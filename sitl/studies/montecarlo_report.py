@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.montecarlo import draw_trials, run_campaign, summarize
+from sitl.studies.montecarlo import draw_trials, run_campaign, summarize
 
 # The thesis's figures for the same campaigns (§5.5.3–5.5.4, §5.6.2–5.6.6)
 THESIS = {

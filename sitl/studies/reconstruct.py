@@ -218,7 +218,7 @@ _KEEP = (
 def _simulate(task: tuple[str, Any]) -> dict[str, Any]:
     """Worker: one trial's summary (the figures we compare), the vehicle loaded once per
     process."""
-    from sitl.scenario import run_trial
+    from sitl.trial import run_trial
     from sitl.vehicle import load_vehicle
 
     vehicle_name, sc = task

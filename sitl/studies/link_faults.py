@@ -5,7 +5,7 @@ in-process behind a :class:`bridge.links.FaultyLink`, once per fault case; each 
 detection rate (the collision flag set within 50 ms of first contact, the thesis's Δt_R,MAX) and
 the median and worst detection delay, and the recovery success. The fault draws are seeded too.
 
-Usage: python -m sitl.link_faults [--trials 40] [--seed 1]
+Usage: python -m sitl.studies.link_faults [--trials 40] [--seed 1]
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ WINDOW = 0.050  # s: Δt_R,MAX of §5.1
 
 def one(trial, faults: dict, seed: int) -> dict:
     from crp_onboard.params import load_params
-    from sitl.flight import fly
-    from sitl.montecarlo import RECOVERY_LIMIT, _scenario
     from sitl.server.sitl_scenario import SitlScenario
+    from sitl.studies.flight import fly
+    from sitl.studies.montecarlo import RECOVERY_LIMIT, _scenario
 
     sc = _scenario(trial, RECOVERY_LIMIT + 1.0)
     ss = SitlScenario(kind="collision", vehicle=trial.vehicle, description="link faults",
@@ -55,7 +55,7 @@ def one(trial, faults: dict, seed: int) -> dict:
 
 
 def study(trials: int = 40, seed: int = 1) -> dict[str, dict]:
-    from sitl.montecarlo import draw_trials
+    from sitl.studies.montecarlo import draw_trials
 
     ts = draw_trials(trials, seed, "full")
     out = {}

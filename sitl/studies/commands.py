@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.scenario import CollisionScenario, load_scenario, run_trial
+from sitl.scenario import CollisionScenario, load_scenario
+from sitl.trial import run_trial
 from sitl.vehicle import load_vehicle
 
 
@@ -75,11 +76,11 @@ def simulate(args) -> int:
     )
     written = []
     if not args.no_plot:
-        from sitl.plots import plot_timeseries
+        from sitl.studies.plots import plot_timeseries
 
         written.append(plot_timeseries(result, out / f"{stem}.png"))
     if args.animate:
-        from sitl.animate import animate
+        from sitl.studies.animate import animate
 
         written.append(animate(result, vehicle, out / f"{stem}.gif"))
     if args.json:
@@ -104,7 +105,7 @@ def simulate(args) -> int:
 
 
 def sweep(args) -> int:
-    from sitl.sweep import THESIS_SPEEDS, SweepSpec, run_sweep, write_csv, write_json
+    from sitl.studies.sweep import THESIS_SPEEDS, SweepSpec, run_sweep, write_csv, write_json
 
     lo, hi, step = args.zeta_min, args.zeta_max, args.zeta_step
     if not (step > 0 and lo <= hi):
@@ -129,7 +130,7 @@ def sweep(args) -> int:
     if args.json:
         written.append(write_json(rows, spec, out / "sweep.json"))
     if not args.no_plots:
-        from sitl.plots import plot_categories, plot_deflection, plot_omega_peak
+        from sitl.studies.plots import plot_categories, plot_deflection, plot_omega_peak
 
         written.append(plot_deflection(rows, out / "fig3-1_deflection.png"))
         written.append(plot_omega_peak(rows, out / "fig3-2_omega_peak.png"))

@@ -1,0 +1,1 @@
+"""Simulated sensors: what the flight controller's IMU measures of the simulated state."""
