@@ -1,8 +1,9 @@
-"""Shared fixtures. The numba kernel compiles on first use (cached in __pycache__ afterwards)."""
+"""Shared fixtures. The numba kernel compiles on first use (cached in ~/.cache/crp/numba)."""
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -25,3 +26,18 @@ def spiri():
 @pytest.fixture(scope="session")
 def controllers():
     return load_controllers()
+
+
+# The corpus of real flight logs (public PX4 and ArduPilot flights) lives beside the checkout in
+# ../shared/reallogs, never in the repository; CRP_REALLOGS points elsewhere.
+REALLOGS = Path(
+    os.environ.get("CRP_REALLOGS", Path(__file__).resolve().parents[2] / "shared" / "reallogs")
+)
+
+
+@pytest.fixture(scope="session")
+def reallogs() -> Path:
+    """The real-log folder, or a skip that says where it was looked for."""
+    if not (REALLOGS / "MANIFEST.md").is_file():
+        pytest.skip(f"real flight logs not found at {REALLOGS} (set CRP_REALLOGS)")
+    return REALLOGS
