@@ -190,6 +190,11 @@ def _add_onboard(sub) -> None:
     _add_signing(p, default_link=1)
     p.add_argument("--system-id", type=int, default=1, help="the vehicle's system id [1]")
     p.add_argument("--component-id", type=int, default=191, help="this component's id [191]")
+    p.add_argument("--target-system", type=int, metavar="ID",
+                   help="the autopilot's system id; everything from others is dropped "
+                   "[--system-id]")  # fmt: skip
+    p.add_argument("--target-component", type=int, metavar="ID",
+                   help="the autopilot's component id [from its first HEARTBEAT]")  # fmt: skip
     p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
     p.add_argument("--quiet", action="store_true", help="no console messages")
 

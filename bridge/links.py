@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import time
 from collections import Counter
 from collections.abc import Iterator
 
@@ -78,6 +79,11 @@ class Link:
         # swallow the start of the next datagram (a serial stream has no such boundary).
         self.datagrams = url.split(":", 1)[0] in ("udpin", "udpout", "udp", "udpbcast")
         self._empty_length = dialect.HEADER_LEN_V1 + 2  # the parser's state with nothing held
+        # A listening UDP link answers every address that ever sent it a datagram (pymavlink's
+        # udpin); once :meth:`pin` has named the autopilot's address, only that one.
+        self._udp_server = bool(getattr(self.conn, "udp_server", False))
+        self.sender: tuple | None = None  # address of the datagram being parsed (udpin)
+        self.peer: tuple | None = None  # the pinned address, or None: pymavlink's choice
 
     def _open(self, url: str, mavutil, system: int, component: int) -> None:
         device, baud = serial_device(url)
@@ -95,10 +101,30 @@ class Link:
         fd = getattr(self.conn, "fd", None)
         return fd if isinstance(fd, int) and fd >= 0 else None
 
+    def pin(self, address: tuple | None) -> None:
+        """Send only to ``address`` from now on (a listening UDP link; others have one peer)."""
+        if self._udp_server and address is not None:
+            self.peer = address
+
     def write(self, buf: bytes) -> None:
         # No peer yet (udpout with nobody listening) is not an error: a link must not stop the loop.
         with contextlib.suppress(OSError):
-            self.conn.write(buf)
+            if self.peer is not None:
+                self.conn.port.sendto(buf, self.peer)
+            else:
+                self.conn.write(buf)
+
+    def _recv(self) -> bytes:
+        if not self._udp_server:
+            return self.conn.recv(READ_CHUNK)
+        try:
+            data, self.sender = self.conn.port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        if self.peer is None:
+            self.conn.clients.add(self.sender)  # pymavlink's bookkeeping of whom to answer
+            self.conn.clients_last_alive[self.sender] = time.time()
+        return data
 
     def receive(self, dropped: Counter) -> Iterator:
         """Every complete message waiting on the link, as it is parsed; bad input is counted
@@ -108,7 +134,7 @@ class Link:
             try:
                 # all that is waiting (pymavlink's default reads a serial port a header at a
                 # time: thousands of system calls a second at 200 Hz); datagrams come whole
-                data = self.conn.recv(READ_CHUNK)
+                data = self._recv()
             except OSError:
                 return
             if not data:

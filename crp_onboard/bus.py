@@ -32,6 +32,13 @@ class Bus:
     def publish(self, topic: str, message: Any) -> None:
         self._queue.append((topic, message))
 
+    def remapped(self, **topics: str) -> RemappedBus:
+        """This bus as a node sees it with topics renamed (ROS's remapping): a node built on
+        ``bus.remapped(sample="detection_sample")`` subscribes to ``detection_sample`` where
+        its code says ``sample``, so the pipeline decides what it receives."""
+        return RemappedBus(self, topics)
+
+
     def spin(self) -> list[tuple[str, Any]]:
         """Deliver everything queued; returns the (topic, message) pairs delivered, in order."""
         delivered = []
@@ -45,3 +52,17 @@ class Bus:
         if self.log is not None:
             self.log.extend(delivered)
         return delivered
+
+
+class RemappedBus:
+    """A view of a :class:`Bus` whose topic names are renamed by ``topics`` (old → new)."""
+
+    def __init__(self, bus: Bus, topics: dict[str, str]):
+        self._bus = bus
+        self._topics = topics
+
+    def subscribe(self, topic: str, callback: Callback) -> None:
+        self._bus.subscribe(self._topics.get(topic, topic), callback)
+
+    def publish(self, topic: str, message: Any) -> None:
+        self._bus.publish(self._topics.get(topic, topic), message)

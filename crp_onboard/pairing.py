@@ -6,7 +6,9 @@ is within ``tolerance_us`` after it or any time before it: it is released as soo
 at least as new has arrived (PX4 SITL and crp's SITL send both of a sample together), or, if the
 attitude stream lags, when the next IMU sample arrives, with the newest attitude then known.
 Once an ATTITUDE_QUATERNION has been seen, ATTITUDE is ignored: Euler angles are singular at
-±90° pitch, which a flipping vehicle passes through.
+±90° pitch, which a flipping vehicle passes through. With ``max_age_us``, an IMU sample whose
+newest attitude is older than that (the attitude stream lags or stopped) is dropped and counted
+in :attr:`Pairer.stale`: (5.1) with a stale q̂ rotates the specific force wrongly.
 """
 
 from __future__ import annotations
@@ -22,13 +24,15 @@ from crp_onboard.messages import Sample
 class Pairer:
     """Feed :meth:`imu` and :meth:`attitude`; each returns the samples now complete."""
 
-    def __init__(self, tolerance_us: int = 1000):
+    def __init__(self, tolerance_us: int = 1000, max_age_us: int | None = None):
         self.tolerance_us = tolerance_us  # ATTITUDE's time stamp has 1 ms resolution
+        self.max_age_us = max_age_us  # None: any attitude before the sample will do
         self.quaternion_seen = False
         self._att_time = -1  # µs
         self._q: np.ndarray | None = None
         self._pending: list[tuple[int, np.ndarray, np.ndarray]] = []
         self.unpaired = 0  # IMU samples dropped because no attitude had arrived yet
+        self.stale = 0  # IMU samples dropped because the newest attitude was too old
 
     def imu(self, time_usec: int, accel, gyro) -> list[Sample]:
         """A HIGHRES_IMU: specific force (m/s², FRD) and rates (rad/s, FRD)."""
@@ -64,4 +68,9 @@ class Pairer:
         if self._q is None or n == 0:
             return []
         done, self._pending = self._pending[:n], self._pending[n:]
-        return [Sample(t, a, g, self._q) for t, a, g in done]
+        q, att, age = self._q, self._att_time, self.max_age_us
+        if age is not None and any(t - att > age for t, _, _ in done):
+            kept = [d for d in done if d[0] - att <= age]
+            self.stale += len(done) - len(kept)
+            done = kept
+        return [Sample(t, a, g, q) for t, a, g in done]

@@ -1,7 +1,7 @@
 """Pipeline parameters: dataclasses with the thesis's values as defaults, and their loader.
 
 ``params/pipeline.toml`` holds them (sections ``identification``, ``characterization``,
-``reorientation`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong type or a
+``reorientation``, ``vehicle`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong type or a
 value out of range raises :class:`PipelineParamError` naming the file, the key, the value and
 what is allowed, and nothing is loaded. (The simulator has its own, richer validator; the flight
 code keeps to the standard library and numpy.)
@@ -69,10 +69,25 @@ class ReorientationParams:
 
 
 @dataclass
+class VehicleParams:
+    """Vehicle-state gating and stream health (crp_onboard.vehicle_state, .stream_health)."""
+
+    require_armed: bool = True  # detection only while the autopilot reports armed
+    require_in_air: bool = True  # detection only while MAV_LANDED_STATE_IN_AIR
+    arm_delay: float = 1.0  # s armed and in the air after a watched take-off before arming
+    state_timeout: float = 3.0  # s (IMU clock) without the autopilot's HEARTBEAT: state stale
+    min_rate: float = 150.0  # Hz: slowest IMU and attitude stream detection accepts (5.2)
+    max_attitude_age: float = 0.02  # s: an IMU sample paired with an older attitude is dropped
+    ardupilot_handback: str = "prior"  # "prior" (the mode flown before), "loiter", "alt_hold"
+    ardupilot_fallback: str = "loiter"  # when the prior mode is unknown or not one to return to
+
+
+@dataclass
 class PipelineParams:
     identification: IdentificationParams = field(default_factory=IdentificationParams)
     characterization: CharacterizationParams = field(default_factory=CharacterizationParams)
     reorientation: ReorientationParams = field(default_factory=ReorientationParams)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
     fuzzy: dict = field(default_factory=dict)  # the Mamdani system, see crp_onboard.fuzzy
     source: str = ""
 
@@ -102,6 +117,12 @@ _RANGES = {
     "setpoint_kind": ("attitude", "rates"),
     "rate_gain": (0.1, 50.0),
     "max_rate": (0.5, 40.0),
+    "arm_delay": (0.0, 30.0),
+    "state_timeout": (0.5, 60.0),
+    "min_rate": (1.0, 1000.0),
+    "max_attitude_age": (0.001, 1.0),
+    "ardupilot_handback": ("prior", "loiter", "alt_hold"),
+    "ardupilot_fallback": ("loiter", "alt_hold"),
 }
 
 
@@ -154,6 +175,7 @@ def params_from_dict(data: dict, source: str = "<dict>") -> PipelineParams:
         "identification": IdentificationParams,
         "characterization": CharacterizationParams,
         "reorientation": ReorientationParams,
+        "vehicle": VehicleParams,
     }
     unknown = set(data) - set(sections) - {"fuzzy", "description"}
     if unknown:

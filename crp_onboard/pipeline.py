@@ -3,6 +3,13 @@
 This is the whole flight code without I/O: the companion process (``bridge.onboard``) feeds it
 the paired MAVLink samples and sends what it returns; a Monte Carlo campaign feeds it simulated
 samples directly. Both get the same outputs for the same samples.
+
+Collision detection is gated here, not in the detector: the identification node receives its
+samples on ``detection_sample``, which :meth:`Pipeline.step` publishes only while
+:attr:`Pipeline.detection_armed` is set (the onboard process sets it from the vehicle's state
+and the streams' health, ``crp_onboard.vehicle_state``; a simulated campaign leaves it set).
+While it is clear the detector sees nothing, so it neither flags nor accumulates; every other
+node keeps its per-sample state.
 """
 
 from __future__ import annotations
@@ -49,7 +56,10 @@ class Pipeline:
         self.params = params if params is not None else load_params()
         p = self.params
         self.bus = Bus(keep_log=keep_log)
-        self.identification = CollisionIdentification(self.bus, p.identification)
+        self.identification = CollisionIdentification(
+            self.bus.remapped(sample="detection_sample"), p.identification
+        )
+        self.detection_armed = True
         self.fuzzy = from_dict(p.fuzzy)
         self.characterization = (
             CollisionCharacterization(self.bus, p.characterization, self.fuzzy)
@@ -63,9 +73,14 @@ class Pipeline:
         self.bus.subscribe("recovered", self.identification.clear)
         self.status = Status()
 
-    def step(self, sample: Sample) -> StepOutput:
-        """Run every node on one sample; returns what it produced, in bus order."""
+    def step(self, sample: Sample, abort: str | None = None) -> StepOutput:
+        """Run every node on one sample; returns what it produced, in bus order. ``abort``
+        (a reason) ends a recovery under way first: the vehicle can no longer be commanded."""
+        if abort is not None:
+            self.reorientation.abort(sample.time_usec, abort)
         self.bus.publish("sample", sample)
+        if self.detection_armed:
+            self.bus.publish("detection_sample", sample)
         out = StepOutput(status=self.status)
         for topic, msg in self.bus.spin():
             if topic == "setpoint":

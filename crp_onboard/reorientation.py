@@ -213,6 +213,11 @@ class ReorientationControl:
             return self.p.pinned_thrust * self.p.hover_thrust
         return self._damped(thrust)
 
+    def abort(self, t: int, text: str) -> None:
+        """End a recovery now and hand back (the vehicle landed or disarmed under it)."""
+        if self.phase in RECOVERING:
+            self._finish(t, Phase.ABORTED, text, severity=2)
+
     def _finish(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
         self._enter(t, phase, text, severity)
         self.bus.publish("mode", ModeRequest(t, self.p.handback_mode))
