@@ -45,7 +45,6 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from bridge.dialect import load as load_dialect
@@ -272,8 +271,8 @@ class OnboardCore:
             known = self.guided_thrust is not None
             self.guided_thrust = bool(int(msg.param_value) & GUID_OPTIONS_THRUST)
             if not self.guided_thrust and not known:
-                return self._say([Notice("CRP: GUID_OPTIONS bit 3 off (thrust = climb rate): "
-                                         "MONITOR ONLY", 2)], max(self._last_imu_usec, 0))  # fmt: skip
+                text = "CRP: GUID_OPTIONS bit 3 off (thrust = climb rate): MONITOR ONLY"
+                return self._say([Notice(text, 2)], max(self._last_imu_usec, 0))
         return []
 
     def _process(self, s) -> list:
@@ -373,9 +372,9 @@ class OnboardCore:
             if not commanding:
                 tl.counts[f"mode {m.mode} not sent (monitor only)"] += 1
                 continue
+            guided_nogps = self.vehicle.custom_mode == ARDUCOPTER_NUMBERS["GUIDED_NOGPS"]
             if m.mode == "offboard" and self.vehicle.autopilot is Autopilot.ARDUPILOT:
-                if self.vehicle.custom_mode != ARDUCOPTER_NUMBERS["GUIDED_NOGPS"]:
-                    self.prior_mode = self.vehicle.custom_mode
+                self.prior_mode = self.prior_mode if guided_nogps else self.vehicle.custom_mode
             self.wanted_mode, self.mode_accepted = m.mode, False
             out.append(self._mode_command(t))
         if (commanding and self.wanted_mode is not None and not self.mode_accepted
@@ -462,8 +461,10 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
                 if writer:
                     writer.write(now_us, msg.get_msgbuf())
                 replies = core.handle(msg)
-                if link.peer is None and core.vehicle.known and core.vehicle.is_autopilot(
-                    msg.get_srcSystem(), msg.get_srcComponent()
+                if (
+                    link.peer is None
+                    and core.vehicle.known
+                    and core.vehicle.is_autopilot(msg.get_srcSystem(), msg.get_srcComponent())
                 ):
                     link.pin(link.sender)  # from now on, answer the autopilot's address only
                 for reply in replies:

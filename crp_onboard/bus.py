@@ -38,7 +38,6 @@ class Bus:
         its code says ``sample``, so the pipeline decides what it receives."""
         return RemappedBus(self, topics)
 
-
     def spin(self) -> list[tuple[str, Any]]:
         """Deliver everything queued; returns the (topic, message) pairs delivered, in order."""
         delivered = []

@@ -1,10 +1,10 @@
 """Pipeline parameters: dataclasses with the thesis's values as defaults, and their loader.
 
 ``params/pipeline.toml`` holds them (sections ``identification``, ``characterization``,
-``reorientation``, ``vehicle`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong type or a
-value out of range raises :class:`PipelineParamError` naming the file, the key, the value and
-what is allowed, and nothing is loaded. (The simulator has its own, richer validator; the flight
-code keeps to the standard library and numpy.)
+``reorientation``, ``vehicle`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong
+type or a value out of range raises :class:`PipelineParamError` naming the file, the key, the
+value and what is allowed, and nothing is loaded. (The simulator has its own, richer validator;
+the flight code keeps to the standard library and numpy.)
 """
 
 from __future__ import annotations

@@ -140,13 +140,15 @@ class VehicleState:
 
     # ----- input --------------------------------------------------------------------------
     def heartbeat(self, system: int, component: int, mav_type: int, autopilot: int,
-                  base_mode: int, custom_mode: int, now_usec: int | None) -> list[Notice]:  # fmt: skip
+                  base_mode: int, custom_mode: int,
+                  now_usec: int | None) -> list[Notice]:  # fmt: skip
         """One HEARTBEAT from anyone; returns what must be said about it."""
         if autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return []  # a ground station, a companion, a camera: not an autopilot
         out: list[Notice] = []
         if not self.known:
-            if system != self.system or (self.component is not None and component != self.component):
+            wrong_component = self.component is not None and component != self.component
+            if system != self.system or wrong_component:
                 if (system, component) not in self.foreign_autopilots:
                     self.foreign_autopilots.add((system, component))
                     out.append(Notice(f"CRP: autopilot {system}:{component} ignored, serving "
@@ -196,8 +198,9 @@ class VehicleState:
         if p.require_armed and not self.armed:
             reason = "disarmed"
         elif p.require_in_air and self.landed_state != mavlink.MAV_LANDED_STATE_IN_AIR:
-            reason = (LANDED_STATE_NAMES.get(self.landed_state, "landed state unknown")
-                      if self.landed_state_seen else "no landed state (EXTENDED_SYS_STATE)")  # fmt: skip
+            reason = LANDED_STATE_NAMES.get(self.landed_state, "landed state unknown")
+            if not self.landed_state_seen:
+                reason = "no landed state (EXTENDED_SYS_STATE)"
         else:
             reason = None
         if reason is not None:
