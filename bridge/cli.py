@@ -145,6 +145,9 @@ def _add_sitl(sub) -> None:
         "for it has arrived (or after --lockstep-timeout)",
     )
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="s of wall time [1.0]")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="speak as PX4 or as ArduCopter (HEARTBEAT, mode numbers and names, "
+                   "GUIDED_NOGPS, parameter names) [px4]")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="noise seed [0]")
     p.add_argument("--no-noise", action="store_true", help="perfect sensing")
     p.add_argument("--tlog", help="record every message sent and received to this tlog")

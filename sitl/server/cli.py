@@ -42,12 +42,14 @@ def run(args) -> int:
         tlog=args.tlog,
         quiet=args.quiet,
         signing=signing_from_args(args.signing_key, args.signing_link_id),
+        autopilot=args.autopilot,
     )
     server = SitlServer(vehicle, load_controllers(), scenario, options)
     if not args.quiet:
         print(
             f"crp sitl: {vehicle.name}, scenario {args.scenario} ({scenario.description}), "
-            f"{options.clock}, seed {options.seed}; MAVLink on {', '.join(options.endpoints)}"
+            f"{options.clock}, seed {options.seed}, autopilot {options.autopilot}; "
+            f"MAVLink on {', '.join(options.endpoints)}"
             + ("; MAVLink 2 signing on" if options.signing is not None else ""),
             file=sys.stderr,
         )

@@ -98,6 +98,8 @@ class Commander:
         self._ramp_z = 0.0  # m NED, the moving vertical target of take-off and landing
         self.position_target: np.ndarray | None = None  # scenario-driven target in POSCTL
         self.messages: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) to send
+        # what a stale setpoint stream does in OFFBOARD (an autopilot personality may differ)
+        self.on_setpoint_lost = self._offboard_lost
         self.last_thrust = 0.0
 
     # ----- helpers -----------------------------------------------------------------------
@@ -186,7 +188,7 @@ class Commander:
         """Rotor speed commands (rad/s) for the next sample at simulated time ``t`` (s)."""
         if self.mode == Mode.OFFBOARD and not self.offboard_fresh(t):
             self.offboard_lost_at = t
-            self._offboard_lost()
+            self.on_setpoint_lost()
         if not self.armed:
             self.last_thrust = 0.0
             return np.zeros(4)

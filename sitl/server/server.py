@@ -36,6 +36,7 @@ from sitl.sensors.imu import Imu, ImuSample
 from sitl.server import telemetry
 from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, OffboardSetpoint
 from sitl.server.parameters import apply_set, build_params
+from sitl.server.personality import personality
 from sitl.server.px4 import Mode
 from sitl.server.sitl_scenario import SitlScenario
 from sitl.simulator import Simulator, Wall
@@ -69,6 +70,7 @@ class ServerOptions:
     signing: object | None = None
     companion: tuple[int, int] = (1, 191)  # (system, component) of the companion computer
     quiet: bool = False
+    autopilot: str = "px4"  # the personality: "px4" or "ardupilot" (sitl.server.personality)
 
 
 class SitlServer:
@@ -93,7 +95,10 @@ class SitlServer:
         # effects (sitl.effects): what the thesis model leaves out, e.g. for crp gap's library
         self.sim = Simulator(vehicle, walls=[wall], effects=list(effects or []))
         self.cmd = Commander(self.sim, controllers)
+        self.personality = personality(options.autopilot)
+        self.cmd.on_setpoint_lost = lambda: self.personality.setpoint_lost(self.cmd)
         self.params = build_params(self.cmd)
+        self.personality.adapt_params(self.params, self.cmd)
         self.imu = Imu(vehicle.imu, seed=options.seed, noise=options.noise)
         self.mav = self.dialect.MAVLink(
             None, srcSystem=options.system_id, srcComponent=options.component_id
@@ -205,6 +210,7 @@ class SitlServer:
         "PARAM_REQUEST_LIST": "_param_list",
         "PARAM_REQUEST_READ": "_param_read",
         "PARAM_SET": "_param_set",
+        "SET_MODE": "_set_mode",
     }
 
     # what changes the vehicle: with signing on, only the companion may send these
@@ -292,15 +298,8 @@ class SitlServer:
             result = self.cmd.land()
         elif c == 17:  # MAV_CMD_NAV_LOITER_UNLIM
             result = self.cmd.request_mode(Mode.HOLD, t)
-        elif c == 176:  # MAV_CMD_DO_SET_MODE: base mode, PX4 main mode, sub mode
-            mode = Mode.from_custom(int(p[1]), int(p[2])) if int(p[0]) & 1 else None
-            if mode is None:
-                self.statustext(4, f"mode {int(p[1])}/{int(p[2])} not available here")
-                result = DENIED
-            elif mode == Mode.LAND:
-                result = self.cmd.land()
-            else:
-                result = self.cmd.request_mode(mode, t)
+        elif c == 176:  # MAV_CMD_DO_SET_MODE: base mode, custom mode (, PX4's sub mode)
+            result = self._change_mode(int(p[0]), int(p[1]), int(p[2]))
         elif c == 511:  # MAV_CMD_SET_MESSAGE_INTERVAL
             result = ACCEPTED if self.rates.set_interval(p[0], p[1]) else DENIED
         elif c in (512, 520, 410):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME
@@ -315,6 +314,25 @@ class SitlServer:
             self._flush_messages()
             return
         self._ack(msg, result)
+        self._flush_messages()
+
+    def _change_mode(self, base: int, custom: int, sub: int) -> int:
+        """A mode change in the personality's numbers; a MAV_RESULT."""
+        mode = self.personality.mode_from_command(base, custom, sub)
+        if mode is None:
+            self.statustext(4, f"mode {custom}/{sub} not available here")
+            return DENIED
+        if mode == Mode.LAND:
+            return self.cmd.land()
+        return self.personality.request_mode(self.cmd, mode, self.sim.t)
+
+    def _set_mode(self, msg) -> None:
+        """SET_MODE (deprecated by DO_SET_MODE, still what many tools send to ArduPilot),
+        answered, as ArduPilot does, by a COMMAND_ACK naming the message id."""
+        result = self._change_mode(int(msg.base_mode), int(msg.custom_mode), 0)
+        ack = self.mav.command_ack_encode(self.dialect.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
+                                          msg.get_srcSystem(), msg.get_srcComponent())  # fmt: skip
+        self.send(ack)
         self._flush_messages()
 
     # ----- setpoints -------------------------------------------------------------------------

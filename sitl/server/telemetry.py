@@ -93,11 +93,12 @@ def build(mav, name: str, s) -> object | None:
     t_ms = t_us // 1000
     q = sim.y[6:10]
     if name == "HEARTBEAT":
+        base_mode, custom_mode = s.personality.heartbeat(s.cmd.mode, s.cmd.armed)
         return mav.heartbeat_encode(
             type=2,  # MAV_TYPE_QUADROTOR
-            autopilot=12,  # MAV_AUTOPILOT_PX4
-            base_mode=s.cmd.mode.base_mode(s.cmd.armed),
-            custom_mode=s.cmd.mode.custom_mode,
+            autopilot=s.personality.autopilot,  # MAV_AUTOPILOT_PX4 or _ARDUPILOTMEGA
+            base_mode=base_mode,
+            custom_mode=custom_mode,
             system_status=4 if s.cmd.armed else 3,  # MAV_STATE_ACTIVE / STANDBY
         )
     if name == "HIGHRES_IMU":
