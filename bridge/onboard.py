@@ -327,6 +327,8 @@ class OnboardCore:
         return []
 
     def _startup_requests(self) -> list:
+        if self.vehicle.autopilot is Autopilot.UNKNOWN:
+            return []  # monitor only: nothing addressed to an autopilot crp does not know
         sysid, comp = self.target
         out = []
         if self.opt.request_streams:

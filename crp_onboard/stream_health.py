@@ -98,12 +98,12 @@ class StreamHealth:
         if math.isnan(imu):
             return "measuring the HIGHRES_IMU rate"
         if imu < self.min_rate_hz:
-            return f"HIGHRES_IMU at {imu:.0f} Hz, below {self.min_rate_hz:g} Hz"
+            return f"IMU {imu:.0f} Hz, below {self.min_rate_hz:g} Hz"
         if self._att.count == 0:
             return "no attitude (ATTITUDE_QUATERNION or ATTITUDE)"
         att = self._att.hz
         if not math.isnan(att) and att < self.min_rate_hz:
-            return f"attitude at {att:.0f} Hz, below {self.min_rate_hz:g} Hz"
+            return f"attitude {att:.0f} Hz, below {self.min_rate_hz:g} Hz"
         return None
 
     def summary(self) -> dict:

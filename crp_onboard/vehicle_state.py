@@ -146,14 +146,14 @@ class VehicleState:
         if autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return []  # a ground station, a companion, a camera: not an autopilot
         out: list[Notice] = []
+        wrong_component = self.component is not None and component != self.component
+        if system != self.system or wrong_component:
+            if (system, component) not in self.foreign_autopilots:
+                self.foreign_autopilots.add((system, component))
+                out.append(Notice(f"CRP: autopilot {system}:{component} ignored, serving "
+                                  f"system {self.system}", 4))  # fmt: skip
+            return out
         if not self.known:
-            wrong_component = self.component is not None and component != self.component
-            if system != self.system or wrong_component:
-                if (system, component) not in self.foreign_autopilots:
-                    self.foreign_autopilots.add((system, component))
-                    out.append(Notice(f"CRP: autopilot {system}:{component} ignored, serving "
-                                      f"system {self.system}", 4))  # fmt: skip
-                return out
             self.known = True
             self.component = component
             self.autopilot_type = autopilot
@@ -164,8 +164,6 @@ class VehicleState:
                                   "no commands", 2))  # fmt: skip
             else:
                 out.append(Notice(f"CRP: serving {self.autopilot.value} {system}:{component}"))
-        elif not self.is_autopilot(system, component):
-            return out
         self.base_mode, self.custom_mode = base_mode, custom_mode
         self.armed = bool(base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         if now_usec is not None:

@@ -1,0 +1,267 @@
+"""The onboard process acts only for its own autopilot, only when that autopilot can be
+commanded, and only on streams fast enough for (5.2): vehicle state, stream health, PX4 vs
+ArduCopter vs unknown autopilots, fed as real MAVLink frames (packed and parsed)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega
+from pymavlink.dialects.v20 import common as mavlink
+
+from bridge.dialect import load as load_dialect
+from bridge.onboard import OnboardCore, OnboardOptions
+from crp_onboard.frames import G
+from crp_onboard.params import load_params
+from crp_onboard.stream_health import (
+    BEFORE_ATTITUDE,
+    STALE_ATTITUDE,
+    WRONG_SOURCE,
+    StreamHealth,
+)
+from crp_onboard.vehicle_state import ARDUCOPTER_MODES, Autopilot, VehicleState
+
+DIALECT = load_dialect()
+PX4_POSCTL = 3 << 16
+ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+class Autopilot_:
+    """Frames as an autopilot (system, component) sends them, parsed as the process parses."""
+
+    def __init__(self, system=1, component=1, autopilot=mavlink.MAV_AUTOPILOT_PX4):
+        self.mav = DIALECT.MAVLink(None, srcSystem=system, srcComponent=component)
+        self.parser = DIALECT.MAVLink(None)
+        self.autopilot = autopilot
+
+    def _m(self, msg):
+        return self.parser.parse_buffer(msg.pack(self.mav))[0]
+
+    def heartbeat(self, armed=True, custom_mode=PX4_POSCTL):
+        base = ARMED if armed else mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        return self._m(self.mav.heartbeat_encode(2, self.autopilot, base, custom_mode, 4))
+
+    def landed(self, state):
+        return self._m(self.mav.extended_sys_state_encode(0, state))
+
+    def imu(self, t_us, accel):
+        return self._m(self.mav.highres_imu_encode(t_us, *accel, 0.0, 0.0, 0.0, 0.2, 0.0, 0.5,
+                                                   1000.0, 0.0, 60.0, 25.0, 0x1FFF, 0))  # fmt: skip
+
+    def attitude(self, t_us):
+        return self._m(self.mav.attitude_quaternion_encode(t_us // 1000, 1.0, 0.0, 0.0, 0.0,
+                                                           0.0, 0.0, 0.0, [0.0] * 4))  # fmt: skip
+
+    def param(self, name, value):
+        return self._m(self.mav.param_value_encode(name.encode(), value, 9, 1, 0))
+
+
+AT_REST = (0.0, 0.0, -G)  # level, the weight carried: the accelerometer reads -g on z
+SPIKE = (3.0 * G, 0.0, -G)  # 3 g horizontal, FRD (level: the same in NED)
+
+
+def fly_stream(core, ap, seconds, rate=200.0, spike_at=(), vibration=0.0, seed=0, t0=0.0,
+               hooks=None, sources=None):  # fmt: skip
+    """IMU + attitude at ``rate`` for ``seconds``; a 3 g spike for 4 samples at each time of
+    ``spike_at`` (s); ``vibration`` m/s² of white noise on every axis (ground vibration).
+    ``hooks`` {sample index: [messages]} go in before that sample. Returns every reply."""
+    rng = np.random.default_rng(seed)
+    out = []
+    n = round(seconds * rate)
+    for k in range(n):
+        t = round((t0 + k / rate) * 1e6)
+        for msg in (hooks or {}).get(k, []):
+            out += core.handle(msg)
+        spike = any(0 <= t * 1e-6 - s < 4 / rate for s in spike_at)
+        a = np.array(SPIKE if spike else AT_REST) + vibration * rng.standard_normal(3)
+        src = (sources or {}).get(k, ap)
+        out += core.handle(src.imu(t, a))
+        out += core.handle(src.attitude(t))
+    return out
+
+
+def kinds(replies, kind):
+    return [r for r in replies if r.get_type() == kind]
+
+
+def mode_commands(replies):
+    return [r for r in kinds(replies, "COMMAND_LONG") if r.command == mavlink.MAV_CMD_DO_SET_MODE]
+
+
+def texts(replies):
+    return [r.text for r in kinds(replies, "STATUSTEXT")]
+
+
+def collided(replies):
+    return any(s.collision for s in kinds(replies, "CRP_STATUS"))
+
+
+def _core(**opts):
+    return OnboardCore(load_params(), OnboardOptions(quiet=True, **opts), DIALECT)
+
+
+def test_landed_armed_vehicle_never_arms_detection_and_take_off_waits_arm_delay():
+    core, ap = _core(), Autopilot_()
+    out = core.handle(ap.heartbeat(armed=True))
+    out += core.handle(ap.landed(mavlink.MAV_LANDED_STATE_ON_GROUND))
+    # on the ground, armed, with ground vibration and 3 g spikes: nothing
+    out += fly_stream(core, ap, 2.0, spike_at=(0.5, 1.0, 1.5), vibration=3.0)
+    assert not collided(out) and not mode_commands(out)
+    assert not [s for s in kinds(out, "SET_ATTITUDE_TARGET") if s.thrust != 0.5]  # benign only
+    assert core.detection_off == "on the ground"
+    assert "CRP: detection off, on the ground" in texts(out)
+    # landing and taking off are not "in the air" either
+    for state in (mavlink.MAV_LANDED_STATE_LANDING, mavlink.MAV_LANDED_STATE_TAKEOFF):
+        core.handle(ap.landed(state))
+        more = fly_stream(core, ap, 0.5, spike_at=(2.2,), t0=2.0)
+        assert not collided(more) and not mode_commands(more)
+        out += more
+    # take-off watched: in the air, but a spike within arm_delay (1 s) is still not a wall
+    core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
+    early = fly_stream(core, ap, 0.9, spike_at=(3.5,), t0=3.0, hooks={0: [ap.heartbeat()]})
+    assert not collided(early) and core.detection_off.startswith("in the air for less")
+    # after it: the same spike is detected and PX4's Offboard asked for (the control case)
+    late = fly_stream(core, ap, 0.5, spike_at=(4.3,), t0=4.0, hooks={0: [ap.heartbeat()]})
+    assert "CRP: detection armed" in texts(late)
+    assert collided(late)
+    assert [(c.param2, c.param3) for c in mode_commands(late)][:1] == [(6, 0)]  # Offboard
+
+
+def test_disarm_mid_recovery_aborts_and_hands_back():
+    core, ap = _core(), Autopilot_()
+    core.handle(ap.heartbeat())
+    core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
+    out = fly_stream(core, ap, 0.1, spike_at=(0.05,))
+    assert core.recovering
+    out = fly_stream(core, ap, 0.1, t0=0.1, hooks={0: [ap.heartbeat(armed=False)]})
+    assert not core.recovering
+    assert any("aborted, vehicle disarmed" in t for t in texts(out))
+    assert [(c.param2, c.param3) for c in mode_commands(out)][:1] == [(4, 3)]  # Hold
+
+
+def test_samples_from_another_system_are_dropped_and_counted():
+    core, ap, intruder = _core(), Autopilot_(), Autopilot_(system=99)
+    core.handle(ap.heartbeat())
+    core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
+    # the intruder sends a 3 g spike as system 99 (and a HEARTBEAT claiming to be an autopilot)
+    out = core.handle(intruder.heartbeat())
+    out += fly_stream(core, ap, 0.5, spike_at=(0.25,), sources={k: intruder for k in range(50, 55)})
+    assert not collided(out) and not mode_commands(out)
+    assert core.stream.dropped[WRONG_SOURCE] == 2 * 5  # 5 IMU + 5 attitude frames
+    assert core.stream.samples_used == 100 - 5
+    assert any("autopilot 99:1 ignored" in t for t in texts(out))
+    # nothing is addressed to anyone but the autopilot
+    addressed = kinds(out, "COMMAND_LONG") + kinds(out, "SET_ATTITUDE_TARGET")
+    assert addressed and {(m.target_system, m.target_component) for m in addressed} == {(1, 1)}
+
+
+def test_the_autopilot_component_comes_from_its_heartbeat_or_the_option():
+    core, ap2 = _core(), Autopilot_(component=2)
+    core.handle(ap2.heartbeat())
+    assert core.target == (1, 2)
+    fixed = _core(target_system=7, target_component=1)
+    fixed.handle(Autopilot_(system=1).heartbeat())  # not system 7: ignored
+    assert not fixed.vehicle.known and fixed.target == (7, 1)
+
+
+def test_unknown_autopilot_gets_detection_and_status_but_no_command():
+    core, ap = _core(), Autopilot_(autopilot=mavlink.MAV_AUTOPILOT_GENERIC)
+    out = core.handle(ap.heartbeat())
+    assert core.vehicle.autopilot is Autopilot.UNKNOWN
+    assert any("MONITOR ONLY" in t for t in texts(out))
+    core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
+    out += fly_stream(core, ap, 1.0, spike_at=(0.3,))
+    assert collided(out)  # detection and CRI still run...
+    assert any(not math.isnan(s.cri) for s in kinds(out, "CRP_STATUS"))
+    # ...but nothing that commands: no mode change, no setpoint, no parameter read
+    assert not kinds(out, "COMMAND_LONG") and not kinds(out, "SET_ATTITUDE_TARGET")
+    assert core.timeline.counts["mode offboard not sent (monitor only)"] == 1
+
+
+def test_a_25_hz_stream_refuses_to_arm_detection_at_once():
+    core, ap = _core(), Autopilot_()
+    core.handle(ap.heartbeat())
+    core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
+    out = fly_stream(core, ap, 2.0, rate=25.0, spike_at=(1.0,))
+    warning = [r for r in kinds(out, "STATUSTEXT") if "25 Hz" in r.text]
+    assert warning and warning[0].severity == mavlink.MAV_SEVERITY_WARNING
+    assert warning[0].text == "CRP: detection off, IMU 25 Hz, below 150 Hz"
+    said = [t for t, text in core.timeline.events if "25 Hz" in text]
+    assert said == [40_000]  # at the second sample, 40 ms in, and once
+    assert not collided(out) and not mode_commands(out)
+    assert core.stream.imu_rate_hz == 25.0
+
+
+def test_stream_counters_say_why_samples_were_dropped():
+    core, ap = _core(), Autopilot_()
+    core.handle(ap.heartbeat())
+    for k in range(5):  # IMU before any attitude
+        core.handle(ap.imu(k * 5000, AT_REST))
+    core.handle(ap.attitude(25_000))
+    for k in range(6, 16):  # the attitude stream stops: 20 ms later the samples are stale
+        core.handle(ap.imu(k * 5000, AT_REST))
+    st = core.stream
+    # the newest IMU sample before the attitude waits for it (20 ms), the 4 older ones do not
+    assert st.dropped[BEFORE_ATTITUDE] == 4
+    assert st.dropped[STALE_ATTITUDE] == 5  # 50..70 ms: more than 20 ms after the attitude
+    assert st.samples_used == 5 and st.imu_received == 15 and st.attitude_received == 1
+    assert st.summary()["max_imu_gap_ms"] == 10.0  # 20 ms → 30 ms: the attitude's IMU slot
+
+
+def test_stream_health_needs_attitude_and_rate():
+    h = StreamHealth(150.0)
+    assert h.problem() == "measuring the HIGHRES_IMU rate"
+    for k in range(10):
+        h.imu(k * 5000)
+    assert h.problem() == "no attitude (ATTITUDE_QUATERNION or ATTITUDE)"
+    for k in range(10):
+        h.attitude(k * 10_000)
+    assert h.problem() == "attitude 100 Hz, below 150 Hz"
+
+
+def test_ardupilot_takes_guided_nogps_and_restores_the_prior_mode():
+    ap = Autopilot_(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    core = _core()
+    loiter, poshold = 5, 16
+    out = core.handle(ap.heartbeat(custom_mode=poshold))
+    reads = [r.param_id for r in kinds(out, "PARAM_REQUEST_READ")]
+    assert reads == ["MOT_THST_HOVER", "GUID_OPTIONS"]  # ArduCopter's names, not MPC_THR_HOVER
+    core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
+    # until GUID_OPTIONS says thrust is thrust, nothing is commanded
+    out = fly_stream(core, ap, 0.5, spike_at=(0.2,))
+    assert collided(out) and not mode_commands(out) and not kinds(out, "SET_ATTITUDE_TARGET")
+    core = _core()
+    core.handle(ap.heartbeat(custom_mode=poshold))
+    core.handle(ap.param("MOT_THST_HOVER", 0.38))
+    core.handle(ap.param("GUID_OPTIONS", 8.0))
+    core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
+    assert core.pipeline.reorientation.p.hover_thrust == np.float32(0.38)
+    idle = fly_stream(core, ap, 0.3)
+    assert not kinds(idle, "SET_ATTITUDE_TARGET")  # no benign stream: ArduCopter needs none
+    out = fly_stream(core, ap, 3.0, spike_at=(0.5,), t0=0.3, hooks={0: [ap.heartbeat(
+        custom_mode=poshold)]})  # fmt: skip
+    asked = [int(c.param2) for c in mode_commands(out)]
+    assert asked[0] == 20 and asked[-1] == poshold  # GUIDED_NOGPS, then back to POSHOLD
+    assert kinds(out, "SET_ATTITUDE_TARGET")
+    # a prior mode that would fly back into the wall (AUTO) hands back to LOITER instead
+    assert core.vehicle.handback_custom_mode(3) == loiter
+    assert core.vehicle.handback_custom_mode(None) == loiter
+
+
+def test_arducopter_mode_table_matches_pymavlink_ardupilotmega():
+    """Our table (from ArduPilot's docs) against the ardupilotmega dialect's COPTER_MODE."""
+    theirs = {v: k.removeprefix("COPTER_MODE_") for k, v in vars(ardupilotmega).items()
+              if k.startswith("COPTER_MODE_") and k != "COPTER_MODE_ENUM_END"}  # fmt: skip
+    assert ARDUCOPTER_MODES == theirs
+
+
+def test_vehicle_state_goes_stale_without_heartbeat():
+    v = VehicleState()
+    v.heartbeat(1, 1, 2, mavlink.MAV_AUTOPILOT_PX4, ARMED, PX4_POSCTL, 0)
+    v.extended_sys_state(mavlink.MAV_LANDED_STATE_IN_AIR)
+    assert v.gate(1_000_000) is None and v.mode == "POSCTL"
+    assert v.gate(3_500_000) == "no HEARTBEAT for 3.5 s"
+    v.sys_status(0xFFFF, 0xFFFF, 0xFFFF & ~mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
+    v.heartbeat(1, 1, 2, mavlink.MAV_AUTOPILOT_PX4, ARMED, PX4_POSCTL, 3_600_000)
+    assert "unhealthy" in v.gate(3_600_000)
