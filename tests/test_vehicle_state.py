@@ -253,7 +253,7 @@ def test_arducopter_mode_table_matches_pymavlink_ardupilotmega():
     """Our table (from ArduPilot's docs) against the ardupilotmega dialect's COPTER_MODE."""
     theirs = {v: k.removeprefix("COPTER_MODE_") for k, v in vars(ardupilotmega).items()
               if k.startswith("COPTER_MODE_") and k != "COPTER_MODE_ENUM_END"}  # fmt: skip
-    assert ARDUCOPTER_MODES == theirs
+    assert theirs == ARDUCOPTER_MODES
 
 
 def test_vehicle_state_goes_stale_without_heartbeat():
