@@ -68,14 +68,16 @@ class ArduCopter(Personality):
 
     def request_mode(self, cmd: Commander, mode: Mode, t: float) -> int:
         if mode == Mode.OFFBOARD:
-            if cmd.mode != Mode.OFFBOARD and not cmd.offboard_fresh(t):
-                self._hold_level(cmd, t)
+            if cmd.mode != Mode.OFFBOARD:
+                if not cmd.offboard_fresh(t):
+                    self._hold_level(cmd, t)
+                cmd.say(6, "Mode GUIDED_NOGPS")
             cmd.set_mode(Mode.OFFBOARD)
-            cmd.say(6, "Mode GUIDED_NOGPS")
             return ACCEPTED
+        before = cmd.mode
         result = cmd.request_mode(mode, t)
-        if result == ACCEPTED:
-            cmd.say(6, f"Mode {self.mode_name(mode)}")
+        if result == ACCEPTED and cmd.mode != before:
+            cmd.say(6, f"Mode {self.mode_name(cmd.mode)}")
         return result
 
     def setpoint_lost(self, cmd: Commander) -> None:
