@@ -93,7 +93,7 @@ def test_mavproxy_mode_command_with_arducopter_names(tmp_path):
 def test_set_mode_message_parameters_and_refused_modes_as_arducopter():
     """pymavlink as a ground station: SET_MODE (ArduPilot answers with a COMMAND_ACK naming
     message 11), ArduCopter's parameter names, and a mode this vehicle cannot fly refused."""
-    with running_sitl("ground", duration=60.0, autopilot="ardupilot") as (server, (url,)):
+    with running_sitl("ground", duration=60.0, autopilot="ardupilot") as (_server, (url,)):
         gcs = mavutil.mavlink_connection(url, source_system=255)
         try:
             hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
