@@ -502,9 +502,10 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
         st = core.stream
         print(f"crp onboard: HIGHRES_IMU {st.imu_received} at {st.imu_rate_hz:.0f} Hz, attitude "
               f"{st.attitude_received} at {st.attitude_rate_hz:.0f} Hz; {st.samples_used} samples "
-              f"used; dropped {dict(st.dropped) or 'none'}", file=sys.stderr)  # fmt: skip
-        if core.timeline.counts:
-            print(f"crp onboard: other input and requests: {dict(core.timeline.counts)}",
+              "used", file=sys.stderr)  # fmt: skip
+        drops = {**dict(st.dropped), **dict(core.timeline.counts)}
+        if drops:
+            print(f"crp onboard: dropped or repeated input, and requests: {drops}",
                   file=sys.stderr)  # fmt: skip
     return core.timeline
 

@@ -2,9 +2,13 @@
 
 (5.2)'s detection timing and §5.3.1's indicator times assume 200 Hz samples: at 25 Hz a wall
 contact is over between two samples, and the 8 ms and 12 ms indicators fall on the same one.
-The rates are measured on the autopilot's own time stamps (µs), each as the mean rate over the
-last ``window`` intervals, so a replayed log is judged as the live flight was; a verdict is
-available from the second sample on, so a slow stream is refused at once.
+The rates are measured on the autopilot's own time stamps (µs), so a replayed log is judged as
+the live flight was. A stream's rate is the rate it is sent at: one over the shortest of its
+last ``window`` intervals, so that lost datagrams show as gaps, not as a slower stream (a lossy
+link delays detection, it does not defeat it: see ``sitl.studies.link_faults``). It is judged
+from the second sample on: a stream sent at 25 Hz is refused 40 ms after its first sample,
+which alone is given the benefit of the doubt (a collision preset starts at the wall). The
+largest interval seen is kept as the gap.
 
 Counters, for the console and for replay summaries (attribute names are the interface):
 
@@ -29,7 +33,8 @@ NON_FINITE = "non-finite"
 
 
 class _Rate:
-    """Mean rate over the last ``window`` intervals of a stream of time stamps (µs)."""
+    """The rate a stream of time stamps (µs) is sent at: one over the shortest of its last
+    ``window`` intervals."""
 
     def __init__(self, window: int):
         self.times: deque[int] = deque(maxlen=window + 1)
@@ -46,9 +51,10 @@ class _Rate:
 
     @property
     def hz(self) -> float:
-        if len(self.times) < 2:
+        t = self.times
+        if len(t) < 2:
             return math.nan
-        return (len(self.times) - 1) * 1e6 / (self.times[-1] - self.times[0])
+        return 1e6 / min(t[i + 1] - t[i] for i in range(len(t) - 1))
 
 
 class StreamHealth:
@@ -95,11 +101,9 @@ class StreamHealth:
     def problem(self) -> str | None:
         """Why the streams do not support detection now, or None."""
         imu = self._imu.hz
-        if math.isnan(imu):
-            return "measuring the HIGHRES_IMU rate"
-        if imu < self.min_rate_hz:
+        if imu < self.min_rate_hz:  # (NaN, one sample so far, is not below: judged at the next)
             return f"IMU {imu:.0f} Hz, below {self.min_rate_hz:g} Hz"
-        if self._att.count == 0:
+        if self._att.count == 0 and self._imu.count > 1:
             return "no attitude (ATTITUDE_QUATERNION or ATTITUDE)"
         att = self._att.hz
         if not math.isnan(att) and att < self.min_rate_hz:

@@ -389,6 +389,12 @@ def test_samples_stopping_mid_recovery_are_said_at_once_by_the_live_process():
     ):
         s.bind(("127.0.0.1", 0))
         s.settimeout(0.1)
+        # a PX4 autopilot, armed and in the air: the only state detection is armed in
+        armed = dialect.MAV_MODE_FLAG_SAFETY_ARMED | dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        state = mav.heartbeat_encode(2, dialect.MAV_AUTOPILOT_PX4, armed, 3 << 16, 4).pack(
+            mav
+        ) + mav.extended_sys_state_encode(0, dialect.MAV_LANDED_STATE_IN_AIR).pack(mav)
+        s.sendto(state, ("127.0.0.1", port))
         _udp_samples(mav, s, port, 0, 20)  # hover
         _udp_samples(mav, s, port, 20, 6, spike=True)  # the wall, then nothing more
         parser = dialect.MAVLink(None)

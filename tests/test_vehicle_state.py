@@ -211,8 +211,9 @@ def test_stream_counters_say_why_samples_were_dropped():
 
 def test_stream_health_needs_attitude_and_rate():
     h = StreamHealth(150.0)
-    assert h.problem() == "measuring the HIGHRES_IMU rate"
-    for k in range(10):
+    h.imu(0)
+    assert h.problem() is None  # one sample: judged at the next
+    for k in range(1, 10):
         h.imu(k * 5000)
     assert h.problem() == "no attitude (ATTITUDE_QUATERNION or ATTITUDE)"
     for k in range(10):

@@ -109,7 +109,13 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         link = InProcessLink(core, server.dialect)
         if faults:
             from bridge.links import FaultyLink
+            from sitl.server import telemetry
 
+            # The companion has followed the vehicle before the faults begin (a real one has
+            # for the whole approach; a collision preset starts at the wall): it knows the
+            # autopilot, armed and in the air, so only the collision's samples cross the faults.
+            for name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS"):
+                link.write(telemetry.build(server.mav, name, server).pack(server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
