@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.dialect import load as load_dialect
+from bridge.framing import read_frames
 from bridge.onboard import OnboardCore, OnboardOptions
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
@@ -53,7 +54,8 @@ def time_path(groups: list[bytes], dialect) -> np.ndarray:
     out = np.empty(len(groups))
     for i, frames in enumerate(groups):
         t0 = time.perf_counter_ns()
-        for msg in parser.parse_buffer(frames) or ():
+        # as crp onboard's UDP link reads a datagram (bridge.links.Link.receive)
+        for msg in read_frames(parser, dialect, frames, core.wanted_ids):
             for reply in core.handle(msg):
                 reply.pack(core.mav)
         out[i] = time.perf_counter_ns() - t0

@@ -18,6 +18,8 @@ from collections.abc import Iterator
 
 os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
 
+from bridge.framing import read_frames
+
 LOOPBACK = ("127.", "localhost", "[::1]", "::1")
 
 
@@ -75,6 +77,10 @@ class Link:
             raise ValueError(f"{url}: cannot open the link: {exc}") from None
         self.parser = dialect.MAVLink(None, srcSystem=system, srcComponent=component)
         self.parser.robust_parsing = True
+        self.dialect = dialect
+        # message ids to decode (None: all); on a datagram link the others come as
+        # bridge.framing.Frame, CRC-checked but not decoded
+        self.wanted: set[int] | None = None
         # A UDP datagram holds whole frames: what is left of a broken one at its end must not
         # swallow the start of the next datagram (a serial stream has no such boundary).
         self.datagrams = url.split(":", 1)[0] in ("udpin", "udpout", "udp", "udpbcast")
@@ -140,7 +146,10 @@ class Link:
             if not data:
                 return
             try:
-                msgs = self.parser.parse_buffer(data) or []
+                if self.datagrams and self.wanted is not None:
+                    msgs = read_frames(self.parser, self.dialect, data, self.wanted)
+                else:
+                    msgs = self.parser.parse_buffer(data) or []
             except Exception as exc:  # pymavlink raises on some malformed input
                 dropped[f"unparsable ({type(exc).__name__})"] += 1
                 continue

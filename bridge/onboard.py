@@ -28,10 +28,11 @@ What it reads: HIGHRES_IMU, ATTITUDE_QUATERNION (preferred) or ATTITUDE, paired 
 thrust (PX4 MPC_THR_HOVER, ArduCopter MOT_THST_HOVER) and ArduCopter's GUID_OPTIONS. What it
 sends, per IMU sample: CRP_STATUS (crp dialect; what the SITL's lockstep waits for) and, unless
 switched off, NAMED_VALUE_FLOAT mirrors ``crp_flag``, ``crp_cri``, ``crp_phase`` for ground
-stations without the dialect; at each event a STATUSTEXT; SET_ATTITUDE_TARGET (on PX4 the benign
-stream while idle, recovery setpoints while recovering); COMMAND_LONG MAV_CMD_DO_SET_MODE at
-detection and at completion; at start-up MAV_CMD_SET_MESSAGE_INTERVAL for the three input
-streams at 200 Hz and EXTENDED_SYS_STATE at 5 Hz, and PARAM_REQUEST_READs; its own HEARTBEAT as
+stations without the dialect (at 10 Hz, and at once when the flag or the phase changes); at
+each event a STATUSTEXT; SET_ATTITUDE_TARGET (on PX4 the benign stream while idle, recovery
+setpoints while recovering); COMMAND_LONG MAV_CMD_DO_SET_MODE at detection and at completion;
+at start-up MAV_CMD_SET_MESSAGE_INTERVAL for the three input streams at 200 Hz and
+EXTENDED_SYS_STATE at 5 Hz, and PARAM_REQUEST_READs; its own HEARTBEAT as
 MAV_TYPE_ONBOARD_CONTROLLER.
 """
 
@@ -86,6 +87,11 @@ IGNORE_RATES = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
                 | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)  # fmt: skip
 IGNORE_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 MODE_RETRY_US = 50_000  # repeat an unacknowledged or rejected mode request after 50 ms
+# NAMED_VALUE_FLOAT mirrors for ground stations: 10 Hz, and at once when flag or phase change
+# (at 200 Hz the three would take 16 kB/s of the link, more than CRP_STATUS and setpoints)
+MIRROR_INTERVAL_US = 100_000
+_READ = frozenset({"HEARTBEAT", "HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE",
+                   "EXTENDED_SYS_STATE", "SYS_STATUS", "COMMAND_ACK", "PARAM_VALUE"})  # fmt: skip
 # the vehicle can no longer be commanded through a recovery
 _GROUNDED = (mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_LANDING)
 
@@ -154,6 +160,10 @@ class OnboardCore:
         self.prior_mode: int | None = None  # ArduCopter: the custom mode flown before takeover
         self._last_imu_usec = -1
         self._last_status = None  # the CRP_STATUS of the newest sample, to answer repeats
+        self._mirrored: tuple | None = None  # (time µs, flag, phase) of the last mirrors sent
+        # the message ids this core reads (a link may leave the others undecoded,
+        # bridge.framing); ATTITUDE leaves once ATTITUDE_QUATERNION has been seen
+        self.wanted_ids: set[int] = {getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in _READ}
 
     def _new_pipeline(self) -> None:
         self.pipeline = Pipeline(self.params)
@@ -181,10 +191,12 @@ class OnboardCore:
     def handle(self, msg) -> list:
         """One received message → the messages to send now, in order."""
         kind = msg.get_type()
+        if kind not in _READ:
+            return []  # telemetry this process does not use (often left undecoded)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "HEARTBEAT":
             return self._heartbeat(msg, src)
-        if not self.vehicle.is_autopilot(*src):
+        if src != self.vehicle.target:
             if kind in ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE"):
                 self.stream.dropped[WRONG_SOURCE] += 1
             else:
@@ -206,6 +218,7 @@ class OnboardCore:
             self.stream.imu(t)
             samples = self.pairer.imu(t, accel, gyro)
         elif kind == "ATTITUDE_QUATERNION":
+            self.wanted_ids.discard(mavlink.MAVLINK_MSG_ID_ATTITUDE)
             self.stream.attitude(int(msg.time_boot_ms) * 1000)
             samples = self.pairer.attitude_quaternion(
                 int(msg.time_boot_ms), (msg.q1, msg.q2, msg.q3, msg.q4)
@@ -388,10 +401,15 @@ class OnboardCore:
         )
         out.append(self._last_status)
         if self.opt.named_value_float:
-            ms = (t // 1000) & 0xFFFFFFFF
-            out.append(self.mav.named_value_float_encode(ms, b"crp_flag", float(st.collision)))
-            out.append(self.mav.named_value_float_encode(ms, b"crp_cri", float(st.cri)))
-            out.append(self.mav.named_value_float_encode(ms, b"crp_phase", float(st.phase)))
+            last = self._mirrored
+            if (last is None or t - last[0] >= MIRROR_INTERVAL_US
+                    or (st.collision, st.phase) != last[1:]):  # fmt: skip
+                self._mirrored = (t, st.collision, st.phase)
+                ms = (t // 1000) & 0xFFFFFFFF
+                nvf = self.mav.named_value_float_encode
+                out.append(nvf(ms, b"crp_flag", float(st.collision)))
+                out.append(nvf(ms, b"crp_cri", float(st.cri)))
+                out.append(nvf(ms, b"crp_phase", float(st.phase)))
         return out
 
     def _setpoint(self, sp, t: int, sysid: int, comp: int):
@@ -438,6 +456,7 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
     """Serve the pipeline on ``url`` until interrupted (or ``duration`` s of wall time)."""
     core = OnboardCore(params, options)
     link = open_link(url, core.dialect, options.system_id, options.component_id, options.quiet)
+    link.wanted = core.wanted_ids  # decode only what the core reads (bridge.framing)
     if options.signing is not None:
         from bridge.signing import apply
 

@@ -17,17 +17,22 @@ GRAVITY_NED = np.array([0.0, 0.0, G])  # g, NED m/s²
 
 
 def cross(a, b) -> np.ndarray:
-    """a × b of 3-vectors (np.cross is slow on tiny arrays)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+    """a × b of 3-vectors (np.cross is slow on tiny arrays; so is numpy-scalar arithmetic)."""
+    a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else a
+    b0, b1, b2 = b.tolist() if isinstance(b, np.ndarray) else b
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
 def rotate(q, v) -> np.ndarray:
-    """q ⊙ v: FRD body components of ``v`` to NED components."""
-    w, x, y, z = q
-    t = 2.0 * cross((x, y, z), v)
-    return np.asarray(v, dtype=float) + w * t + cross((x, y, z), t)
+    """q ⊙ v: FRD body components of ``v`` to NED components.
+
+    v' = v + w t + (x, y, z) × t with t = 2 (x, y, z) × v, in plain floats: on 3-vectors the
+    numpy calls cost more than the arithmetic (this runs several times per 200 Hz sample)."""
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+    a, b, c = v.tolist() if isinstance(v, np.ndarray) else v
+    tx, ty, tz = 2.0 * (y * c - z * b), 2.0 * (z * a - x * c), 2.0 * (x * b - y * a)
+    return np.array((a + w * tx + y * tz - z * ty, b + w * ty + z * tx - x * tz,
+                     c + w * tz + x * ty - y * tx))  # fmt: skip
 
 
 def rotate_inv(q, v) -> np.ndarray:

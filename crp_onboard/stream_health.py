@@ -37,24 +37,34 @@ class _Rate:
     ``window`` intervals."""
 
     def __init__(self, window: int):
-        self.times: deque[int] = deque(maxlen=window + 1)
+        self.intervals: deque[int] = deque(maxlen=window)
+        self.last: int | None = None
         self.max_gap_us = 0
         self.count = 0
+        self._shortest = 0  # µs, of the intervals in the window (0: none yet)
 
     def add(self, t_usec: int) -> None:
-        if self.times and t_usec <= self.times[-1]:
+        last = self.last
+        if last is not None and t_usec <= last:
             return  # a repeat: not a new sample of the stream
-        if self.times:
-            self.max_gap_us = max(self.max_gap_us, t_usec - self.times[-1])
-        self.times.append(t_usec)
+        self.last = t_usec
         self.count += 1
+        if last is None:
+            return
+        dt = t_usec - last
+        if dt > self.max_gap_us:
+            self.max_gap_us = dt
+        ivs = self.intervals
+        leaving = ivs[0] if len(ivs) == ivs.maxlen else None
+        ivs.append(dt)
+        if dt < self._shortest or not self._shortest:
+            self._shortest = dt
+        elif leaving == self._shortest:  # the shortest left the window: look again
+            self._shortest = min(ivs)
 
     @property
     def hz(self) -> float:
-        t = self.times
-        if len(t) < 2:
-            return math.nan
-        return 1e6 / min(t[i + 1] - t[i] for i in range(len(t) - 1))
+        return 1e6 / self._shortest if self._shortest else math.nan
 
 
 class StreamHealth:

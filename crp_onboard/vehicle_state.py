@@ -128,7 +128,16 @@ class VehicleState:
     def target(self) -> tuple[int, int]:
         """(system, component) commands go to (component 1, MAV_COMP_ID_AUTOPILOT1, until the
         autopilot's HEARTBEAT has said otherwise)."""
-        return self.system, self.component if self.component is not None else 1
+        return self._target
+
+    @property
+    def component(self) -> int | None:
+        return self._component
+
+    @component.setter
+    def component(self, value: int | None) -> None:
+        self._component = value
+        self._target = (self.system, value if value is not None else 1)
 
     def is_autopilot(self, system: int, component: int) -> bool:
         """True for messages from the autopilot this process serves."""

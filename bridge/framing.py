@@ -1,0 +1,141 @@
+"""Whole MAVLink datagrams to messages, decoding only the messages the reader uses.
+
+pymavlink's parser takes a byte stream a frame at a time and decodes every message; at 200 Hz
+that is a third of the onboard process's per-sample cost, for telemetry it mostly ignores
+(LOCAL_POSITION_NED, SERVO_OUTPUT_RAW, the Euler ATTITUDE once ATTITUDE_QUATERNION flows).
+A UDP datagram holds whole frames, so :func:`read_frames` walks its headers directly
+(MAVLink 2: magic 0xFD, payload length, incompatibility flags, …, 24-bit id, payload, CRC,
+13-byte signature if signed; MAVLink 1: 0xFE, length, sequence, system, component, 8-bit id),
+checks every frame's CRC (with its CRC_EXTRA), decodes the 200 Hz inputs (HIGHRES_IMU,
+ATTITUDE_QUATERNION, ATTITUDE: numbers only) itself with the dialect's own struct layout, hands
+the other ``wanted`` ids to pymavlink's ``decode``, and returns the rest as :class:`Frame`
+undecoded, so that a flight recorder still gets every valid frame byte for byte. Anything
+unusual (no magic where a frame should start, a frame running past the datagram, a bad CRC, an
+unknown id or incompatibility flag, signing on) goes to pymavlink's robust parser from there on,
+which reports it as it always has.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Container
+
+V1, V2 = 0xFE, 0xFD
+SIGNED = 0x01  # MAVLINK_IFLAG_SIGNED
+SIGNATURE_LEN = 13
+
+
+class Frame:
+    """A valid frame that was not decoded: enough of a message to be recorded or ignored."""
+
+    __slots__ = ("_buf", "_id", "_src", "_type")
+
+    def __init__(self, buf: bytes, name: str, msg_id: int, system: int, component: int):
+        self._buf, self._type, self._id, self._src = buf, name, msg_id, (system, component)
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_msgId(self) -> int:  # noqa: N802 (pymavlink's name)
+        return self._id
+
+    def get_msgbuf(self) -> bytes:
+        return self._buf
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src[0]
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._src[1]
+
+
+class Decoded(Frame):
+    """A frame decoded here: its fields as attributes, under pymavlink's names and units."""
+
+    __slots__ = ("__dict__",)
+
+
+# the 200 Hz inputs: fixed layouts of numbers (an array field becomes a list)
+HOT = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
+_layouts: dict[int, dict] = {}
+
+
+def _layout(dialect) -> dict:
+    """msg id → (class, [(name, count)] in wire order) for :data:`HOT`, per dialect."""
+    key = id(dialect)
+    if key not in _layouts:
+        table = {}
+        for name in HOT:
+            cls = dialect.mavlink_map[getattr(dialect, f"MAVLINK_MSG_ID_{name}")]
+            table[cls.id] = (cls, list(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)))
+        _layouts[key] = table
+    return _layouts[key]
+
+
+def _decode_hot(frame: bytes, start: int, length: int, cls, fields, system, component):
+    payload = frame[start : start + length]
+    size = cls.unpacker.size
+    if len(payload) < size:  # MAVLink 2 drops trailing zero bytes of the payload
+        payload = payload + bytes(size - len(payload))
+    values = cls.unpacker.unpack(payload[:size])
+    m = Decoded(frame, cls.msgname, cls.id, system, component)
+    d = m.__dict__
+    i = 0
+    for name, count in fields:
+        if count:
+            d[name] = list(values[i : i + count])
+            i += count
+        else:
+            d[name] = values[i]
+            i += 1
+    return m
+
+
+def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
+    """The messages of one datagram ``data``, in order (see module docstring). ``parser`` is
+    the link's pymavlink parser (robust parsing on), ``dialect`` its generated module."""
+    if parser.signing.secret_key is not None or parser.buf_len() > 0:
+        return parser.parse_buffer(data) or []
+    mavlink_map, x25crc, hot = dialect.mavlink_map, dialect.x25crc, _layout(dialect)
+    out: list = []
+    i, n = 0, len(data)
+    while i < n:
+        magic = data[i]
+        if magic == V2 and n - i >= 12:
+            flags = data[i + 2]
+            if flags & ~SIGNED:
+                break
+            length = data[i + 1]
+            end = i + 12 + length + (SIGNATURE_LEN if flags & SIGNED else 0)
+            msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            system, component = data[i + 5], data[i + 6]
+            crc_at, start = i + 10 + length, 10
+        elif magic == V1 and n - i >= 8:
+            length = data[i + 1]
+            end = i + 8 + length
+            msg_id, system, component = data[i + 5], data[i + 3], data[i + 4]
+            crc_at, start = end - 2, 6
+        else:
+            break
+        if end > n:
+            break
+        frame = data[i:end]
+        cls = mavlink_map.get(msg_id)
+        if cls is None:
+            break  # an id this dialect does not have: the robust parser reports it
+        crc = x25crc(data[i + 1 : crc_at])
+        crc.accumulate(bytes((cls.crc_extra,)))
+        if crc.crc != data[crc_at] | data[crc_at + 1] << 8:
+            break
+        if msg_id not in wanted:
+            out.append(Frame(frame, cls.msgname, msg_id, system, component))
+        elif msg_id in hot:
+            out.append(_decode_hot(frame, start, length, *hot[msg_id], system, component))
+        else:
+            try:
+                out.append(parser.decode(bytearray(frame)))
+            except Exception:  # pymavlink's MAVError and struct errors
+                break  # let the robust parser say what is wrong with it
+        i = end
+    if i < n:
+        out += parser.parse_buffer(data[i:]) or []
+    return out
