@@ -6,9 +6,16 @@ log are grouped by IMU sample (the HIGHRES_IMU and the attitude frames that comp
 whatever else arrived with them), and for each sample the whole process path is timed as
 ``crp onboard`` runs it: parse the frames, run the pipeline nodes (``OnboardCore.handle``), and
 pack every reply (CRP_STATUS, NAMED_VALUE_FLOAT, setpoints, STATUSTEXT, commands). No I/O is
-timed. Target: p99 under 200 µs per sample, so that an ODROID-class board (several times slower
-than this machine) stays far inside the 5 ms sample period. The pipeline alone (``Pipeline.step``
-on the same samples) and the fuzzy evaluation alone are reported beside it.
+timed. Target: p99 under 150 µs per sample, so that an ODROID-class board (several times slower
+than this machine) stays far inside the 5 ms sample period. Beside the wall time of the path,
+its thread CPU time (``time.thread_time_ns``: the same path without the time the process was
+descheduled, which on a shared, loaded machine is most of a wall-clock p99) and the load
+average are printed; the fuzzy evaluation alone is reported too.
+
+The link budget of the same flight follows: bytes per second each way (MAVLink 2 frames as
+sent), the 200 Hz inputs the pipeline reads, everything the SITL streams, and what the companion
+sends (on average, and in the busiest second: the recovery), against a 921600-baud TELEM2 port
+(8N1: 92 160 B/s) and PX4's MAV_1_RATE = 0 default (half the port's theoretical maximum).
 
 Usage: python benchmarks/bench_onboard.py [--repeat 3]
 """
@@ -16,6 +23,7 @@ Usage: python benchmarks/bench_onboard.py [--repeat 3]
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import tempfile
 import time
@@ -47,19 +55,59 @@ def sample_groups(path: Path, dialect) -> list[bytes]:
     return [bytes(g) for g in groups]
 
 
-def time_path(groups: list[bytes], dialect) -> np.ndarray:
+def time_path(groups: list[bytes], dialect, replies: list | None = None):
+    """Wall and thread-CPU µs per sample; ``replies`` collects (sample, bytes sent) if given."""
     core = OnboardCore(load_params(), OnboardOptions(quiet=True), dialect)
     parser = dialect.MAVLink(None)
     parser.robust_parsing = True
-    out = np.empty(len(groups))
+    wall, cpu = np.empty(len(groups)), np.empty(len(groups))
     for i, frames in enumerate(groups):
-        t0 = time.perf_counter_ns()
+        t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+        sent = 0
         # as crp onboard's UDP link reads a datagram (bridge.links.Link.receive)
         for msg in read_frames(parser, dialect, frames, core.wanted_ids):
             for reply in core.handle(msg):
-                reply.pack(core.mav)
-        out[i] = time.perf_counter_ns() - t0
-    return out * 1e-3  # µs
+                sent += len(reply.pack(core.mav))
+        wall[i], cpu[i] = time.perf_counter_ns() - t0, time.thread_time_ns() - c0
+        if replies is not None:
+            replies.append(sent)
+    return wall * 1e-3, cpu * 1e-3  # µs
+
+
+PORT_BPS = 921600 / 10  # B/s: 8N1, 10 bits a byte
+MAV_1_RATE = PORT_BPS / 2  # PX4's MAV_1_RATE = 0: half the theoretical maximum
+
+
+def link_budget(path: Path, dialect, replies: list[int]) -> None:
+    """Bytes per second each way over the recorded flight (see module docstring)."""
+    sent: dict[str, int] = {}
+    seconds = 0.0
+    first = last = None
+    for _, msg in read_tlog(path, dialect):
+        if msg.get_srcComponent() != 1:
+            continue
+        name = msg.get_type()
+        sent[name] = sent.get(name, 0) + len(msg.get_msgbuf())
+        if name == "HIGHRES_IMU":
+            t = msg.time_usec * 1e-6
+            first = t if first is None else first
+            last = t
+    seconds = last - first + 0.005
+    inputs = sent["HIGHRES_IMU"] + sent["ATTITUDE_QUATERNION"]
+    per_s = np.convolve(replies, np.ones(200), mode="valid")  # bytes in each 1 s window
+
+    def row(label, bps):
+        print(f"    {label:<52}{bps:>8.0f} B/s  {bps / PORT_BPS:5.1%} of the port, "
+              f"{bps / MAV_1_RATE:5.1%} of MAV_1_RATE")  # fmt: skip
+
+    print(f"link budget over the {seconds:.1f} s flight (MAVLink 2 frames, 200 Hz samples):")
+    print("  autopilot -> companion")
+    row("HIGHRES_IMU + ATTITUDE_QUATERNION (what is read)", inputs / seconds)
+    row("+ ATTITUDE (streamed by the SITL, not needed)", (inputs + sent["ATTITUDE"]) / seconds)
+    row("everything the SITL streams", sum(sent.values()) / seconds)
+    print("  companion -> autopilot")
+    row("mean (CRP_STATUS, mirrors, setpoints, heartbeat)", sum(replies) / seconds)
+    row("busiest second (the recovery)", float(per_s.max()))
 
 
 def main() -> None:
@@ -67,18 +115,31 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="passes over the flight [3]")
     args = ap.parse_args()
     dialect = load_dialect()
+    replies: list[int] = []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "flight.tlog"
         record_flight(path)
         groups = sample_groups(path, dialect)
-    times = np.concatenate([time_path(groups, dialect) for _ in range(args.repeat)])
-    p50, p99, worst = np.percentile(times, 50), np.percentile(times, 99), times.max()
-    print(f"machine: {platform.machine()}, Python {platform.python_version()}")
-    print(
-        f"onboard process path (parse + nodes + publish), {len(groups)} samples x "
-        f"{args.repeat} passes of the §4.2.2 flight (hover, 2 m/s wall hit, recovery):"
-    )
-    print(f"  per sample: p50 {p50:6.1f} µs, p99 {p99:6.1f} µs (target < 200), max {worst:7.1f} µs")
+        time_path(groups, dialect, replies)  # a warm-up pass, which also counts the replies
+        load = os.getloadavg()
+        runs = [time_path(groups, dialect) for _ in range(args.repeat)]
+        load_after = os.getloadavg()
+        wall = np.concatenate([w for w, _ in runs])
+        cpu = np.concatenate([c for _, c in runs])
+        print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
+              f"{platform.python_version()}; load average {load[0]:.1f} before, "
+              f"{load_after[0]:.1f} after")  # fmt: skip
+        print(
+            f"onboard process path (parse + nodes + publish), {len(groups)} samples x "
+            f"{args.repeat} passes of the §4.2.2 flight (hover, 2 m/s wall hit, recovery):"
+        )
+        for label, t in (("wall", wall), ("thread CPU", cpu)):
+            p50, p99, worst = np.percentile(t, 50), np.percentile(t, 99), t.max()
+            print(f"  per sample, {label:<10}: p50 {p50:6.1f} µs, p99 {p99:6.1f} µs "
+                  f"(target < 150), max {worst:7.1f} µs")  # fmt: skip
+        per_pass = [f"{np.percentile(w, 50):.0f}/{np.percentile(w, 99):.0f}" for w, _ in runs]
+        print(f"  wall p50/p99 per pass (µs): {', '.join(per_pass)}")
+        link_budget(path, dialect, replies)
     from crp_onboard.fuzzy import from_dict
 
     fuzzy = from_dict(load_params().fuzzy)

@@ -90,12 +90,26 @@ def _decode_hot(frame: bytes, start: int, length: int, cls, fields, system, comp
     return m
 
 
+def _crc16_python(dialect):
+    """CRC-16/MCRF4XX as ``fastcrc.crc16.mcrf4xx(data, crc)`` is called, from the dialect's
+    pure-Python x25crc (when fastcrc, which pymavlink uses if present, is not installed)."""
+
+    def crc16(data: bytes, crc: int) -> int:
+        c = dialect.x25crc()
+        c.crc = crc
+        c.accumulate(data)
+        return c.crc
+
+    return crc16
+
+
 def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
     """The messages of one datagram ``data``, in order (see module docstring). ``parser`` is
     the link's pymavlink parser (robust parsing on), ``dialect`` its generated module."""
     if parser.signing.secret_key is not None or parser.buf_len() > 0:
         return parser.parse_buffer(data) or []
-    mavlink_map, x25crc, hot = dialect.mavlink_map, dialect.x25crc, _layout(dialect)
+    mavlink_map, hot = dialect.mavlink_map, _layout(dialect)
+    crc16 = getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
     out: list = []
     i, n = 0, len(data)
     while i < n:
@@ -122,9 +136,8 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
         cls = mavlink_map.get(msg_id)
         if cls is None:
             break  # an id this dialect does not have: the robust parser reports it
-        crc = x25crc(data[i + 1 : crc_at])
-        crc.accumulate(bytes((cls.crc_extra,)))
-        if crc.crc != data[crc_at] | data[crc_at + 1] << 8:
+        crc = crc16(bytes((cls.crc_extra,)), crc16(data[i + 1 : crc_at], 0xFFFF))
+        if crc != data[crc_at] | data[crc_at + 1] << 8:
             break
         if msg_id not in wanted:
             out.append(Frame(frame, cls.msgname, msg_id, system, component))

@@ -82,13 +82,13 @@ def from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def yaw_of(q) -> float:
     """Heading ψ (rad) of a quaternion, Z-Y-X."""
-    w, x, y, z = q
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def tilt_of(q) -> float:
     """Angle (rad) between the body −z axis (thrust) and straight up."""
-    _, x, y, _ = q
+    _, x, y, _ = q.tolist() if isinstance(q, np.ndarray) else q
     cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # (body z in NED)·(NED z)
     return math.acos(max(-1.0, min(1.0, cos_tilt)))
 

@@ -1,0 +1,75 @@
+"""bridge.framing against pymavlink's own parser: the same messages, fields and bytes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bridge.dialect import load as load_dialect
+from bridge.framing import Frame, read_frames
+from bridge.tlog import read_tlog
+from sitl.studies.flight import fly
+
+DIALECT = load_dialect()
+ALL = set(DIALECT.mavlink_map)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    return a == b
+
+
+def test_a_recorded_flight_reads_as_pymavlink_reads_it(tmp_path):
+    tlog = tmp_path / "f.tlog"
+    fly("fig3-5", 0.5, companion="inprocess", tlog=str(tlog), noise=True)
+    frames = [m.get_msgbuf() for _, m in read_tlog(tlog, DIALECT)]
+    data = b"".join(bytes(f) for f in frames[:400])
+    ours = read_frames(DIALECT.MAVLink(None), DIALECT, data, ALL)
+    reference = DIALECT.MAVLink(None).parse_buffer(data)
+    assert len(ours) == len(reference) == 400
+    for m, r in zip(ours, reference, strict=True):
+        assert m.get_type() == r.get_type() and bytes(m.get_msgbuf()) == bytes(r.get_msgbuf())
+        assert (m.get_srcSystem(), m.get_srcComponent()) == (r.get_srcSystem(),
+                                                             r.get_srcComponent())  # fmt: skip
+        for name in r.get_fieldnames():
+            assert _same(getattr(m, name), getattr(r, name)), (r.get_type(), name)
+    # ids not wanted come back undecoded, but whole and checked
+    few = read_frames(DIALECT.MAVLink(None), DIALECT, data, {DIALECT.MAVLINK_MSG_ID_HEARTBEAT})
+    assert [type(m) is Frame for m in few] == [m.get_type() != "HEARTBEAT" for m in reference]
+
+
+def test_trimmed_payloads_mavlink1_and_damage_fall_back_to_the_robust_parser():
+    mav = DIALECT.MAVLink(None, srcSystem=3, srcComponent=1)
+    zeros = mav.highres_imu_encode(7, 0.0, 0.0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    imu = zeros.pack(mav)  # MAVLink 2 drops the trailing zero bytes of the payload
+    assert len(imu) < 12 + DIALECT.MAVLink_highres_imu_message.unpacker.size
+    v1 = DIALECT.MAVLink(None, srcSystem=3, srcComponent=1)
+    v1.WIRE_PROTOCOL_VERSION = "1.0"
+    heartbeat = DIALECT.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(v1, force_mavlink1=True)
+    assert heartbeat[0] == 0xFE
+    bad = bytearray(imu)
+    bad[-1] ^= 0xFF  # CRC
+    parser = DIALECT.MAVLink(None)
+    parser.robust_parsing = True
+    got = read_frames(parser, DIALECT, imu + heartbeat + bytes(bad) + imu, ALL)
+    kinds = [m.get_type() for m in got]
+    assert kinds == ["HIGHRES_IMU", "HEARTBEAT", "BAD_DATA", "HIGHRES_IMU"]
+    assert got[0].zacc == np.float32(-9.8) and got[0].time_usec == 7 and got[0].xacc == 0.0
+    assert got[1].get_srcSystem() == 3 and got[1].autopilot == 12
+
+
+def test_the_pure_python_crc_fallback_matches_fastcrc():
+    from bridge.framing import _crc16_python
+
+    fastcrc = __import__("pytest").importorskip("fastcrc")
+    rng = np.random.default_rng(1)
+    crc = _crc16_python(DIALECT)
+    for n in (1, 7, 60, 255):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert crc(data, 0xFFFF) == fastcrc.crc16.mcrf4xx(data, 0xFFFF)
+        assert crc(b"\x2a", crc(data, 0xFFFF)) == fastcrc.crc16.mcrf4xx(b"\x2a",
+                                                   fastcrc.crc16.mcrf4xx(data, 0xFFFF))  # fmt: skip
