@@ -266,3 +266,44 @@ def test_vehicle_state_goes_stale_without_heartbeat():
     v.sys_status(0xFFFF, 0xFFFF, 0xFFFF & ~mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
     v.heartbeat(1, 1, 2, mavlink.MAV_AUTOPILOT_PX4, ARMED, PX4_POSCTL, 3_600_000)
     assert "unhealthy" in v.gate(3_600_000)
+
+
+def test_the_live_process_answers_only_the_autopilots_address():
+    """crp onboard on udpin: an intruder that sent a datagram first (pymavlink would answer
+    every sender) gets nothing once the autopilot's HEARTBEAT has arrived."""
+    import socket
+    import time
+
+    from tests.sitl_harness import free_udp_port, onboard_process
+
+    port = free_udp_port()
+    ap, intruder = Autopilot_(), Autopilot_(system=99)
+    with (
+        onboard_process(f"udpin:127.0.0.1:{port}", "--no-named-value-float"),
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as x,
+    ):
+        for s in (a, x):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.05)
+        x.sendto(intruder.imu(1000, SPIKE).get_msgbuf(), ("127.0.0.1", port))
+        time.sleep(0.2)
+        state = (
+            ap.heartbeat().get_msgbuf() + ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR).get_msgbuf()
+        )
+        a.sendto(state, ("127.0.0.1", port))
+        got_a, got_x = [], []
+        parser = DIALECT.MAVLink(None)
+        for k in range(40):
+            t = 1_000_000 + 5000 * k
+            a.sendto(ap.imu(t, AT_REST).get_msgbuf() + ap.attitude(t).get_msgbuf(),
+                     ("127.0.0.1", port))  # fmt: skip
+            x.sendto(intruder.imu(t, SPIKE).get_msgbuf(), ("127.0.0.1", port))
+            for s, got in ((a, got_a), (x, got_x)):
+                try:
+                    got += parser.parse_buffer(s.recv(65536)) or []
+                except TimeoutError:
+                    pass
+    assert kinds(got_a, "CRP_STATUS") and not collided(got_a)
+    sent_to_x = [m.get_type() for m in got_x]
+    assert not {"CRP_STATUS", "COMMAND_LONG", "SET_ATTITUDE_TARGET"} & set(sent_to_x), sent_to_x
