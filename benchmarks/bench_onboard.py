@@ -137,6 +137,12 @@ def main() -> None:
             p50, p99, worst = np.percentile(t, 50), np.percentile(t, 99), t.max()
             print(f"  per sample, {label:<10}: p50 {p50:6.1f} µs, p99 {p99:6.1f} µs "
                   f"(target < 150), max {worst:7.1f} µs")  # fmt: skip
+        # each sample's median over the passes: what the code costs, with the moments another
+        # process had the core (a few samples of each pass, different ones) filtered out
+        typical = np.median(np.array([w for w, _ in runs]), axis=0)
+        p50, p99 = np.percentile(typical, 50), np.percentile(typical, 99)
+        print(f"  per sample, median of the {args.repeat} passes: p50 {p50:6.1f} µs, "
+              f"p99 {p99:6.1f} µs (target < 150)")  # fmt: skip
         per_pass = [f"{np.percentile(w, 50):.0f}/{np.percentile(w, 99):.0f}" for w, _ in runs]
         print(f"  wall p50/p99 per pass (µs): {', '.join(per_pass)}")
         link_budget(path, dialect, replies)

@@ -271,6 +271,7 @@ def test_vehicle_state_goes_stale_without_heartbeat():
 def test_the_live_process_answers_only_the_autopilots_address():
     """crp onboard on udpin: an intruder that sent a datagram first (pymavlink would answer
     every sender) gets nothing once the autopilot's HEARTBEAT has arrived."""
+    import contextlib
     import socket
     import time
 
@@ -300,10 +301,8 @@ def test_the_live_process_answers_only_the_autopilots_address():
                      ("127.0.0.1", port))  # fmt: skip
             x.sendto(intruder.imu(t, SPIKE).get_msgbuf(), ("127.0.0.1", port))
             for s, got in ((a, got_a), (x, got_x)):
-                try:
+                with contextlib.suppress(TimeoutError):
                     got += parser.parse_buffer(s.recv(65536)) or []
-                except TimeoutError:
-                    pass
     assert kinds(got_a, "CRP_STATUS") and not collided(got_a)
     sent_to_x = [m.get_type() for m in got_x]
     assert not {"CRP_STATUS", "COMMAND_LONG", "SET_ATTITUDE_TARGET"} & set(sent_to_x), sent_to_x
