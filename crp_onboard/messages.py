@@ -28,6 +28,8 @@ class Phase(IntEnum):
 # between a detection and the end of its recovery
 RECOVERING = frozenset({Phase.IDENTIFIED, Phase.CHARACTERIZED, Phase.REORIENT_THRUST,
                         Phase.REORIENT_UPRIGHT})  # fmt: skip
+# how a recovery ends: upright (RECOVERED) or handed back (ABORTED)
+FINISHED = frozenset({Phase.RECOVERED, Phase.ABORTED})
 
 
 @dataclass(frozen=True)

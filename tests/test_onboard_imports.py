@@ -14,9 +14,9 @@ project's own ``crp_onboard`` and ``bridge``. This is checked two ways:
 * dynamically: a fresh interpreter in which the forbidden packages cannot be imported at all
   imports every module, builds the dialect and parses the onboard subcommands.
 
-The one exception: ``bridge/cli.py`` is the single ``crp`` entry point, so it imports ``sitl``
-for the simulator subcommands (simulate, sweep, chapter3, sitl), but only inside functions, so
-that importing it (and running ``crp onboard``) never touches the simulator.
+There is no exception: the ``crp`` command (``bridge/cli.py``) finds the simulator's subcommands
+through the ``crp.commands`` entry points, so it never names ``sitl`` (tests/test_layers.py
+checks the other layers).
 
 Modules are found by walking the package directories, so modules added later are covered.
 """
@@ -41,8 +41,9 @@ PACKAGES = ("crp_onboard", "bridge")
 # there, never imported on 3.11 and later).
 THIRD_PARTY = frozenset({"numpy", "pymavlink", "tomli"})
 ALLOWED = frozenset(sys.stdlib_module_names) | THIRD_PARTY | frozenset(PACKAGES)
-# module -> top-level packages it may import inside functions (never at module level).
-LAZY_ONLY = {"bridge.cli": frozenset({"sitl"})}
+# module -> top-level packages it may import inside functions (never at module level); none
+# today, kept so that the checker's own tests show how such an exception is checked.
+LAZY_ONLY: dict[str, frozenset[str]] = {}
 # What the dynamic check makes unimportable: the simulator and its dependencies, the SITL test
 # clients, the benchmark's comparison simulator, and fuzzy-logic packages that a CRI
 # implementation might reach for.
@@ -58,6 +59,9 @@ BLOCKED = (
     "rotorpy",
     "sitl",
 )
+# The simulator package's registration of its subcommands (sitl/cli.py, argparse only) is
+# installed on the companion computer with the rest of the distribution and must import there.
+UNBLOCKED = ("sitl", "sitl.cli")
 # Subcommands that run on the companion computer; checked when they are registered.
 ONBOARD_SUBCOMMANDS = ("onboard", "replay")
 
@@ -243,7 +247,7 @@ CHECKER_CASES = {
         """,
         [(2, "tqdm"), (3, "mavsdk")],
     ),
-    "sitl elsewhere than bridge.cli, even lazily": (
+    "sitl in bridge, even lazily": (
         "bridge.echo",
         """\
         def f():
@@ -251,7 +255,7 @@ CHECKER_CASES = {
         """,
         [(2, "sitl")],
     ),
-    "bridge.cli: sitl inside functions only": (
+    "bridge.cli: sitl nowhere": (
         "bridge.cli",
         """\
         import sitl
@@ -261,7 +265,7 @@ CHECKER_CASES = {
             from sitl.studies.commands import simulate
             import scipy
         """,
-        [(1, "sitl"), (3, "sitl"), (6, "scipy")],
+        [(1, "sitl"), (3, "sitl"), (5, "sitl"), (6, "scipy")],
     ),
     "relative import above the root": (
         "bridge",
@@ -291,6 +295,7 @@ import argparse, contextlib, importlib, importlib.abc, io, json, os, sys, traceb
 
 cfg = json.loads(sys.argv[1])
 blocked = set(cfg["blocked"])
+unblocked = set(cfg["unblocked"])
 roots = tuple(cfg["roots"])
 report = {"problems": [], "imported": [], "subcommands": []}
 problems = report["problems"]
@@ -326,7 +331,7 @@ class Blocker(importlib.abc.MetaPathFinder):
     attempts = []
 
     def find_spec(self, fullname, path=None, target=None):
-        if fullname.partition(".")[0] not in blocked:
+        if fullname.partition(".")[0] not in blocked or fullname in unblocked:
             return None
         self.attempts.append(f"{where()}: forbidden import of {fullname}")
         raise ModuleNotFoundError(f"No module named {fullname!r} (blocked)", name=fullname)
@@ -407,6 +412,7 @@ def run_probe(
     """Run PROBE in a fresh interpreter on ``modules`` (of ``packages`` under ``root``)."""
     cfg = {
         "blocked": BLOCKED,
+        "unblocked": UNBLOCKED,
         "root": str(root),
         "roots": [str(root / p) + "/" for p in packages],
         "modules": modules,

@@ -91,6 +91,7 @@ def run(args) -> int:
             effects=effects,
             progress=not args.quiet,
             forward=not args.no_forward,
+            scheduler=args.scheduler,
         )
     except (ParamError, LogError, ValueError) as exc:
         print(f"crp gap: {exc}", file=sys.stderr)
@@ -127,10 +128,11 @@ def _features_only(args) -> int:
     from sitl.gap import features as gf
 
     if args.vehicle == "spiri":
-        report = gf.diagnose_spiri(args.jobs)
+        report = gf.diagnose_spiri(args.jobs, args.scheduler, progress=not args.quiet)
         print(gf.format_spiri(report))
     else:
-        report = gf.diagnose(args.vehicle, args.jobs, features=args.features)
+        report = gf.diagnose(args.vehicle, args.jobs, features=args.features,
+                             scheduler=args.scheduler, progress=not args.quiet)  # fmt: skip
         print(gf.format_report(report))
     if args.json:
         with open(args.json, "w") as f:

@@ -12,9 +12,7 @@ report (``report``).
 from __future__ import annotations
 
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,7 +23,7 @@ from sitl.gap.candidates import LIBRARY
 from sitl.gap.flightlog import SIGNAL_NAMES, SIGNALS, LogError, TrialLog, read_log
 from sitl.gap.manifest import Manifest, load_manifest
 from sitl.gap.resim import Cache, TrialSetup, resimulate, setup_for
-from sitl.progress import progress_bar
+from sitl.runner import Runner, Workers
 
 REPLICAS = 6  # sensor-noise re-simulations per trial for the noise band
 REFINE_TOP = 3  # candidates whose fits are refined between grid points
@@ -57,41 +55,30 @@ def _resim_task(task) -> TrialLog:
     return resimulate(setup, chosen, seed)
 
 
-class Runner:
-    """Runs re-simulations in worker processes, through a cache."""
+class Resimulations:
+    """Re-simulations through a cache, on the study runner's workers (:mod:`sitl.runner`)."""
 
-    def __init__(self, jobs: int | None, cache: Cache | None, progress: bool):
-        self.jobs = jobs or os.cpu_count() or 1
+    def __init__(self, workers: Workers, cache: Cache | None, progress: bool):
+        self.runner = Runner(workers, progress)
         self.cache = cache if cache is not None else Cache()
-        self.progress = progress
-        self.pool: ProcessPoolExecutor | None = None
         self.simulated = 0
 
-    def __enter__(self) -> Runner:
+    def __enter__(self) -> Resimulations:
         return self
 
     def __exit__(self, *exc) -> None:
-        if self.pool is not None:
-            self.pool.shutdown()
+        self.runner.close()
 
     def run(self, tasks: list[tuple], desc: str) -> list[TrialLog]:
         keys = [setup.key(chosen, seed) for setup, chosen, seed in tasks]
         out: list[TrialLog | None] = [self.cache.get(k) for k in keys]
         todo = [i for i, log in enumerate(out) if log is None]
         if todo:
-            bar = progress_bar(len(todo), self.progress, desc, unit="sim", leave=False)
-            if self.jobs == 1:
-                results = (_resim_task(tasks[i]) for i in todo)
-            else:
-                if self.pool is None:
-                    self.pool = ProcessPoolExecutor(max_workers=self.jobs)
-                chunk = max(1, min(8, len(todo) // (4 * self.jobs)))
-                results = self.pool.map(_resim_task, [tasks[i] for i in todo], chunksize=chunk)
+            results = self.runner.map(_resim_task, [tasks[i] for i in todo], desc, unit="sim",
+                                      leave=False)  # fmt: skip
             for i, log in zip(todo, results, strict=True):
                 out[i] = log
                 self.cache.put(keys[i], log)
-                bar.update(1)
-            bar.close()
             self.simulated += len(todo)
         return out  # type: ignore[return-value]
 
@@ -170,11 +157,13 @@ def diagnose(
     cache: Cache | None = None,
     progress: bool = True,
     forward: bool = True,
+    scheduler=None,
 ) -> tuple[dict, dict]:
     """The report (``report.json``'s content) and the plotted series of a trial folder.
 
     ``effects``: library names to try [all]; ``seed``: the noise replicas' seeds are
-    ``1000·seed + 1 … + replicas``; ``cache`` may be shared between calls.
+    ``1000·seed + 1 … + replicas``; ``cache`` may be shared between calls; the re-simulations
+    run on ``jobs`` local processes or the Dask cluster at ``scheduler``.
     """
     start = time.perf_counter()
     m = load_manifest(folder)
@@ -187,7 +176,7 @@ def diagnose(
     from sitl.vehicle import load_vehicle
 
     vehicle = load_vehicle(m.vehicle)
-    with Runner(jobs, cache, progress) as runner:
+    with Resimulations(Workers(jobs, scheduler), cache, progress) as runner:
         # nominal model, noise-free, and its sensor-noise replicas
         tasks = [(t.setup, (), None) for t in trials]
         tasks += [(t.setup, (), s) for t in trials for s in replica_seeds]
@@ -259,7 +248,7 @@ def diagnose(
 
 
 def _fit_candidate(
-    runner: Runner, trials: list[Trial], vehicle, name: str, chosen: list
+    runner: Resimulations, trials: list[Trial], vehicle, name: str, chosen: list
 ) -> fit.Fit:
     cand = LIBRARY[name]
     grid = cand.grid(vehicle)
@@ -273,7 +262,7 @@ def _fit_candidate(
     return fit.leave_one_out(name, grid, gaps, nominal)
 
 
-def _refine(runner: Runner, trials: list[Trial], vehicle, f: fit.Fit, chosen: list) -> None:
+def _refine(runner: Resimulations, trials: list[Trial], vehicle, f: fit.Fit, chosen: list) -> None:
     """Replace the fold fits by their values refined between grid points, each scored on its
     held-out trial by a re-simulation there."""
     axes = {p.name: list(p.grid_for(vehicle)) for p in LIBRARY[f.effect].parameters}

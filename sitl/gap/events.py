@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crp_onboard.messages import Phase
 from sitl.classify import classify, inclination, inclination_many
 from sitl.gap.flightlog import TrialLog
 from sitl.rotations import euler_from_quat, quat_rotate_many
@@ -169,7 +170,7 @@ def features(log: TrialLog, t_c: float, duration: float, wall_normal) -> dict[st
             cri = np.nonzero((st["t"] >= st["t"][d]) & np.isfinite(st["cri"]))[0]
             if len(cri):
                 out["CRI"] = float(st["cri"][cri[0]])
-            done = np.nonzero((st["t"] > st["t"][d]) & (st["phase"] == 5))[0]
+            done = np.nonzero((st["t"] > st["t"][d]) & (st["phase"] == Phase.RECOVERED))[0]
             if len(done):
                 t_end = float(st["t"][done[0]])
                 out["recovery time"] = 1e3 * (t_end - t_c)

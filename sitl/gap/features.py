@@ -11,19 +11,17 @@ and the held-out residual is kept. The ranking is by the held-out gap's shrink; 
 names an effect only if it halves the held-out gap, says *no effect needed* when the residuals
 are not systematic, and *unexplained* otherwise.
 
-Usage: python -m sitl.gap.features [--vehicle navi] [--jobs N]
+Run it with ``crp gap --vehicle navi|spiri`` or ``crp gap --features CSV``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
+
+from sitl.runner import Runner, Workers
 
 # feature: (observed column, simulated summary key, scale for the combined residual)
 FEATURES = {
@@ -52,9 +50,8 @@ def _sim(task) -> tuple[float, float]:
     return (s.get("delta_init", math.nan), s.get("first_contact_duration", math.nan))
 
 
-def _simulate_all(tasks, jobs):
-    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count()) as pool:
-        return list(pool.map(_sim, tasks, chunksize=4))
+def _simulate_all(tasks, runner: Runner):
+    return runner.map(_sim, tasks, "features-only gap", leave=False)
 
 
 def _sign_test(r: np.ndarray) -> float:
@@ -68,11 +65,17 @@ def _sign_test(r: np.ndarray) -> float:
 
 
 def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None = None,
-             candidates: tuple[str, ...] | None = None,
-             features: str | None = None) -> dict:  # fmt: skip
+             candidates: tuple[str, ...] | None = None, features: str | None = None,
+             scheduler=None, progress: bool = False) -> dict:  # fmt: skip
     """The report (see module docstring); ``limit`` trials and some ``candidates`` for a quick
     look (and the tests); ``features``: a CSV of the same columns as
     params/experiments/navi_appendix_a.csv instead of the thesis's own trials."""
+    with Runner(Workers(jobs, scheduler), progress) as runner:
+        return _diagnose(runner, vehicle, limit, candidates, features)
+
+
+def _diagnose(runner: Runner, vehicle: str, limit: int | None,
+              candidates: tuple[str, ...] | None, features: str | None) -> dict:  # fmt: skip
     from sitl.studies.reconstruct import load_experiments, scenario_for
     from sitl.vehicle import load_vehicle
 
@@ -82,7 +85,7 @@ def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None =
     scale = np.array([FEATURES[f][2] for f in FEATURES])
     nominal = load_vehicle(vehicle)
 
-    base = np.array(_simulate_all([(vehicle, None, None, sc) for sc in scs], jobs))
+    base = np.array(_simulate_all([(vehicle, None, None, sc) for sc in scs], runner))
     resid = base - obs
     where = {}
     speed = np.array([t["speed_m_s"] for t in trials])
@@ -109,7 +112,7 @@ def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None =
         nominal_value = getattr(nominal, field)
         values = grid * nominal_value if kind == "scale" else grid
         tasks = [(vehicle, field, float(v), sc) for v in values for sc in scs]
-        sims = np.array(_simulate_all(tasks, jobs)).reshape(len(values), len(scs), len(FEATURES))
+        sims = np.array(_simulate_all(tasks, runner)).reshape(len(values), len(scs), len(FEATURES))
         held, chosen = [], []
         for i in range(len(scs)):
             train = [k for k in range(len(scs)) if k != i]
@@ -164,23 +167,6 @@ def format_report(rep: dict) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--vehicle", default="navi", choices=("navi",))
-    ap.add_argument("--jobs", type=int)
-    ap.add_argument("--json", help="write the report here")
-    args = ap.parse_args()
-    rep = diagnose(args.vehicle, args.jobs)
-    print(format_report(rep))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rep, f, indent=2)
-
-
-if __name__ == "__main__":
-    main()
-
-
 # ----- Spiri, Table 4–2: categories only ------------------------------------------------------
 DIRECTION = {"AB": "away", "AS": "away", "L": "level", "TS": "toward", "TB": "toward"}
 SPIRI_CANDIDATES = {
@@ -211,15 +197,17 @@ def _spiri_sim(task) -> str:
     return run_trial(v, sc).summary.get("category", "none")
 
 
-def diagnose_spiri(jobs: int | None = None) -> dict:
+def diagnose_spiri(jobs: int | None = None, scheduler=None, progress: bool = False) -> dict:
     """Which effect makes Spiri's simulated categories agree with Table 4–2's experiments:
     leave-one-out on the flip direction (toward, away, level) of each trial."""
     from sitl.studies.reconstruct import load_experiments
 
     trials = load_experiments("spiri")
     truth = [DIRECTION[t["exp_category"]] for t in trials]
-    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count()) as pool:
-        base = list(pool.map(_spiri_sim, [(t, None, None) for t in trials]))
+    with Runner(Workers(jobs, scheduler), progress) as pool:
+        base = pool.map(
+            _spiri_sim, [(t, None, None) for t in trials], "Spiri, no effect", leave=False
+        )
         n = len(trials)
 
         def rate(cats, idx) -> float:
@@ -229,7 +217,7 @@ def diagnose_spiri(jobs: int | None = None) -> dict:
         ranking = []
         for effect, grid in SPIRI_CANDIDATES.items():
             tasks = [(t, effect, g) for g in grid for t in trials]
-            cats = list(pool.map(_spiri_sim, tasks, chunksize=2))
+            cats = pool.map(_spiri_sim, tasks, f"Spiri, {effect}", leave=False)
             table = [cats[k * n:(k + 1) * n] for k in range(len(grid))]  # fmt: skip
             held, chosen = [], []
             for i in range(n):

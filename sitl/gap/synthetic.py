@@ -5,13 +5,12 @@ holding an attitude (§3.1.2), from a quarter of a second away, with Navi's sens
 of §5.2), one library effect (or a user's ``sitl.effects.Effect``) switched on, and records a
 tlog as a real vehicle's companion would. Speeds, inclinations ζ and headings ψ are drawn from
 ``seed``; trial i's IMU noise seed is ``seed + 1 + i``; both are written into the manifest,
-which is all (with the tlogs) that the diagnosis is given. ``python -m sitl.gap.synthetic``
+which is all (with the tlogs) that the diagnosis is given. ``crp study synthetic-logs``
 writes a folder to try ``crp gap`` on.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -95,6 +94,8 @@ def generate(
     effects: list | None = None,
     jobs: int | None = None,
     zeta_range: tuple[float, float] = ZETA_RANGE,
+    scheduler=None,
+    progress: bool = False,
 ) -> Path:
     """Write ``n`` trial tlogs and ``manifest.toml`` into ``out``; returns the folder.
 
@@ -102,19 +103,16 @@ def generate(
     0.05})``; ``effects``: extra ``sitl.effects.Effect`` factories (callables of no argument,
     so that each trial gets fresh state), e.g. an effect not in the library.
     """
-    from concurrent.futures import ProcessPoolExecutor
-
     from sitl.gap.manifest import write_manifest
+    from sitl.runner import Workers, run_map
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     trials = draw(n, seed, zeta_range)
     tasks = [(t, effect, vehicle, noise, effects, str(out)) for t in trials]
-    if jobs == 1 or effects:  # user factories need not pickle
-        rows = [_fly(task) for task in tasks]
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            rows = list(pool.map(_fly, tasks))
+    # user factories need not pickle: they run in this process
+    workers = Workers(jobs=1) if effects else Workers(jobs, scheduler)
+    rows = run_map(_fly, tasks, "synthetic trials", workers, progress)
     note = "no effect" if effect is None else f"{effect[0]} {effect[1]}"
     if effects:
         note += " + user effects"
@@ -186,32 +184,30 @@ def _fly(task) -> dict:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="Write simulated trial logs with a withheld effect.")
-    ap.add_argument("out", help="folder to write the tlogs and manifest.toml into")
-    ap.add_argument("--effect", help="a library effect (crp gap effects), e.g. rotor-drag")
-    ap.add_argument(
-        "--value",
-        action="append",
-        default=[],
-        metavar="NAME=X",
-        help="its parameter values, e.g. coefficient=0.05 (repeatable)",
-    )
-    ap.add_argument("--trials", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--no-noise", action="store_true")
-    args = ap.parse_args(argv)
+def run_cli(args) -> int:
+    """``crp study synthetic-logs``: a data set whose answer is known, for ``crp gap``."""
+    from sitl.gap.candidates import LIBRARY
+
     effect = None
     if args.effect:
+        if args.effect not in LIBRARY:
+            raise ValueError(f"--effect {args.effect!r} is not a library effect; choose from "
+                             f"{', '.join(sorted(LIBRARY))} (crp gap effects)")  # fmt: skip
+        known = {p.name for p in LIBRARY[args.effect].parameters}
         values = {}
         for kv in args.value:
-            k, _, x = kv.partition("=")
-            values[k] = float(x)
+            k, eq, x = kv.partition("=")
+            if not eq or k not in known:
+                raise ValueError(f"--value {kv!r}: expected NAME=X with NAME one of "
+                                 f"{', '.join(sorted(known))}")  # fmt: skip
+            try:
+                values[k] = float(x)
+            except ValueError:
+                raise ValueError(f"--value {kv!r}: {x!r} is not a number") from None
         effect = (args.effect, values)
-    path = generate(args.out, effect, args.trials, args.seed, noise=not args.no_noise)
+    elif args.value:
+        raise ValueError("--value needs --effect")
+    path = generate(args.out, effect, args.trials, args.seed, noise=not args.no_noise,
+                    jobs=args.jobs, scheduler=args.scheduler, progress=True)  # fmt: skip
     print(f"wrote {args.trials} trials and {path / 'manifest.toml'}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -67,11 +67,18 @@ def _plateau_width(series: dict, frac: float = 0.95) -> float:
     return float(inside.max() - inside.min())
 
 
-def report(vehicle_name: str = "navi", jobs: int | None = None, progress: bool = True) -> str:
+def run(args) -> int:
+    """``crp chapter3``: print the table."""
+    print(report(args.vehicle, jobs=args.jobs, progress=not args.quiet, scheduler=args.scheduler))
+    return 0
+
+
+def report(vehicle_name: str = "navi", jobs: int | None = None, progress: bool = True,
+           scheduler=None) -> str:  # fmt: skip
     """The Markdown comparison table (runs ~700 trials)."""
     vehicle = load_vehicle(vehicle_name)
     spec = SweepSpec(vehicle=vehicle_name)
-    rows = run_sweep(spec, jobs=jobs, progress=progress)
+    rows = run_sweep(spec, jobs=jobs, progress=progress, scheduler=scheduler)
     t = _index(rows)
     top = max(spec.speeds)
     lines = [

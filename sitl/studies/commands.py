@@ -1,4 +1,4 @@
-"""Implementations of ``crp simulate`` and ``crp sweep`` (argument parsing is in bridge.cli)."""
+"""Implementations of ``crp simulate`` and ``crp sweep`` (their arguments: :mod:`sitl.cli`)."""
 
 from __future__ import annotations
 
@@ -124,7 +124,7 @@ def sweep(args) -> int:
     )
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
-    rows = run_sweep(spec, jobs=args.jobs, progress=not args.quiet)
+    rows = run_sweep(spec, jobs=args.jobs, progress=not args.quiet, scheduler=args.scheduler)
     out = Path(args.out)
     written = [write_csv(rows, out / "sweep.csv")]
     if args.json:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crp_onboard.messages import FINISHED
 from sitl.studies.flight import Flight, fly
 
 PHASES = {1: "identified", 2: "characterized", 3: "stage 1: thrust along a_ref - g",
@@ -44,7 +45,7 @@ def timeline(flight: Flight, plain: Flight) -> str:
     lines.append("  autopilot modes: " + " -> ".join(f"{m} ({t:.2f} s)" for t, m in modes))
     pos = flight.positions
     i_c = int(np.searchsorted(flight.t, t_c))
-    t_end = next((m.time_usec * 1e-6 for m in flight.status if m.phase in (5, 6)), flight.t[-1])
+    t_end = next((m.time_usec * 1e-6 for m in flight.status if m.phase in FINISHED), flight.t[-1])
     i_e = min(int(np.searchsorted(flight.t, t_end)), len(flight.t) - 1)
     # as §5.6.6 measures them: from first contact to the end of recovery
     loss = pos[i_e, 2] - pos[i_c, 2]
@@ -87,7 +88,7 @@ def plot(flight: Flight, plain: Flight, path: Path) -> Path:
     ax[2].set_ylabel("phase / CRI")
     ax[2].set_xlabel("time after first contact (s); dotted: detection (red), recovered (green)")
     t_d = flight.detection_time() - t0
-    t_r = next((m.time_usec * 1e-6 - t0 for m in st if m.phase in (5, 6)), math.nan)
+    t_r = next((m.time_usec * 1e-6 - t0 for m in st if m.phase in FINISHED), math.nan)
     for a in ax:
         a.axvline(0.0, color="k", lw=0.5)
         a.axvline(t_d, color="tab:red", lw=0.5, ls=":")

@@ -7,16 +7,12 @@ the IMU at r_S by (5.7)–(5.8), noise-free, and every estimate equal to its tru
 code's own Identification and Characterization nodes compute the indicators; the response
 category is the simulator's (§3.4). The result feeds the sets in params/pipeline.toml.
 
-Usage: python -m sitl.studies.indicator_study [--trials 400] [--seed 1] [--jobs N] [--csv out.csv]
+Run it with ``crp study indicators [--trials 400] [--seed 1] [--jobs N] [--csv out.csv]``.
 """
 
 from __future__ import annotations
 
-import argparse
-import csv
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -25,8 +21,10 @@ from crp_onboard.characterization import CollisionCharacterization
 from crp_onboard.identification import CollisionIdentification
 from crp_onboard.messages import Sample
 from crp_onboard.params import CharacterizationParams, IdentificationParams
+from sitl.runner import Workers, run_map
 from sitl.scenario import CollisionScenario
 from sitl.sensors.imu import Imu
+from sitl.studies.tables import write_csv
 from sitl.trial import run_trial
 from sitl.vehicle import load_vehicle
 
@@ -94,15 +92,12 @@ def draw(trials: int, seed: int, zeta=(-40.0, 40.0), speed=(0.5, 2.5), psi=(-45.
     )
 
 
-def run(trials: int, seed: int, vehicle: str = "navi", jobs: int | None = None) -> list[dict]:
+def run(trials: int, seed: int, vehicle: str = "navi", jobs: int | None = None,
+        scheduler=None, progress: bool = True) -> list[dict]:  # fmt: skip
+    """One row per drawn collision (seeded by ``seed``, recorded in each row)."""
     tasks = [(vehicle, *map(float, row)) for row in draw(trials, seed)]
-    from tqdm import tqdm
-
-    rows = []
-    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count()) as pool:
-        for row in tqdm(pool.map(_one, tasks, chunksize=4), total=len(tasks), unit="trial"):
-            rows.append(row | {"seed": seed})
-    return rows
+    rows = run_map(_one, tasks, "indicator study", Workers(jobs, scheduler), progress)
+    return [row | {"seed": seed} for row in rows]
 
 
 def report(rows: list[dict]) -> str:
@@ -126,22 +121,10 @@ def report(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=400)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--vehicle", default="navi")
-    ap.add_argument("--jobs", type=int)
-    ap.add_argument("--csv", help="write one row per trial here")
-    args = ap.parse_args()
-    rows = run(args.trials, args.seed, args.vehicle, args.jobs)
+def run_cli(args) -> int:
+    """``crp study indicators``."""
+    rows = run(args.trials, args.seed, args.vehicle, args.jobs, args.scheduler)
     print(report(rows))
     if args.csv:
-        with open(args.csv, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
-
-
-if __name__ == "__main__":
-    main()
+        print(f"wrote {write_csv(rows, args.csv)}")
+    return 0

@@ -5,15 +5,16 @@ in-process behind a :class:`bridge.links.FaultyLink`, once per fault case; each 
 detection rate (the collision flag set within 50 ms of first contact, the thesis's Δt_R,MAX) and
 the median and worst detection delay, and the recovery success. The fault draws are seeded too.
 
-Usage: python -m sitl.studies.link_faults [--trials 40] [--seed 1]
+Run it with ``crp study link-faults [--trials 40] [--seed 1]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 
 import numpy as np
+
+from crp_onboard.messages import FINISHED, Phase
 
 CASES = {
     "clean": {},
@@ -39,28 +40,38 @@ def one(trial, faults: dict, seed: int) -> dict:
 
     def done(f) -> bool:
         last = f.status[-1] if f.status else None
-        return (last is not None and last.phase in (5, 6)) or f.t[-1] > RECOVERY_LIMIT + 0.5
+        return (last is not None and last.phase in FINISHED) or f.t[-1] > RECOVERY_LIMIT + 0.5
 
     link = dict(faults, seed=seed) if faults else None
     f = fly(ss, RECOVERY_LIMIT + 1.0, companion="inprocess", noise=False, params=params,
             ground=False, until=done, faults=link)  # fmt: skip
     t_c, t_d = f.first_contact, f.detection_time()
-    end = next((m for m in f.status if m.phase in (5, 6)), None)
+    end = next((m for m in f.status if m.phase in FINISHED), None)
     return {
         "collided": not math.isnan(t_c),
         "detected": not math.isnan(t_d) and t_d - t_c <= WINDOW,
         "delay_ms": 1e3 * (t_d - t_c) if not math.isnan(t_d) else math.nan,
-        "recovered": end is not None and end.phase == 5,
+        "recovered": end is not None and end.phase == Phase.RECOVERED,
     }
 
 
-def study(trials: int = 40, seed: int = 1) -> dict[str, dict]:
+def _one_task(task) -> dict:
+    return one(*task)
+
+
+def study(trials: int = 40, seed: int = 1, jobs: int | None = None, scheduler=None,
+          progress: bool = True) -> dict[str, dict]:  # fmt: skip
+    """Per fault case: detection rate, median and worst delay, recovery rate. The fault draws of
+    trial ``i`` are seeded ``seed + 1000 + i``."""
+    from sitl.runner import Workers, run_map
     from sitl.studies.montecarlo import draw_trials
 
     ts = draw_trials(trials, seed, "full")
+    tasks = [(t, faults, seed + 1000 + t.index) for faults in CASES.values() for t in ts]
+    flat = run_map(_one_task, tasks, "link faults", Workers(jobs, scheduler), progress)
     out = {}
-    for name, faults in CASES.items():
-        rows = [one(t, faults, seed + 1000 + t.index) for t in ts]
+    for k, name in enumerate(CASES):
+        rows = flat[k * len(ts) : (k + 1) * len(ts)]
         hit = [r for r in rows if r["collided"]]
         delays = np.array([r["delay_ms"] for r in hit if r["detected"]])
         out[name] = {
@@ -73,12 +84,9 @@ def study(trials: int = 40, seed: int = 1) -> dict[str, dict]:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=40)
-    ap.add_argument("--seed", type=int, default=1)
-    args = ap.parse_args()
-    res = study(args.trials, args.seed)
+def run_cli(args) -> int:
+    """``crp study link-faults``."""
+    res = study(args.trials, args.seed, args.jobs, args.scheduler)
     print(f"{'case':<26}{'detected':>10}{'median delay':>14}{'max delay':>11}{'recovered':>11}")
     for name, r in res.items():
         print(f"{name:<26}{r['detection_rate']:>9.0%} {r['median_delay_ms']:>11.1f} ms"
@@ -86,7 +94,4 @@ def main() -> None:
     print(
         f"({args.trials} collisions of Table 5-2, seed {args.seed}; detected = flag within 50 ms)"
     )
-
-
-if __name__ == "__main__":
-    main()
+    return 0

@@ -15,19 +15,20 @@ any number of workers. Both campaigns sense as §5.5.1 does (the accelerometer a
   ("infinite height"); a trial fails if the pipeline has not completed within 3 s of first contact.
 
 Trials that never touch the wall are counted and left out of the statistics, as the thesis does.
-Trials run in worker processes (``jobs``), or on a Dask cluster given its scheduler address.
+Trials run in worker processes (``jobs``), or on a Dask cluster given its scheduler address
+(:mod:`sitl.runner`).
 """
 
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sitl.progress import progress_bar
+from crp_onboard.messages import FINISHED, Phase
+from sitl.runner import Workers, run_map
 
 TABLE_5_2 = {"roll": (-15.0, 15.0), "pitch": (-45.0, 45.0), "yaw": (-45.0, 45.0),
              "speed": (0.5, 2.5)}  # fmt: skip
@@ -158,7 +159,7 @@ def run_full_trial(t: Trial) -> dict:
         if math.isnan(f.first_contact):
             return f.t[-1] > 1.0  # no contact within 1 s: this trial does not collide
         last = f.status[-1] if f.status else None
-        return (last is not None and last.phase in (5, 6)) or (
+        return (last is not None and last.phase in FINISHED) or (
             f.t[-1] > f.first_contact + RECOVERY_LIMIT + 0.05
         )
 
@@ -168,9 +169,9 @@ def run_full_trial(t: Trial) -> dict:
     if not row["collided"]:
         return row
     t_c = f.first_contact
-    end = next((m for m in f.status if m.phase in (5, 6)), None)
+    end = next((m for m in f.status if m.phase in FINISHED), None)
     t_end = end.time_usec * 1e-6 if end is not None else math.nan
-    success = end is not None and end.phase == 5 and t_end - t_c <= RECOVERY_LIMIT
+    success = end is not None and end.phase == Phase.RECOVERED and t_end - t_c <= RECOVERY_LIMIT
     times = np.array(f.t)
     pos = f.positions
     i_c = int(np.searchsorted(times, t_c))
@@ -198,59 +199,12 @@ def run_trial_row(t: Trial) -> dict:
 
 
 # ----- campaigns -----------------------------------------------------------------------------
-def run_campaign(trials: list[Trial], jobs: int | None = None, scheduler: str | None = None,
+def run_campaign(trials: list[Trial], jobs: int | None = None, scheduler=None,
                  progress: bool = True) -> list[dict]:  # fmt: skip
-    """Every trial's row, in trial order; local worker processes, or a Dask cluster."""
-    bar = progress_bar(
-        len(trials), progress, f"{trials[0].kind} campaign" if trials else "campaign"
-    )
-    try:
-        if scheduler is not None:
-            rows = _run_dask(trials, scheduler, bar.update)
-        else:
-            rows = _run_local(trials, jobs or os.cpu_count() or 1, bar.update)
-    finally:
-        bar.close()
-    return rows
-
-
-def _run_local(trials: list[Trial], jobs: int, tick: Callable[[int], object]) -> list[dict]:
-    if jobs == 1:
-        out = []
-        for t in trials:
-            out.append(run_trial_row(t))
-            tick(1)
-        return out
-    from concurrent.futures import ProcessPoolExecutor
-
-    out = []
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for row in pool.map(run_trial_row, trials, chunksize=4):
-            out.append(row)
-            tick(1)
-    return out
-
-
-def _run_dask(trials: list[Trial], scheduler, tick: Callable[[int], object]) -> list[dict]:
-    """On a Dask cluster (``tcp://HOST:8786``, or a ``distributed.Client``)."""
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise ValueError(
-            "--scheduler needs Dask: pip install 'crp[cluster]' (dask[distributed])"
-        ) from None
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-    try:
-        futures = client.map(run_trial_row, trials, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        out: list[dict | None] = [None] * len(trials)
-        for fut in as_completed(futures):
-            out[index[fut.key]] = fut.result()
-            tick(1)
-        return out  # type: ignore[return-value]
-    finally:
-        if client is not scheduler:
-            client.close()
+    """Every trial's row, in trial order; local worker processes, or a Dask cluster
+    (:mod:`sitl.runner`)."""
+    desc = f"{trials[0].kind} campaign" if trials else "campaign"
+    return run_map(run_trial_row, trials, desc, Workers(jobs, scheduler), progress)
 
 
 # ----- statistics ----------------------------------------------------------------------------

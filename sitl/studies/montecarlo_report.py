@@ -4,7 +4,6 @@ self-contained HTML report that shows them with the summary tables."""
 from __future__ import annotations
 
 import base64
-import csv
 import html
 import json
 import math
@@ -15,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.studies.montecarlo import draw_trials, run_campaign, summarize
+from sitl.studies.tables import write_csv
 
 # The thesis's figures for the same campaigns (§5.5.3–5.5.4, §5.6.2–5.6.6)
 THESIS = {
@@ -27,24 +27,6 @@ THESIS = {
 }  # fmt: skip
 CATEGORY_COLOURS = {"AB": "tab:blue", "AS": "tab:cyan", "L": "tab:gray", "TS": "tab:orange",
                     "TB": "tab:red"}  # fmt: skip
-
-
-def write_csv(rows: list[dict], path: Path) -> Path:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: _cell(r.get(k)) for k in keys})
-    return path
-
-
-def _cell(v):
-    if isinstance(v, float):
-        return "" if math.isnan(v) else f"{v:.6g}"
-    return "" if v is None else v
 
 
 def _clean(v):

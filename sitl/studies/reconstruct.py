@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -228,34 +227,13 @@ def _simulate(task: tuple[str, Any]) -> dict[str, Any]:
     return {k: s.get(k, math.nan) for k in _KEEP}
 
 
-def _run_all(tasks: list, jobs: int | None, progress: bool, desc: str) -> list[dict]:
-    from tqdm import tqdm
-
-    jobs = jobs or os.cpu_count() or 1
-    if jobs < 1:
-        raise ValueError(f"jobs must be at least 1, got {jobs}")
-    out: list[dict] = []
-    with tqdm(total=len(tasks), desc=desc, unit="trial", disable=not progress) as bar:
-        if jobs == 1 or len(tasks) == 1:
-            for t in tasks:
-                out.append(_simulate(t))
-                bar.update(1)
-        else:
-            from concurrent.futures import ProcessPoolExecutor
-
-            with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
-                for r in pool.map(_simulate, tasks):
-                    out.append(r)
-                    bar.update(1)
-    return out
-
-
 def reconstruct(
     vehicle: str,
     jobs: int | None = None,
     progress: bool = True,
     trials: Sequence[str] | None = None,
     path: Path | str | None = None,
+    scheduler=None,
 ) -> list[dict[str, Any]]:
     """Re-simulate every trial of one vehicle's table (or only ``trials``, by id).
 
@@ -277,7 +255,11 @@ def reconstruct(
     load_vehicle(vehicle)  # fail here, once, on a broken vehicle file
     variants = (True,) if vehicle == "navi" else (True, False)
     tasks = [(vehicle, scenario_for(vehicle, t, s)) for t in data for s in variants]
-    results = _run_all(tasks, jobs, progress, f"reconstruct {vehicle}")
+    from sitl.runner import Workers, run_map
+
+    results = run_map(
+        _simulate, tasks, f"reconstruct {vehicle}", Workers(jobs, scheduler), progress
+    )
     rows = []
     for i, t in enumerate(data):
         res = results[i * len(variants) : (i + 1) * len(variants)]
@@ -537,28 +519,13 @@ def _clean(v: Any) -> Any:
     return None if isinstance(v, float) and math.isnan(v) else v
 
 
-def _csv_cell(v: Any) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return ""
-    return f"{v:.6g}" if isinstance(v, float) else str(v)
-
-
 def write_csv(results: dict[str, list[dict[str, Any]]], path: Path) -> Path:
     """All rows of all vehicles in one CSV, a ``vehicle`` column first; a vehicle's rows leave
     the other vehicle's columns empty."""
-    columns: list[str] = ["vehicle"]
-    for rows in results.values():
-        for r in rows:
-            columns += [k for k in r if k not in columns]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(columns)
-        for vehicle, rows in results.items():
-            for r in rows:
-                cells = {"vehicle": vehicle} | r
-                w.writerow([_csv_cell(cells.get(c)) for c in columns])
-    return path
+    from sitl.studies.tables import write_csv as write
+
+    rows = [{"vehicle": v} | r for v, vrows in results.items() for r in vrows]
+    return write(rows, path)
 
 
 def write_json(results: dict[str, list[dict[str, Any]]], path: Path) -> Path:
@@ -582,10 +549,12 @@ def run(args) -> int:
     jobs = getattr(args, "jobs", None)
     if jobs is not None and jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {jobs}")
+    scheduler = getattr(args, "scheduler", None)
     vehicles = VEHICLES if choice == "both" else (choice,)
     results: dict[str, list[dict[str, Any]]] = {}
     for v in vehicles:
-        rows = reconstruct(v, jobs=jobs, progress=not getattr(args, "quiet", False))
+        rows = reconstruct(v, jobs=jobs, progress=not getattr(args, "quiet", False),
+                           scheduler=scheduler)  # fmt: skip
         results[v] = rows
         title = "Navi, Appendix A" if v == "navi" else "Spiri, Table 4–2"
         print(f"\n## {title}\n")

@@ -1,25 +1,23 @@
 """The Chapter 3 study: collisions over a grid of ζ, Ẋ_C, ψ and friction, in parallel.
 
 Each trial is independent and deterministic (perfect sensing, no random draws), so the grid
-is split across worker processes with the standard library's ProcessPoolExecutor; results come
-back in grid order whatever the completion order.
+is split across worker processes (or a Dask cluster) by :mod:`sitl.runner`; results come back in
+grid order whatever the completion order.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
-import os
 from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from sitl.progress import progress_bar
+from sitl.runner import Workers, run_map
 from sitl.scenario import CollisionScenario
+from sitl.studies import tables
 from sitl.trial import run_trial
 from sitl.vehicle import load_vehicle
 
@@ -67,40 +65,17 @@ def _run_one(args) -> dict:
     return run_trial(_VEHICLES[vehicle_name], sc).summary
 
 
-def run_sweep(spec: SweepSpec, jobs: int | None = None, progress: bool = True) -> list[dict]:
-    """Run every scenario of ``spec``; one summary dict per trial, in grid order."""
+def run_sweep(spec: SweepSpec, jobs: int | None = None, progress: bool = True,
+              scheduler=None) -> list[dict]:  # fmt: skip
+    """Run every scenario of ``spec``; one summary dict per trial, in grid order, on ``jobs``
+    local processes or the Dask cluster at ``scheduler`` (:mod:`sitl.runner`)."""
     load_vehicle(spec.vehicle)  # fail here, once, on a bad vehicle name or file
     tasks = [(spec.vehicle, sc) for sc in spec.scenarios()]
-    jobs = jobs or os.cpu_count() or 1
-    bar = progress_bar(len(tasks), progress, f"sweep {spec.vehicle}")
-    rows: list[dict] = []
-    if jobs == 1:
-        for t in tasks:
-            rows.append(_run_one(t))
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for row in pool.map(_run_one, tasks, chunksize=4):
-                rows.append(row)
-                bar.update(1)
-    bar.close()
-    return rows
-
-
-def _cell(v) -> str:
-    if isinstance(v, float):
-        return "" if math.isnan(v) else f"{v:.6g}"
-    return "" if v is None else str(v)
+    return run_map(_run_one, tasks, f"sweep {spec.vehicle}", Workers(jobs, scheduler), progress)
 
 
 def write_csv(rows: Iterable[dict], path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(COLUMNS)
-        for r in rows:
-            w.writerow([_cell(r.get(c)) for c in COLUMNS])
-    return path
+    return tables.write_csv(rows, path, COLUMNS)
 
 
 def write_json(rows: list[dict], spec: SweepSpec, path: Path) -> Path:

@@ -1,0 +1,72 @@
+"""The links package's ``crp`` subcommands: ``onboard`` (the companion process) and ``replay``.
+
+Only argument definitions live here (see :mod:`bridge.cli`); the implementations are imported
+when their subcommand runs.
+"""
+
+from __future__ import annotations
+
+from bridge.cli import add_signing, command, in_file, mavlink_url, out_file, out_file_or_dir
+
+
+def _add_onboard(sub) -> None:
+    p = command(
+        sub,
+        "onboard",
+        "bridge.onboard:run",
+        help="run the Collision Recovery Pipeline as a companion process over MAVLink",
+        description="The companion-computer process: reads HIGHRES_IMU and ATTITUDE(_QUATERNION) "
+        "at 200 Hz, runs the pipeline on every sample, publishes CRP_STATUS, STATUSTEXT events, "
+        "SET_ATTITUDE_TARGET and the offboard mode switches.",
+    )
+    p.add_argument(
+        "--connect",
+        required=True,
+        metavar="URL",
+        type=mavlink_url,
+        help="MAVLink connection string: udpin:127.0.0.1:14540 (SITL), /dev/ttySAC0:921600 "
+        "(serial to a Pixhawk), tcp:HOST:PORT ...",
+    )
+    p.add_argument("--params", type=in_file,
+                   help="pipeline parameter file [params/pipeline.toml]")  # fmt: skip
+    p.add_argument("--tlog", type=out_file_or_dir,
+                   help="flight recorder: a tlog file, or a folder for a dated one")  # fmt: skip
+    p.add_argument(
+        "--no-characterization",
+        action="store_true",
+        help="the thesis's pipeline without characterization: upright at once",
+    )
+    p.add_argument("--lever-arm", action="store_true", help="wall normal by (5.4) instead of (5.1)")
+    p.add_argument("--no-named-value-float", action="store_true",
+                   help="do not mirror the status as NAMED_VALUE_FLOAT")  # fmt: skip
+    add_signing(p, default_link=1)
+    p.add_argument("--system-id", type=int, default=1, choices=range(1, 256), metavar="1-255",
+                   help="the vehicle's system id [1]")  # fmt: skip
+    p.add_argument("--component-id", type=int, default=191, choices=range(1, 256),
+                   metavar="1-255", help="this component's id [191]")  # fmt: skip
+    p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
+    p.add_argument("--quiet", action="store_true", help="no console messages")
+
+
+def _add_replay(sub) -> None:
+    p = command(
+        sub,
+        "replay",
+        "bridge.replay:run",
+        help="feed a logged flight (tlog) through the onboard process",
+        description="Replay a tlog through the same onboard process and write its outputs to a "
+        "new tlog; the same log gives the same output frames, byte for byte.",
+    )
+    p.add_argument("tlog", type=in_file,
+                   help="input tlog (from crp sitl, crp onboard, QGC or MAVProxy)")  # fmt: skip
+    p.add_argument("--out", type=out_file, help="output tlog [<input>-replay.tlog]")
+    p.add_argument("--params", type=in_file,
+                   help="pipeline parameter file [params/pipeline.toml]")  # fmt: skip
+    p.add_argument("--no-characterization", action="store_true")
+    p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
+
+
+def register(sub) -> None:
+    """The ``crp.commands`` entry point of the links package."""
+    _add_onboard(sub)
+    _add_replay(sub)

@@ -1,0 +1,138 @@
+"""Every user error of the ``crp`` command is one line on stderr, exit status 2: it names the
+argument, the value and what is allowed; never a traceback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from bridge.cli import main
+
+
+def _one_line_error(capsys, *needles: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needles"),
+    [
+        (["sitl", "--out", "udpout:127.0.0.1:99999"], ["--out", "99999", "[1, 65535]"]),
+        (["onboard", "--connect", "udpin:127.0.0.1:70000"], ["--connect", "70000", "[1, 65535]"]),
+        (["sitl", "--out", "bogus:thing"], ["--out", "'bogus:thing'", "udpin:HOST:PORT"]),
+        (["onboard", "--connect", "/dev/ttyUSB0:fast"], ["--connect", "baud rate", "'fast'"]),
+        (["onboard", "--connect", "udpin:127.0.0.1:1", "--system-id", "0"], ["--system-id"]),
+        (["sweep", "--jobs", "0"], ["--jobs", "at least 1"]),
+        (["montecarlo", "--trials", "x"], ["--trials", "'x'"]),
+        (["replay", "no-such.tlog"], ["no-such.tlog", "no such file"]),
+        (["simulate", "--speeed", "1"], ["unrecognized arguments", "--speeed"]),
+        (["gap", "--features", "missing.csv"], ["--features", "missing.csv", "no such file"]),
+    ],
+)
+def test_bad_arguments(argv, needles, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    _one_line_error(capsys, *needles)
+
+
+def _blocker(tmp_path):
+    """A file where an output folder would have to be."""
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    return f
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--preset", "fig3-4", "--out", "{f}/sub"],
+        ["sweep", "--out", "{f}"],
+        ["demo", "--out", "{f}/demo"],
+        ["sitl", "--tlog", "{f}/run.tlog"],
+        ["onboard", "--connect", "udpin:127.0.0.1:14540", "--tlog", "{f}/rec.tlog"],
+        ["montecarlo", "--out", "{f}"],
+        ["reconstruct", "--csv", "{f}/r.csv"],
+    ],
+)
+def test_output_path_that_cannot_be_created(argv, tmp_path, capsys):
+    f = _blocker(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main([a.format(f=f) for a in argv])
+    assert exc.value.code == 2
+    _one_line_error(capsys, str(f))
+
+
+def test_replay_output_that_cannot_be_created(tmp_path, capsys):
+    log = tmp_path / "in.tlog"
+    log.write_bytes(b"")
+    f = _blocker(tmp_path)
+    with pytest.raises(SystemExit):
+        main(["replay", str(log), "--out", f"{f}/out.tlog"])
+    _one_line_error(capsys, "--out", "is a file, not a folder")
+
+
+def test_output_folder_deleted_after_parsing_is_still_one_line(tmp_path, capsys, monkeypatch):
+    """What only fails when the file is written (a race, a full disk) is caught at the top."""
+    import sitl.studies.commands as commands
+
+    def failing(args):
+        raise PermissionError(13, "Permission denied", str(tmp_path / "x.png"))
+
+    monkeypatch.setattr(commands, "simulate", failing)
+    assert main(["simulate", "--preset", "fig3-4"]) == 2
+    _one_line_error(capsys, "x.png", "Permission denied")
+
+
+def test_misspelt_effect_of_synthetic_logs(tmp_path, capsys):
+    assert main(["study", "synthetic-logs", str(tmp_path), "--effect", "rotor-dragg"]) == 2
+    _one_line_error(capsys, "'rotor-dragg'", "rotor-drag")
+    assert main(["study", "synthetic-logs", str(tmp_path), "--effect", "rotor-drag",
+                 "--value", "coef=1"]) == 2  # fmt: skip
+    _one_line_error(capsys, "'coef=1'", "coefficient")
+
+
+@pytest.mark.parametrize(
+    ("argv", "package", "extra"),
+    [
+        (["simulate", "--preset", "fig3-4", "--no-plot"], "numba", "sim"),
+        (["sitl", "--duration", "0.1"], "numba", "sim"),
+        (["reconstruct", "--vehicle", "spiri", "--quiet"], "numba", "sim"),
+        (["simulate", "--preset", "fig3-4", "--duration", "0.05"], "matplotlib", "sim"),
+        (["demo", "--duration", "0.1"], "numba", "sim"),
+    ],
+)
+def test_onboard_only_install_names_the_missing_extra(argv, package, extra, tmp_path):
+    """On a companion computer with only the onboard dependencies, a simulator command says
+    which package is missing and the pip command that brings it. Emulated by blocking the
+    package's import in a fresh interpreter."""
+    code = (
+        "import sys\n"
+        f"sys.modules[{package!r}] = None\n"
+        "from bridge.cli import main\n"
+        f"sys.exit(main({argv!r}))\n"
+    )
+    env = dict(os.environ, MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                       env=env, timeout=120)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert f"'{package}'" in err and f"pip install 'crp[{extra}]'" in err, err
+
+
+def test_dask_scheduler_that_cannot_be_reached(capsys):
+    pytest.importorskip("distributed")
+    from bridge.links import free_udp_port
+
+    url = f"tcp://127.0.0.1:{free_udp_port()}"
+    code = main(["reconstruct", "--vehicle", "spiri", "--scheduler", url, "--quiet"])
+    assert code == 2
+    _one_line_error(capsys, "--scheduler", url)
