@@ -78,6 +78,10 @@ class Link:
         # swallow the start of the next datagram (a serial stream has no such boundary).
         self.datagrams = url.split(":", 1)[0] in ("udpin", "udpout", "udp", "udpbcast")
         self._empty_length = dialect.HEADER_LEN_V1 + 2  # the parser's state with nothing held
+        # what came in: reads (datagrams on UDP) and the messages parsed from them; every read
+        # ends as messages or as counts in the caller's ``dropped``
+        self.reads = 0
+        self.messages = 0
 
     def _open(self, url: str, mavutil, system: int, component: int) -> None:
         device, baud = serial_device(url)
@@ -113,6 +117,7 @@ class Link:
                 return
             if not data:
                 return
+            self.reads += 1
             try:
                 msgs = self.parser.parse_buffer(data) or []
             except Exception as exc:  # pymavlink raises on some malformed input
@@ -127,6 +132,7 @@ class Link:
                 if m.get_type() == "BAD_DATA":
                     dropped[_bad_data_reason(m)] += 1
                 else:
+                    self.messages += 1
                     yield m
 
     def close(self) -> None:

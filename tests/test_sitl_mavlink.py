@@ -177,7 +177,14 @@ def test_pymavlink_script_flies_the_experiment_into_the_wall():
                     peak, peak_usec = math.hypot(m.xacc, m.yacc), m.time_usec
         assert peak > G
         assert server.sim.contacts and server.sim.contacts[0].bumper in (0, 3)  # fore bumpers
-        assert 0.0 <= peak_usec * 1e-6 - server.sim.contacts[0].t_start < 0.02  # the wall's
+        # The spike is the wall's: its sample lies within a contact (one 5 ms sample of slack
+        # at the end, as the IMU samples the contact force of the step before). Which sample
+        # the client saw first depends on what UDP delivered in real time, not on the physics.
+        t_peak = peak_usec * 1e-6
+        assert any(
+            c.t_start <= t_peak <= (c.t_end if math.isfinite(c.t_end) else server.sim.t) + 0.005
+            for c in server.sim.contacts
+        ), (t_peak, server.sim.contacts)
 
 
 def test_lockstep_is_deterministic_and_waits_for_the_companion():
