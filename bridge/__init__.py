@@ -1,4 +1,6 @@
-"""crp's links and process wrappers: the `crp` command line, and (later) UDP, serial and tlog I/O.
+"""crp's links: the `crp` command, the companion process, UDP/serial links, MAVLink signing, the
+dialect, and flight-log reading, writing and replay.
 
-Imports only numpy and pymavlink at module level; subcommands import what they need lazily.
+Imports only the standard library, numpy, pymavlink and crp_onboard, so that it installs on a
+small ARM companion computer.
 """

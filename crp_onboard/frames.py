@@ -81,13 +81,6 @@ def yaw_of(q) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def tilt_of(q) -> float:
-    """Angle (rad) between the body −z axis (thrust) and straight up."""
-    _, x, y, _ = q
-    cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # (body z in NED)·(NED z)
-    return math.acos(max(-1.0, min(1.0, cos_tilt)))
-
-
 def from_rotation_matrix(r: np.ndarray) -> np.ndarray:
     """Quaternion (w ≥ 0) of a body→NED rotation matrix (Shepperd's branch choice)."""
     tr = r[0, 0] + r[1, 1] + r[2, 2]

@@ -1,6 +1,7 @@
 """The project's MAVLink dialect module matches ``bridge/dialect/crp.xml``.
 
-``bridge.dialect.load()`` generates the module with pymavlink's mavgen and caches it under a key
+``bridge.dialect.load()`` imports the module that the package build generated with pymavlink's
+mavgen (``setup.py``), or, when the XML changed since, generates one and caches it under a key
 derived from the XML and the pymavlink version. A stale or mis-built module would not fail
 loudly: a wrong CRC_EXTRA makes every CRP_STATUS look corrupt to the other side (dropped in
 silence by robust parsers, and the lockstep SITL then waits for a status that never arrives), a
@@ -11,6 +12,7 @@ with pymavlink's mavparse), against a fresh mavgen run, and by packing and parsi
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import math
 import random
@@ -259,15 +261,19 @@ def test_enum_matches_xml(enum: str, which: str, request: pytest.FixtureRequest)
 
 
 def test_loaded_module_is_a_fresh_mavgen_output(loaded: ModuleType, regenerated: ModuleType):
-    """Line by line, the cached module is what mavgen makes of crp.xml now, so it is not stale.
+    """Line by line, the module in use is what mavgen makes of crp.xml now, so it is not stale.
 
-    Only DIALECT may differ: mavgen names it after the output file, and build() writes to a
-    temporary file (crp.<pid>.py) before renaming it, so the cached module says "crp.<pid>".
-    Nothing in pymavlink reads DIALECT."""
+    Only DIALECT may differ (mavgen names it after the output file: "crp_v20" for the build's,
+    "crp.<pid>" for a cached one, written to a temporary file first; nothing in pymavlink reads
+    it), and the first line, which records the XML's hash."""
 
     def lines(module: ModuleType) -> list[str]:
         text = Path(module.__file__).read_text(encoding="utf-8")
-        return [line for line in text.splitlines() if not line.startswith("DIALECT = ")]
+        return [
+            line
+            for line in text.splitlines()
+            if not line.startswith(("DIALECT = ", dialect.KEY_LINE))
+        ]
 
     assert lines(loaded) == lines(regenerated)
     assert loaded.WIRE_PROTOCOL_VERSION == "2.0"
@@ -425,11 +431,24 @@ def test_load_builds_a_new_module_for_an_edited_xml(
 
     module = dialect.load.__wrapped__()  # past functools.cache, which holds the real one
     assert Path(module.__file__).parent == dialect._cache_dir()
+    assert dialect.built_is_current(Path(module.__file__))  # it records the edited XML's hash
     assert module.CRP_PHASE_TESTING == 7
     assert not hasattr(loaded, "CRP_PHASE_TESTING")
     assert Path(loaded.__file__).parent.name != dialect._cache_dir().name
 
 
-def test_loaded_module_sits_under_the_current_key(loaded: ModuleType):
-    """The module in use was built from crp.xml as it is now (its directory is today's key)."""
-    assert Path(loaded.__file__).parent.name == dialect._cache_dir().name
+def test_loaded_module_is_the_build_time_one(loaded: ModuleType):
+    """The install generated the module (setup.py), from crp.xml as it is now, so nothing is
+    written at run time; its first line records the XML's hash."""
+    assert Path(loaded.__file__) == dialect.BUILT
+    assert dialect.built_is_current()
+    first = dialect.BUILT.read_text(encoding="utf-8").splitlines()[0]
+    assert first == dialect.KEY_LINE + hashlib.sha256(XML.read_bytes()).hexdigest()
+
+
+def test_an_edited_xml_makes_the_build_time_module_stale(tmp_path: Path, monkeypatch):
+    edited = tmp_path / "crp.xml"
+    edited.write_text(XML.read_text(encoding="utf-8") + "<!-- edited -->\n", encoding="utf-8")
+    monkeypatch.setattr(dialect, "XML", edited)
+    assert not dialect.built_is_current()
+    assert not dialect.built_is_current(tmp_path / "missing.py")

@@ -1,10 +1,14 @@
 """crp's MAVLink dialect (``crp.xml``: common.xml plus the pipeline's messages).
 
-The Python module is built from the XML with pymavlink's own generator, mavgen, the first time it
-is needed, and cached under ``~/.cache/crp/dialect/`` keyed by a hash of the XML and the pymavlink
-version; so it always matches the XML in this folder and the installed pymavlink. Set
-``MAVLINK20=1`` before pymavlink is imported anywhere (``bridge.links`` does) so that
-connections speak MAVLink 2 from the first byte.
+The Python module is built from the XML with pymavlink's own generator, mavgen, when the package
+is built (``setup.py``: into the wheel, or into this folder for an editable install) as
+``crp_v20.py``, whose first line records the hash of the XML it was made from. :func:`load`
+imports it when that hash is the XML's; otherwise (the XML was edited since the install) it
+generates the module once into ``~/.cache/crp/dialect/``, keyed by the XML and the pymavlink
+version, so the module in use always matches the XML in this folder. The generated code is
+self-contained: it does not depend on the pymavlink version that runs it. Set ``MAVLINK20=1``
+before pymavlink is imported anywhere (``bridge.links`` does) so that connections speak MAVLink
+2 from the first byte.
 """
 
 from __future__ import annotations
@@ -25,6 +29,9 @@ from types import ModuleType
 os.environ.setdefault("MAVLINK20", "1")
 
 XML = Path(__file__).with_name("crp.xml")
+# The module made at build time, and the marker of its first line
+BUILT = Path(__file__).with_name("crp_v20.py")
+KEY_LINE = "# crp dialect built from crp.xml sha256 "
 # Definitions crp.xml includes, taken from pymavlink's own copies.
 _INCLUDES = ("common.xml", "standard.xml", "minimal.xml")
 
@@ -35,8 +42,13 @@ def _cache_dir() -> Path:
     return base / "crp" / "dialect" / key
 
 
+def xml_key() -> str:
+    return hashlib.sha256(XML.read_bytes()).hexdigest()
+
+
 def build(out: Path) -> Path:
-    """Generate the dialect module into ``out`` (a .py path) with mavgen; returns ``out``."""
+    """Generate the dialect module into ``out`` (a .py path) with mavgen; returns ``out``.
+    Its first line records :func:`xml_key`."""
     import pymavlink
     from pymavlink.generator import mavgen
 
@@ -51,13 +63,24 @@ def build(out: Path) -> Path:
             ok = mavgen.mavgen(opts, [str(Path(tmp) / XML.name)])
         if not ok:
             raise RuntimeError(f"mavgen failed on {XML}:\n{log.getvalue()}")
+    out.write_text(f"{KEY_LINE}{xml_key()}\n" + out.read_text(encoding="utf-8"), encoding="utf-8")
     return out
+
+
+def built_is_current(path: Path = BUILT) -> bool:
+    """Whether the build-time module exists and was made from crp.xml as it is now."""
+    try:
+        with path.open(encoding="utf-8") as f:
+            first = f.readline().strip()
+    except OSError:
+        return False
+    return first == f"{KEY_LINE}{xml_key()}"
 
 
 @cache
 def load() -> ModuleType:
-    """The generated dialect module (built on first use, then cached)."""
-    path = _cache_dir() / "crp.py"
+    """The generated dialect module: the build-time one, or one built now and cached."""
+    path = BUILT if built_is_current() else _cache_dir() / "crp.py"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.py")
