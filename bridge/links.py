@@ -90,6 +90,10 @@ class Link:
         self._udp_server = bool(getattr(self.conn, "udp_server", False))
         self.sender: tuple | None = None  # address of the datagram being parsed (udpin)
         self.peer: tuple | None = None  # the pinned address, or None: pymavlink's choice
+        # what came in: reads (datagrams on UDP) and the messages parsed from them; every read
+        # ends as messages or as counts in the caller's ``dropped``
+        self.reads = 0
+        self.messages = 0
 
     def _open(self, url: str, mavutil, system: int, component: int) -> None:
         device, baud = serial_device(url)
@@ -145,6 +149,7 @@ class Link:
                 return
             if not data:
                 return
+            self.reads += 1
             try:
                 if self.datagrams and self.wanted is not None:
                     msgs = read_frames(self.parser, self.dialect, data, self.wanted)
@@ -162,6 +167,7 @@ class Link:
                 if m.get_type() == "BAD_DATA":
                     dropped[_bad_data_reason(m)] += 1
                 else:
+                    self.messages += 1
                     yield m
 
     def close(self) -> None:

@@ -577,11 +577,6 @@ def run(args) -> int:
         params.characterization.enabled = False
     if args.lever_arm:
         params.identification.lever_arm = True
-    for flag, value in (("--system-id", args.system_id), ("--target-system", args.target_system),
-                        ("--component-id", args.component_id),
-                        ("--target-component", args.target_component)):  # fmt: skip
-        if value is not None and not 1 <= value <= 255:
-            raise ValueError(f"{flag} {value}: a MAVLink id is 1 to 255")
     options = OnboardOptions(
         system_id=args.system_id,
         component_id=args.component_id,
