@@ -284,7 +284,7 @@ class OnboardCore:
             known = self.guided_thrust is not None
             self.guided_thrust = bool(int(msg.param_value) & GUID_OPTIONS_THRUST)
             if not self.guided_thrust and not known:
-                text = "CRP: GUID_OPTIONS bit 3 off (thrust = climb rate): MONITOR ONLY"
+                text = "CRP: GUID_OPTIONS bit 3 off: MONITOR ONLY"
                 return self._say([Notice(text, 2)], max(self._last_imu_usec, 0))
         return []
 

@@ -232,6 +232,10 @@ def test_ardupilot_takes_guided_nogps_and_restores_the_prior_mode():
     # until GUID_OPTIONS says thrust is thrust, nothing is commanded
     out = fly_stream(core, ap, 0.5, spike_at=(0.2,))
     assert collided(out) and not mode_commands(out) and not kinds(out, "SET_ATTITUDE_TARGET")
+    # and GUID_OPTIONS without bit 3 (thrust read as a climb rate) is said, and stays so
+    said = core.handle(ap.param("GUID_OPTIONS", 0.0))
+    assert texts(said) == ["CRP: GUID_OPTIONS bit 3 off: MONITOR ONLY"]
+    assert not core.commanding
     core = _core()
     core.handle(ap.heartbeat(custom_mode=poshold))
     core.handle(ap.param("MOT_THST_HOVER", 0.38))
