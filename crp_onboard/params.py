@@ -66,6 +66,8 @@ class ReorientationParams:
     setpoint_kind: str = "attitude"  # "attitude" or "rates" (FRD body rates)
     rate_gain: float = 6.0  # 1/s, body rates per rad of attitude error ("rates" only)
     max_rate: float = 8.0  # rad/s, limit of the commanded body rate ("rates" only)
+    law: str = "release"  # "release" (ours), "thesis" (§5.4 as printed), "pinned_thrust"
+    arrest_rate: float = 1.0  # 1/s: pinned and still turning into the wall this fast: arrest
 
 
 @dataclass
@@ -102,6 +104,8 @@ _RANGES = {
     "setpoint_kind": ("attitude", "rates"),
     "rate_gain": (0.1, 50.0),
     "max_rate": (0.5, 40.0),
+    "law": ("release", "thesis", "pinned_thrust"),
+    "arrest_rate": (0.0, 20.0),
 }
 
 

@@ -53,6 +53,8 @@ from crp_onboard.messages import (
     Sample,
 )
 from crp_onboard.params import ReorientationParams
+from crp_onboard.release import RELEASE
+from crp_onboard.release import state as pinned_state
 from crp_onboard.vertical import VerticalVelocity
 
 
@@ -152,6 +154,14 @@ class ReorientationControl:
             self._finish(t, Phase.ABORTED, f"CRP: aborted, not upright {self.p.timeout:g} s after "
                          "detection", severity=2)  # fmt: skip
             return
+        if self.p.law == "release":
+            pinned = pinned_state(s.q, s.gyro, self.e_n, self.p.pinned_angle, self.p.arrest_rate)
+            if pinned == RELEASE:
+                # let go (crp_onboard.release): no thrust, and no moment asked of the rate loop
+                self._upright_since = None
+                self.bus.publish("setpoint", AttitudeSetpoint(t, None, np.array(s.gyro, float),
+                                                              0.0, recovery=True))  # fmt: skip
+                return
         if self.phase == Phase.REORIENT_THRUST:
             f = self.f_stage1
             error = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ f) / np.linalg.norm(f))))
@@ -164,7 +174,9 @@ class ReorientationControl:
                 return
         # stage 2: upright
         tilt = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ UP))))
-        steady = float(np.max(np.abs(s.gyro))) < self.p.rate_tolerance
+        # roll and pitch rates only: a yaw spin left by the impact does not stop a vehicle that
+        # is upright from flying (and PX4's yaw loop, the weakest, takes longest to end it)
+        steady = max(abs(float(s.gyro[0])), abs(float(s.gyro[1]))) < self.p.rate_tolerance
         if not (tilt < self.p.upright_tolerance and steady):
             self._upright_since = None
         elif self._upright_since is None:
@@ -204,6 +216,13 @@ class ReorientationControl:
         return min(self.p.max_thrust, thrust * min(1.5, max(0.5, scale)))
 
     def _unpin(self, s: Sample, thrust: float) -> float:
+        if self.p.law == "thesis":
+            return min(self.p.max_thrust, thrust)  # §5.4 as printed: no additions of ours
+        if self.p.law == "release":
+            return self._damped(thrust)  # the pinned case is crp_onboard.release's
+        return self._pinned_thrust(s, thrust)
+
+    def _pinned_thrust(self, s: Sample, thrust: float) -> float:
         """Less thrust while the thrust axis points into the wall (more than ``pinned_angle``
         from ê_N's opposite... i.e. within it of −ê_N): pressed flat against the wall, thrust
         only adds normal force and friction, and the attitude loop cannot turn the vehicle

@@ -43,6 +43,11 @@ class CollisionScenario:
     # (Z-Y-X, degrees) instead of the pure inclination ζ, which is then that attitude's ζ (3.1)
     roll_deg: float | None = None
     pitch_deg: float | None = None
+    # True: a real approach (the Monte Carlo's start): ``speed`` is the speed at the start,
+    # ``gap`` out, and the held tilt accelerates the vehicle (toward, away, sideways) on the way
+    # in, so it may meet the wall faster, slower, drifting along it, or never; False: Chapter 3's
+    # start, the speed corrected so that the CM meets the wall at Ẋ_C (§3.1.3)
+    approach: bool = False
 
     @classmethod
     def from_euler(cls, roll_deg: float, pitch_deg: float, yaw_deg: float, speed: float,
@@ -106,6 +111,8 @@ def start_state(sim: Simulator, sc: CollisionScenario, height: float):
     sim.reset(position=(0.0, 0.0, -height), quaternion=q)
     depth = sim.contact_state()[:, 0, 0].max()
     position = np.array([0.0, 0.0, -height]) + (depth + sc.gap) * e_n
+    if sc.approach:
+        return position, -sc.speed * e_n, q
     # Horizontal thrust over the gap: hover thrust tilted by ζ gives g·tan ζ towards the wall.
     a_wall = GRAVITY * math.tan(math.radians(sc.zeta_deg))
     v0 = math.sqrt(max(sc.speed**2 - 2.0 * a_wall * sc.gap, 0.01 * sc.speed**2))

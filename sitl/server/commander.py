@@ -20,11 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sitl.control.allocation import SequentialDesaturation
 from sitl.control.altitude_hold import AltitudeHold
 from sitl.control.attitude_pid import AttitudePid
 from sitl.control.gains import ControllerParams
 from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
+from sitl.control.px4_attitude import Px4AttitudeControl
 from sitl.rotations import euler_from_quat, rotation_matrix
 from sitl.server.px4 import Mode
 from sitl.simulator import Simulator
@@ -74,6 +76,10 @@ class Commander:
             controllers.mellinger_kumar, v.mass, v.inertia, sim.model.gravity
         )
         self.mixer = Mixer(v)
+        # offboard attitude and rate setpoints go through PX4's attitude/rate loops and its
+        # desaturating allocation (roll/pitch kept, yaw then collective given up)
+        self.px4_attitude = Px4AttitudeControl(controllers.px4_attitude, v.inertia)
+        self.allocator = SequentialDesaturation(v, airmode=controllers.airmode)
         self.thrust_max = 4.0 * v.k_t * v.omega_max**2  # N
         self.hover_thrust = v.mass * sim.model.gravity / self.thrust_max  # normalized, 0..1
         self.armed = False
@@ -118,6 +124,8 @@ class Commander:
             self._capture_hold()
         if mode == Mode.ALTCTL and mode != self.mode:
             self.altitude.height_sp = -self.sim.y[2]
+        if mode == Mode.OFFBOARD and mode != self.mode:
+            self.px4_attitude.reset()
         self.mode = mode
         if reason:
             self.say(6, f"{reason}: {mode.label} mode")
@@ -197,6 +205,15 @@ class Commander:
             moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
             thrust = self.altitude.update(pos[2], vel[2], tilt_cos, self.dt)
+        elif (
+            self.mode == Mode.OFFBOARD
+            and self.offboard is not None
+            and self.offboard.kind == "attitude"
+            and self.ctl.offboard_attitude == "px4"
+        ):
+            thrust, moment = self._offboard_attitude(q, rates)
+            self.last_thrust = thrust
+            return self.allocator.rotor_speeds(thrust, moment)
         elif self.mode == Mode.OFFBOARD:
             thrust, moment = self._offboard_control(q, rates, pos, vel)
         else:
@@ -236,10 +253,22 @@ class Commander:
             return self.position_target, None, self.hold_yaw
         return self.hold_position, None, self.hold_yaw
 
+    def _offboard_attitude(self, q, rates):
+        """SET_ATTITUDE_TARGET in OFFBOARD: collective (N) and moment (N·m) from PX4's attitude
+        loop (an attitude, with any yaw rate as feed-forward) or its rate loop (rates only)."""
+        sp = self.offboard
+        thrust = (
+            self.sim.vehicle.mass * self.sim.model.gravity
+            if sp.thrust is None
+            else (sp.thrust * self.thrust_max)
+        )
+        moment = self.px4_attitude.update(q, rates, self.dt, q_d=sp.q, rate_sp=sp.rates)
+        return thrust, moment
+
     def _offboard_control(self, q, rates, pos, vel):
         sp = self.offboard
-        r = rotation_matrix(q)
-        if sp.kind == "attitude":
+        if sp.kind == "attitude":  # offboard_attitude = "mellinger_kumar" (the comparison)
+            r = rotation_matrix(q)
             thrust = (
                 self.sim.vehicle.mass * self.sim.model.gravity
                 if sp.thrust is None

@@ -78,7 +78,8 @@ class Flight:
 def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
         until=None, faults: dict | None = None, signing=None, vehicle=None,
-        effects: list | None = None, messages: list | None = None) -> Flight:  # fmt: skip
+        effects: list | None = None, messages: list | None = None,
+        controllers=None) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -87,7 +88,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     ``bridge.links.FaultyLink`` settings (drop, jitter, reorder, seed) between the two.
     ``vehicle`` (a ``sitl.vehicle.Vehicle``) replaces the scenario's; ``effects`` are
     ``sitl.effects.Effect`` plug-ins added to the simulator. ``messages``, if given, receives
-    every message sent and received, in order, as a tlog would hold them (crp gap's logs)."""
+    every message sent and received, in order, as a tlog would hold them (crp gap's logs).
+    ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
@@ -95,7 +97,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
                          tlog=tlog, ground=ground, signing=signing)  # fmt: skip
-    server = SitlServer(vehicle or load_vehicle(sc.vehicle), load_controllers(), sc, opts,
+    server = SitlServer(vehicle or load_vehicle(sc.vehicle), controllers or load_controllers(),
+                        sc, opts,
                         effects=effects)  # fmt: skip
     if companion == "inprocess":
         from bridge.links import InProcessLink

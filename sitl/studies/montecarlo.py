@@ -32,6 +32,11 @@ from sitl.progress import progress_bar
 TABLE_5_2 = {"roll": (-15.0, 15.0), "pitch": (-45.0, 45.0), "yaw": (-45.0, 45.0),
              "speed": (0.5, 2.5)}  # fmt: skip
 RECOVERY_LIMIT = 3.0  # s after first contact (§5.6.2)
+# The start as a real approach: the nearest bumper START_GAP from the wall at the drawn speed,
+# plus a uniform share of one 200 Hz sample's travel, so that contact falls at a random instant
+# within a sample (the IMU samples on a fixed clock; a start exactly on it would not)
+START_GAP = 0.05  # m
+SAMPLE_DT = 0.005  # s
 KINDS = ("phase", "full")
 
 
@@ -49,6 +54,8 @@ class Trial:
     characterization: bool = True
     noise: bool = False
     noise_seed: int = 0
+    sample_phase: float = 0.0  # [0, 1): the start's share of a sample's travel (see START_GAP)
+    start: str = "approach"  # "approach" (START_GAP out, real flight) or "contact" (1 mm, §3.1.3)
 
 
 def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
@@ -60,6 +67,7 @@ def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
         raise ValueError(f"--trials {n}: allowed 1 to 1000000")
     rng = np.random.default_rng(seed)
     cols = [rng.uniform(lo, hi, n) for lo, hi in TABLE_5_2.values()]
+    phase = rng.uniform(0.0, 1.0, n)  # drawn after Table 5-2's: those stay as they were
     return [
         Trial(
             i,
@@ -72,6 +80,7 @@ def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
             characterization,
             noise,
             seed + 1 + i,
+            float(phase[i]),
         )
         for i in range(n)
     ]
@@ -107,8 +116,12 @@ def _fuzzy_variants():
 def _scenario(t: Trial, duration: float):
     from sitl.scenario import CollisionScenario
 
+    if t.start == "contact":
+        return CollisionScenario.from_euler(t.roll_deg, t.pitch_deg, t.yaw_deg, t.speed,
+                                            duration=duration)  # fmt: skip
+    gap = START_GAP + t.sample_phase * t.speed * SAMPLE_DT
     return CollisionScenario.from_euler(t.roll_deg, t.pitch_deg, t.yaw_deg, t.speed,
-                                        duration=duration)  # fmt: skip
+                                        duration=duration, gap=gap, approach=True)  # fmt: skip
 
 
 def run_phase_trial(t: Trial) -> dict:
@@ -141,8 +154,9 @@ def run_phase_trial(t: Trial) -> dict:
     return row
 
 
-def run_full_trial(t: Trial) -> dict:
-    """§5.6.2: the SITL with the onboard pipeline, no ground; success within 3 s of contact."""
+def run_full_trial(t: Trial, params=None, controllers=None) -> dict:
+    """§5.6.2: the SITL with the onboard pipeline, no ground; success within 3 s of contact.
+    ``params`` (crp_onboard PipelineParams) and ``controllers`` replace the files' (studies)."""
     from crp_onboard.params import load_params
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.studies.flight import fly
@@ -150,7 +164,7 @@ def run_full_trial(t: Trial) -> dict:
     sc = _scenario(t, RECOVERY_LIMIT + 1.0)
     sitl_sc = SitlScenario(kind="collision", vehicle=t.vehicle, description=f"trial {t.index}",
                            wall_distance=sc.wall_distance, collision=sc)  # fmt: skip
-    params = load_params()
+    params = params if params is not None else load_params()
     params.characterization.enabled = t.characterization
     params.reorientation.timeout = RECOVERY_LIMIT
 
@@ -163,7 +177,8 @@ def run_full_trial(t: Trial) -> dict:
         )
 
     f = fly(sitl_sc, RECOVERY_LIMIT + 1.5, companion="inprocess", seed=t.noise_seed,
-            noise=t.noise, params=params, ground=False, until=done)  # fmt: skip
+            noise=t.noise, params=params, ground=False, until=done,
+            controllers=controllers)  # fmt: skip
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": not math.isnan(f.first_contact)}
     if not row["collided"]:
         return row

@@ -1,0 +1,98 @@
+"""The offboard attitude controller and allocation of sitl/control (PX4's form)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sitl.control.allocation import SequentialDesaturation
+from sitl.control.gains import load_controllers
+from sitl.control.px4_attitude import Px4AttitudeControl, attitude_rate_setpoint
+from sitl.rotations import quat_from_euler, quat_rotate
+from sitl.simulator import Simulator
+from sitl.vehicle import load_vehicle
+
+
+@pytest.fixture(scope="module")
+def navi():
+    return load_vehicle("navi")
+
+
+def _tilt(q) -> float:
+    return math.acos(max(-1.0, min(1.0, quat_rotate(q, (0.0, 0.0, 1.0))[2])))
+
+
+def test_error_keeps_its_size_near_upside_down():
+    """At 170° from the setpoint the rate setpoint still points the short way at full size
+    (the ½ vee(R_dᵀR − RᵀR_d) error would be sin 170° = 0.17 of its 90° size)."""
+    gains = load_controllers().px4_attitude
+    q = quat_from_euler(math.radians(170.0), 0.0, 0.0)
+    sp = attitude_rate_setpoint(q, np.array([1.0, 0.0, 0.0, 0.0]), gains)
+    assert sp[0] < 0.0  # back toward upright, through the nearer 170°, not 190°
+    assert abs(sp[0]) == pytest.approx(gains.max_rate[0])  # saturated: the error is large
+    assert abs(sp[1]) < 1e-9 and abs(sp[2]) < 1e-9
+
+
+def test_roll_pitch_before_yaw():
+    """A tilt and a yaw error together: the rate setpoint's roll share exceeds its yaw share by
+    more than the gains' ratio (the yaw angle is weighted down, as PX4's reduced attitude)."""
+    gains = load_controllers().px4_attitude
+    q = quat_from_euler(math.radians(20.0), 0.0, math.radians(20.0))
+    sp = attitude_rate_setpoint(q, np.array([1.0, 0.0, 0.0, 0.0]), gains)
+    assert abs(sp[0]) > 2.0 * abs(sp[2]) > 0.0
+
+
+@pytest.mark.parametrize("roll_deg, pitch_deg", [(170.0, 0.0), (0.0, -170.0), (165.0, 20.0)])
+def test_recovers_from_170_degrees_of_tilt(navi, roll_deg, pitch_deg):
+    """Free flight, no walls: from 170° (and a compound 155°) of tilt to upright within 1.5 s
+    at hover thrust, through the PX4-form attitude and rate loops and the allocation."""
+    ctl = load_controllers()
+    sim = Simulator(navi, walls=[])
+    q0 = quat_from_euler(math.radians(roll_deg), math.radians(pitch_deg), 0.3)
+    sim.reset(position=(0.0, 0.0, -10.0), quaternion=q0)
+    att = Px4AttitudeControl(ctl.px4_attitude, navi.inertia)
+    alloc = SequentialDesaturation(navi, airmode=ctl.airmode)
+    q_d = quat_from_euler(0.0, 0.0, 0.3)
+    dt = 1.0 / ctl.rate
+    weight = navi.mass * sim.model.gravity
+    tilts = []
+    for _ in range(int(1.5 / dt)):
+        moment = att.update(sim.y[6:10], sim.y[10:13], dt, q_d=q_d)
+        sim.step(dt, alloc.rotor_speeds(weight, moment))
+        tilts.append(_tilt(sim.y[6:10]))
+    assert _tilt(q0) > math.radians(150.0)
+    assert tilts[-1] < math.radians(2.0)
+    assert np.linalg.norm(sim.y[10:13]) < 0.1
+    assert min(tilts) == pytest.approx(tilts[-1], abs=math.radians(2.0))  # no overshoot past
+
+
+def test_allocation_keeps_roll_pitch_when_the_collective_saturates(navi):
+    """Collective near the rotors' maximum with a large pitch and roll demand: the moments come
+    out as commanded, the collective is lowered to make room, and yaw is what is given up."""
+    for airmode in (False, True):
+        alloc = SequentialDesaturation(navi, airmode=airmode)
+        t_max = 4.0 * alloc.f_max
+        demand = np.array([0.95 * t_max, 0.4, -0.5, 0.05])
+        f = alloc.forces(demand[0], demand[1:])
+        got = alloc.achieved(f)
+        assert np.all(f <= alloc.f_max + 1e-9) and np.all(f >= alloc.f_min - 1e-9)
+        assert got[1:3] == pytest.approx(demand[1:3], rel=1e-6)
+        assert got[0] < demand[0] - 0.05 * t_max
+        assert abs(got[3]) <= abs(demand[3]) + 1e-9
+    # within the limits nothing is given up
+    f = alloc.forces(0.5 * t_max, [0.1, -0.1, 0.01])
+    assert alloc.achieved(f) == pytest.approx([0.5 * t_max, 0.1, -0.1, 0.01])
+
+
+def test_allocation_without_airmode_never_raises_the_collective(navi):
+    """MC_AIRMODE 0: at a low collective a large moment demand is scaled down, not met by more
+    thrust; with airmode the collective rises to keep it."""
+    low = 0.1 * 4.0 * SequentialDesaturation(navi).f_max
+    off = SequentialDesaturation(navi, airmode=False)
+    on = SequentialDesaturation(navi, airmode=True)
+    got_off = off.achieved(off.forces(low, [0.0, 1.0, 0.0]))
+    got_on = on.achieved(on.forces(low, [0.0, 1.0, 0.0]))
+    assert got_off[0] == pytest.approx(low, rel=1e-6) and 0.0 < got_off[2] < 1.0
+    assert got_on[0] > low and got_on[2] > got_off[2]
