@@ -238,6 +238,12 @@ def _add_montecarlo(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="seed of the draws and the IMU noise [1]")
     p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
     p.add_argument("--noise", action="store_true", help="our IMU noise (the thesis: perfect)")
+    p.add_argument("--law", choices=("release", "thesis", "pinned_thrust"),
+                   help="recovery law [pipeline.toml's reorientation.law: release]; 'thesis' is "
+                   "§5.4's two-stage law as printed (docs/recovery.md)")  # fmt: skip
+    p.add_argument("--start", choices=("approach", "contact"), default="approach",
+                   help="approach: 5 cm out at the drawn speed, as flown; contact: 1 mm out, "
+                   "the speed corrected to meet the wall at it (§3.1.3) [approach]")  # fmt: skip
     p.add_argument("--jobs", type=int, help="local worker processes [all cores]")
     p.add_argument("--scheduler", metavar="URL",
                    help="run on a Dask cluster instead, e.g. tcp://HOST:8786")  # fmt: skip

@@ -54,12 +54,12 @@ class ReorientationParams:
     max_thrust: float = 0.9  # normalized cap of the stage-1 thrust
     stage1_tolerance: float = 0.3  # rad, thrust axis to a_ref − g
     upright_tolerance: float = 0.3  # rad of tilt
-    rate_tolerance: float = 0.5  # rad/s, every body rate
+    rate_tolerance: float = 0.5  # rad/s, roll and pitch rates
     pinned_angle: float = math.radians(40.0)  # rad: thrust axis this close to the wall's normal
     pinned_thrust: float = 0.3  # × hover thrust while pinned against the wall
     vertical_damping: float = 0.0  # 1/s: thrust × (g + k v_Z)/g during recovery (0: off)
     stale_after: float = 0.05  # s without an IMU sample that aborts a recovery
-    settle_time: float = 0.05  # s the upright criteria must hold before recovery is complete
+    settle_time: float = 0.0  # s the upright criteria must hold before recovery is complete
     timeout: float = 3.0  # s after t_D
     handback_mode: str = "hold"  # "hold" (PX4 Hold) or "position" (PX4 Position)
     benign_every: int = 4  # samples between benign setpoints while idle (50 Hz at 200 Hz)
@@ -68,6 +68,7 @@ class ReorientationParams:
     max_rate: float = 8.0  # rad/s, limit of the commanded body rate ("rates" only)
     law: str = "release"  # "release" (ours), "thesis" (§5.4 as printed), "pinned_thrust"
     arrest_rate: float = 1.0  # 1/s: pinned and still turning into the wall this fast: arrest
+    contact_free_g: float = 1.0  # g: recovered also needs the horizontal â below this
 
 
 @dataclass
@@ -106,6 +107,7 @@ _RANGES = {
     "max_rate": (0.5, 40.0),
     "law": ("release", "thesis", "pinned_thrust"),
     "arrest_rate": (0.0, 20.0),
+    "contact_free_g": (0.1, 20.0),
 }
 
 

@@ -42,6 +42,7 @@ from crp_onboard.frames import (
     rotate,
     yaw_of,
 )
+from crp_onboard.identification import inertial_acceleration
 from crp_onboard.messages import (
     RECOVERING,
     AttitudeSetpoint,
@@ -177,7 +178,11 @@ class ReorientationControl:
         # roll and pitch rates only: a yaw spin left by the impact does not stop a vehicle that
         # is upright from flying (and PX4's yaw loop, the weakest, takes longest to end it)
         steady = max(abs(float(s.gyro[0])), abs(float(s.gyro[1]))) < self.p.rate_tolerance
-        if not (tilt < self.p.upright_tolerance and steady):
+        # and off the wall: the horizontal acceleration (5.1) back below (5.2)'s threshold, so a
+        # vehicle still upright and slow at the instant of impact is not taken as recovered
+        a_hat = inertial_acceleration(s)
+        free = math.hypot(a_hat[0], a_hat[1]) < self.p.contact_free_g * G
+        if not (tilt < self.p.upright_tolerance and steady and free):
             self._upright_since = None
         elif self._upright_since is None:
             self._upright_since = t
@@ -210,6 +215,8 @@ class ReorientationControl:
         return min(self.p.max_thrust, thrust)
 
     def _damped(self, thrust: float) -> float:
+        if self.p.law == "thesis":
+            return min(self.p.max_thrust, thrust)
         """Thrust scaled by (g + k v_Z)/g: more while falling, less while climbing (ours; the
         thesis does not stabilize vertical velocity), within [0.5, 1.5] of the undamped."""
         scale = 1.0 + self.p.vertical_damping * self.v_z.v / G

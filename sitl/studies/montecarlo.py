@@ -56,10 +56,12 @@ class Trial:
     noise_seed: int = 0
     sample_phase: float = 0.0  # [0, 1): the start's share of a sample's travel (see START_GAP)
     start: str = "approach"  # "approach" (START_GAP out, real flight) or "contact" (1 mm, §3.1.3)
+    law: str = ""  # recovery law (crp_onboard reorientation.law); "": pipeline.toml's
 
 
 def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
-                characterization: bool = True, noise: bool = False) -> list[Trial]:  # fmt: skip
+                characterization: bool = True, noise: bool = False, law: str = "",
+                start: str = "approach") -> list[Trial]:  # fmt: skip
     """``n`` trials of Table 5–2 from ``seed``."""
     if kind not in KINDS:
         raise ValueError(f"campaign kind {kind!r}: allowed {', '.join(KINDS)}")
@@ -81,6 +83,8 @@ def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
             noise,
             seed + 1 + i,
             float(phase[i]),
+            start,
+            law,
         )
         for i in range(n)
     ]
@@ -165,6 +169,8 @@ def run_full_trial(t: Trial, params=None, controllers=None) -> dict:
     sitl_sc = SitlScenario(kind="collision", vehicle=t.vehicle, description=f"trial {t.index}",
                            wall_distance=sc.wall_distance, collision=sc)  # fmt: skip
     params = params if params is not None else load_params()
+    if t.law:
+        params.reorientation.law = t.law
     params.characterization.enabled = t.characterization
     params.reorientation.timeout = RECOVERY_LIMIT
 

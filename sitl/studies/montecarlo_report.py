@@ -8,6 +8,7 @@ import csv
 import html
 import json
 import math
+import os
 import platform
 import time
 from pathlib import Path
@@ -229,7 +230,8 @@ def run(args) -> int:
     timings: dict[str, float] = {}
     for name, kind, characterization in chosen:
         trials = draw_trials(args.trials, args.seed, kind, args.vehicle, characterization,
-                             args.noise)  # fmt: skip
+                             args.noise, law=getattr(args, "law", None) or "",
+                             start=getattr(args, "start", "approach"))  # fmt: skip
         t0 = time.perf_counter()
         rows = run_campaign(trials, jobs=args.jobs, scheduler=args.scheduler,
                             progress=not args.quiet)  # fmt: skip
@@ -248,7 +250,11 @@ def run(args) -> int:
         "wall_time_s": {k: round(v, 1) for k, v in timings.items()},
         "machine": f"{platform.machine()}, Python {platform.python_version()}",
         "command": f"crp montecarlo --campaign {args.campaign} --trials {args.trials} "
-        f"--seed {args.seed} --vehicle {args.vehicle}" + (" --noise" if args.noise else ""),
+        f"--seed {args.seed} --vehicle {args.vehicle}"
+        + (" --noise" if args.noise else "")
+        + (f" --law {args.law}" if getattr(args, "law", None) else "")
+        + f" --start {getattr(args, 'start', 'approach')}",
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
     }
     (out / "summary.json").write_text(
         json.dumps({"meta": meta, "summaries": _clean(summaries), "thesis": THESIS}, indent=2)
