@@ -48,6 +48,11 @@ class CollisionScenario:
     # in, so it may meet the wall faster, slower, drifting along it, or never; False: Chapter 3's
     # start, the speed corrected so that the CM meets the wall at Ẋ_C (§3.1.3)
     approach: bool = False
+    # How a ζ at ψ ≠ 0 is flown (§3.1.3 states θ = −ζ, φ = 0). "pitch": as stated, at every
+    # heading (the approach is pitched by ζ about the body y axis; (3.1)'s inclination of that
+    # attitude is then atan(cos ψ tan ζ)); "normal_plane": the thrust tilted by ζ in the vertical
+    # plane normal to the wall, so that (3.1) gives ζ itself. See README, "Scenario start".
+    tilt_reading: str = "pitch"
 
     @classmethod
     def from_euler(cls, roll_deg: float, pitch_deg: float, yaw_deg: float, speed: float,
@@ -80,22 +85,27 @@ class CollisionScenario:
             problems.append(f"duration {self.duration} s must be within (0, 60]")
         if not 0.0 <= self.gap <= 1.0:
             problems.append(f"gap {self.gap} m must be within [0, 1]")
+        if self.tilt_reading not in ("pitch", "normal_plane"):
+            problems.append(f"tilt_reading {self.tilt_reading!r} must be 'pitch' or 'normal_plane'")
         if problems:
             raise ValueError("invalid scenario: " + "; ".join(problems))
 
     def attitude(self) -> tuple[float, float, float]:
-        """(roll, pitch, yaw) in rad giving inclination ζ at heading ψ, thrust tilted only in
-        the vertical plane normal to the wall.
+        """(roll, pitch, yaw) in rad of inclination ζ at heading ψ.
 
-        The body z axis in NED is ``b3 = (−sin ζ, 0, cos ζ)``; rotating it by −ψ about the
-        vertical gives ``(sin θ cos φ, −sin φ, cos θ cos φ)`` of the Z-Y-X Euler angles, so
-        ``φ = −asin(sin ψ sin ζ)`` and ``θ = atan2(−cos ψ sin ζ, cos ζ)``. For ψ = 0 this is
-        θ = −ζ, φ = 0, as §3.1.3 states.
+        ``tilt_reading = "pitch"`` (the default): §3.1.3's θ = −ζ, φ = 0 at every heading. The
+        body z axis in NED is then ``(cos ψ sin θ, sin ψ sin θ, cos θ)``, whose projection on the
+        wall-normal vertical plane has (3.1)'s inclination atan(cos ψ tan ζ) (ζ itself at ψ = 0).
+        ``"normal_plane"``: ``b3 = (−sin ζ, 0, cos ζ)`` rotated by −ψ about the vertical, i.e.
+        ``φ = −asin(sin ψ sin ζ)``, ``θ = atan2(−cos ψ sin ζ, cos ζ)``. Both give θ = −ζ, φ = 0
+        for ψ = 0, as §3.1.3 states.
         """
         if self.roll_deg is not None and self.pitch_deg is not None:
             return (math.radians(self.roll_deg), math.radians(self.pitch_deg),
                     math.radians(self.psi_deg))  # fmt: skip
         z, p = math.radians(self.zeta_deg), math.radians(self.psi_deg)
+        if self.tilt_reading == "pitch":
+            return 0.0, -z, p
         roll = -math.asin(math.sin(p) * math.sin(z))
         pitch = math.atan2(-math.cos(p) * math.sin(z), math.cos(z))
         return roll, pitch, p
@@ -135,6 +145,7 @@ SCENARIO_SCHEMA = {
         "str", choices=("attitude", "position"), optional=True, default="attitude"
     ),
     "target_depth": Field("float", low=0.0, high=10.0, unit="m", optional=True, default=0.5),
+    "tilt_reading": Field("str", choices=("pitch", "normal_plane"), optional=True, default="pitch"),
 }
 
 
@@ -151,5 +162,6 @@ def load_scenario(name_or_path: str) -> tuple[str, CollisionScenario, str]:
         gap=d["gap"],
         after_contact=d["after_contact"],
         target_depth=d["target_depth"],
+        tilt_reading=d["tilt_reading"],
     )
     return d["vehicle"], sc, d["description"]
