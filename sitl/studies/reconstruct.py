@@ -200,6 +200,9 @@ def scenario_for(vehicle: str, trial: dict[str, Any], shutoff: bool = True):
         speed=trial["speed_m_s"],
         psi_deg=trial["psi_deg"],
         duration=DURATION,
+        # the tables give ζ as measured by (3.1) at first contact: the attitude with that
+        # inclination at the trial's heading, whatever the approach's roll
+        tilt_reading="normal_plane",
     )
     if _check_vehicle(vehicle) == "navi":
         # The target's Y, Z and heading are the vehicle's at first contact (run_trial's switch).
