@@ -39,3 +39,39 @@ def test_release_frees_a_35_degree_collision_the_thesis_law_does_not(law, frees)
     assert row["success"] is frees
     if frees:
         assert row["recovery_time"] < 3.0 and row["drift_away_from_wall"] > 0.0
+
+
+def _run_after_spike(params, gyro_after, spike_samples=4, n=30):
+    """A 3 g wall spike along +X (no characterization: stage 2 from detection), then a level
+    vehicle with body rates ``gyro_after``; returns the phase after each sample."""
+    from crp_onboard.frames import G
+    from crp_onboard.messages import Sample
+    from crp_onboard.pipeline import Pipeline
+
+    params.characterization.enabled = False
+    pipe = Pipeline(params)
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    hover = np.array([0.0, 0.0, -G])
+    phases = []
+    for k in range(n):
+        spike = 5 <= k < 5 + spike_samples
+        accel = np.array([-3.0 * G, 0.0, -G]) if spike else hover
+        gyro = np.zeros(3) if k < 5 + spike_samples else np.asarray(gyro_after, float)
+        phases.append(pipe.step(Sample(k * 5000, accel, gyro, level)).status.phase)
+    return phases
+
+
+def test_completion_needs_off_the_wall_upright_and_steady_but_not_yaw_still():
+    """Recovered: upright, roll/pitch rates below rate_tolerance and the spike over; a yaw spin
+    of 3 rad/s does not hold it back, a roll rate of 1.5 rad/s and a lasting spike do."""
+    from crp_onboard.messages import Phase
+
+    p = load_params()
+    assert p.reorientation.rate_tolerance == pytest.approx(1.0)
+    yaw = _run_after_spike(load_params(), (0.0, 0.0, 3.0))
+    k_done = yaw.index(Phase.RECOVERED)
+    assert k_done == 9  # the first sample after the 4-sample spike (5..8): still upright
+    roll = _run_after_spike(load_params(), (1.5, 0.0, 0.0))
+    assert Phase.RECOVERED not in roll
+    long_spike = _run_after_spike(load_params(), (0.0, 0.0, 0.0), spike_samples=20)
+    assert long_spike.index(Phase.RECOVERED) == 25  # not while the wall still pushes
