@@ -1,10 +1,10 @@
 """The SITL's parameters for the MAVLink parameter protocol: controller gains and failsafes.
 
 Names follow PX4 where PX4 has the parameter (COM_OF_LOSS_T, COM_OBL_RC_ACT, MIS_TAKEOFF_ALT,
-MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_TILTMAX_AIR, MPC_ACC_HOR_MAX) and are ours for the thesis's
-controllers (ATT_*, ALT_*, MK_*). A PARAM_SET with an unknown name, a non-finite value or a value
-out of range changes nothing; the server answers with the current value and a STATUSTEXT saying
-why.
+MPC_TKO_SPEED, MPC_LAND_SPEED, MPC_TILTMAX_AIR, MPC_ACC_HOR_MAX, MC_AIRMODE) and are ours for
+the thesis's controllers (ATT_*, ALT_*, MK_*). A PARAM_SET with an unknown name, a non-finite
+value or a value out of range changes nothing; the server answers with the current value and a
+STATUSTEXT saying why.
 
 MPC_THR_HOVER is read-only here: PX4 learns it (or is told it); in the SITL it follows from the
 vehicle, m g / (4 k_t Ω_max²), the normalized thrust of SET_ATTITUDE_TARGET that hovers.
@@ -97,6 +97,9 @@ def build_params(cmd: Commander) -> dict[str, Param]:
 
         return put
 
+    def put_airmode(v: float) -> None:
+        cmd.allocator.airmode = bool(int(v))
+
     table += [
         Param("MPC_THR_HOVER", lambda: cmd.hover_thrust, None, 0.0, 1.0),
         Param("MPC_TILTMAX_AIR", lambda: math.degrees(mk.max_tilt), put_tilt, 20.0, 89.0,
@@ -117,6 +120,10 @@ def build_params(cmd: Commander) -> dict[str, Param]:
               failsafe("MPC_ACC_DOWN_MAX"), 1.0, 15.0, unit="m/s²"),
         Param("MPC_LAND_SPEED", lambda: cmd.params["MPC_LAND_SPEED"],
               failsafe("MPC_LAND_SPEED"), 0.1, 5.0, unit="m/s"),
+        # the offboard allocation's airmode: 0 collective only lowered, 1 roll/pitch (PX4's 2,
+        # roll/pitch/yaw, is not modelled)
+        Param("MC_AIRMODE", lambda: float(cmd.allocator.airmode), put_airmode, 0, 1,
+              kind=INT32),
     ]  # fmt: skip
     return {p.name: p for p in table}
 
