@@ -67,7 +67,7 @@ class ReorientationParams:
     rate_gain: float = 6.0  # 1/s, body rates per rad of attitude error ("rates" only)
     max_rate: float = 8.0  # rad/s, limit of the commanded body rate ("rates" only)
     law: str = "release"  # "release" (ours), "thesis" (§5.4 as printed), "pinned_thrust"
-    arrest_rate: float = 1.0  # 1/s: pinned and still turning into the wall this fast: arrest
+    arrest_rate: float = 3.0  # 1/s: pinned and still turning into the wall this fast: arrest
     contact_free_g: float = 1.0  # g: recovered also needs the horizontal â below this
 
 

@@ -17,9 +17,8 @@ rights it. The manoeuvre therefore:
 2. **lets go**: zero collective and the measured body rates as the rate setpoint (no moment is
    asked, so with zero thrust the rotors idle): the wall's normal force vanishes with the thrust,
    and gravity's moment about the contacting bumper swings the CM out and the vehicle upright;
-3. **re-catches** as soon as the thrust axis is more than ``pinned_angle`` from −ê_N (or turns
-   away from the wall faster than ``arrest_rate``... see :func:`state`): the normal recovery law
-   takes over with the vehicle off the wall.
+3. **re-catches** as soon as the thrust axis is more than ``pinned_angle`` from −ê_N: the
+   normal recovery law takes over with the vehicle off the wall.
 
 It needs only the attitude estimate, the gyro and ê_N, all within the thesis's sensing.
 """
