@@ -271,6 +271,13 @@ def summarize(rows: list[dict]) -> dict:
     fail = [r for r in hit if not r["success"]]
     out["failures"] = len(fail)
     out["failures_with_zeta_above_28_deg"] = sum(r["zeta_deg"] > 28.0 for r in fail)
+    # failures of detection rather than of recovery: a contact too gentle for (5.2) (the vehicle
+    # flies on), and a detection before first contact (the tilt's own horizontal acceleration
+    # over the threshold, ê_N from it)
+    out["failures_undetected"] = sum(not math.isfinite(r["t_detect"]) for r in fail)
+    out["failures_detected_before_contact"] = sum(
+        math.isfinite(r["t_detect"]) and r["t_detect"] < r["first_contact_time"] for r in fail
+    )
     out["median_recovery_time_s"] = _median(r["recovery_time"] for r in ok)
     out["median_horizontal_drift_m"] = _median(r["horizontal_drift"] for r in ok)
     drift = [r["horizontal_drift"] for r in ok]
