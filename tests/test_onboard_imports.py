@@ -39,7 +39,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("crp_onboard", "bridge")
 # tomli stands in for the standard library's tomllib on Python 3.10 only (a declared dependency
 # there, never imported on 3.11 and later).
-THIRD_PARTY = frozenset({"numpy", "pymavlink", "tomli"})
+# fastcrc is pymavlink's own dependency: the generated dialect module (bridge/dialect/crp_v20.py)
+# computes its CRCs with it when it imports.
+THIRD_PARTY = frozenset({"numpy", "pymavlink", "tomli", "fastcrc"})
 ALLOWED = frozenset(sys.stdlib_module_names) | THIRD_PARTY | frozenset(PACKAGES)
 # module -> top-level packages it may import inside functions (never at module level); none
 # today, kept so that the checker's own tests show how such an exception is checked.
