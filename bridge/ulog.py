@@ -1,0 +1,204 @@
+"""PX4 ULog (``.ulg``) as the MAVLink messages PX4 would have sent (see :mod:`bridge.flightlog`).
+
+Parsed with pyulog (PX4's own ULog reader; ``pip install "crp[logs]"``), which is optional so
+that the onboard install stays small: only this module needs it. Before pyulog sees the file, its
+message framing is walked once here (16-byte header, then ``uint16 size, uint8 type, payload``
+messages), so that damage is found with its byte offset: pyulog reads past a cut-off end silently
+and resynchronizes over corrupt bytes. Only the bytes before the damage are handed to pyulog;
+their messages are yielded, then :class:`~bridge.flightlog.LogError` says where and what.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from bridge.flightlog import (
+    ULOG_MAGIC,
+    LogError,
+    attitude_messages,
+    emit,
+    euler_from_quaternions,
+    imu_messages,
+    newest_at_or_before,
+    state_messages,
+    statustext,
+)
+
+TOPICS = ["sensor_combined", "vehicle_attitude", "vehicle_status", "vehicle_land_detected"]
+# ULog message types (PX4's file format): flag bits, format, info, info multiple, parameter,
+# parameter default, add/remove subscription, data, logging, tagged logging, sync, dropout
+MESSAGE_TYPES = frozenset(b"BFIMPQARDLCSO")
+ACCEL_TIME_INVALID = 0x7FFFFFFF  # sensor_combined.accelerometer_timestamp_relative: no accel
+
+# vehicle_status.nav_state → PX4's MAVLink custom mode (main mode, sub mode), as PX4's commander
+# maps them (px4_custom_mode.h); states PX4 has since renumbered (6–9, 16) are left out.
+PX4_MAIN = {"manual": 1, "altctl": 2, "posctl": 3, "auto": 4, "acro": 5, "offboard": 6,
+            "stabilized": 7, "termination": 10}  # fmt: skip
+PX4_AUTO = {"takeoff": 2, "loiter": 3, "mission": 4, "rtl": 5, "land": 6, "follow_target": 8,
+            "precland": 9, "vtol_takeoff": 10}  # fmt: skip
+NAV_STATE_MODE = {
+    0: ("manual", 0),
+    1: ("altctl", 0),
+    2: ("posctl", 0),
+    3: ("auto", "mission"),
+    4: ("auto", "loiter"),
+    5: ("auto", "rtl"),
+    10: ("acro", 0),
+    12: ("auto", "land"),  # DESCEND: PX4 reports it as AUTO.LAND
+    13: ("termination", 0),
+    14: ("offboard", 0),
+    15: ("stabilized", 0),
+    17: ("auto", "takeoff"),
+    18: ("auto", "land"),
+    19: ("auto", "follow_target"),
+    20: ("auto", "precland"),
+    21: ("posctl", 1),  # ORBIT
+    22: ("auto", "vtol_takeoff"),
+}
+NAV_LANDING = {12, 18, 20}  # descend, auto land, precision land
+NAV_TAKEOFF = {17, 22}
+ARMING_STATE_ARMED = 2
+
+
+def px4_custom_mode(nav_state: int) -> int:
+    """HEARTBEAT.custom_mode of a PX4 nav_state: main mode << 16 | sub mode << 24 (0: unknown)."""
+    main, sub = NAV_STATE_MODE.get(int(nav_state), (None, 0))
+    if main is None:
+        return 0
+    sub_id = PX4_AUTO[sub] if isinstance(sub, str) else sub
+    return (PX4_MAIN[main] << 16) | (sub_id << 24)
+
+
+def find_damage(data: bytes) -> tuple[int, str] | None:
+    """(byte offset, what) of the first damage in a ULog's framing, or None if it is whole."""
+    n = len(data)
+    if n < 16:
+        return (n, f"header cut off ({n} of 16 bytes)")
+    pos = 16
+    unpack = struct.Struct("<HB").unpack_from
+    while pos < n:
+        if pos + 3 > n:
+            return (pos, f"message header cut off ({n - pos} of 3 bytes)")
+        size, kind = unpack(data, pos)
+        if kind not in MESSAGE_TYPES or size == 0:
+            return (pos, f"not a ULog message (type 0x{kind:02x}, size {size}); corrupt")
+        if pos + 3 + size > n:
+            return (pos, f"message cut off ({n - pos - 3} of {size} bytes)")
+        pos += 3 + size
+    return None
+
+
+def _load(path: Path, data: bytes):
+    try:
+        from pyulog import ULog
+    except ImportError:
+        raise LogError(f'{path}: reading PX4 ULog needs pyulog: pip install "crp[logs]"') from None
+    # pyulog prints what it finds odd; the damage is reported here instead, once
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            return ULog(io.BytesIO(data), TOPICS, disable_str_exceptions=True)
+        except Exception as exc:  # pyulog's own ULogException and whatever a bad file raises
+            raise LogError(f"{path}: not a readable ULog ({exc})") from None
+
+
+def _topic(ulog, name: str):
+    for d in ulog.data_list:
+        if d.name == name and d.multi_id == 0:
+            return d.data
+    return None
+
+
+def _cols(d: dict, names: list[str]) -> np.ndarray:
+    return np.column_stack([np.asarray(d[k], dtype=float) for k in names])
+
+
+def read_ulog(path: str | Path, dialect) -> Iterator[tuple[int, object]]:
+    """(time µs since boot, message) of a ULog in time order; LogError after damage."""
+    path = Path(path)
+    data = path.read_bytes()
+    if not data.startswith(ULOG_MAGIC):
+        raise LogError(f"{path}: byte 0: not a ULog (no ULog header)")
+    damage = find_damage(data)
+    ulog = _load(path, data[: damage[0]] if damage else data)
+    yield from emit(dialect, _entries(ulog, dialect))
+    if damage:
+        raise LogError(f"{path}: byte {damage[0]}: {damage[1]}")
+
+
+def _entries(ulog, dialect) -> list:
+    entries: list = []
+    imu_t = np.zeros(0, dtype=np.int64)
+    gyro = np.zeros((0, 3))
+    sc = _topic(ulog, "sensor_combined")
+    if sc is not None:
+        keep = np.asarray(sc["accelerometer_timestamp_relative"]) != ACCEL_TIME_INVALID
+        imu_t = np.asarray(sc["timestamp"], dtype=np.int64)[keep]
+        accel = _cols(sc, [f"accelerometer_m_s2[{i}]" for i in range(3)])[keep]
+        gyro = _cols(sc, [f"gyro_rad[{i}]" for i in range(3)])[keep]
+        entries += imu_messages(dialect, imu_t, accel, gyro)
+    va = _topic(ulog, "vehicle_attitude")
+    if va is not None:
+        att_t = np.asarray(va["timestamp"], dtype=np.int64)
+        q = _cols(va, [f"q[{i}]" for i in range(4)])
+        if "rollspeed" in va:  # PX4 ≤ 1.10 logged the estimator's rates with the attitude
+            rates = _cols(va, ["rollspeed", "pitchspeed", "yawspeed"])
+        else:
+            rates = newest_at_or_before(att_t, imu_t, gyro)
+        entries += attitude_messages(dialect, att_t, q, euler_from_quaternions(q), rates)
+    t_end = int(ulog.last_timestamp)
+    entries += state_messages(dialect, _states(ulog, dialect), t_end, dialect.MAV_AUTOPILOT_PX4)
+    for m in ulog.logged_messages:
+        # ULog log levels are syslog's ('0'..'7' as characters), numbered as MAV_SEVERITY
+        level = int(m.log_level) - (ord("0") if int(m.log_level) >= ord("0") else 0)
+        entries.append((int(m.timestamp), 2, statustext(dialect, min(max(level, 0), 7),
+                                                        m.message)))  # fmt: skip
+    return entries
+
+
+def _states(ulog, dialect) -> list[tuple[int, dict]]:
+    """The vehicle state timeline from vehicle_status and vehicle_land_detected."""
+    events: list[tuple[int, str, object]] = []
+    vs = _topic(ulog, "vehicle_status")
+    if vs is None:
+        return []  # no arming state nor mode: no HEARTBEAT rather than a made-up one
+    types = vs.get("system_type", np.full(len(vs["timestamp"]), 0))
+    for t, arming, nav, mav_type in zip(vs["timestamp"], vs["arming_state"], vs["nav_state"],
+                                        types, strict=True):  # fmt: skip
+        events.append((int(t), "status", (int(arming), int(nav), int(mav_type))))
+    ld = _topic(ulog, "vehicle_land_detected")
+    if ld is not None:
+        for t, landed in zip(ld["timestamp"], ld["landed"], strict=True):
+            events.append((int(t), "landed", bool(landed)))
+    events.sort(key=lambda e: e[0])
+    state = {"armed": False, "custom_mode": 0, "mav_type": dialect.MAV_TYPE_QUADROTOR,
+             "landed": dialect.MAV_LANDED_STATE_UNDEFINED}  # fmt: skip
+    nav, landed = None, None
+    changes: list[tuple[int, dict]] = []
+    for t, kind, value in events:
+        if kind == "status":
+            arming, nav, mav_type = value
+            state["armed"] = arming == ARMING_STATE_ARMED
+            state["custom_mode"] = px4_custom_mode(nav)
+            state["mav_type"] = mav_type or dialect.MAV_TYPE_QUADROTOR
+        else:
+            landed = value
+        if landed is None:
+            state["landed"] = dialect.MAV_LANDED_STATE_UNDEFINED
+        elif landed:
+            state["landed"] = dialect.MAV_LANDED_STATE_ON_GROUND
+        elif nav in NAV_LANDING:
+            state["landed"] = dialect.MAV_LANDED_STATE_LANDING
+        elif nav in NAV_TAKEOFF:
+            state["landed"] = dialect.MAV_LANDED_STATE_TAKEOFF
+        else:
+            state["landed"] = dialect.MAV_LANDED_STATE_IN_AIR
+        if nav is None:
+            continue  # no HEARTBEAT before the first vehicle_status: its mode is not known
+        changes.append((t, dict(state)))
+    return changes
