@@ -197,15 +197,19 @@ def _add_onboard(sub) -> None:
 def _add_replay(sub) -> None:
     p = sub.add_parser(
         "replay",
-        help="feed a logged flight (tlog) through the onboard process",
-        description="Replay a tlog through the same onboard process and write its outputs to a "
-        "new tlog; the same log gives the same output frames, byte for byte.",
+        help="feed a logged flight (PX4 .ulg, ArduPilot .bin, .tlog) through the onboard process",
+        description="Replay a flight log (PX4 ULog, ArduPilot DataFlash or MAVLink tlog, told "
+        'apart by content; ULog needs pip install "crp[logs]") through the same onboard '
+        "process, write its outputs to a new tlog (the same log gives the same output frames, "
+        "byte for byte) and print a summary: rates, samples used and dropped, detections.",
     )
-    p.add_argument("tlog", help="input tlog (from crp sitl, crp onboard, QGC or MAVProxy)")
+    p.add_argument("log", help="input log: .ulg, .bin or .tlog (crp sitl, crp onboard, QGC, ...)")
     p.add_argument("--out", help="output tlog [<input>-replay.tlog]")
     p.add_argument("--params", help="pipeline parameter file [params/pipeline.toml]")
     p.add_argument("--no-characterization", action="store_true")
     p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
+    p.add_argument("--min-rate", type=float, metavar="HZ",
+                   help="slowest IMU/attitude rate detection accepts [pipeline's]")  # fmt: skip
 
 
 def _add_demo(sub) -> None:

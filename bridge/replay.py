@@ -1,65 +1,320 @@
-"""``crp replay``: feed a logged flight through the onboard process, offline.
+"""``crp replay``: feed a logged flight through the onboard process, offline, and say what it used.
 
-Reads every message of a tlog, keeps the ones the autopilot sent (not the companion's own, so a
-tlog recorded by ``crp onboard`` or by the SITL replays as well as a ground station's), passes
-them to :class:`bridge.onboard.OnboardCore` in log order, and writes its outputs to a new tlog,
-each stamped with the time stamp of the input record that caused it. Nothing depends on the wall
+Reads any flight log (PX4 ULog, ArduPilot DataFlash, MAVLink tlog: :mod:`bridge.flightlog`),
+keeps the messages the autopilot sent (not the companion's own, so a tlog recorded by ``crp
+onboard`` or by the SITL replays as well as a ground station's), passes them to
+:class:`bridge.onboard.OnboardCore` in log order, and writes its outputs to a new tlog, each
+stamped with the time stamp of the input record that caused it. Nothing depends on the wall
 clock: the same input log gives the same output frames, byte for byte. ``--realtime`` paces the
 input at the log's own time stamps (for watching a ground station), otherwise it runs as fast
 as it can.
+
+At the end it prints a summary of the log (:class:`ReplaySummary`): the autopilot, the IMU and
+attitude streams (median rate, largest gap, number of gaps), the samples the pipeline used and
+those it dropped and why, the samples that reached it while detection was not armed and why
+(e.g. an IMU below the rate detection needs), and each detection with its events timed from
+that detection. A damaged log is replayed up to the damage and its summary printed; then the
+damage is reported (exit status 1).
 """
 
 from __future__ import annotations
 
+import math
+import re
+import sys
 import time
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from bridge.dialect import load as load_dialect
-from bridge.onboard import OnboardCore, OnboardOptions, Timeline, describe
-from bridge.tlog import TlogWriter, read_tlog
+from bridge.flightlog import FORMATS, LogError, detect_format, open_flight_log
+from bridge.onboard import OnboardCore, OnboardOptions, Timeline
+from bridge.tlog import TlogError, TlogWriter
 from crp_onboard.params import PipelineParams, load_params
 
+DEFAULT_MIN_RATE_HZ = 150.0  # below this, (5.2)'s timing (made for 200 Hz) does not hold
+GAP_FACTOR = 2.5  # an interval longer than this many median intervals is a gap (lost samples)
+ATTITUDE_KINDS = ("ATTITUDE_QUATERNION", "ATTITUDE")
+AUTOPILOT_NAMES = {"MAV_AUTOPILOT_PX4": "PX4", "MAV_AUTOPILOT_ARDUPILOTMEGA": "ArduPilot"}
 
-def replay(path_in: str | Path, path_out: str | Path | None, params: PipelineParams,
-           options: OnboardOptions | None = None, realtime: bool = False) -> Timeline:  # fmt: skip
-    """Replay ``path_in`` through a fresh onboard core; outputs to ``path_out`` if given."""
+
+@dataclass
+class StreamFigures:
+    """One stream's time stamps, summarized (rates from the median interval, which ignores
+    the pauses of a log, e.g. ArduPilot's while disarmed)."""
+
+    count: int = 0
+    rate_hz: float = math.nan
+    max_gap_ms: float = math.nan
+    gaps: int = 0  # intervals longer than GAP_FACTOR median intervals
+
+    @classmethod
+    def of(cls, times_us: list[int]) -> StreamFigures:
+        t = np.unique(np.asarray(times_us, dtype=np.int64))
+        f = cls(count=len(times_us))
+        if len(t) >= 2:
+            dt = np.diff(t)
+            median = float(np.median(dt))
+            f.rate_hz = 1e6 / median
+            f.max_gap_ms = float(dt.max()) / 1000
+            f.gaps = int(np.count_nonzero(dt > GAP_FACTOR * median))
+        return f
+
+    def text(self) -> str:
+        if self.count == 0:
+            return "none"
+        if self.count == 1:
+            return "1 message"
+        return (f"{self.count} at {self.rate_hz:.1f} Hz (median), largest gap "
+                f"{self.max_gap_ms:.0f} ms, {self.gaps} gaps (> {GAP_FACTOR:g}x)")  # fmt: skip
+
+
+@dataclass
+class Detection:
+    """One detection and the pipeline's events until the next one, times from this one."""
+
+    t_usec: int
+    events: list[tuple[int, str]] = field(default_factory=list)  # (µs after t_usec, text)
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay read, used and dropped, and what it detected (see the module docstring)."""
+
+    path: str
+    format: str
+    min_rate_hz: float
+    start_usec: int | None = None
+    end_usec: int | None = None
+    autopilot: str | None = None  # "PX4", "ArduPilot", another MAV_AUTOPILOT name, None
+    autopilot_ids: tuple[int, int] | None = None
+    mav_type: int | None = None
+    imu: StreamFigures = field(default_factory=StreamFigures)
+    attitude: StreamFigures = field(default_factory=StreamFigures)
+    attitude_kind: str | None = None
+    samples_used: int = 0
+    dropped: Counter = field(default_factory=Counter)  # IMU samples, by reason
+    not_armed: Counter = field(default_factory=Counter)  # used, detection off, by reason
+    other_counts: Counter = field(default_factory=Counter)  # the core's other counters
+    before: list[tuple[int, str]] = field(default_factory=list)  # events before detection 1
+    detections: list[Detection] = field(default_factory=list)
+    damage: str | None = None
+
+    @property
+    def duration_s(self) -> float:
+        if self.start_usec is None:
+            return 0.0
+        return (self.end_usec - self.start_usec) / 1e6
+
+    @property
+    def imu_too_slow(self) -> bool:
+        return self.imu.count == 0 or not self.imu.rate_hz >= self.min_rate_hz
+
+    def text(self) -> str:
+        lines = [f"{self.path} ({FORMATS.get(self.format, self.format)}, "
+                 f"{self.duration_s:.1f} s)"]  # fmt: skip
+        if self.autopilot is None:
+            lines.append("  autopilot: none seen (no autopilot HEARTBEAT in the log)")
+        else:
+            s, c = self.autopilot_ids
+            lines.append(f"  autopilot: {self.autopilot} (system {s}, component {c})")
+        lines.append(f"  HIGHRES_IMU: {self.imu.text()}")
+        lines.append(f"  attitude ({self.attitude_kind or 'ATTITUDE_QUATERNION or ATTITUDE'}): "
+                     f"{self.attitude.text()}")  # fmt: skip
+        if self.imu.count == 0:
+            lines.append(f"  NO HIGHRES_IMU: nothing to detect with (detection needs it at "
+                         f"{self.min_rate_hz:g} Hz or more)")  # fmt: skip
+        elif self.imu_too_slow:
+            lines.append(f"  IMU TOO SLOW: {self.imu.rate_hz:.1f} Hz is below the "
+                         f"{self.min_rate_hz:g} Hz detection needs ((5.2) is timed for 200 Hz "
+                         "samples): detections on this log are not valid")  # fmt: skip
+        dropped = sum(self.dropped.values())
+        lines.append(f"  samples used: {self.samples_used}; dropped: {dropped}"
+                     + _reasons(self.dropped))  # fmt: skip
+        not_armed = sum(self.not_armed.values())
+        if not_armed:
+            lines.append(f"  used with detection off: {not_armed}" + _reasons(self.not_armed))
+        if self.other_counts:
+            lines.append("  also: " + ", ".join(f"{k} {v}" for k, v in self.other_counts.items()))
+        for t, text in self.before:
+            lines.append(f"  {self._log_time(t)}  {text}")
+        if not self.detections:
+            lines.append("  no collision detected")
+        for i, d in enumerate(self.detections, 1):
+            lines.append(f"  detection {i} at {self._log_time(d.t_usec)} (t_D):")
+            for dt, text in d.events:
+                lines.append(f"    t_D {dt / 1000:+8.1f} ms  {text}")
+        if self.damage:
+            lines.append(f"  STOPPED at damage: {self.damage}")
+        return "\n".join(lines)
+
+    def _log_time(self, t: int) -> str:
+        return f"{(t - (self.start_usec or 0)) / 1e6:8.3f} s"
+
+
+def _reasons(c: Counter) -> str:
+    if not c:
+        return ""
+    return " (" + ", ".join(f"{k}: {v}" for k, v in c.most_common()) + ")"
+
+
+@dataclass
+class ReplayResult:
+    timeline: Timeline
+    summary: ReplaySummary
+
+
+def replay_log(path_in: str | Path, path_out: str | Path | None, params: PipelineParams,
+               options: OnboardOptions | None = None, realtime: bool = False,
+               min_rate_hz: float | None = None) -> ReplayResult:  # fmt: skip
+    """Replay any flight log through a fresh onboard core (outputs to ``path_out`` if given).
+
+    A damaged log raises its LogError (or TlogError) after everything before the damage was
+    processed and written, with the summary attached as the exception's ``summary``.
+    """
     options = options or OnboardOptions(quiet=True)
     dialect = load_dialect()
+    vehicle_params = getattr(params, "vehicle", None)
+    if min_rate_hz is None:
+        min_rate_hz = float(getattr(vehicle_params, "min_rate", DEFAULT_MIN_RATE_HZ))
+    elif vehicle_params is not None and hasattr(vehicle_params, "min_rate"):
+        vehicle_params.min_rate = float(min_rate_hz)
+    kind = detect_format(path_in)
+    summary = ReplaySummary(str(path_in), kind, float(min_rate_hz))
     core = OnboardCore(params, options, dialect)
     writer = TlogWriter(path_out) if path_out else None
     own = (options.system_id, options.component_id)
+    imu_times: list[int] = []
+    att_times: dict[str, list[int]] = {k: [] for k in ATTITUDE_KINDS}
+    detections: list[int] = []
+    not_armed: Counter = Counter()
     start_wall = start_log = None
     try:
-        for usec, msg in read_tlog(path_in, dialect):
-            if (msg.get_srcSystem(), msg.get_srcComponent()) == own:
+        for usec, msg in open_flight_log(path_in, dialect):
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if src == own:
                 continue  # the recording companion's own output
+            if summary.start_usec is None:
+                summary.start_usec = usec
+            summary.end_usec = usec
             if realtime:
                 if start_wall is None:
                     start_wall, start_log = time.monotonic(), usec
                 delay = (usec - start_log) * 1e-6 - (time.monotonic() - start_wall)
                 if delay > 0:
                     time.sleep(delay)
-            for reply in core.handle(msg):
+            kind = msg.get_type()
+            used_before = _samples_used(core)
+            replies = core.handle(msg)
+            if kind == "HEARTBEAT" and summary.autopilot is None and core.autopilot_seen:
+                summary.autopilot = _autopilot_name(dialect, msg.autopilot)
+                summary.autopilot_ids = tuple(core.target)
+                summary.mav_type = int(msg.type)
+            if src == tuple(core.target):
+                if kind == "HIGHRES_IMU":
+                    imu_times.append(int(msg.time_usec))
+                elif kind in att_times:
+                    att_times[kind].append(int(msg.time_boot_ms) * 1000)
+            used = _samples_used(core) - used_before
+            off = getattr(core, "detection_off", None)
+            if used and off:
+                not_armed[_reason_kind(off)] += used
+            if core.timeline.detect_usec is not None and (
+                not detections or core.timeline.detect_usec != detections[-1]
+            ):
+                detections.append(core.timeline.detect_usec)
+            for reply in replies:
                 buf = reply.pack(core.mav)
                 if writer:
                     writer.write(usec, buf)
+    except (LogError, TlogError) as exc:
+        summary.damage = str(exc)
+        _finish(summary, core, imu_times, att_times, detections, not_armed)
+        exc.summary = summary
+        raise
     finally:
         if writer:
             writer.close()
-    return core.timeline
+    _finish(summary, core, imu_times, att_times, detections, not_armed)
+    return ReplayResult(core.timeline, summary)
+
+
+def replay(path_in: str | Path, path_out: str | Path | None, params: PipelineParams,
+           options: OnboardOptions | None = None, realtime: bool = False) -> Timeline:  # fmt: skip
+    """:func:`replay_log`'s timeline only (the onboard tests' interface)."""
+    return replay_log(path_in, path_out, params, options, realtime).timeline
+
+
+def _samples_used(core: OnboardCore) -> int:
+    stream = getattr(core, "stream", None)
+    return stream.samples_used if stream is not None else core.timeline.samples
+
+
+def _reason_kind(reason: str) -> str:
+    """A detection-off reason without its figures, so that counts add up by kind."""
+    return re.sub(r"\d+(\.\d+)?", "N", reason)
+
+
+def _autopilot_name(dialect, autopilot: int) -> str:
+    for name, short in AUTOPILOT_NAMES.items():
+        if getattr(dialect, name) == autopilot:
+            return short
+    enum = dialect.enums["MAV_AUTOPILOT"].get(autopilot)
+    return enum.name if enum is not None else f"MAV_AUTOPILOT {autopilot}"
+
+
+def _finish(summary: ReplaySummary, core: OnboardCore, imu_times, att_times, detections,
+            not_armed) -> None:  # fmt: skip
+    summary.imu = StreamFigures.of(imu_times)
+    summary.attitude_kind = next((k for k in ATTITUDE_KINDS if att_times[k]), None)
+    if summary.attitude_kind:
+        summary.attitude = StreamFigures.of(att_times[summary.attitude_kind])
+    summary.samples_used = _samples_used(core)
+    stream = getattr(core, "stream", None)
+    if stream is not None:
+        summary.dropped.update(stream.dropped)
+    elif core.pairer.unpaired:
+        summary.dropped["before first attitude"] += core.pairer.unpaired
+    summary.not_armed = not_armed
+    summary.other_counts.update(core.timeline.counts)
+    events = sorted(core.timeline.events, key=lambda e: e[0])
+    summary.detections = [Detection(t) for t in detections]
+    for t, text in events:
+        owner = None
+        for d in summary.detections:
+            if d.t_usec <= t:
+                owner = d
+        if owner is None:
+            summary.before.append((t, text))
+        else:
+            owner.events.append((t - owner.t_usec, text))
 
 
 def run(args) -> int:
     params = load_params(args.params)
     if args.no_characterization:
         params.characterization.enabled = False
-    if not Path(args.tlog).is_file():
-        raise ValueError(f"{args.tlog}: no such tlog")
-    out = args.out or str(Path(args.tlog).with_suffix("")) + "-replay.tlog"
+    path = Path(args.log)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such log")
+    out = args.out or str(path.with_suffix("")) + "-replay.tlog"
     t0 = time.perf_counter()
-    timeline = replay(args.tlog, out, params, OnboardOptions(quiet=True), args.realtime)
+    try:
+        result = replay_log(path, out, params, OnboardOptions(quiet=True), args.realtime,
+                            args.min_rate)  # fmt: skip
+    except (LogError, TlogError) as exc:
+        summary = getattr(exc, "summary", None)
+        if summary is None:  # nothing read: not a log at all
+            raise
+        print(f"crp replay: {summary.samples_used} samples in {time.perf_counter() - t0:.2f} s "
+              f"-> {out}")  # fmt: skip
+        print(summary.text())
+        print(f"crp replay: error: {exc}", file=sys.stderr)
+        return 1
     wall = time.perf_counter() - t0
-    print(f"crp replay: {timeline.samples} samples in {wall:.2f} s -> {out}")
-    text = describe(timeline)
-    print(text if text else "  no collision detected")
+    print(f"crp replay: {result.summary.samples_used} samples in {wall:.2f} s -> {out}")
+    print(result.summary.text())
     return 0
