@@ -40,6 +40,11 @@ EXTENDED_SYS_STATE     ``vehicle_land_detected.landed`` →   ``EV`` LAND_COMPLE
                        TAKEOFF in auto take-off, IN_AIR     in LAND mode (9) → LANDING; before
                                                             the first event: the opposite of
                                                             its state
+LOCAL_POSITION_NED     ``vehicle_local_position`` ``x..z``  the EKF's ``PN, PE, PD, VN, VE, VD``
+                       (m, NED), ``vx..vz`` (m/s);          (m, m/s, NED), core 0 of the EKF
+                       ``time_boot_ms`` = ``timestamp``     that ``ATT.AEKF`` names (``XKF1``
+                       // 1000                              EKF3, ``NKF1`` EKF2), else the first
+                                                            of ``XKF1``, ``NKF1``, ``EKF1``
 STATUSTEXT             logged messages (``L``: PX4's        ``MSG`` (the texts ArduPilot sends
                        mavlink log), severity = log level   as STATUSTEXT), severity INFO
 =====================  ==================================  ==================================
@@ -47,12 +52,12 @@ STATUSTEXT             logged messages (``L``: PX4's        ``MSG`` (the texts A
 Every message has source system 1, component 1 (MAV_COMP_ID_AUTOPILOT1), as an autopilot sends
 them. HEARTBEAT and EXTENDED_SYS_STATE are sent when the state changes and at 1 Hz in between, as
 an autopilot streams them. A DataFlash message without a time field (``MODE``, ``EV``, ``ERR`` of
-ArduCopter ≤ 3.4) takes the time of the next timed message (DataFlash stops writing while
-disarmed, so an ARMED event belongs to where logging resumes, not to the last message before the
-gap). Before its first arm/disarm event a log's armed state is the opposite of that event's;
-with no event at all it is reported disarmed. Messages of equal time keep this order: HEARTBEAT,
-EXTENDED_SYS_STATE, STATUSTEXT, HIGHRES_IMU, attitude. Units SI, frames FRD body / NED, as the
-messages define them.
+ArduCopter ≤ 3.4) takes the time of the timed message before it, except from an ARMED event on,
+which take the next one's: DataFlash stops writing while disarmed, so a crash check's ERR belongs
+before the pause and the ARMED event where logging resumes. Before its first arm/disarm event a
+log's armed state is the opposite of that event's; with no event at all it is reported disarmed.
+Messages of equal time keep this order: HEARTBEAT, EXTENDED_SYS_STATE, STATUSTEXT, HIGHRES_IMU,
+attitude, LOCAL_POSITION_NED. Units SI, frames FRD body / NED, as the messages define them.
 
 A log that is damaged (cut off, or bytes that are not a message where one must start) yields
 everything before the damage and then raises :class:`LogError` naming the file, the byte offset
@@ -170,6 +175,15 @@ def attitude_messages(dialect, t_us: np.ndarray, q: np.ndarray, euler: np.ndarra
         ms = (t // 1000) & 0xFFFFFFFF
         out.append((t, 4, quat(ms, qq[0], qq[1], qq[2], qq[3], w[0], w[1], w[2], [0.0] * 4)))
         out.append((t, 5, att(ms, e[0], e[1], e[2], w[0], w[1], w[2])))
+    return out
+
+
+def position_messages(dialect, t_us: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> list:
+    """(time, order, message) LOCAL_POSITION_NED entries (m, m/s, NED from the local origin)."""
+    make = dialect.MAVLink_local_position_ned_message
+    out = []
+    for t, p, v in zip(t_us.tolist(), pos.tolist(), vel.tolist(), strict=True):
+        out.append((t, 6, make((t // 1000) & 0xFFFFFFFF, p[0], p[1], p[2], v[0], v[1], v[2])))
     return out
 
 

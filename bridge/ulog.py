@@ -26,11 +26,13 @@ from bridge.flightlog import (
     euler_from_quaternions,
     imu_messages,
     newest_at_or_before,
+    position_messages,
     state_messages,
     statustext,
 )
 
-TOPICS = ["sensor_combined", "vehicle_attitude", "vehicle_status", "vehicle_land_detected"]
+TOPICS = ["sensor_combined", "vehicle_attitude", "vehicle_local_position", "vehicle_status",
+          "vehicle_land_detected"]  # fmt: skip
 # ULog message types (PX4's file format): flag bits, format, info, info multiple, parameter,
 # parameter default, add/remove subscription, data, logging, tagged logging, sync, dropout
 MESSAGE_TYPES = frozenset(b"BFIMPQARDLCSO")
@@ -125,7 +127,12 @@ def read_ulog(path: str | Path, dialect) -> Iterator[tuple[int, object]]:
     if not data.startswith(ULOG_MAGIC):
         raise LogError(f"{path}: byte 0: not a ULog (no ULog header)")
     damage = find_damage(data)
-    ulog = _load(path, data[: damage[0]] if damage else data)
+    try:
+        ulog = _load(path, data[: damage[0]] if damage else data)
+    except LogError:
+        if damage:  # what precedes the damage is not a log by itself: the damage is the news
+            raise LogError(f"{path}: byte {damage[0]}: {damage[1]}") from None
+        raise
     yield from emit(dialect, _entries(ulog, dialect))
     if damage:
         raise LogError(f"{path}: byte {damage[0]}: {damage[1]}")
@@ -151,6 +158,11 @@ def _entries(ulog, dialect) -> list:
         else:
             rates = newest_at_or_before(att_t, imu_t, gyro)
         entries += attitude_messages(dialect, att_t, q, euler_from_quaternions(q), rates)
+    lp = _topic(ulog, "vehicle_local_position")
+    if lp is not None:
+        pos_t = np.asarray(lp["timestamp"], dtype=np.int64)
+        entries += position_messages(dialect, pos_t, _cols(lp, ["x", "y", "z"]),
+                                     _cols(lp, ["vx", "vy", "vz"]))  # fmt: skip
     t_end = int(ulog.last_timestamp)
     entries += state_messages(dialect, _states(ulog, dialect), t_end, dialect.MAV_AUTOPILOT_PX4)
     for m in ulog.logged_messages:

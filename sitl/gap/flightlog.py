@@ -1,8 +1,10 @@
-"""A trial's log as arrays: what a real vehicle records, from a tlog or from messages in memory.
+"""A trial's log as arrays: what a real vehicle records, from a flight log or messages in memory.
 
-Times are the autopilot's own (HIGHRES_IMU ``time_usec``, ATTITUDE* and LOCAL_POSITION_NED
-``time_boot_ms``), in s since boot; the tlog's wall-clock stamps are not used, so a log recorded
-by any ground station or companion gives the same arrays. Frames NED/FRD, SI units.
+A log is a MAVLink tlog, a PX4 ULog or an ArduPilot DataFlash log (``bridge.flightlog``, which
+maps the latter two onto the messages the autopilot sends; docs/logs.md). Times are the
+autopilot's own (HIGHRES_IMU ``time_usec``, ATTITUDE* and LOCAL_POSITION_NED ``time_boot_ms``),
+in s since boot; a tlog's wall-clock stamps are not used, so a log recorded by any ground station
+or companion gives the same arrays. Frames NED/FRD, SI units.
 
 Signals (:data:`SIGNALS`) are sampled on the IMU's clock: HIGHRES_IMU as recorded, the attitude
 and the motion-capture position and velocity linearly interpolated to it (yaw unwrapped first).
@@ -17,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.dialect import load as load_dialect
-from bridge.tlog import read_tlog
+from bridge.flightlog import open_flight_log
 from sitl.rotations import euler_from_quat_many
 
 # name → unit: the residual signals of crp gap, in column order
@@ -175,9 +177,9 @@ def _columns(d: dict[int, tuple], scale: float) -> tuple[np.ndarray, np.ndarray]
 
 
 def read_log(path: str | Path, name: str | None = None, system: int = 1) -> TrialLog:
-    """A TrialLog from a tlog file (records up to any damage; damage is an error)."""
+    """A TrialLog from a tlog, ULog or DataFlash file (damage is an error, with its offset)."""
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such log")
     dialect = load_dialect()
-    return from_messages(name or path.stem, (m for _, m in read_tlog(path, dialect)), system)
+    return from_messages(name or path.stem, (m for _, m in open_flight_log(path, dialect)), system)

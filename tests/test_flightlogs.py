@@ -1,0 +1,289 @@
+"""Real flight logs in: PX4 ULog and ArduPilot DataFlash mapped onto the tlog path's messages.
+
+On the real corpus (``reallogs`` fixture, ../shared/reallogs): frames and units checked by
+physics (a vehicle at rest on the ground measures a specific force of −g along body z, FRD), the
+attitude messages agree with each other, the vehicle state (armed, landed, mode) changes where
+MANIFEST.md says the flight's events are, and damaged copies (made in tmp_path) are read up to
+the damage and then stopped with the file, the byte offset and what was wrong.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from bridge.dataflash import find_damage as dataflash_damage
+from bridge.dialect import load as load_dialect
+from bridge.flightlog import LogError, detect_format, open_flight_log
+from bridge.ulog import find_damage as ulog_damage
+
+G = 9.80665
+PX4_HOVER = "px4_fmuv6c_quadx_stabilized_lowhover_takeoff_land.ulg"
+PX4_AIRBORNE = "px4_fmuv3_quad_airborne_start_descent_landing_lowrate.ulg"
+AP_NEW = "ardupilot_cuavv5nano_quadx_poshold_straightline_goodprops.bin"  # ArduCopter 4.1.3
+AP_OLD = "ardupilot_erlepxf_quad_crash_flip_lowalt.bin"  # ArduCopter 3.3: untimed EV and MODE
+AP_REARMED = "ardupilot_erlepxf_quad_crash_then_loiter_rtl_land.bin"
+
+
+@pytest.fixture(scope="module")
+def dialect():
+    return load_dialect()
+
+
+def _read(path, dialect):
+    return list(open_flight_log(path, dialect))
+
+
+def _state_changes(msgs, kind, field):
+    """(time µs, value) at each change of a HEARTBEAT/EXTENDED_SYS_STATE field."""
+    out, last = [], None
+    for t, m in msgs:
+        if m.get_type() == kind:
+            v = field(m)
+            if v != last:
+                out.append((t, v))
+                last = v
+    return out
+
+
+def _armed(dialect):
+    return lambda m: bool(m.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+@pytest.fixture(scope="module")
+def px4(reallogs, dialect):
+    return _read(reallogs / PX4_HOVER, dialect)
+
+
+@pytest.fixture(scope="module")
+def ardupilot(reallogs, dialect):
+    return _read(reallogs / AP_NEW, dialect)
+
+
+def test_the_format_is_told_by_content_not_by_name(reallogs, tmp_path):
+    tlog = "mavlink_arducopter_pixhawk1_quad_indoor_althold_hover.tlog"
+    for name, kind in ((PX4_HOVER, "ulog"), (AP_NEW, "dataflash"), (tlog, "tlog")):
+        renamed = tmp_path / "flight.log"
+        renamed.write_bytes((reallogs / name).read_bytes()[:4096])
+        assert detect_format(renamed) == kind
+
+
+@pytest.mark.parametrize("which", ["px4", "ardupilot"])
+def test_messages_are_the_autopilots_in_time_order(which, request):
+    msgs = request.getfixturevalue(which)
+    times = [t for t, _ in msgs]
+    assert times == sorted(times)
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for _, m in msgs} == {(1, 1)}
+    # one IMU (instance 0): its samples strictly one after the other (the .bin logs three)
+    imu_t = [m.time_usec for _, m in msgs if m.get_type() == "HIGHRES_IMU"]
+    assert np.all(np.diff(imu_t) > 0)
+    # each is a packed frame, as a parsed message is
+    assert all(m.get_msgbuf()[0] == 0xFD for _, m in msgs[:50])
+
+
+@pytest.mark.parametrize("which", ["px4", "ardupilot"])
+def test_at_rest_before_take_off_the_imu_reads_minus_g_on_body_z(which, request):
+    msgs = request.getfixturevalue(which)
+    landed = _state_changes(msgs, "EXTENDED_SYS_STATE", lambda m: m.landed_state)
+    take_off = next(t for t, v in landed if v == 2)  # MAV_LANDED_STATE_IN_AIR
+    acc = np.array([(m.xacc, m.yacc, m.zacc) for t, m in msgs
+                    if m.get_type() == "HIGHRES_IMU" and t < take_off - 2e6])  # fmt: skip
+    gyro = np.array([(m.xgyro, m.ygyro, m.zgyro) for t, m in msgs
+                     if m.get_type() == "HIGHRES_IMU" and t < take_off - 2e6])  # fmt: skip
+    assert len(acc) > 50
+    mean = acc.mean(axis=0)
+    # FRD body, specific force in m/s²: gravity's reaction points up, i.e. along −z
+    assert mean[2] == pytest.approx(-G, abs=0.3)
+    assert math.hypot(mean[0], mean[1]) < 1.0  # level within ~6°
+    assert np.abs(gyro.mean(axis=0)).max() < 0.05  # rad/s, not deg/s
+
+
+@pytest.mark.parametrize("which", ["px4", "ardupilot"])
+def test_attitude_quaternion_and_euler_agree(which, request):
+    msgs = request.getfixturevalue(which)
+    quat = [m for _, m in msgs if m.get_type() == "ATTITUDE_QUATERNION"]
+    euler = [m for _, m in msgs if m.get_type() == "ATTITUDE"]
+    assert len(quat) == len(euler) > 100
+    for q, e in list(zip(quat, euler, strict=True))[::50]:
+        assert q.time_boot_ms == e.time_boot_ms
+        w, x, y, z = q.q1, q.q2, q.q3, q.q4
+        assert w * w + x * x + y * y + z * z == pytest.approx(1.0, abs=1e-3)
+        # the Z-Y-X angles of the quaternion, computed here independently
+        roll = math.atan2(2 * (w * x + y * z), w * w - x * x - y * y + z * z)
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - x * z))))
+        yaw = math.atan2(2 * (w * z + x * y), w * w + x * x - y * y - z * z)
+        assert (roll, pitch) == pytest.approx((e.roll, e.pitch), abs=1e-3)
+        assert math.remainder(yaw - e.yaw, 2 * math.pi) == pytest.approx(0, abs=1e-3)
+        assert abs(e.pitch) < math.radians(60)  # radians, not degrees
+
+
+def test_px4_state_follows_the_flight(px4, dialect):
+    """MANIFEST: armed on the ground, take-off detected 5.2 s, landing detected 90.8 s (from the
+    ULog header time); Stabilized mode throughout."""
+    start = 104_889_396  # the ULog header's time stamp (µs), MANIFEST's zero
+    beats = [m for _, m in px4 if m.get_type() == "HEARTBEAT"]
+    assert {m.autopilot for m in beats} == {dialect.MAV_AUTOPILOT_PX4}
+    assert {m.type for m in beats} == {dialect.MAV_TYPE_QUADROTOR}
+    assert beats[0].base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED
+    assert beats[0].custom_mode == 7 << 16  # PX4 main mode 7: STABILIZED
+    landed = _state_changes(px4, "EXTENDED_SYS_STATE", lambda m: m.landed_state)
+    on, air = dialect.MAV_LANDED_STATE_ON_GROUND, dialect.MAV_LANDED_STATE_IN_AIR
+    assert [v for _, v in landed] == [on, air, on]
+    assert (landed[1][0] - start) / 1e6 == pytest.approx(5.2, abs=0.3)
+    assert (landed[2][0] - start) / 1e6 == pytest.approx(90.8, abs=0.3)
+    # at 1 Hz between changes, as an autopilot streams them
+    gaps = np.diff([t for t, m in px4 if m.get_type() == "HEARTBEAT"])
+    assert gaps.max() <= 1_000_000
+
+
+def test_ardupilot_state_follows_the_flight(ardupilot, dialect):
+    """MANIFEST (times from the first IMU sample): armed 9.1 s, take-off 26 s (NOT_LANDED),
+    landed 88.1 s (LAND_COMPLETE), disarmed 90.1 s; PosHold (ArduCopter mode 16)."""
+    t0 = next(t for t, m in ardupilot if m.get_type() == "HIGHRES_IMU")
+    beats = [m for _, m in ardupilot if m.get_type() == "HEARTBEAT"]
+    assert {m.autopilot for m in beats} == {dialect.MAV_AUTOPILOT_ARDUPILOTMEGA}
+    assert {m.custom_mode for m in beats} == {16}
+    armed = _state_changes(ardupilot, "HEARTBEAT", _armed(dialect))
+    assert [v for _, v in armed] == [False, True, False]
+    assert [round((t - t0) / 1e6, 1) for t, _ in armed[1:]] == pytest.approx([9.1, 90.1], abs=0.1)
+    landed = _state_changes(ardupilot, "EXTENDED_SYS_STATE", lambda m: m.landed_state)
+    on, air = dialect.MAV_LANDED_STATE_ON_GROUND, dialect.MAV_LANDED_STATE_IN_AIR
+    assert [v for _, v in landed] == [on, air, on]
+    assert [(t - t0) / 1e6 for t, _ in landed[1:]] == pytest.approx([26.0, 88.1], abs=0.15)
+
+
+def test_old_ardupilot_untimed_events_and_the_crash_check(reallogs, dialect):
+    """ArduCopter 3.3 logs EV and MODE without a time; logging stops while disarmed. The crash
+    check (ERR 12/1, MANIFEST 30.9 s) disarms; the re-arm belongs where logging resumes (~53 s),
+    not before the gap."""
+    msgs = _read(reallogs / AP_REARMED, dialect)
+    t0 = next(t for t, m in msgs if m.get_type() == "HIGHRES_IMU")
+    armed = _state_changes(msgs, "HEARTBEAT", _armed(dialect))
+    # the log starts with the ARMED event (logging starts at arming)
+    assert [v for _, v in armed] == [False, True, False, True]
+    arm, disarm, rearm = ((t - t0) / 1e6 for t, _ in armed[1:])
+    assert arm == pytest.approx(0.0, abs=0.05)
+    assert disarm == pytest.approx(30.9, abs=0.2)
+    assert rearm > 50.0
+    imu_t = np.array([t for t, m in msgs if m.get_type() == "HIGHRES_IMU"])
+    resumed = imu_t[np.argmax(np.diff(imu_t)) + 1]
+    assert abs(armed[3][0] - resumed) < 100_000  # within 0.1 s of the resumed IMU stream
+    # ArduCopter ALT_HOLD (2) at the start, LAND (9) before the crash
+    modes = [v for _, v in _state_changes(msgs, "HEARTBEAT", lambda m: m.custom_mode)]
+    assert modes[:3] == [2, 5, 9]
+
+
+def test_a_log_starting_in_the_air_says_so(reallogs, dialect):
+    msgs = _read(reallogs / PX4_AIRBORNE, dialect)
+    landed = _state_changes(msgs, "EXTENDED_SYS_STATE", lambda m: m.landed_state)
+    assert landed[0][1] in (dialect.MAV_LANDED_STATE_IN_AIR, dialect.MAV_LANDED_STATE_LANDING)
+    assert landed[-1][1] == dialect.MAV_LANDED_STATE_ON_GROUND
+
+
+# ----- damage ---------------------------------------------------------------------------------
+def _message_start_near(data: bytes, fraction: float, kind: str) -> int:
+    """The offset of the first message starting after ``fraction`` of the file."""
+    if kind == "ulog":
+        pos, n = 16, len(data)
+        while pos < n * fraction:
+            pos += 3 + int.from_bytes(data[pos : pos + 2], "little")
+        return pos
+    lengths, pos = {0x80: 89}, 0
+    while pos < len(data) * fraction:
+        if data[pos + 2] == 0x80:
+            lengths[data[pos + 3]] = data[pos + 4]
+        pos += lengths[data[pos + 2]]
+    return pos
+
+
+@pytest.mark.parametrize("name,kind", [(PX4_HOVER, "ulog"), (AP_NEW, "dataflash")])
+def test_a_truncated_log_yields_what_precedes_then_says_where(name, kind, reallogs, tmp_path,
+                                                              dialect):  # fmt: skip
+    data = (reallogs / name).read_bytes()
+    whole = _read(reallogs / name, dialect)
+    cut = _message_start_near(data, 0.6, kind) + 5  # five bytes into a message
+    path = tmp_path / f"cut.{kind}"
+    path.write_bytes(data[:cut])
+    got = []
+    with pytest.raises(LogError, match=rf"cut\.{kind}: byte {cut - 5}: message cut off "
+                                       r"\(\d+ of \d+ bytes\)"):  # fmt: skip
+        for t, m in open_flight_log(path, dialect):
+            got.append((t, m))
+    imu = [m.time_usec for _, m in got if m.get_type() == "HIGHRES_IMU"]
+    imu_whole = [m.time_usec for _, m in whole if m.get_type() == "HIGHRES_IMU"]
+    # everything before the damage, as in the whole log, and nothing after it
+    assert 0.4 * len(imu_whole) < len(imu) < 0.8 * len(imu_whole)
+    assert imu == imu_whole[: len(imu)]
+
+
+@pytest.mark.parametrize("name,kind", [(PX4_HOVER, "ulog"), (AP_NEW, "dataflash")])
+def test_corrupt_bytes_stop_the_log_at_their_offset(name, kind, reallogs, tmp_path, dialect):
+    data = bytearray((reallogs / name).read_bytes())
+    at = _message_start_near(bytes(data), 0.5, kind)
+    data[at : at + 3] = b"\x00\x00\x00"
+    path = tmp_path / f"bad.{kind}"
+    path.write_bytes(bytes(data))
+    what = "not a ULog message" if kind == "ulog" else "not a DataFlash message"
+    n = 0
+    with pytest.raises(LogError, match=rf"bad\.{kind}: byte {at}: {what}"):
+        for _ in open_flight_log(path, dialect):
+            n += 1
+    assert n > 1000  # what precedes was yielded
+
+
+def test_not_a_log_is_one_line_naming_the_formats(tmp_path, dialect, reallogs):
+    rng = np.random.default_rng(7)
+    junk = tmp_path / "junk.ulg"
+    junk.write_bytes(rng.integers(0, 256, 5000, dtype=np.uint8).tobytes())
+    with pytest.raises(LogError, match=r"junk\.ulg: byte 0: not a flight log .* PX4 ULog"):
+        list(open_flight_log(junk, dialect))
+    empty = tmp_path / "empty.bin"
+    empty.write_bytes(b"")
+    with pytest.raises(LogError, match="starts empty"):
+        list(open_flight_log(empty, dialect))
+    header_only = tmp_path / "header.ulg"
+    header_only.write_bytes((reallogs / PX4_HOVER).read_bytes()[:10])
+    with pytest.raises(LogError, match=r"byte 10: header cut off \(10 of 16 bytes\)"):
+        list(open_flight_log(header_only, dialect))
+
+
+def test_the_framing_walks_find_no_damage_in_whole_logs(reallogs):
+    assert ulog_damage((reallogs / PX4_HOVER).read_bytes()) is None
+    assert dataflash_damage((reallogs / AP_NEW).read_bytes()) is None
+
+
+def test_without_pyulog_a_ulog_is_one_line_naming_the_extra(reallogs, dialect, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pyulog", None)  # import pyulog now fails
+    with pytest.raises(LogError, match=r'needs pyulog: pip install "crp\[logs\]"'):
+        list(open_flight_log(reallogs / PX4_AIRBORNE, dialect))
+
+
+# ----- crp gap's log loader -------------------------------------------------------------------
+@pytest.mark.parametrize("name", [PX4_HOVER, AP_OLD])
+def test_the_gap_loader_reads_real_ulog_and_dataflash(name, reallogs, dialect):
+    """What crp gap extracts from a real log: IMU, attitude and position on the autopilot's
+    clock (s since boot), NED/FRD. (The corpus has no wall contact: loading, not a diagnosis.)"""
+    from sitl.gap.flightlog import read_log
+
+    msgs = _read(reallogs / name, dialect)
+    log = read_log(reallogs / name)
+    imu = [m for _, m in msgs if m.get_type() == "HIGHRES_IMU"]
+    quat = [m for _, m in msgs if m.get_type() == "ATTITUDE_QUATERNION"]
+    pos = [m for _, m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
+    assert len(log.imu_t) == len({m.time_usec for m in imu}) > 1000
+    assert log.imu_t[0] == pytest.approx(imu[0].time_usec * 1e-6)
+    assert np.all(np.diff(log.imu_t) > 0)
+    assert len(log.att_t) == len({m.time_boot_ms for m in quat}) > 100
+    assert len(log.pos_t) > 100
+    assert np.allclose(np.linalg.norm(log.quaternion, axis=1), 1.0, atol=1e-3)
+    # the flight spans the same clock in all three streams
+    for t in (log.att_t, log.pos_t):
+        assert abs(t[0] - log.imu_t[0]) < 2.0 and abs(t[-1] - log.imu_t[-1]) < 2.0
+    # on the ground at the start: −g on body z; the estimator's altitude is NED (up = −z)
+    assert np.median(log.accel[:50, 2]) == pytest.approx(-G, abs=0.5)
+    sig = log.signals(log.imu_t[100:200])
+    assert np.isfinite(sig[:, :9]).all()
+    assert len(pos) >= len(log.pos_t)
