@@ -1,0 +1,181 @@
+"""``crp replay`` on real PX4 ULog, ArduPilot DataFlash and tlog flights, with its summary.
+
+Every log of the real corpus (../shared/reallogs, ``reallogs`` fixture) replays to its end; the
+summary's rates are checked against MANIFEST.md's (measured there with pyulog and pymavlink, not
+with this code), its sample accounting adds up, the autopilot is the one the log's HEARTBEAT
+names, and a log whose IMU is missing or below the rate detection needs says so. A synthetic tlog
+with two collisions checks that each detection's events are timed from that detection.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from bridge.cli import main as crp
+from bridge.dialect import load as load_dialect
+from bridge.flightlog import LogError
+from bridge.onboard import OnboardOptions
+from bridge.replay import replay_log
+from bridge.tlog import TlogError, TlogWriter
+from crp_onboard.params import load_params
+
+CORPUS = [
+    "px4_fmuv6c_quadx_stabilized_lowhover_takeoff_land.ulg",
+    "px4_cubeorange_quadx_auto_takeoff_hold_land_highvibe.ulg",
+    "px4_fmuv3_quad_airborne_start_descent_landing_lowrate.ulg",
+    "ardupilot_erlepxf_quad_crash_flip_lowalt.bin",
+    "ardupilot_erlepxf_quad_hops_crash_flip.bin",
+    "ardupilot_erlepxf_quad_gps_failsafe_crash.bin",
+    "ardupilot_erlepxf_quad_crash_then_loiter_rtl_land.bin",
+    "ardupilot_erlepxf_quad_auto_mission_normal_flight.bin",
+    "ardupilot_erlepxf_quad_althold_issue_end_impact.bin",
+    "ardupilot_erlepxf_quad_two_crashes_reflown_land.bin",
+    "ardupilot_cuavv5nano_quadx_poshold_straightline_goodprops.bin",
+    "ardupilot_cuavv5nano_quadx_poshold_hover_10mm_cut_prop.bin",
+    "ardupilot_cuavv5nano_quadx_poshold_straightline_25mm_cut_prop.bin",
+    "mavlink_arducopter_pixhawk1_quad_indoor_manual_hops_1.tlog",
+    "mavlink_arducopter_pixhawk1_quad_indoor_manual_hops_2.tlog",
+    "mavlink_arducopter_pixhawk1_quad_indoor_althold_hover.tlog",
+]
+# MANIFEST's IMU rate is the median of the logged stream, as the summary's: within 2 %. For the
+# tlogs (irregular ~3 Hz telemetry, no HIGHRES_IMU) it gives ATTITUDE's count over the duration.
+RATE_TOLERANCE = 0.02
+TLOG_RATE_TOLERANCE = 0.10
+MIN_RATE = 150.0
+
+
+def _manifest(folder) -> dict[str, dict]:
+    """The summary table of MANIFEST.md: file → fmt, autopilot, IMU Hz, attitude Hz."""
+    rows = {}
+    for line in (folder / "MANIFEST.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) >= 4 and cells[0] in CORPUS:
+            imu, att = (float(x) for x in cells[3].split("/"))
+            rows[cells[0]] = {"fmt": cells[1], "autopilot": cells[2], "imu": imu, "att": att}
+    return rows
+
+
+@pytest.fixture(scope="module")
+def manifest(reallogs):
+    return _manifest(reallogs)
+
+
+def _replay(path, **kw):
+    try:
+        return replay_log(path, None, load_params(), OnboardOptions(quiet=True), **kw).summary
+    except (LogError, TlogError) as exc:
+        return exc.summary
+
+
+def test_the_corpus_is_the_manifests(reallogs, manifest):
+    logs = sorted(p.name for p in reallogs.iterdir() if p.suffix in (".ulg", ".bin", ".tlog"))
+    assert logs == sorted(CORPUS) and sorted(manifest) == sorted(CORPUS)
+
+
+@pytest.mark.parametrize("name", CORPUS)
+def test_every_real_log_replays_to_its_end_with_its_summary(name, reallogs, manifest):
+    path = reallogs / name
+    expected = manifest[name]
+    s = _replay(path)
+    text = s.text()
+    # it read to the end: damage only where the file itself is cut inside its last message
+    if s.damage is not None:
+        offset = int(re.search(r"byte (\d+)", s.damage).group(1))
+        assert path.stat().st_size - offset < 600, s.damage
+    # the autopilot, from the log's HEARTBEAT
+    assert s.autopilot == ("PX4" if expected["autopilot"].startswith("PX4") else "ArduPilot")
+    assert s.autopilot_ids == (1, 1)
+    if expected["fmt"] == "tlog":
+        assert s.imu.count == 0 and "NO HIGHRES_IMU" in text  # RAW_IMU only, ~3 Hz
+        assert s.attitude_kind == "ATTITUDE"
+        mean = s.attitude.count / s.duration_s
+        assert mean == pytest.approx(expected["att"], rel=TLOG_RATE_TOLERANCE)
+    else:
+        assert s.imu.rate_hz == pytest.approx(expected["imu"], rel=RATE_TOLERANCE)
+        assert s.attitude.rate_hz == pytest.approx(expected["att"], rel=RATE_TOLERANCE)
+        assert s.attitude_kind == "ATTITUDE_QUATERNION"
+        slow = expected["imu"] < MIN_RATE
+        assert ("IMU TOO SLOW" in text) == slow
+    # every IMU sample is accounted for: used, or dropped with a reason (the last one may still
+    # be waiting for its attitude when the log ends)
+    accounted = s.samples_used + sum(s.dropped.values())
+    assert s.imu.count - 1 <= accounted <= s.imu.count
+    assert f"samples used: {s.samples_used}" in text
+    # each detection's events are timed from it, never before it
+    for d in s.detections:
+        assert all(dt >= 0 for dt, _ in d.events)
+    assert "t_D -" not in text
+
+
+def test_below_rate_samples_are_said_not_used_for_detection(reallogs):
+    s = _replay(reallogs / "ardupilot_cuavv5nano_quadx_poshold_straightline_goodprops.bin")
+    assert s.imu.rate_hz < MIN_RATE and "IMU TOO SLOW: 25.0 Hz is below the 150 Hz" in s.text()
+    # and with the threshold lowered below the log's rate, it is no longer too slow
+    low = _replay(reallogs / "ardupilot_cuavv5nano_quadx_poshold_straightline_goodprops.bin",
+                  min_rate_hz=20.0)  # fmt: skip
+    assert "IMU TOO SLOW" not in low.text() and low.min_rate_hz == 20.0
+
+
+# ----- several detections, each timed from itself -------------------------------------------
+def _hover_tlog(path, hits_s, duration_s=9.0):
+    """A PX4 vehicle hovering level (armed, in the air) at 200 Hz, with a horizontal 5 g, 30 ms
+    push at each time of ``hits_s``: what a wall contact looks like to the IMU."""
+    d = load_dialect()
+    mav = d.MAVLink(None, srcSystem=1, srcComponent=1)
+    w = TlogWriter(path)
+    g = 9.80665
+    for i in range(int(duration_s * 200)):
+        t = 1_000_000 + i * 5000
+        if i % 200 == 0:
+            armed = d.MAV_MODE_FLAG_SAFETY_ARMED | d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            w.write(t, d.MAVLink_heartbeat_message(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_PX4,
+                                                   armed, 3 << 16, d.MAV_STATE_ACTIVE,
+                                                   3).pack(mav))  # fmt: skip
+            w.write(t, d.MAVLink_extended_sys_state_message(0, d.MAV_LANDED_STATE_IN_AIR).pack(mav))
+        hit = any(0 <= (t - 1e6) / 1e6 - h < 0.03 for h in hits_s)
+        ax = -5 * g if hit else 0.0
+        w.write(t, d.MAVLink_highres_imu_message(t, ax, 0.0, -g, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0,
+                                                 0, 0x3F, 0).pack(mav))  # fmt: skip
+        w.write(t, d.MAVLink_attitude_quaternion_message(t // 1000, 1, 0, 0, 0, 0, 0, 0,
+                                                         [0, 0, 0, 0]).pack(mav))  # fmt: skip
+    w.close()
+
+
+def test_each_detection_is_timed_from_itself(tmp_path):
+    path = tmp_path / "two-hits.tlog"
+    hits = (3.0, 6.5)
+    _hover_tlog(path, hits)
+    s = _replay(path)
+    assert len(s.detections) == 2
+    for d, hit in zip(s.detections, hits, strict=True):
+        assert (d.t_usec - 1_000_000) / 1e6 == pytest.approx(hit, abs=0.02)
+        assert d.events and d.events[0][0] == 0  # the detection itself, at t_D +0
+        assert all(0 <= dt < 3e6 for dt, _ in d.events)
+    text = s.text()
+    assert "detection 1 at" in text and "detection 2 at" in text and "t_D -" not in text
+
+
+# ----- the command ------------------------------------------------------------------------------
+def test_crp_replay_of_a_truncated_bin_prints_its_summary_then_the_damage(reallogs, tmp_path,
+                                                                          capsys):  # fmt: skip
+    data = (reallogs / "ardupilot_erlepxf_quad_gps_failsafe_crash.bin").read_bytes()
+    cut = tmp_path / "cut.bin"
+    cut.write_bytes(data[: len(data) // 2 + 7])
+    rc = crp(["replay", str(cut), "--out", str(tmp_path / "out.tlog")])
+    out, err = capsys.readouterr()
+    assert rc == 1
+    assert "autopilot: ArduPilot" in out and "samples used:" in out and "STOPPED at damage" in out
+    assert re.fullmatch(r"crp replay: error: .*cut\.bin: byte \d+: message cut off "
+                        r"\(\d+ of \d+ bytes\)\n", err)  # fmt: skip
+    assert (tmp_path / "out.tlog").stat().st_size > 0  # what precedes was processed
+
+
+def test_crp_replay_of_a_non_log_is_one_line(tmp_path, capsys):
+    junk = tmp_path / "flight.ulg"
+    junk.write_bytes(np.random.default_rng(3).integers(0, 256, 999, dtype=np.uint8).tobytes())
+    rc = crp(["replay", str(junk)])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "not a flight log" in err
