@@ -226,10 +226,9 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
                 not detections or core.timeline.detect_usec != detections[-1]
             ):
                 detections.append(core.timeline.detect_usec)
-            for reply in replies:
-                buf = reply.pack(core.mav)
-                if writer:
-                    writer.write(usec, buf)
+            if writer:  # (packing is most of a reply's cost: only when it is written)
+                for reply in replies:
+                    writer.write(usec, reply.pack(core.mav))
     except (LogError, TlogError) as exc:
         summary.damage = str(exc)
         _finish(summary, core, imu_times, att_times, detections, not_armed)
