@@ -113,6 +113,10 @@ class ReplaySummary:
     def imu_too_slow(self) -> bool:
         return self.imu.count == 0 or not self.imu.rate_hz >= self.min_rate_hz
 
+    @property
+    def attitude_too_slow(self) -> bool:
+        return self.attitude.count == 0 or not self.attitude.rate_hz >= self.min_rate_hz
+
     def text(self) -> str:
         lines = [f"{self.path} ({FORMATS.get(self.format, self.format)}, "
                  f"{self.duration_s:.1f} s)"]  # fmt: skip
@@ -131,6 +135,12 @@ class ReplaySummary:
             lines.append(f"  IMU TOO SLOW: {self.imu.rate_hz:.1f} Hz is below the "
                          f"{self.min_rate_hz:g} Hz detection needs ((5.2) is timed for 200 Hz "
                          "samples): detections on this log are not valid")  # fmt: skip
+        if self.imu.count and self.attitude.count == 0:
+            lines.append("  NO ATTITUDE: no IMU sample can be paired with an attitude")
+        elif self.imu.count and self.attitude_too_slow:
+            lines.append(f"  ATTITUDE TOO SLOW: {self.attitude.rate_hz:.1f} Hz is below the "
+                         f"{self.min_rate_hz:g} Hz detection needs (each sample is rotated by "
+                         "(5.1) with the attitude of its time)")  # fmt: skip
         dropped = sum(self.dropped.values())
         lines.append(f"  samples used: {self.samples_used}; dropped: {dropped}"
                      + _reasons(self.dropped))  # fmt: skip
@@ -152,7 +162,9 @@ class ReplaySummary:
         return "\n".join(lines)
 
     def _log_time(self, t: int) -> str:
-        return f"{(t - (self.start_usec or 0)) / 1e6:8.3f} s"
+        if self.start_usec is None or t < self.start_usec:
+            return "   start  "  # said before the log's first time stamp (e.g. at its HEARTBEAT)
+        return f"{(t - self.start_usec) / 1e6:8.3f} s"
 
 
 def _reasons(c: Counter) -> str:
@@ -191,6 +203,7 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
     att_times: dict[str, list[int]] = {k: [] for k in ATTITUDE_KINDS}
     detections: list[int] = []
     not_armed: Counter = Counter()
+    variants: dict[str, Counter] = {}
     start_wall = start_log = None
     try:
         for usec, msg in open_flight_log(path_in, dialect):
@@ -222,6 +235,7 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
             off = getattr(core, "detection_off", None)
             if used and off:
                 not_armed[_reason_kind(off)] += used
+                variants.setdefault(_reason_kind(off), Counter())[off] += used
             if core.timeline.detect_usec is not None and (
                 not detections or core.timeline.detect_usec != detections[-1]
             ):
@@ -231,13 +245,13 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
                     writer.write(usec, reply.pack(core.mav))
     except (LogError, TlogError) as exc:
         summary.damage = str(exc)
-        _finish(summary, core, imu_times, att_times, detections, not_armed)
+        _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))
         exc.summary = summary
         raise
     finally:
         if writer:
             writer.close()
-    _finish(summary, core, imu_times, att_times, detections, not_armed)
+    _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))
     return ReplayResult(core.timeline, summary)
 
 
@@ -254,7 +268,12 @@ def _samples_used(core: OnboardCore) -> int:
 
 def _reason_kind(reason: str) -> str:
     """A detection-off reason without its figures, so that counts add up by kind."""
-    return re.sub(r"\d+(\.\d+)?", "N", reason)
+    return re.sub(r"\d+(\.\d+)?", "#", reason)
+
+
+def _label_kinds(counts: Counter, variants: dict[str, Counter]) -> Counter:
+    """Counts by kind, each labelled with its most frequent wording (e.g. "IMU 25 Hz, ...")."""
+    return Counter({variants[k].most_common(1)[0][0]: n for k, n in counts.items()})
 
 
 def _autopilot_name(dialect, autopilot: int) -> str:

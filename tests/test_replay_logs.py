@@ -17,7 +17,7 @@ import pytest
 from bridge.cli import main as crp
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import LogError
-from bridge.onboard import OnboardOptions
+from bridge.onboard import OnboardCore, OnboardOptions
 from bridge.replay import replay_log
 from bridge.tlog import TlogError, TlogWriter
 from crp_onboard.params import load_params
@@ -63,6 +63,11 @@ def manifest(reallogs):
     return _manifest(reallogs)
 
 
+def _core_gates_detection() -> bool:
+    """Whether the onboard core arms detection only on good streams (and says why not)."""
+    return hasattr(OnboardCore(load_params(), OnboardOptions(quiet=True)), "detection_off")
+
+
 def _replay(path, **kw):
     try:
         return replay_log(path, None, load_params(), OnboardOptions(quiet=True), **kw).summary
@@ -99,6 +104,10 @@ def test_every_real_log_replays_to_its_end_with_its_summary(name, reallogs, mani
         assert s.attitude_kind == "ATTITUDE_QUATERNION"
         slow = expected["imu"] < MIN_RATE
         assert ("IMU TOO SLOW" in text) == slow
+        # real logs record the attitude at 10-50 Hz (PX4's default profile, ArduCopter's ATT)
+        assert ("ATTITUDE TOO SLOW" in text) == (expected["att"] < MIN_RATE)
+        if _core_gates_detection():  # then no sample of a too-slow log reached detection
+            assert sum(s.not_armed.values()) == s.samples_used
     # every IMU sample is accounted for: used, or dropped with a reason (the last one may still
     # be waiting for its attitude when the log ends)
     accounted = s.samples_used + sum(s.dropped.values())
