@@ -149,14 +149,16 @@ class ReplaySummary:
             lines.append(f"  used with detection off: {not_armed}" + _reasons(self.not_armed))
         if self.other_counts:
             lines.append("  also: " + ", ".join(f"{k} {v}" for k, v in self.other_counts.items()))
-        for t, text in self.before:
-            lines.append(f"  {self._log_time(t)}  {text}")
+        for t, text, n, t_last in _collapse(self.before):
+            again = f"  (x{n}, the last at {self._log_time(t_last).strip()})" if n > 1 else ""
+            lines.append(f"  {self._log_time(t)}  {text}{again}")
         if not self.detections:
             lines.append("  no collision detected")
         for i, d in enumerate(self.detections, 1):
             lines.append(f"  detection {i} at {self._log_time(d.t_usec)} (t_D):")
-            for dt, text in d.events:
-                lines.append(f"    t_D {dt / 1000:+8.1f} ms  {text}")
+            for dt, text, n, dt_last in _collapse(d.events):
+                again = f"  (x{n}, the last at t_D {dt_last / 1000:+.1f} ms)" if n > 1 else ""
+                lines.append(f"    t_D {dt / 1000:+8.1f} ms  {text}{again}")
         if self.damage:
             lines.append(f"  STOPPED at damage: {self.damage}")
         return "\n".join(lines)
@@ -165,6 +167,19 @@ class ReplaySummary:
         if self.start_usec is None or t < self.start_usec:
             return "   start  "  # said before the log's first time stamp (e.g. at its HEARTBEAT)
         return f"{(t - self.start_usec) / 1e6:8.3f} s"
+
+
+def _collapse(events: list[tuple[int, str]]) -> list[tuple[int, str, int, int]]:
+    """Runs of events that differ only in their figures (the core says "IMU 52 Hz", then
+    "IMU 54 Hz", ...) as (first time, first text, how many, last time)."""
+    out: list[list] = []
+    for t, text in events:
+        if out and _reason_kind(out[-1][1]) == _reason_kind(text):
+            out[-1][2] += 1
+            out[-1][3] = t
+        else:
+            out.append([t, text, 1, t])
+    return [tuple(e) for e in out]
 
 
 def _reasons(c: Counter) -> str:
