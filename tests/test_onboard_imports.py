@@ -14,9 +14,11 @@ project's own ``crp_onboard`` and ``bridge``. This is checked two ways:
 * dynamically: a fresh interpreter in which the forbidden packages cannot be imported at all
   imports every module, builds the dialect and parses the onboard subcommands.
 
-The one exception: ``bridge/cli.py`` is the single ``crp`` entry point, so it imports ``sitl``
+The exceptions: ``bridge/cli.py`` is the single ``crp`` entry point, so it imports ``sitl``
 for the simulator subcommands (simulate, sweep, chapter3, sitl), but only inside functions, so
-that importing it (and running ``crp onboard``) never touches the simulator.
+that importing it (and running ``crp onboard``) never touches the simulator; and
+``bridge/ulog.py`` reads PX4 ULog with pyulog, the optional extra ``crp[logs]``, imported only
+when a ULog is read (without it, one line says what to install).
 
 Modules are found by walking the package directories, so modules added later are covered.
 """
@@ -42,7 +44,7 @@ PACKAGES = ("crp_onboard", "bridge")
 THIRD_PARTY = frozenset({"numpy", "pymavlink", "tomli"})
 ALLOWED = frozenset(sys.stdlib_module_names) | THIRD_PARTY | frozenset(PACKAGES)
 # module -> top-level packages it may import inside functions (never at module level).
-LAZY_ONLY = {"bridge.cli": frozenset({"sitl"})}
+LAZY_ONLY = {"bridge.cli": frozenset({"sitl"}), "bridge.ulog": frozenset({"pyulog"})}
 # What the dynamic check makes unimportable: the simulator and its dependencies, the SITL test
 # clients, the benchmark's comparison simulator, and fuzzy-logic packages that a CRI
 # implementation might reach for.
