@@ -333,6 +333,8 @@ def run(args) -> int:
     path = Path(args.log)
     if not path.is_file():
         raise ValueError(f"{path}: no such log")
+    if args.min_rate is not None and not args.min_rate > 0:
+        raise ValueError(f"--min-rate {args.min_rate:g}: must be a rate above 0 Hz")
     out = args.out or str(path.with_suffix("")) + "-replay.tlog"
     t0 = time.perf_counter()
     try:
