@@ -263,13 +263,13 @@ def test_without_pyulog_a_ulog_is_one_line_naming_the_extra(reallogs, dialect, m
 
 # ----- crp gap's log loader -------------------------------------------------------------------
 @pytest.mark.parametrize("name", [PX4_HOVER, AP_OLD])
-def test_the_gap_loader_reads_real_ulog_and_dataflash(name, reallogs, dialect):
+def test_the_gap_loader_reads_real_ulog_and_dataflash(name, reallogs, dialect, request):
     """What crp gap extracts from a real log: IMU, attitude and position on the autopilot's
     clock (s since boot), NED/FRD. (The corpus has no wall contact: loading, not a diagnosis.)"""
-    from sitl.gap.flightlog import read_log
+    from sitl.gap.flightlog import from_messages, read_log
 
-    msgs = _read(reallogs / name, dialect)
-    log = read_log(reallogs / name)
+    msgs = request.getfixturevalue("px4") if name == PX4_HOVER else _read(reallogs / name, dialect)
+    log = read_log(reallogs / name) if name == AP_OLD else from_messages(name, (m for _, m in msgs))
     imu = [m for _, m in msgs if m.get_type() == "HIGHRES_IMU"]
     quat = [m for _, m in msgs if m.get_type() == "ATTITUDE_QUATERNION"]
     pos = [m for _, m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
