@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import io
 import struct
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from bridge.flightlog import (
     LogError,
     attitude_messages,
     emit,
+    first_disorder,
     imu_messages,
     newest_at_or_before,
     position_messages,
@@ -63,8 +65,29 @@ def find_damage(data: bytes) -> tuple[int, str] | None:
         if pos + length > n:
             return (pos, f"message cut off ({n - pos} of {length} bytes)")
         if kind == FMT_TYPE:
+            problem = _fmt_problem(data[pos + 3 : pos + FMT_LENGTH])
+            if problem:
+                return (pos, f"a FMT message that does not parse ({problem}); corrupt")
             lengths[data[pos + 3]] = data[pos + 4]
         pos += length
+    return None
+
+
+def _fmt_problem(body: bytes) -> str | None:
+    """What is wrong with a FMT message's body (Type, Length, Name, Format, Columns), or None:
+    its format must be DataFlash's (pymavlink's table) and its length what the format packs."""
+    from pymavlink.DFReader import FORMAT_TO_STRUCT
+
+    name = body[2:6].split(b"\0", 1)[0]
+    fmt = body[6:22].split(b"\0", 1)[0].decode("latin-1")
+    if not name or not all(48 <= c < 123 for c in name):
+        return f"name {name!r}"
+    unknown = [c for c in fmt if c not in FORMAT_TO_STRUCT]
+    if unknown:
+        return f"{name.decode()}: format character {unknown[0]!r}"
+    size = 3 + struct.calcsize("<" + "".join(FORMAT_TO_STRUCT[c][0] for c in fmt))
+    if size != body[1]:
+        return f"{name.decode()}: length {body[1]}, its format packs {size} bytes"
     return None
 
 
@@ -73,16 +96,30 @@ def read_dataflash(path: str | Path, dialect) -> Iterator[tuple[int, object]]:
     path = Path(path)
     data = path.read_bytes()
     damage = find_damage(data)
-    limit = damage[0] if damage else len(data)
-    records = _records(path, limit)
+    if damage is None:
+        records, disorder = _records(path, path)
+    else:
+        # DFReader is handed only what precedes the damage: its indexer would note every bad
+        # byte after it on the process's stderr (from C), and index past it
+        with tempfile.TemporaryDirectory() as tmp:
+            prefix = Path(tmp) / "prefix.bin"
+            prefix.write_bytes(data[: damage[0]])
+            try:
+                records, disorder = _records(path, prefix)
+            except LogError:  # what precedes is no log by itself (e.g. its FMTs are cut)
+                raise LogError(f"{path}: byte {damage[0]}: {damage[1]}") from None
     yield from emit(dialect, _entries(records, dialect))
+    if disorder is not None:
+        damage = disorder
     if damage:
         raise LogError(f"{path}: byte {damage[0]}: {damage[1]}")
 
 
-def _records(path: Path, limit: int) -> list[tuple[int, str, dict]]:
-    """(time µs, type, fields) of the mapped types that end at or before ``limit``, in time
-    order; a message without a time field is placed by :func:`_place_untimed`.
+def _records(path: Path, source: Path) -> tuple[list[tuple[int, str, dict]], tuple | None]:
+    """(time µs, type, fields) of the mapped types in ``source`` (the log, or what precedes its
+    damage) in time order, and the first time stamp out of its type's order as (byte offset,
+    what) or None: only the messages before it are kept. A message without a time field is
+    placed by :func:`_place_untimed`.
 
     DFReader parses the FMT messages and indexes every message's offset by type; the few types
     used here are then unpacked from those offsets with the formats' own struct layouts and
@@ -91,7 +128,7 @@ def _records(path: Path, limit: int) -> list[tuple[int, str, dict]]:
     # DFReader notes bad bytes on stderr; find_damage has already said where they are
     with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
         try:
-            reader = _index(path)
+            reader = _index(source)
         except Exception as exc:  # whatever a damaged FMT section makes DFReader raise
             raise LogError(f"{path}: not a readable DataFlash log ({exc})") from None
     data = reader.data_map
@@ -105,8 +142,8 @@ def _records(path: Path, limit: int) -> list[tuple[int, str, dict]]:
         columns = fmt.columns
         mults = fmt.msg_mults
         for ofs in reader.offsets[type_id]:
-            if ofs + fmt.len > limit:
-                break  # offsets are in file order: the rest is past the damage
+            if ofs + fmt.len > reader.data_len:
+                break  # a cut-off last message
             values = unpack(data, ofs + 3)
             fields = {}
             for c, v, m in zip(columns, values, mults, strict=False):
@@ -118,22 +155,51 @@ def _records(path: Path, limit: int) -> list[tuple[int, str, dict]]:
             found.append((ofs, name, fields))
     reader.close()
     found.sort(key=lambda r: r[0])  # file order
+    disorder = _disorder(found)
+    if disorder is not None:
+        found = [r for r in found if r[0] < disorder[2]]
     out: list[tuple[int, str, dict]] = []
     untimed: list[tuple[str, dict]] = []
     for _ofs, name, f in found:
-        t = f.get("TimeUS")
-        if t is None and "TimeMS" in f:
-            t = f["TimeMS"] * 1000
+        t = _time(f)
         if t is None:
             untimed.append((name, f))
             continue
-        out += _place_untimed(untimed, out[-1][0] if out else None, int(t))
+        out += _place_untimed(untimed, out[-1][0] if out else None, t)
         untimed.clear()
-        out.append((int(t), name, f))
+        out.append((t, name, f))
     if untimed and out:
         out += _place_untimed(untimed, out[-1][0], None)
     out.sort(key=lambda r: r[0])  # stable: file order within one time
-    return out
+    return out, (disorder[:2] if disorder else None)
+
+
+def _time(f: dict) -> int | None:
+    if "TimeUS" in f:
+        return int(f["TimeUS"])
+    if "TimeMS" in f:
+        return int(f["TimeMS"]) * 1000
+    return None
+
+
+def _disorder(found: list) -> tuple[int, str, int] | None:
+    """(byte offset, what, the first offset not to keep) at the first pair of one type's time
+    stamps that cannot both be right (:data:`bridge.flightlog.MAX_TIME_STEP_US`)."""
+    by_type: dict[str, list[tuple[int, int]]] = {}
+    for ofs, name, f in found:
+        t = _time(f)
+        if t is not None:
+            by_type.setdefault(name, []).append((ofs, t))
+    first = None
+    for name, rows in by_type.items():
+        i = first_disorder(np.array([t for _, t in rows], dtype=np.int64))
+        if i is None:
+            continue
+        (ofs_a, t_a), (ofs_b, t_b) = rows[i], rows[i + 1]
+        if first is None or ofs_a < first[2]:
+            first = (ofs_b, f"{name} time stamp {t_b} µs after {t_a} µs (byte {ofs_a}); corrupt",
+                     ofs_a)  # fmt: skip
+    return first
 
 
 def _place_untimed(run: list, before: int | None, after: int | None) -> list:

@@ -59,9 +59,12 @@ log's armed state is the opposite of that event's; with no event at all it is re
 Messages of equal time keep this order: HEARTBEAT, EXTENDED_SYS_STATE, STATUSTEXT, HIGHRES_IMU,
 attitude, LOCAL_POSITION_NED. Units SI, frames FRD body / NED, as the messages define them.
 
-A log that is damaged (cut off, or bytes that are not a message where one must start) yields
-everything before the damage and then raises :class:`LogError` naming the file, the byte offset
-and what was wrong; a file that is none of the three formats raises it at once.
+A log that is damaged (cut off, bytes that are not a message where one must start, or a time
+stamp out of its topic's order) yields everything before the damage and then raises
+:class:`LogError` naming the file, the byte offset (or the topic and sample) and what was wrong;
+a file that is none of the three formats raises it at once. Neither ULog nor DataFlash has
+checksums: corrupt bytes inside a message's payload are found only where they break its
+framing or its time stamp.
 """
 
 from __future__ import annotations
@@ -81,6 +84,9 @@ FORMATS = {"ulog": "PX4 ULog", "dataflash": "ArduPilot DataFlash", "tlog": "MAVL
 # Order of messages with equal time stamps (see the module docstring).
 ORDER = {"HEARTBEAT": 0, "EXTENDED_SYS_STATE": 1, "STATUSTEXT": 2, "HIGHRES_IMU": 3}
 HIGHRES_IMU_ACCEL_GYRO = 0b111111  # fields_updated: x/y/z acc and gyro only
+# A topic's time stamps only grow; one that goes back, or jumps ahead by more than a day, is a
+# corrupt time stamp (neither format has checksums: corrupt payload bytes show only this way).
+MAX_TIME_STEP_US = 86_400_000_000
 
 
 class LogError(ValueError):
@@ -144,6 +150,16 @@ def quaternions_from_euler(e: np.ndarray) -> np.ndarray:
     cy, sy = np.cos(e[:, 2] / 2), np.sin(e[:, 2] / 2)
     return np.column_stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
                             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])  # fmt: skip
+
+
+def first_disorder(t: np.ndarray) -> int | None:
+    """Index i of the first pair (t[i], t[i+1]) of a topic's time stamps that cannot both be
+    right (see :data:`MAX_TIME_STEP_US`), or None."""
+    if len(t) < 2:
+        return None
+    dt = np.diff(np.asarray(t, dtype=np.int64))
+    bad = np.flatnonzero((dt < 0) | (dt > MAX_TIME_STEP_US))
+    return int(bad[0]) if len(bad) else None
 
 
 def newest_at_or_before(t_query: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -24,6 +24,7 @@ from bridge.flightlog import (
     attitude_messages,
     emit,
     euler_from_quaternions,
+    first_disorder,
     imu_messages,
     newest_at_or_before,
     position_messages,
@@ -133,9 +134,38 @@ def read_ulog(path: str | Path, dialect) -> Iterator[tuple[int, object]]:
         if damage:  # what precedes the damage is not a log by itself: the damage is the news
             raise LogError(f"{path}: byte {damage[0]}: {damage[1]}") from None
         raise
-    yield from emit(dialect, _entries(ulog, dialect))
+    entries = _entries(ulog, dialect)
+    disorder = _disorder(ulog)
+    if disorder is not None:  # keep what comes before the corrupt time stamp
+        entries = [e for e in entries if e[0] <= disorder[0]]
+    t_end = max((e[0] for e in entries), default=0)
+    states = [c for c in _states(ulog, dialect) if c[0] <= t_end]
+    entries += state_messages(dialect, states, t_end, dialect.MAV_AUTOPILOT_PX4)
+    yield from emit(dialect, entries)
+    if disorder is not None:
+        raise LogError(f"{path}: {disorder[1]}")
     if damage:
         raise LogError(f"{path}: byte {damage[0]}: {damage[1]}")
+
+
+def _disorder(ulog) -> tuple[int, str] | None:
+    """(the last time to keep, what) at the first time stamp out of order in a topic used."""
+    first = None
+    topics = [(n, _topic(ulog, n)) for n in TOPICS]
+    topics.append(("logged messages", {"timestamp": [m.timestamp for m in ulog.logged_messages]}))
+    for name, d in topics:
+        if d is None:
+            continue
+        t = np.asarray(d["timestamp"], dtype=np.int64)
+        i = first_disorder(t)
+        if i is None:
+            continue
+        keep = int(t[i - 1]) if i > 0 else -1
+        what = (f"{name} sample {i + 1}: time stamp {int(t[i + 1])} µs after {int(t[i])} µs; "
+                "corrupt")  # fmt: skip
+        if first is None or keep < first[0]:
+            first = (keep, what)
+    return first
 
 
 def _entries(ulog, dialect) -> list:
@@ -163,8 +193,6 @@ def _entries(ulog, dialect) -> list:
         pos_t = np.asarray(lp["timestamp"], dtype=np.int64)
         entries += position_messages(dialect, pos_t, _cols(lp, ["x", "y", "z"]),
                                      _cols(lp, ["vx", "vy", "vz"]))  # fmt: skip
-    t_end = int(ulog.last_timestamp)
-    entries += state_messages(dialect, _states(ulog, dialect), t_end, dialect.MAV_AUTOPILOT_PX4)
     for m in ulog.logged_messages:
         # ULog log levels are syslog's ('0'..'7' as characters), numbered as MAV_SEVERITY
         level = int(m.log_level) - (ord("0") if int(m.log_level) >= ord("0") else 0)

@@ -234,6 +234,70 @@ def test_corrupt_bytes_stop_the_log_at_their_offset(name, kind, reallogs, tmp_pa
     assert n > 1000  # what precedes was yielded
 
 
+def msg_id_bytes(msg_id: int | None) -> bytes:
+    return b"" if msg_id is None else msg_id.to_bytes(2, "little")
+
+
+def _ulog_data_message(data: bytes, topic: str, fraction: float) -> int:
+    """Offset of the first data message ('D') of ``topic`` after ``fraction`` of a ULog."""
+    pos, msg_id = 16, None
+    while pos < len(data):
+        size, kind = data[pos] | data[pos + 1] << 8, data[pos + 2]
+        body = data[pos + 3 : pos + 3 + size]
+        if kind == ord("A") and body[3:].decode() == topic and body[0] == 0:
+            msg_id = int.from_bytes(body[1:3], "little")
+        elif kind == ord("D") and pos > len(data) * fraction and body[:2] == msg_id_bytes(msg_id):
+            return pos
+        pos += 3 + size
+    raise AssertionError(f"no {topic} data")
+
+
+def _dataflash_message(data: bytes, name: bytes, fraction: float) -> tuple[int, int]:
+    """(offset, FMT offset) of the first ``name`` message after ``fraction`` of a log."""
+    lengths, types, pos = {0x80: 89}, {}, 0
+    while pos < len(data):
+        kind = data[pos + 2]
+        if kind == 0x80:
+            lengths[data[pos + 3]] = data[pos + 4]
+            types[data[pos + 5 : pos + 9].rstrip(b"\0")] = (data[pos + 3], pos)
+        elif kind == types.get(name, (None,))[0] and pos > len(data) * fraction:
+            return pos, types[name][1]
+        pos += lengths[kind]
+    raise AssertionError(f"no {name!r}")
+
+
+def test_a_corrupt_time_stamp_stops_the_log_before_it(reallogs, tmp_path, dialect):
+    """Neither format has checksums: a corrupt time stamp is found by its topic's order."""
+    whole = _read(reallogs / PX4_HOVER, dialect)
+    data = bytearray((reallogs / PX4_HOVER).read_bytes())
+    at = _ulog_data_message(bytes(data), "sensor_combined", 0.5)
+    data[at + 5 : at + 13] = (2**62).to_bytes(8, "little")  # its time stamp: 146 000 years
+    path = tmp_path / "bad-time.ulg"
+    path.write_bytes(bytes(data))
+    got = []
+    with pytest.raises(LogError, match=r"bad-time\.ulg: sensor_combined sample \d+: time stamp "
+                                       r"\d+ µs after \d+ µs; corrupt"):  # fmt: skip
+        for t, _ in open_flight_log(path, dialect):
+            got.append(t)
+    assert 0.3 * len(whole) < len(got) < 0.7 * len(whole) and max(got) < 2**40
+    data = bytearray((reallogs / AP_NEW).read_bytes())
+    at, _ = _dataflash_message(bytes(data), b"IMU", 0.5)
+    data[at + 3 : at + 11] = (2**62).to_bytes(8, "little")  # TimeUS, the first field
+    path = tmp_path / "bad-time.bin"
+    path.write_bytes(bytes(data))
+    with pytest.raises(LogError, match=rf"bad-time\.bin: byte {at}: IMU time stamp \d+ µs after"):
+        list(open_flight_log(path, dialect))
+    # a FMT whose format is not DataFlash's
+    data = bytearray((reallogs / AP_NEW).read_bytes())
+    _, fmt_at = _dataflash_message(bytes(data), b"ATT", 0.0)
+    data[fmt_at + 9] = ord("!")
+    path = tmp_path / "bad-fmt.bin"
+    path.write_bytes(bytes(data))
+    with pytest.raises(LogError, match=rf"byte {fmt_at}: a FMT message that does not parse "
+                                       r"\(ATT: format character '!'\)"):  # fmt: skip
+        list(open_flight_log(path, dialect))
+
+
 def test_not_a_log_is_one_line_naming_the_formats(tmp_path, dialect, reallogs):
     rng = np.random.default_rng(7)
     junk = tmp_path / "junk.ulg"
