@@ -14,9 +14,10 @@ project's own ``crp_onboard`` and ``bridge``. This is checked two ways:
 * dynamically: a fresh interpreter in which the forbidden packages cannot be imported at all
   imports every module, builds the dialect and parses the onboard subcommands.
 
-There is no exception: the ``crp`` command (``bridge/cli.py``) finds the simulator's subcommands
-through the ``crp.commands`` entry points, so it never names ``sitl`` (tests/test_layers.py
-checks the other layers).
+The ``crp`` command (``bridge/cli.py``) finds the simulator's subcommands through the
+``crp.commands`` entry points, so it never names ``sitl`` (tests/test_layers.py checks the other
+layers). The one exception: ``bridge/ulog.py`` reads PX4 ULog with pyulog, the optional extra
+``crp[logs]``, imported only when a ULog is read (without it, one line says what to install).
 
 Modules are found by walking the package directories, so modules added later are covered.
 """
@@ -39,11 +40,12 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("crp_onboard", "bridge")
 # tomli stands in for the standard library's tomllib on Python 3.10 only (a declared dependency
 # there, never imported on 3.11 and later).
-THIRD_PARTY = frozenset({"numpy", "pymavlink", "tomli"})
+# fastcrc is pymavlink's own dependency: the generated dialect module (bridge/dialect/crp_v20.py)
+# computes its CRCs with it when it imports.
+THIRD_PARTY = frozenset({"numpy", "pymavlink", "tomli", "fastcrc"})
 ALLOWED = frozenset(sys.stdlib_module_names) | THIRD_PARTY | frozenset(PACKAGES)
-# module -> top-level packages it may import inside functions (never at module level); none
-# today, kept so that the checker's own tests show how such an exception is checked.
-LAZY_ONLY: dict[str, frozenset[str]] = {}
+# module -> top-level packages it may import inside functions (never at module level)
+LAZY_ONLY: dict[str, frozenset[str]] = {"bridge.ulog": frozenset({"pyulog"})}
 # What the dynamic check makes unimportable: the simulator and its dependencies, the SITL test
 # clients, the benchmark's comparison simulator, and fuzzy-logic packages that a CRI
 # implementation might reach for.
