@@ -35,19 +35,35 @@ CASES = {  # scenario: (flight duration s, expected CRI sign, the uncontrolled c
 }
 
 
-def _fly_with_process(scenario, duration, tlog, onboard_tlog):
+def _fly_with_process(scenario, duration, tlog, onboard_tlog, params):
     port = free_udp_port()
-    with onboard_process(f"udpin:127.0.0.1:{port}", "--tlog", onboard_tlog):
+    with onboard_process(f"udpin:127.0.0.1:{port}", "--tlog", onboard_tlog, "--params", params):
         return fly(scenario, duration, companion=str(port), tlog=tlog, noise=NOISE)
+
+
+def _patient_params(folder) -> str:
+    """The pipeline's parameters with the live link's watchdog at 2 s instead of 50 ms. The
+    watchdog runs on the wall clock, and a lockstep SITL on a loaded machine can take longer
+    than 50 ms for a sample: these tests check what the pipeline does with its samples, which
+    must not depend on the machine's load (tests/test_hardening.py checks the watchdog)."""
+    from crp_onboard.params import DEFAULT_FILE
+
+    text = DEFAULT_FILE.read_text()
+    line = next(x for x in text.splitlines() if x.startswith("stale_after"))
+    path = folder / "pipeline.toml"
+    path.write_text(text.replace(line, "stale_after = 2.0"))
+    assert load_params(path).reorientation.stale_after == 2.0
+    return str(path)
 
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
     out = {}
+    params = _patient_params(tmp_path_factory.mktemp("params"))
     for name, (duration, _, _) in CASES.items():
         folder = tmp_path_factory.mktemp(name)
         tlog, onboard_tlog = str(folder / "sitl.tlog"), str(folder / "onboard.tlog")
-        out[name] = (_fly_with_process(name, duration, tlog, onboard_tlog), tlog)
+        out[name] = (_fly_with_process(name, duration, tlog, onboard_tlog, params), tlog)
     return out
 
 
