@@ -31,6 +31,7 @@ import numpy as np
 from bridge.dialect import load as load_dialect
 from bridge.links import open_link
 from bridge.signing import signing_from_args
+from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
 from crp_onboard.messages import RECOVERING
 from crp_onboard.pairing import Pairer
@@ -83,6 +84,7 @@ class OnboardCore:
             from bridge.signing import apply
 
             apply(self.mav, self.opt.signing)
+        self.texts = StatusTextSender(self.mav)  # long texts in MAVLink 2 chunks, whole
         self.params = params
         self.pipeline = Pipeline(params)
         self.pairer = Pairer()
@@ -181,7 +183,7 @@ class OnboardCore:
             tl.cri = o.characterized.cri
         for ph in o.phases:
             tl.events.append((ph.time_usec, ph.text))
-            out.append(self.mav.statustext_encode(ph.severity, ph.text[:50].encode()))
+            out.extend(self.texts.messages(ph.severity, ph.text))
         sysid, comp = self.target
         sp = o.setpoint
         if sp is not None:
@@ -277,10 +279,11 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
             elif core.recovering and not warned and now - last_sample > stale_after:
                 warned = True
                 text = f"CRP: IMU stopped {1e3 * (now - last_sample):.0f} ms, not commanding"
-                buf = core.mav.statustext_encode(2, text[:50].encode()).pack(core.mav)
-                link.write(buf)
-                if writer:
-                    writer.write(int(time.time() * 1e6), buf)
+                for m in core.texts.messages(2, text):
+                    buf = m.pack(core.mav)
+                    link.write(buf)
+                    if writer:
+                        writer.write(int(time.time() * 1e6), buf)
                 core.timeline.events.append((core.pipeline.status.time_usec, text))
             if not options.quiet and len(core.timeline.events) > printed:
                 for t, text in core.timeline.events[printed:]:

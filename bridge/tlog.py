@@ -67,6 +67,8 @@ def read_tlog(path: str | Path, dialect):
             n = 8 + data[i + 1]
         elif magic is None:
             raise TlogError(f"{path}: byte {start}: truncated record (no frame after its time)")
+        elif magic in (0xFD, 0xFE):  # a frame whose header is cut off
+            raise TlogError(f"{path}: byte {start}: truncated record (frame header cut off)")
         else:
             raise TlogError(
                 f"{path}: byte {i}: not a MAVLink frame (0x{magic:02x}); corrupt, or not a tlog"

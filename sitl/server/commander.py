@@ -26,6 +26,7 @@ from sitl.control.gains import ControllerParams
 from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
 from sitl.rotations import euler_from_quat, rotation_matrix
+from sitl.server.navigator import Navigator
 from sitl.server.px4 import Mode
 from sitl.simulator import Simulator
 
@@ -42,6 +43,15 @@ MPC_ACC_HOR_MAX = 5.0  # m/s², PX4's default limit of horizontal acceleration i
 MPC_ACC_UP_MAX = 4.0  # m/s², PX4's default limits of vertical acceleration, up and down
 MPC_ACC_DOWN_MAX = 3.0
 TAKEOFF_BRAKE = 1.0  # m/s², deceleration of the take-off target near the take-off altitude
+COM_DISARM_LAND = 2.0  # s after touch-down in Land, Return or a mission's landing (−1: never)
+MPC_XY_CRUISE = 5.0  # m/s, horizontal speed of missions, Return and DO_REPOSITION
+MPC_ACC_HOR = 3.0  # m/s², acceleration and braking of those legs
+MPC_Z_V_AUTO_UP = 3.0  # m/s, climb and descent speeds of auto legs
+MPC_Z_V_AUTO_DN = 1.5
+# PX4's NAV_ACC_RAD (10 m) and RTL_RETURN_ALT (60 m) are outdoor sizes; the thesis's vehicle
+# flies metres from a wall in a lab, so the SITL's defaults are lab sizes.
+NAV_ACC_RAD = 0.25  # m, waypoint acceptance radius (an item's param 2 overrides it)
+RTL_RETURN_ALT = 3.0  # m above home: Return climbs to this first (or stays higher)
 
 
 @dataclass
@@ -88,7 +98,19 @@ class Commander:
             "MPC_ACC_HOR_MAX": MPC_ACC_HOR_MAX,
             "MPC_ACC_UP_MAX": MPC_ACC_UP_MAX,
             "MPC_ACC_DOWN_MAX": MPC_ACC_DOWN_MAX,
+            "COM_DISARM_LAND": COM_DISARM_LAND,
+            "MPC_XY_CRUISE": MPC_XY_CRUISE,
+            "MPC_ACC_HOR": MPC_ACC_HOR,
+            "MPC_Z_V_AUTO_UP": MPC_Z_V_AUTO_UP,
+            "MPC_Z_V_AUTO_DN": MPC_Z_V_AUTO_DN,
+            "NAV_ACC_RAD": NAV_ACC_RAD,
+            "RTL_RETURN_ALT": RTL_RETURN_ALT,
         }
+        self.nav = Navigator(self.params, self.say)
+        self.home = sim.y[0:3].copy()  # m NED: where the vehicle last armed on the ground
+        self.disarm_at = math.inf  # s, simulated time of the auto-disarm after landing
+        self.mission = None  # the mission plan (sitl.server.mission.MissionProtocol), if any
+        self._mission_version = -1  # the plan version the navigator flies
         self.offboard: OffboardSetpoint | None = None
         self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
         self.hold_position = np.zeros(3)
@@ -114,6 +136,8 @@ class Commander:
         self.position_target = None
 
     def set_mode(self, mode: Mode, reason: str = "") -> None:
+        if mode != self.mode:
+            self.nav.clear()
         if mode in (Mode.POSCTL, Mode.HOLD) and mode != self.mode:
             self._capture_hold()
         if mode == Mode.ALTCTL and mode != self.mode:
@@ -133,7 +157,10 @@ class Commander:
             self.say(4, "Disarming denied: not landed")
             return DENIED
         self.armed = arm
+        self.disarm_at = math.inf
         if arm:
+            if self.landed:
+                self.home = self.sim.y[0:3].copy()  # PX4 sets home where it arms
             self.say(6, "Armed by external command")
             for pid in (self.attitude.roll, self.attitude.pitch, self.attitude.yaw_rate):
                 pid.reset()
@@ -145,12 +172,61 @@ class Commander:
 
     def request_mode(self, mode: Mode, t: float) -> int:
         if mode == Mode.OFFBOARD and not self.offboard_fresh(t):
-            self.say(4, "Switching to Offboard is currently not available: no setpoint stream")
+            self.say(4, "Offboard refused: no setpoint stream (send setpoints first)")
             return TEMPORARILY_REJECTED
         if mode == Mode.TAKEOFF:
             return self.takeoff(math.nan, t)
+        if mode == Mode.LAND:
+            return self.land()
+        if mode == Mode.RTL:
+            return self.return_to_launch()
+        if mode == Mode.MISSION:
+            return self.start_mission()
         self.set_mode(mode)
         return ACCEPTED
+
+    def return_to_launch(self) -> int:
+        """Return (PX4's RTL): climb to RTL_RETURN_ALT, fly above home, land and disarm."""
+        if not self.armed or self.landed:
+            self.say(4, "Return refused: not in the air")
+            return DENIED
+        self.set_mode(Mode.RTL)
+        self.nav.start_rtl(self.sim.y[0:3], self.home)
+        self.say(6, "Returning to home")
+        return ACCEPTED
+
+    def start_mission(self) -> int:
+        """Mission mode: fly the uploaded plan from its current item (taking off if landed)."""
+        if self.mission is None or not self.mission.items:
+            self.say(4, "Mission refused: no mission uploaded")
+            return DENIED
+        self.set_mode(Mode.MISSION)
+        self._mission_version = -1  # (re)start it in update(), once armed
+        return ACCEPTED
+
+    def _fly_mission(self) -> None:
+        m = self.mission
+        items = [it.to_local(self.home) for it in m.items]
+        self.nav.start_mission(items, m.current, self.sim.y[0:3], self.landed, self.home)
+        self._mission_version = m.version
+        self.say(6, f"Executing mission from item {m.current}")
+
+    def reposition(self, target: np.ndarray, speed: float, yaw: float) -> int:
+        """DO_REPOSITION: Hold mode, flying to ``target`` (m NED, NaN: stay on that axis)."""
+        if not self.armed or self.landed:
+            self.say(4, "Reposition refused: not in the air")
+            return DENIED
+        pos = self.sim.y[0:3]
+        self.set_mode(Mode.HOLD)
+        end = np.where(np.isnan(target), pos, target)
+        self.nav.fly(pos, end, speed=speed if math.isfinite(speed) and speed > 0 else None)
+        self.hold_position = end
+        if math.isfinite(yaw):
+            self.hold_yaw = yaw
+        return ACCEPTED
+
+    def change_speed(self, kind: float, speed: float) -> int:
+        return ACCEPTED if self.nav.change_speed(kind, speed) else UNSUPPORTED
 
     def takeoff(self, altitude: float, t: float) -> int:
         """Climb to ``altitude`` (m above home; NaN or below MIS_TAKEOFF_ALT: MIS_TAKEOFF_ALT)."""
@@ -170,10 +246,11 @@ class Commander:
 
     def land(self) -> int:
         if not self.armed:
+            self.say(4, "Land refused: disarmed")
             return DENIED
         self.set_mode(Mode.LAND)
         self._capture_hold()
-        self._ramp_z = self.sim.y[2]
+        self.nav.land_at(self.sim.y[0:3])
         self.say(6, "Landing")
         return ACCEPTED
 
@@ -187,9 +264,32 @@ class Commander:
         if self.mode == Mode.OFFBOARD and not self.offboard_fresh(t):
             self.offboard_lost_at = t
             self._offboard_lost()
+        if self.armed and t >= self.disarm_at - 1e-9:
+            self.armed, self.disarm_at = False, math.inf
+            self.say(6, "Disarmed by auto disarm on land")
+            self.set_mode(Mode.POSCTL)
         if not self.armed:
             self.last_thrust = 0.0
             return np.zeros(4)
+        if (
+            self.landed
+            and self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION)
+            and (self.nav.descent is not None or self.disarm_at < math.inf)
+        ):
+            # landed, waiting for the auto-disarm: the motors idle, as PX4's land detector
+            self.nav.descent = None
+            self.last_thrust = 0.0
+            return self.mixer.rotor_speeds(0.0, np.zeros(3))
+        if self.mode == Mode.MISSION and self.mission is not None:
+            if self._mission_version != self.mission.version:
+                self._fly_mission()
+            if self.nav.rtl_requested:
+                self.nav.rtl_requested = False
+                self.set_mode(Mode.RTL)
+                self.nav.start_rtl(self.sim.y[0:3], self.home)
+            else:
+                self.mission.current = self.nav.index if self.nav.index < len(
+                    self.mission.items) else len(self.mission.items) - 1  # fmt: skip
         sim = self.sim
         q, rates, pos, vel = sim.y[6:10], sim.y[10:13], sim.y[0:3], sim.velocity
         if self.mode == Mode.ALTCTL:
@@ -227,11 +327,13 @@ class Commander:
                 self.set_mode(Mode.HOLD, "Takeoff complete")
             target = np.array([self.takeoff_target[0], self.takeoff_target[1], self._ramp_z])
             return target, np.array([0.0, 0.0, -speed if climbing else 0.0]), self.hold_yaw
-        if self.mode == Mode.LAND:
-            speed = self.params["MPC_LAND_SPEED"]
-            self._ramp_z += speed * self.dt
-            target = np.array([self.hold_position[0], self.hold_position[1], self._ramp_z])
-            return target, np.array([0.0, 0.0, speed]), self.hold_yaw
+        if self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION, Mode.HOLD):
+            step = self.nav.step(self.mode.name, pos, self.sim.t, self.dt)
+            if step is not None:
+                target, vel_ff = step
+                if self.mode == Mode.HOLD:
+                    self.hold_position = self.nav.leg.end if self.nav.leg else self.hold_position
+                return target, vel_ff, self.hold_yaw
         if self.position_target is not None:
             return self.position_target, None, self.hold_yaw
         return self.hold_position, None, self.hold_yaw
@@ -272,12 +374,17 @@ class Commander:
 
     # ----- ground ----------------------------------------------------------------------------
     def touched_down(self) -> None:
-        """Called by the server when the vehicle settles on the ground."""
+        """Called by the server when the vehicle settles on the ground: in Land, Return or a
+        mission's landing it disarms COM_DISARM_LAND s later (PX4's auto-disarm; −1: never)."""
         self.landed = True
-        if self.mode == Mode.LAND and self.armed:
-            self.armed = False
-            self.say(6, "Landing detected, disarmed")
-            self.set_mode(Mode.POSCTL)
+        landing = self.mode == Mode.LAND or (
+            self.mode in (Mode.RTL, Mode.MISSION) and self.nav.descent is not None
+        )
+        if landing and self.armed:
+            self.say(6, "Landing detected")
+            delay = self.params["COM_DISARM_LAND"]
+            if delay >= 0:
+                self.disarm_at = self.sim.t + delay
 
     def lifted_off(self) -> None:
         self.landed = False

@@ -6,6 +6,11 @@ controllers (ATT_*, ALT_*, MK_*). A PARAM_SET with an unknown name, a non-finite
 out of range changes nothing; the server answers with the current value and a STATUSTEXT saying
 why.
 
+PARAM_SET must name the parameter's own type (MAV_PARAM_TYPE): PX4 and MAVSDK encode an integer
+parameter byte-wise in the float field (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), so the
+same four bytes mean 5 as INT32 and 7.0e-45 as REAL32; a set of the wrong type is refused
+rather than guessed at.
+
 MPC_THR_HOVER is read-only here: PX4 learns it (or is told it); in the SITL it follows from the
 vehicle, m g / (4 k_t Ω_max²), the normalized thrust of SET_ATTITUDE_TARGET that hovers.
 """
@@ -20,6 +25,8 @@ from dataclasses import dataclass
 from sitl.server.commander import Commander
 
 REAL32, INT32 = 9, 6  # MAV_PARAM_TYPE
+TYPE_NAMES = {1: "UINT8", 2: "INT8", 3: "UINT16", 4: "INT16", 5: "UINT32", 6: "INT32",
+              7: "UINT64", 8: "INT64", 9: "REAL32", 10: "REAL64"}  # fmt: skip
 
 
 @dataclass
@@ -118,21 +125,37 @@ def build_params(cmd: Commander) -> dict[str, Param]:
         Param("MPC_LAND_SPEED", lambda: cmd.params["MPC_LAND_SPEED"],
               failsafe("MPC_LAND_SPEED"), 0.1, 5.0, unit="m/s"),
     ]  # fmt: skip
+    for name, low, high, unit in (
+        ("COM_DISARM_LAND", -1.0, 20.0, "s"),
+        ("MPC_XY_CRUISE", 0.1, 20.0, "m/s"),
+        ("MPC_ACC_HOR", 0.5, 15.0, "m/s²"),
+        ("MPC_Z_V_AUTO_UP", 0.1, 8.0, "m/s"),
+        ("MPC_Z_V_AUTO_DN", 0.1, 4.0, "m/s"),
+        ("NAV_ACC_RAD", 0.05, 200.0, "m"),
+        ("RTL_RETURN_ALT", 0.0, 150.0, "m"),
+    ):
+        table.append(Param(name, lambda n=name: cmd.params[n], failsafe(name), low, high,
+                           unit=unit))  # fmt: skip
     return {p.name: p for p in table}
 
 
-def apply_set(table: dict[str, Param], name: str, raw: float) -> tuple[Param | None, str | None]:
-    """Validate and apply a PARAM_SET; returns (param or None, problem or None)."""
+def apply_set(
+    table: dict[str, Param], name: str, raw: float, kind: int | None = None
+) -> tuple[Param | None, str | None]:
+    """Validate and apply a PARAM_SET (``kind``: its param_type; None: the parameter's own).
+    Returns (param or None, problem or None); problems say why first, then what is allowed."""
     p = table.get(name)
     if p is None:
-        return None, f"PARAM_SET: unknown parameter {name!r}"
-    value = p.decode(raw)
+        return None, f"Unknown parameter {name!r}: not set"
+    if kind is not None and kind != p.kind:
+        sent, wanted = TYPE_NAMES.get(kind, str(kind)), TYPE_NAMES[p.kind]
+        return p, f"Wrong type for {name}: {sent} sent, it is {wanted}; not set"
     if p.set is None:
-        return p, f"PARAM_SET {name}: read-only, it follows from the vehicle"
+        return p, f"Read-only {name}: it follows from the vehicle; not set"
+    value = p.decode(raw)
     if not math.isfinite(value) or not p.low <= value <= p.high:
         rng = f"[{p.low:g}, {p.high:g}]" + (f" {p.unit}" if p.unit else "")
-        return p, f"PARAM_SET {name}: {value!r} rejected, allowed {rng}"
-    if p.kind == INT32 and value != int(value):
-        return p, f"PARAM_SET {name}: {value!r} rejected, an integer is required"
+        shown = int(value) if p.kind == INT32 else value
+        return p, f"Out of range, {name} {shown:g} rejected: allowed {rng}"
     p.set(value)
     return p, None

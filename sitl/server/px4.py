@@ -1,12 +1,19 @@
-"""PX4's flight-mode encoding in HEARTBEAT, as PX4 and QGroundControl read it.
+"""PX4's side of the SITL: its flight-mode encoding and how its commands read (a personality).
 
 PX4 puts its mode in ``custom_mode`` as ``main_mode << 16 | sub_mode << 24`` (px4_custom_mode.h)
 and sets MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in ``base_mode``, with SAFETY_ARMED when armed and the
 STABILIZE/GUIDED/AUTO flags that describe the mode.
+
+A *personality* is what differs between autopilots on the wire while the vehicle, its modes and
+controllers stay the same: the HEARTBEAT's autopilot and mode numbers, how MAV_CMD_DO_SET_MODE
+names a mode, and how a command's altitude is meant. :class:`Px4Personality` is PX4's; the
+server asks its personality and nothing else for these (a second autopilot plugs in as another
+object with the same methods).
 """
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 
 # main modes
@@ -22,6 +29,8 @@ FLAG_STABILIZE_ENABLED = 16
 FLAG_MANUAL_INPUT_ENABLED = 64
 FLAG_SAFETY_ARMED = 128
 
+MAV_AUTOPILOT_PX4 = 12
+
 
 class Mode(Enum):
     """The flight modes this SITL flies, with PX4's (main, sub) mode numbers."""
@@ -29,7 +38,9 @@ class Mode(Enum):
     ALTCTL = (ALTCTL, 0)  # attitude held at a setpoint, altitude held (§3.1.2)
     POSCTL = (POSCTL, 0)  # position hold (Mellinger–Kumar)
     TAKEOFF = (AUTO, AUTO_TAKEOFF)
-    HOLD = (AUTO, AUTO_LOITER)
+    HOLD = (AUTO, AUTO_LOITER)  # also where DO_REPOSITION flies to its point
+    MISSION = (AUTO, AUTO_MISSION)
+    RTL = (AUTO, AUTO_RTL)
     LAND = (AUTO, AUTO_LAND)
     OFFBOARD = (OFFBOARD, 0)
 
@@ -47,13 +58,17 @@ class Mode(Enum):
                 return m
         return None
 
+    @property
+    def is_auto(self) -> bool:
+        return self.value[0] == AUTO
+
     def base_mode(self, armed: bool) -> int:
         flags = FLAG_CUSTOM_MODE_ENABLED | FLAG_STABILIZE_ENABLED
         if self in (Mode.ALTCTL, Mode.POSCTL):
             flags |= FLAG_MANUAL_INPUT_ENABLED
-        if self in (Mode.POSCTL, Mode.TAKEOFF, Mode.HOLD, Mode.LAND, Mode.OFFBOARD):
+        if self != Mode.ALTCTL:
             flags |= FLAG_GUIDED_ENABLED
-        if self in (Mode.TAKEOFF, Mode.HOLD, Mode.LAND):
+        if self.is_auto:
             flags |= FLAG_AUTO_ENABLED
         if armed:
             flags |= FLAG_SAFETY_ARMED
@@ -61,11 +76,39 @@ class Mode(Enum):
 
     @property
     def label(self) -> str:
+        """PX4's name of the mode, as QGroundControl shows it."""
         return {
             Mode.ALTCTL: "Altitude",
             Mode.POSCTL: "Position",
             Mode.TAKEOFF: "Takeoff",
             Mode.HOLD: "Hold",
+            Mode.MISSION: "Mission",
+            Mode.RTL: "Return",
             Mode.LAND: "Land",
             Mode.OFFBOARD: "Offboard",
         }[self]
+
+
+class Px4Personality:
+    """PX4 on the wire (see the module docstring)."""
+
+    name = "PX4"
+    autopilot = MAV_AUTOPILOT_PX4
+
+    def heartbeat_mode(self, mode: Mode, armed: bool) -> tuple[int, int]:
+        """(base_mode, custom_mode) of HEARTBEAT."""
+        return mode.base_mode(armed), mode.custom_mode
+
+    def mode_from_set_mode(self, base: float, custom: float, sub: float) -> Mode | None:
+        """The mode MAV_CMD_DO_SET_MODE asks for (params 1–3), None if not one of ours."""
+        if not int(base) & FLAG_CUSTOM_MODE_ENABLED:
+            return None
+        return Mode.from_custom(int(custom), int(sub))
+
+    def takeoff_altitude(self, param7: float, home_amsl: float) -> float:
+        """MAV_CMD_NAV_TAKEOFF's param 7 as m above home: PX4 reads it AMSL; NaN: its default
+        (MIS_TAKEOFF_ALT)."""
+        return param7 - home_amsl if math.isfinite(param7) else math.nan
+
+
+PX4 = Px4Personality()

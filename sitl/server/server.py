@@ -29,14 +29,17 @@ import numpy as np
 
 from bridge.dialect import load as load_dialect
 from bridge.links import Link, open_link
+from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
 from sitl.control.gains import ControllerParams
 from sitl.rotations import quat_from_euler, quat_rotate_inv
 from sitl.sensors.imu import Imu, ImuSample
 from sitl.server import telemetry
 from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, OffboardSetpoint
+from sitl.server.mission import MissionProtocol
 from sitl.server.parameters import apply_set, build_params
-from sitl.server.px4 import Mode
+from sitl.server.px4 import PX4, Mode
+from sitl.server.routing import Router
 from sitl.server.sitl_scenario import SitlScenario
 from sitl.simulator import Simulator, Wall
 from sitl.vehicle import Vehicle
@@ -69,6 +72,11 @@ class ServerOptions:
     signing: object | None = None
     companion: tuple[int, int] = (1, 191)  # (system, component) of the companion computer
     quiet: bool = False
+    # forward between endpoints what is not for this autopilot alone, as PX4's MAVLink
+    # forwarding does (sitl.server.routing)
+    forward: bool = True
+    # the autopilot on the wire (sitl.server.px4.Px4Personality's methods); None: PX4
+    personality: object | None = None
 
 
 class SitlServer:
@@ -93,6 +101,7 @@ class SitlServer:
         # effects (sitl.effects): what the thesis model leaves out, e.g. for crp gap's library
         self.sim = Simulator(vehicle, walls=[wall], effects=list(effects or []))
         self.cmd = Commander(self.sim, controllers)
+        self.personality = options.personality or PX4
         self.params = build_params(self.cmd)
         self.imu = Imu(vehicle.imu, seed=options.seed, noise=options.noise)
         self.mav = self.dialect.MAVLink(
@@ -108,6 +117,10 @@ class SitlServer:
             apply(self.mav, options.signing)
             for link in self.links:
                 apply(link.parser, options.signing, sign_outgoing=False)
+        self.texts = StatusTextSender(self.mav)
+        self.mission = MissionProtocol(self.mav, self.send, self.statustext)
+        self.cmd.mission = self.mission
+        self.router = Router((options.system_id, options.component_id))
         self.tlog = TlogWriter(options.tlog) if options.tlog else None
         self.rates = telemetry.StreamRates(self.dialect)
         self.dropped: Counter[str] = Counter()
@@ -146,7 +159,9 @@ class SitlServer:
             link.write(buf)
 
     def statustext(self, severity: int, text: str) -> None:
-        self.send(self.mav.statustext_encode(severity, text[:50].encode()))
+        """Say ``text`` whole (chunked over several STATUSTEXTs if long) and on the console."""
+        for msg in self.texts.messages(severity, text):
+            self.send(msg)
         if not self.opt.quiet:
             print(f"[sitl {self.sim.t:8.3f} s] {text}", file=sys.stderr)
 
@@ -188,11 +203,23 @@ class SitlServer:
                     self.handle(link, msg)
                 except Exception as exc:  # a bug on one message must not stop the vehicle
                     self.dropped[f"handler error ({type(exc).__name__})"] += 1
+                if self.opt.forward and len(self.links) > 1:
+                    self._forward(link, msg)
+        self.mission.tick()
+
+    def _forward(self, source: Link, msg) -> None:
+        """Pass a received frame on to the other endpoints (sitl.server.routing's rules)."""
+        others = [link for link in self.links if link is not source]
+        if others and self.router.should_forward(source, msg):
+            buf = msg.get_msgbuf()
+            for link in others:
+                link.write(buf)
 
     def _for_us(self, msg) -> bool:
         target = getattr(msg, "target_system", 0)
         if target not in (0, self.opt.system_id):
-            self.dropped["for another system"] += 1
+            if not (self.opt.forward and len(self.links) > 1):  # else it was passed on
+                self.dropped["for another system"] += 1
             return False
         return True
 
@@ -205,10 +232,21 @@ class SitlServer:
         "PARAM_REQUEST_LIST": "_param_list",
         "PARAM_REQUEST_READ": "_param_read",
         "PARAM_SET": "_param_set",
+        "MISSION_COUNT": "_mission",
+        "MISSION_ITEM_INT": "_mission",
+        "MISSION_ITEM": "_mission",
+        "MISSION_REQUEST_LIST": "_mission",
+        "MISSION_REQUEST_INT": "_mission",
+        "MISSION_REQUEST": "_mission",
+        "MISSION_CLEAR_ALL": "_mission",
+        "MISSION_SET_CURRENT": "_mission",
+        "MISSION_ACK": "_mission",
     }
 
     # what changes the vehicle: with signing on, only the companion may send these
-    _COMMANDING = frozenset(_TARGETED) - {"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ"}
+    _COMMANDING = frozenset(_TARGETED) - {"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ",
+                                          "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
+                                          "MISSION_REQUEST", "MISSION_ACK"}  # fmt: skip
 
     def handle(self, link: Link, msg) -> None:
         kind = msg.get_type()
@@ -223,7 +261,10 @@ class SitlServer:
             self.dropped["command not from the companion"] += 1
             return
         if method is not None:
-            if self._for_us(msg):
+            if self._for_us(msg) and getattr(msg, "target_component", 0) in (
+                0,
+                self.opt.component_id,
+            ):
                 getattr(self, method)(msg)
         elif kind == "CRP_STATUS":
             self.companion_seen = True
@@ -262,7 +303,7 @@ class SitlServer:
 
     def _param_set(self, msg) -> None:
         pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
-        param, problem = apply_set(self.params, pid, msg.param_value)
+        param, problem = apply_set(self.params, pid, msg.param_value, msg.param_type)
         if problem:
             self.dropped["invalid PARAM_SET"] += 1
             self.statustext(4, problem)
@@ -282,39 +323,97 @@ class SitlServer:
         else:
             p += [msg.param5, msg.param6, msg.param7]
         t = self.sim.t
+        cmd = self.cmd
+        reply = None  # a message sent after the ACK (REQUEST_MESSAGE, GET_MESSAGE_INTERVAL)
         result = UNSUPPORTED
         if c == 400:  # MAV_CMD_COMPONENT_ARM_DISARM
-            result = self.cmd.arm(p[0] > 0.5, force=abs(p[1] - 21196) < 0.5)
-        elif c == 22:  # MAV_CMD_NAV_TAKEOFF: param7 is the altitude AMSL (NaN: MIS_TAKEOFF_ALT)
-            alt = p[6] - telemetry.HOME_ALT if math.isfinite(p[6]) else math.nan
-            result = self.cmd.takeoff(alt, t)
+            result = cmd.arm(p[0] > 0.5, force=abs(p[1] - 21196) < 0.5)
+        elif c == 22:  # MAV_CMD_NAV_TAKEOFF
+            result = cmd.takeoff(self.personality.takeoff_altitude(p[6], telemetry.HOME_ALT), t)
         elif c == 21:  # MAV_CMD_NAV_LAND
-            result = self.cmd.land()
+            result = cmd.land()
+        elif c == 20:  # MAV_CMD_NAV_RETURN_TO_LAUNCH
+            result = cmd.return_to_launch()
         elif c == 17:  # MAV_CMD_NAV_LOITER_UNLIM
-            result = self.cmd.request_mode(Mode.HOLD, t)
-        elif c == 176:  # MAV_CMD_DO_SET_MODE: base mode, PX4 main mode, sub mode
-            mode = Mode.from_custom(int(p[1]), int(p[2])) if int(p[0]) & 1 else None
+            result = cmd.request_mode(Mode.HOLD, t)
+        elif c == 176:  # MAV_CMD_DO_SET_MODE
+            mode = self.personality.mode_from_set_mode(p[0], p[1], p[2])
             if mode is None:
-                self.statustext(4, f"mode {int(p[1])}/{int(p[2])} not available here")
+                self.statustext(4, f"Mode refused: {int(p[1])}/{int(p[2])} is not a mode here")
                 result = DENIED
-            elif mode == Mode.LAND:
-                result = self.cmd.land()
             else:
-                result = self.cmd.request_mode(mode, t)
+                result = cmd.request_mode(mode, t)
+        elif c == 192:  # MAV_CMD_DO_REPOSITION: param1 speed, param4 yaw (deg), x/y/z
+            result = self._reposition(msg, p)
+        elif c == 178:  # MAV_CMD_DO_CHANGE_SPEED: param1 speed type, param2 m/s
+            result = cmd.change_speed(p[0], p[1])
+        elif c == 300:  # MAV_CMD_MISSION_START: param1 first item
+            if self.mission.items and 0 <= int(p[0]) < len(self.mission.items):
+                self.mission.current = int(p[0])
+            result = cmd.start_mission()
+        elif c == 224:  # MAV_CMD_DO_SET_MISSION_CURRENT
+            seq = int(p[0]) if math.isfinite(p[0]) else -1
+            if 0 <= seq < len(self.mission.items):
+                self.mission.current, result = seq, ACCEPTED
+                self.mission.version += 1
+                reply = telemetry.build(self.mav, "MISSION_CURRENT", self)
+            else:
+                result = DENIED
+        elif c == 189:  # MAV_CMD_DO_LAND_START: fly the plan's landing sequence
+            starts = [it.seq for it in self.mission.items if it.command == 189]
+            if starts:
+                self.mission.current = starts[0]
+                self.mission.version += 1
+                result = cmd.start_mission()
+            else:
+                self.statustext(4, "Landing sequence refused: the mission has no DO_LAND_START")
+                result = DENIED
         elif c == 511:  # MAV_CMD_SET_MESSAGE_INTERVAL
-            result = ACCEPTED if self.rates.set_interval(p[0], p[1]) else DENIED
+            problem = self.rates.set_interval(p[0], p[1])
+            if problem is not None:
+                self.statustext(4, f"Message interval refused: {problem}")
+            result = ACCEPTED if problem is None else DENIED
+        elif c == 510:  # MAV_CMD_GET_MESSAGE_INTERVAL
+            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+            result = ACCEPTED
+            reply = self.mav.message_interval_encode(msg_id & 0xFFFF,
+                                                     self.rates.interval_us(msg_id))  # fmt: skip
         elif c in (512, 520, 410):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME
             name = {520: "AUTOPILOT_VERSION", 410: "HOME_POSITION"}.get(c) or _message_name(
                 self.dialect, int(p[0])
             )
-            out = telemetry.build(self.mav, name, self) if name else None
-            result = ACCEPTED if out is not None else DENIED
-            self._ack(msg, result)
-            if out is not None:
-                self.send(out)
-            self._flush_messages()
-            return
+            reply = telemetry.build(self.mav, name, self) if name else None
+            result = ACCEPTED if reply is not None else DENIED
         self._ack(msg, result)
+        if reply is not None:
+            self.send(reply)
+        self._flush_messages()
+
+    def _reposition(self, msg, p) -> int:
+        """DO_REPOSITION's target in m NED: COMMAND_INT's x/y degE7 (COMMAND_LONG's degrees),
+        z m in its frame (global: AMSL; relative: above home); NaN or 0/0 stays put."""
+        if msg.get_type() == "COMMAND_INT":
+            frame, lat, lon = msg.frame, msg.x * 1e-7, msg.y * 1e-7
+            here = msg.x == 0 and msg.y == 0
+        else:
+            frame, lat, lon = 0, p[4], p[5]
+            here = not (math.isfinite(lat) and math.isfinite(lon))
+        target = np.full(3, math.nan)
+        if not here:
+            target[0], target[1] = telemetry.geodetic_to_ne(lat, lon)
+        if math.isfinite(p[6]):
+            relative = frame in (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
+            target[2] = self.cmd.home[2] - p[6] if relative else telemetry.HOME_ALT - p[6]
+        if np.any(np.abs(np.nan_to_num(target)) > 1e5):
+            self.statustext(4, "Reposition refused: the point is over 100 km away")
+            return DENIED
+        yaw = math.radians(p[3]) if math.isfinite(p[3]) else math.nan
+        return self.cmd.reposition(target, p[0], yaw)
+
+    def _mission(self, msg) -> None:
+        self.mission.handle(msg)
+        if msg.get_type() == "MISSION_SET_CURRENT":
+            self.send(telemetry.build(self.mav, "MISSION_CURRENT", self))
         self._flush_messages()
 
     # ----- setpoints -------------------------------------------------------------------------
@@ -365,6 +464,9 @@ class SitlServer:
         for severity, text in self.cmd.messages:
             self.statustext(severity, text)
         self.cmd.messages.clear()
+        for seq in self.cmd.nav.reached:
+            self.send(self.mav.mission_item_reached_encode(seq))
+        self.cmd.nav.reached.clear()
 
     # ----- the clock ---------------------------------------------------------------------
     def _sample_imu(self) -> ImuSample:
@@ -457,7 +559,8 @@ class SitlServer:
         new = self.dropped - self._reported
         self._reported = Counter(self.dropped)
         summary = ", ".join(f"{n} {why}" for why, n in new.most_common())
-        self.send(self.mav.statustext_encode(4, f"dropped input: {summary}"[:50].encode()))
+        for msg in self.texts.messages(4, f"dropped input: {summary}"):
+            self.send(msg)
         if not self.opt.quiet:
             print(f"[sitl {self.sim.t:8.3f} s] dropped input since the last report: {summary}; "
                   f"in all {dict(self.dropped)}", file=sys.stderr)  # fmt: skip

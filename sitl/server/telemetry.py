@@ -1,10 +1,16 @@
 """Telemetry messages from the simulated state, and the per-message stream rates.
 
-Values are what a motion-capture-aided PX4 estimator would publish: true state (the thesis's
-simulations assume perfect estimation), with the IMU's noise in HIGHRES_IMU; ATTITUDE* report
-``s.estimate``, the true attitude through the effects' ``estimate`` hooks. Time stamps follow
-the simulated clock: ``time_usec``/``time_boot_ms`` since boot, SYSTEM_TIME's Unix time from a
-fixed epoch plus simulated time. NED→geodetic uses a flat earth around the home point.
+Values are what PX4's estimator would publish: true state (the thesis's simulations assume
+perfect estimation), with the IMU's noise in HIGHRES_IMU; ATTITUDE* report ``s.estimate``, the
+true attitude through the effects' ``estimate`` hooks. Position is also given as PX4 SITL gives
+it outdoors: a GPS with a 3D fix (GPS_RAW_INT), GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, and the
+SYS_STATUS health bits (GPS, gyro, accelerometer, magnetometer, pre-arm check) and
+ESTIMATOR_STATUS flags that MAVSDK's ``health`` and QGroundControl read. The battery is not
+modelled: BATTERY_STATUS reports a full 4S pack and an unknown current (−1), as a PX4 without a
+current sensor does. Time stamps follow the simulated clock: ``time_usec``/``time_boot_ms``
+since boot, SYSTEM_TIME's Unix time from a fixed epoch plus simulated time. NED↔geodetic uses a
+flat earth around the local origin (HOME_LAT, HOME_LON, HOME_ALT); HOME_POSITION is where the
+vehicle last armed on the ground (``s.cmd.home``), as PX4 sets it.
 """
 
 from __future__ import annotations
@@ -35,13 +41,23 @@ DEFAULT_RATES = {
     "EXTENDED_SYS_STATE": 5.0,
     "SYSTEM_TIME": 1.0,
     "HOME_POSITION": 0.5,
+    "GPS_RAW_INT": 5.0,
+    "ALTITUDE": 10.0,
+    "VFR_HUD": 4.0,
+    "BATTERY_STATUS": 1.0,
+    "ESTIMATOR_STATUS": 1.0,
+    "MISSION_CURRENT": 1.0,
 }
+MAX_RATE = SAMPLE_RATE  # Hz: no stream can be faster than the simulated clock
+GPS_SATELLITES = 10  # MAVSDK's fallback check wants ≥ 8 and a 3D fix
+GPS_EPH, GPS_EPV = 0.7, 1.1  # HDOP, VDOP of PX4 SITL's simulated GPS
+CELLS, CELL_FULL = 4, 4.2  # the battery: 4S, V per cell full
 
-# The sensors this SITL has, as MAV_SYS_STATUS_SENSOR names
-# MAV_SYS_STATUS_SENSOR bits: the sensors and controllers of a mocap-aided PX4 quadrotor, and
-# the pre-arm check (the bit MAVSDK's health.is_armable reads). No GPS: the thesis flew indoors.
+# MAV_SYS_STATUS_SENSOR bits: the sensors and controllers of a PX4 quadrotor with GPS (what
+# MAVSDK's health.is_global_position_ok reads) and motion capture (the thesis's lab), and the
+# pre-arm check (health.is_armable).
 _SENSORS = ("SENSOR_3D_GYRO", "SENSOR_3D_ACCEL", "SENSOR_3D_MAG", "SENSOR_ABSOLUTE_PRESSURE",
-            "SENSOR_VISION_POSITION", "SENSOR_ANGULAR_RATE_CONTROL",
+            "SENSOR_GPS", "SENSOR_VISION_POSITION", "SENSOR_ANGULAR_RATE_CONTROL",
             "SENSOR_ATTITUDE_STABILIZATION", "SENSOR_Z_ALTITUDE_CONTROL",
             "SENSOR_XY_POSITION_CONTROL", "SENSOR_MOTOR_OUTPUTS", "PREARM_CHECK")  # fmt: skip
 
@@ -62,18 +78,32 @@ class StreamRates:
     def name_of(self, msg_id: int) -> str | None:
         return self._names.get(msg_id)
 
-    def set_interval(self, msg_id: int, interval_us: float) -> bool:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: −1 stops, 0 restores the default, else µs."""
+    def set_interval(self, msg_id: int, interval_us: float) -> str | None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: −1 stops, 0 restores the default, else µs. Returns
+        why it cannot be done (nothing changes then), or None."""
         name = self._names.get(int(msg_id))
-        if name is None or not math.isfinite(interval_us):
-            return False
+        if name is None:
+            return f"message {int(msg_id)} is not streamed here"
+        if not math.isfinite(interval_us):
+            return f"{name}: interval {interval_us} µs not finite"
+        if 0 < interval_us < 1e6 / MAX_RATE - 0.5:
+            return (f"{name} at {1e6 / interval_us:.0f} Hz refused: at most {MAX_RATE:.0f} Hz, "
+                    "the simulated clock's rate")  # fmt: skip
         if interval_us < 0:
             self.every[name] = 0
         elif interval_us == 0:
             self.set_default(name)
         else:
             self.every[name] = max(1, round(interval_us * 1e-6 * SAMPLE_RATE))
-        return True
+        return None
+
+    def interval_us(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL's interval: µs in force, −1 stopped, 0 not a stream of ours."""
+        name = self._names.get(int(msg_id))
+        if name is None:
+            return 0
+        k = self.every[name]
+        return round(k * 1e6 / SAMPLE_RATE) if k else -1
 
     def due(self, sample: int) -> list[str]:
         return [n for n, k in self.every.items() if k and sample % k == 0]
@@ -86,6 +116,13 @@ def ned_to_geodetic(p_ned) -> tuple[int, int, int]:
     return round(lat * 1e7), round(lon * 1e7), round((HOME_ALT - p_ned[2]) * 1000)
 
 
+def geodetic_to_ne(lat: float, lon: float) -> tuple[float, float]:
+    """(north, east) m from the local origin of a latitude/longitude in degrees (flat earth)."""
+    north = math.radians(lat - HOME_LAT) * EARTH_RADIUS
+    east = math.radians(lon - HOME_LON) * EARTH_RADIUS * math.cos(math.radians(HOME_LAT))
+    return north, east
+
+
 def build(mav, name: str, s) -> object | None:
     """Encode telemetry message ``name`` from the server state ``s`` (see SitlServer)."""
     sim = s.sim
@@ -93,11 +130,12 @@ def build(mav, name: str, s) -> object | None:
     t_ms = t_us // 1000
     q = sim.y[6:10]
     if name == "HEARTBEAT":
+        base_mode, custom_mode = s.personality.heartbeat_mode(s.cmd.mode, s.cmd.armed)
         return mav.heartbeat_encode(
             type=2,  # MAV_TYPE_QUADROTOR
-            autopilot=12,  # MAV_AUTOPILOT_PX4
-            base_mode=s.cmd.mode.base_mode(s.cmd.armed),
-            custom_mode=s.cmd.mode.custom_mode,
+            autopilot=s.personality.autopilot,
+            base_mode=base_mode,
+            custom_mode=custom_mode,
             system_status=4 if s.cmd.armed else 3,  # MAV_STATE_ACTIVE / STANDBY
         )
     if name == "HIGHRES_IMU":
@@ -122,10 +160,63 @@ def build(mav, name: str, s) -> object | None:
         lat, lon, alt = ned_to_geodetic(sim.y[0:3])
         v = sim.velocity
         hdg = round(math.degrees(euler_from_quat(q)[2]) % 360.0 * 100) % 36000
-        rel = round(-sim.y[2] * 1000)
+        rel = round((s.cmd.home[2] - sim.y[2]) * 1000)  # mm above home
         return mav.global_position_int_encode(
             t_ms, lat, lon, alt, rel, *(round(x * 100) for x in v), hdg
         )
+    if name == "GPS_RAW_INT":
+        lat, lon, alt = ned_to_geodetic(sim.y[0:3])
+        v = sim.velocity
+        ground = math.hypot(v[0], v[1])
+        cog = (
+            round(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) % 36000
+            if ground > 0.1
+            else 65535
+        )
+        return mav.gps_raw_int_encode(
+            t_us, 3, lat, lon, alt, round(GPS_EPH * 100), round(GPS_EPV * 100),
+            round(ground * 100), cog, GPS_SATELLITES, alt, 500, 800, 200, 0, 0,
+        )  # fmt: skip
+    if name == "ALTITUDE":
+        amsl = HOME_ALT - sim.y[2]
+        rel = s.cmd.home[2] - sim.y[2]
+        clearance = -sim.y[2] if s.opt.ground else math.nan
+        return mav.altitude_encode(t_us, amsl, amsl, -sim.y[2], rel, math.nan, clearance)
+    if name == "VFR_HUD":
+        v = sim.velocity
+        ground = math.hypot(v[0], v[1])
+        hdg = round(math.degrees(euler_from_quat(q)[2]) % 360.0) % 360
+        throttle = round(100.0 * min(max(s.cmd.last_thrust / s.cmd.thrust_max, 0.0), 1.0))
+        return mav.vfr_hud_encode(ground, ground, hdg, throttle, HOME_ALT - sim.y[2], -v[2])
+    if name == "BATTERY_STATUS":
+        cells = [round(CELL_FULL * 1000)] * CELLS + [65535] * (10 - CELLS)
+        # id 0, all functions, LiPo, temperature unknown, current and consumption unknown
+        return mav.battery_status_encode(0, 0, 1, 32767, cells, -1, -1, -1, 100)
+    if name == "ESTIMATOR_STATUS":
+        flags = 0
+        for f in (
+            "ATTITUDE",
+            "VELOCITY_HORIZ",
+            "VELOCITY_VERT",
+            "POS_HORIZ_REL",
+            "POS_HORIZ_ABS",
+            "POS_VERT_ABS",
+            "PRED_POS_HORIZ_REL",
+            "PRED_POS_HORIZ_ABS",
+        ):
+            flags |= getattr(s.dialect, f"ESTIMATOR_{f}")  # fmt: skip
+        # innovation test ratios of a converged estimator (< 1 passes), accuracies in m
+        return mav.estimator_status_encode(t_us, flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.8)
+    if name == "MISSION_CURRENT":
+        m = s.mission
+        total = len(m.items)
+        if total == 0:
+            state = 1  # MISSION_STATE_NO_MISSION
+        elif s.cmd.mode.name != "MISSION":
+            state = 2 if m.current == 0 else 4  # NOT_STARTED / PAUSED
+        else:
+            state = 5 if s.cmd.nav.finished else 3  # COMPLETE / ACTIVE
+        return mav.mission_current_encode(min(m.current, max(total - 1, 0)), total, state, 0)
     if name == "SERVO_OUTPUT_RAW":
         omega_max = sim.vehicle.omega_max
         pwm = [round(1000 + 1000 * min(max(o / omega_max, 0.0), 1.0)) for o in s.rotor_cmd]
@@ -145,7 +236,7 @@ def build(mav, name: str, s) -> object | None:
             landed = 1  # MAV_LANDED_STATE_ON_GROUND
         elif s.cmd.mode == Mode.TAKEOFF:
             landed = 3
-        elif s.cmd.mode == Mode.LAND:
+        elif s.cmd.mode == Mode.LAND or s.cmd.nav.descent is not None:
             landed = 4
         else:
             landed = 2  # IN_AIR
@@ -153,14 +244,15 @@ def build(mav, name: str, s) -> object | None:
     if name == "SYSTEM_TIME":
         return mav.system_time_encode(s.epoch_us + t_us, t_ms)
     if name == "HOME_POSITION":
-        lat, lon, alt = ned_to_geodetic((0.0, 0.0, 0.0))
+        home = s.cmd.home
+        lat, lon, alt = ned_to_geodetic(home)
         return mav.home_position_encode(
-            lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, t_us
+            lat, lon, alt, *home, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, t_us
         )
     if name == "AUTOPILOT_VERSION":
         caps = 0
         for cap in ("PARAM_ENCODE_BYTEWISE", "COMMAND_INT", "SET_ATTITUDE_TARGET",
-                    "SET_POSITION_TARGET_LOCAL_NED", "MAVLINK2"):  # fmt: skip
+                    "SET_POSITION_TARGET_LOCAL_NED", "MAVLINK2", "MISSION_INT"):  # fmt: skip
             caps |= getattr(s.dialect, f"MAV_PROTOCOL_CAPABILITY_{cap}")
         return mav.autopilot_version_encode(
             caps, 1 << 24 | 15 << 16, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
