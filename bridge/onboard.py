@@ -122,6 +122,15 @@ class OnboardCore:
                 self.pipeline.reorientation.p.hover_thrust = float(msg.param_value)
                 self.hover_thrust_known = True
             return out
+        if (
+            kind in ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
+            and self.autopilot_seen
+            and ((msg.get_srcSystem(), msg.get_srcComponent()) != self.target)
+        ):
+            # an autopilot forwards what others send (a ground station, another component):
+            # only the autopilot's own state is the vehicle's
+            self.timeline.counts[f"{kind} not from the autopilot"] += 1
+            return out
         if kind == "HIGHRES_IMU":
             accel = (msg.xacc, msg.yacc, msg.zacc)
             gyro = (msg.xgyro, msg.ygyro, msg.zgyro)
