@@ -228,7 +228,7 @@ def build(mav, name: str, s) -> object | None:
             bits |= getattr(mod, f"MAV_SYS_STATUS_{sensor}")
         # load 25%, a full 4S battery, and the count of dropped input as communication errors
         dropped = min(sum(s.dropped.values()), 0xFFFF)
-        return mav.sys_status_encode(bits, bits, bits, 250, 16_800, -1, 90, 0, dropped, 0, 0, 0, 0)
+        return mav.sys_status_encode(bits, bits, bits, 250, 16_800, -1, 100, 0, dropped, 0, 0, 0, 0)
     if name == "EXTENDED_SYS_STATE":
         from sitl.server.px4 import Mode
 
