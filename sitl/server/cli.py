@@ -44,6 +44,9 @@ def run(args) -> int:
         signing=signing_from_args(args.signing_key, args.signing_link_id),
     )
     server = SitlServer(vehicle, load_controllers(), scenario, options)
+    if not args.quiet and server.warm_up_seconds > 1.0:
+        print(f"crp sitl: compiled the physics kernel in {server.warm_up_seconds:.1f} s "
+              "(first run; cached from now on)", file=sys.stderr)  # fmt: skip
     if not args.quiet:
         print(
             f"crp sitl: {vehicle.name}, scenario {args.scenario} ({scenario.description}), "
@@ -59,6 +62,12 @@ def run(args) -> int:
             if options.clock == "lockstep"
             else ""
         )
+        late = (
+            f"; fell behind real time {server.late_resyncs}× (largest lag "
+            f"{server.largest_lag * 1e3:.0f} ms)"
+            if server.late_resyncs
+            else ""
+        )
         print(f"crp sitl: stopped at t = {server.sim.t:.2f} s; dropped {dict(server.dropped)}"
-              f"{lockstep}", file=sys.stderr)  # fmt: skip
+              f"{lockstep}{late}", file=sys.stderr)  # fmt: skip
     return 0

@@ -49,6 +49,10 @@ RESEND_INTERVAL = 0.1  # s of wall time: lockstep re-sends an unanswered sample'
 LOCKSTEP_SPIN = 0.002  # s of wall time that lockstep polls without sleeping for an answer
 DROP_REPORT_SAMPLES = 200  # report dropped input at most once per simulated second
 BATCH_BYTES = 1200  # largest datagram of batched telemetry: below a 1500-byte Ethernet MTU
+# Real time: a sample this late (s of wall time) is not caught up by running fast; the clock is
+# re-based on the wall clock instead, and the lag reported (PX4 SITL's lockstep-free mode never
+# races either: a client would see telemetry stamped faster than real time).
+LATE_LIMIT = 0.05
 # What a companion pairs into one pipeline sample: sent together, ahead of the rest.
 COMPANION_INPUTS = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
 
@@ -100,6 +104,9 @@ class SitlServer:
         wall = scenario.wall if scenario.wall is not None else Wall.thesis(scenario.wall_distance)
         # effects (sitl.effects): what the thesis model leaves out, e.g. for crp gap's library
         self.sim = Simulator(vehicle, walls=[wall], effects=list(effects or []))
+        # real time cannot wait for numba: compile before the first HEARTBEAT (lockstep and free
+        # runs have no wall-clock deadline to miss)
+        self.warm_up_seconds = _warm_kernel(vehicle, wall) if options.clock == "realtime" else 0.0
         self.cmd = Commander(self.sim, controllers)
         self.personality = options.personality or PX4
         self.params = build_params(self.cmd)
@@ -132,6 +139,8 @@ class SitlServer:
         self.companion_seen = False
         self.lockstep_timeouts = 0
         self.lockstep_resends = 0
+        self.late_resyncs = 0  # real time: how often the clock fell behind and was re-based
+        self.largest_lag = 0.0  # s of wall time, the most it fell behind
         self._batch: bytearray | None = None  # frames of the sample being sent, or None
         self._reported: Counter[str] = Counter()  # dropped input already reported
         self.on_ground = True
@@ -548,11 +557,22 @@ class SitlServer:
             self.poll(max(0.0, self._wall_deadline - time.perf_counter()))
             while time.perf_counter() < self._wall_deadline:  # the last sub-millisecond
                 pass
+            lag = time.perf_counter() - self._wall_deadline
+            self.largest_lag = max(self.largest_lag, lag)
+            if lag > LATE_LIMIT:
+                self._resync(lag)
             self._wall_deadline += DT
         self._advance()
         self.sample += 1
         if self.sample % DROP_REPORT_SAMPLES == 0 and self.dropped != self._reported:
             self._report_drops()
+
+    def _resync(self, lag: float) -> None:
+        """Fallen ``lag`` s behind the wall clock: go on at real pace from now, and say so."""
+        self.late_resyncs += 1
+        self._wall_deadline = time.perf_counter()
+        self.statustext(4, f"Simulation {lag * 1e3:.0f} ms behind real time: resuming at real "
+                           "pace (the machine is busy)")  # fmt: skip
 
     def _report_drops(self) -> None:
         """Say what was dropped since the last report: STATUSTEXT to the clients, and console."""
@@ -592,6 +612,19 @@ class SitlServer:
             self.tlog.close()
         for link in self.links:
             link.close()
+
+
+def _warm_kernel(vehicle: Vehicle, wall: Wall) -> float:
+    """Run every entry point of the compiled kernel once on a throw-away simulator, so that
+    numba compiles (or loads from its cache) now, before the first HEARTBEAT, and not at
+    lift-off in real time. Returns the seconds it took (long only with a cold cache)."""
+    start = time.perf_counter()
+    sim = Simulator(vehicle, walls=[wall])
+    sim.reset(position=(0.0, 0.0, -1.0))
+    sim.state_derivative()
+    sim.contact_state()
+    sim.step(DT, np.full(4, 0.5 * (vehicle.omega_min + vehicle.omega_max)))
+    return time.perf_counter() - start
 
 
 def _message_name(dialect, msg_id: int) -> str | None:
