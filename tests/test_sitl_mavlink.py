@@ -165,19 +165,23 @@ def test_pymavlink_script_flies_the_experiment_into_the_wall():
         stream(start, 0.3)
         assert command(c, 176, 1, 6) == 0
         stream(start, 2.0)
-        peak, peak_usec = 0.0, 0
+        peak, first_over_usec = 0.0, None  # the first sample above 1 g
         end = time.monotonic() + 4.0
-        while time.monotonic() < end and peak <= G:
+        while time.monotonic() < end and first_over_usec is None:
             c.mav.set_position_target_local_ned_send(
                 0, 1, 1, 1, mask, *target, 0, 0, 0, 0, 0, 0, 0, 0
             )
             for _ in range(10):
                 m = c.recv_match(type="HIGHRES_IMU", blocking=True, timeout=0.1)
-                if m is not None and math.hypot(m.xacc, m.yacc) > peak:
-                    peak, peak_usec = math.hypot(m.xacc, m.yacc), m.time_usec
+                if m is None:
+                    continue
+                peak = max(peak, math.hypot(m.xacc, m.yacc))
+                if peak > G and first_over_usec is None:
+                    first_over_usec = m.time_usec
         assert peak > G
         assert server.sim.contacts and server.sim.contacts[0].bumper in (0, 3)  # fore bumpers
-        assert 0.0 <= peak_usec * 1e-6 - server.sim.contacts[0].t_start < 0.02  # the wall's
+        # the wall's: the first sample above 1 g comes within 20 ms of first contact
+        assert 0.0 <= first_over_usec * 1e-6 - server.sim.contacts[0].t_start < 0.02
 
 
 def test_lockstep_is_deterministic_and_waits_for_the_companion():
