@@ -147,6 +147,9 @@ def _add_sitl(sub) -> None:
     p.add_argument("--lockstep-timeout", type=float, default=1.0, help="s of wall time [1.0]")
     p.add_argument("--seed", type=int, default=0, help="noise seed [0]")
     p.add_argument("--no-noise", action="store_true", help="perfect sensing")
+    p.add_argument("--true-state", action="store_true",
+                   help="the controllers fly on the true state (the thesis's perfect "
+                   "estimation), not on the estimate from the noisy sensors")  # fmt: skip
     p.add_argument("--tlog", help="record every message sent and received to this tlog")
     _add_signing(p, default_link=0)
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")

@@ -39,6 +39,8 @@ def run(args) -> int:
         lockstep_timeout=args.lockstep_timeout,
         seed=args.seed,
         noise=not args.no_noise,
+        # as PX4 flies on EKF2's output; perfect sensing has nothing to estimate
+        estimate=not (args.no_noise or getattr(args, "true_state", False)),
         tlog=args.tlog,
         quiet=args.quiet,
         signing=signing_from_args(args.signing_key, args.signing_link_id),
@@ -50,7 +52,9 @@ def run(args) -> int:
     if not args.quiet:
         print(
             f"crp sitl: {vehicle.name}, scenario {args.scenario} ({scenario.description}), "
-            f"{options.clock}, seed {options.seed}; MAVLink on {', '.join(options.endpoints)}"
+            f"{options.clock}, seed {options.seed}, "
+            f"{'flying on the estimate' if options.estimate else 'flying on the true state'}; "
+            f"MAVLink on {', '.join(options.endpoints)}"
             + ("; MAVLink 2 signing on" if options.signing is not None else ""),
             file=sys.stderr,
         )

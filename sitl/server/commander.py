@@ -110,6 +110,9 @@ class Commander:
         self.home = sim.y[0:3].copy()  # m NED: where the vehicle last armed on the ground
         self.disarm_at = math.inf  # s, simulated time of the auto-disarm after landing
         self.mission = None  # the mission plan (sitl.server.mission.MissionProtocol), if any
+        # what the controllers fly on: (position m NED, velocity m/s NED, q body→NED, rates
+        # rad/s FRD) from the server's estimator, or None for the true state (perfect estimation)
+        self.estimated: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._mission_version = -1  # the plan version the navigator flies
         self.offboard: OffboardSetpoint | None = None
         self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
@@ -127,11 +130,22 @@ class Commander:
         """Queue a STATUSTEXT (MAV_SEVERITY: 4 warning, 5 notice, 6 info)."""
         self.messages.append((severity, text))
 
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, q, rates) the autopilot believes: its estimate, or the truth."""
+        if self.estimated is not None:
+            return self.estimated
+        y = self.sim.y
+        return y[0:3], self.sim.velocity, y[6:10], y[10:13]
+
+    @property
+    def position_now(self) -> np.ndarray:
+        return np.array(self.state()[0], dtype=float)
+
     def _yaw(self) -> float:
-        return euler_from_quat(self.sim.y[6:10])[2]
+        return euler_from_quat(self.state()[2])[2]
 
     def _capture_hold(self) -> None:
-        self.hold_position = self.sim.y[0:3].copy()
+        self.hold_position = self.position_now
         self.hold_yaw = self._yaw()
         self.position_target = None
 
@@ -141,7 +155,7 @@ class Commander:
         if mode in (Mode.POSCTL, Mode.HOLD) and mode != self.mode:
             self._capture_hold()
         if mode == Mode.ALTCTL and mode != self.mode:
-            self.altitude.height_sp = -self.sim.y[2]
+            self.altitude.height_sp = -self.position_now[2]
         self.mode = mode
         if reason:
             self.say(6, f"{reason}: {mode.label} mode")
@@ -160,7 +174,7 @@ class Commander:
         self.disarm_at = math.inf
         if arm:
             if self.landed:
-                self.home = self.sim.y[0:3].copy()  # PX4 sets home where it arms
+                self.home = self.position_now  # PX4 sets home where it arms
             self.say(6, "Armed by external command")
             for pid in (self.attitude.roll, self.attitude.pitch, self.attitude.yaw_rate):
                 pid.reset()
@@ -191,7 +205,7 @@ class Commander:
             self.say(4, "Return refused: not in the air")
             return DENIED
         self.set_mode(Mode.RTL)
-        self.nav.start_rtl(self.sim.y[0:3], self.home)
+        self.nav.start_rtl(self.position_now, self.home)
         self.say(6, "Returning to home")
         return ACCEPTED
 
@@ -207,7 +221,7 @@ class Commander:
     def _fly_mission(self) -> None:
         m = self.mission
         items = [it.to_local(self.home) for it in m.items]
-        self.nav.start_mission(items, m.current, self.sim.y[0:3], self.landed, self.home)
+        self.nav.start_mission(items, m.current, self.position_now, self.landed, self.home)
         self._mission_version = m.version
         self.say(6, f"Executing mission from item {m.current}")
 
@@ -216,7 +230,7 @@ class Commander:
         if not self.armed or self.landed:
             self.say(4, "Reposition refused: not in the air")
             return DENIED
-        pos = self.sim.y[0:3]
+        pos = self.position_now
         self.set_mode(Mode.HOLD)
         end = np.where(np.isnan(target), pos, target)
         self.nav.fly(pos, end, speed=speed if math.isfinite(speed) and speed > 0 else None)
@@ -237,8 +251,9 @@ class Commander:
         alt = self.params["MIS_TAKEOFF_ALT"]
         if math.isfinite(altitude) and altitude > alt:
             alt = altitude
-        self.takeoff_target = np.array([self.sim.y[0], self.sim.y[1], -alt])
-        self._ramp_z = self.sim.y[2]
+        pos = self.position_now
+        self.takeoff_target = np.array([pos[0], pos[1], self.home[2] - alt])
+        self._ramp_z = pos[2]
         self.hold_yaw = self._yaw()
         self.set_mode(Mode.TAKEOFF)
         self.say(6, f"Takeoff to {alt:.1f} m")
@@ -250,7 +265,7 @@ class Commander:
             return DENIED
         self.set_mode(Mode.LAND)
         self._capture_hold()
-        self.nav.land_at(self.sim.y[0:3])
+        self.nav.land_at(self.position_now)
         self.say(6, "Landing")
         return ACCEPTED
 
@@ -286,12 +301,11 @@ class Commander:
             if self.nav.rtl_requested:
                 self.nav.rtl_requested = False
                 self.set_mode(Mode.RTL)
-                self.nav.start_rtl(self.sim.y[0:3], self.home)
+                self.nav.start_rtl(self.position_now, self.home)
             else:
                 self.mission.current = self.nav.index if self.nav.index < len(
                     self.mission.items) else len(self.mission.items) - 1  # fmt: skip
-        sim = self.sim
-        q, rates, pos, vel = sim.y[6:10], sim.y[10:13], sim.y[0:3], sim.velocity
+        pos, vel, q, rates = self.state()
         if self.mode == Mode.ALTCTL:
             roll, pitch, yaw_rate = self.altctl_setpoint
             moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)

@@ -33,6 +33,7 @@ from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
 from sitl.control.gains import ControllerParams
 from sitl.rotations import quat_from_euler, quat_rotate_inv
+from sitl.sensors.estimator import Estimator, load_estimator_params
 from sitl.sensors.imu import Imu, ImuSample
 from sitl.server import telemetry
 from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, OffboardSetpoint
@@ -68,6 +69,10 @@ class ServerOptions:
     lockstep_timeout: float = 1.0  # s of wall time to wait for the companion's status
     seed: int = 0
     noise: bool = True
+    # the controllers, ATTITUDE* and LOCAL_POSITION_NED on the estimator's output
+    # (sitl.sensors.estimator, from the noisy IMU and motion-capture pose); False: on the true
+    # state, the thesis's perfect estimation (its simulations and the Monte Carlo campaigns)
+    estimate: bool = False
     tlog: str | None = None
     system_id: int = 1
     component_id: int = 1  # MAV_COMP_ID_AUTOPILOT1
@@ -146,7 +151,13 @@ class SitlServer:
         self.on_ground = True
         self._wall_deadline = time.perf_counter() + DT
         scenario.apply(self)
+        self.estimator: Estimator | None = None
+        if options.estimate:
+            self.estimator = Estimator(load_estimator_params(), self.sim.model.gravity, DT,
+                                       seed=options.seed)  # fmt: skip
+            self.estimator.reset(self.sim.y[0:3], self.sim.velocity, self.sim.y[6:10])
         self.imu_sample = self._sample_imu()
+        self._update_estimator()
         self.estimate = self._estimate()
 
     # ----- output ------------------------------------------------------------------------
@@ -488,10 +499,23 @@ class SitlServer:
             return ImuSample(s.t, accel, s.gyro)
         return self.imu.sample(self.sim)
 
+    def _update_estimator(self) -> None:
+        """Feed this sample's IMU reading and motion-capture pose to the estimator, and hand its
+        output to the commander (without an estimator the commander flies on the truth)."""
+        est = self.estimator
+        if est is None:
+            return
+        y = self.sim.y
+        est.update(self.imu_sample.gyro, self.imu_sample.accel, y[0:3], _yaw_of(y[6:10]))
+        self.cmd.estimated = (est.position, est.velocity, est.q, est.rates)
+
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """The attitude estimate (q body→NED, rates FRD rad/s) that ATTITUDE* report: the true
-        state, through the effects' ``estimate`` hooks."""
-        q, w = self.sim.y[6:10].copy(), self.sim.y[10:13].copy()
+        """The attitude estimate (q body→NED, rates FRD rad/s) that ATTITUDE* report: the
+        estimator's (or the true state), through the effects' ``estimate`` hooks."""
+        if self.estimator is not None:
+            q, w = self.estimator.q.copy(), self.estimator.rates.copy()
+        else:
+            q, w = self.sim.y[6:10].copy(), self.sim.y[10:13].copy()
         if self.sim.effects:
             snap = self.sim.snapshot()
             for eff in self.sim.effects:
@@ -528,6 +552,7 @@ class SitlServer:
     def step(self) -> None:
         """One 200 Hz sample (see module docstring)."""
         self.imu_sample = self._sample_imu()
+        self._update_estimator()
         self.estimate = self._estimate()
         self._send_due()
         self.scenario.tick(self)
@@ -612,6 +637,10 @@ class SitlServer:
             self.tlog.close()
         for link in self.links:
             link.close()
+
+
+def _yaw_of(q) -> float:
+    return math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
 
 
 def _warm_kernel(vehicle: Vehicle, wall: Wall) -> float:

@@ -1,9 +1,10 @@
 """Telemetry messages from the simulated state, and the per-message stream rates.
 
-Values are what PX4's estimator would publish: true state (the thesis's simulations assume
-perfect estimation), with the IMU's noise in HIGHRES_IMU; ATTITUDE* report ``s.estimate``, the
-true attitude through the effects' ``estimate`` hooks. Position is also given as PX4 SITL gives
-it outdoors: a GPS with a 3D fix (GPS_RAW_INT), GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, and the
+Values are what PX4's estimator would publish: ATTITUDE*, LOCAL_POSITION_NED and
+GLOBAL_POSITION_INT report what the autopilot believes (``s.cmd.state()`` and ``s.estimate``:
+the estimator's output when the server runs one, else the true state, the thesis's perfect
+estimation, through the effects' ``estimate`` hooks), HIGHRES_IMU the IMU with its noise.
+Position is also given as PX4 SITL gives it outdoors: a GPS with a 3D fix (GPS_RAW_INT), GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, and the
 SYS_STATUS health bits (GPS, gyro, accelerometer, magnetometer, pre-arm check) and
 ESTIMATOR_STATUS flags that MAVSDK's ``health`` and QGroundControl read. The battery is not
 modelled: BATTERY_STATUS reports a full 4S pack and an unknown current (−1), as a PX4 without a
@@ -154,13 +155,13 @@ def build(mav, name: str, s) -> object | None:
         q_est, w_est = s.estimate
         return mav.attitude_quaternion_encode(t_ms, *q_est, *w_est, [0.0, 0.0, 0.0, 0.0])
     if name == "LOCAL_POSITION_NED":
-        v = sim.velocity
-        return mav.local_position_ned_encode(t_ms, *sim.y[0:3], *v)
+        p, v, _, _ = s.cmd.state()  # what the autopilot believes
+        return mav.local_position_ned_encode(t_ms, *p, *v)
     if name == "GLOBAL_POSITION_INT":
-        lat, lon, alt = ned_to_geodetic(sim.y[0:3])
-        v = sim.velocity
-        hdg = round(math.degrees(euler_from_quat(q)[2]) % 360.0 * 100) % 36000
-        rel = round((s.cmd.home[2] - sim.y[2]) * 1000)  # mm above home
+        p, v, q_est, _ = s.cmd.state()
+        lat, lon, alt = ned_to_geodetic(p)
+        hdg = round(math.degrees(euler_from_quat(q_est)[2]) % 360.0 * 100) % 36000
+        rel = round((s.cmd.home[2] - p[2]) * 1000)  # mm above home
         return mav.global_position_int_encode(
             t_ms, lat, lon, alt, rel, *(round(x * 100) for x in v), hdg
         )

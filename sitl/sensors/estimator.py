@@ -1,0 +1,128 @@
+"""The autopilot's state estimate from noisy sensing, as PX4 flies on EKF2's output.
+
+Two small filters at the 200 Hz sample rate, in NED/FRD and SI:
+
+* **Attitude**: a nonlinear complementary filter on SO(3) (Mahony, Hamel & Pflimlin 2008) on the
+  gyroscope and accelerometer of :mod:`sitl.sensors.imu`, with the heading from motion capture
+  (the thesis's lab gives pose; outdoors it would be the magnetometer). The gyroscope is
+  integrated, q̇ = ½ q ⊗ (0, ω − b̂ + k_P e); the correction e is the cross product of the
+  measured and predicted "down" directions in body axes (the accelerometer reads −g along body
+  z at rest) plus the heading error about NED z, and the gyro bias follows ḃ = −k_I e. The
+  accelerometer is trusted only while its magnitude is within ``accel_gate`` of g (a collision
+  or a hard manoeuvre is not gravity).
+* **Position and velocity**: per NED axis a Kalman filter on (p, v) whose input is the
+  accelerometer rotated to NED plus gravity, a = R(q̂) f + (0, 0, g), corrected by the motion
+  capture position p_m = p + N(0, σ_p²) at every sample.
+
+The rates the controllers use are the gyroscope's, less the estimated bias (PX4's rate loop
+also runs on the raw gyro). Every random draw comes from the seed given.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.paramfile import PARAMS_DIR, Field, load_toml
+from sitl.rotations import euler_from_quat, quat_rotate, quat_rotate_inv
+
+SCHEMA = {  # what each one is: params/estimator.toml
+    "tilt_gain": Field("float", low=0.0, high=50.0, unit="rad/s"),
+    "yaw_gain": Field("float", low=0.0, high=50.0, unit="rad/s"),
+    "bias_gain": Field("float", low=0.0, high=10.0, unit="rad/s²"),
+    "accel_gate": Field("float", low=0.0, high=1.0, unit="fraction of g"),
+    "position_std": Field("float", low=0.0, high=10.0, unit="m"),
+    "yaw_std": Field("float", low=0.0, high=1.0, unit="rad"),
+    "accel_std": Field("float", low=0.01, high=100.0, unit="m/s²"),
+}
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    tilt_gain: float = 0.05
+    yaw_gain: float = 0.5
+    bias_gain: float = 0.002
+    accel_gate: float = 0.1
+    position_std: float = 0.002
+    yaw_std: float = 0.002
+    accel_std: float = 1.5
+
+
+def load_estimator_params(path=None) -> EstimatorParams:
+    """``params/estimator.toml`` (or ``path``), validated."""
+    d = load_toml(path or PARAMS_DIR / "estimator.toml", SCHEMA)
+    return EstimatorParams(**d)
+
+
+def _quat_mul(a, b) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])  # fmt: skip
+
+
+class Estimator:
+    """Attitude, position and velocity from one IMU sample and one position fix per sample."""
+
+    def __init__(self, params: EstimatorParams, gravity: float, dt: float, seed: int | None = 0):
+        self.p = params
+        self.g = gravity
+        self.dt = dt
+        # a stream of its own: the IMU's draws are unchanged whether the estimator runs or not
+        self.rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+        self.q = np.array([1.0, 0.0, 0.0, 0.0])
+        self.bias = np.zeros(3)
+        self.rates = np.zeros(3)
+        self.position = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self._cov = np.array([[self.p.position_std**2 + 1e-6, 0.0], [0.0, 1.0]])  # per axis
+
+    def reset(self, position, velocity, q) -> None:
+        """Start from a known state (the vehicle at rest where it boots, or a scenario's)."""
+        self.position = np.array(position, dtype=float)
+        self.velocity = np.array(velocity, dtype=float)
+        self.q = np.array(q, dtype=float) / np.linalg.norm(q)
+        self.bias = np.zeros(3)
+
+    def update(self, gyro, accel, true_position, true_yaw: float) -> None:
+        """One sample: IMU reading (rad/s, m/s² FRD) and the pose motion capture would see."""
+        p, dt = self.p, self.dt
+        # ----- attitude
+        e_tilt = np.zeros(3)
+        norm = float(np.linalg.norm(accel))
+        if norm > 0.0 and abs(norm - self.g) < p.accel_gate * self.g:
+            measured_down = -np.asarray(accel) / norm
+            predicted_down = quat_rotate_inv(self.q, (0.0, 0.0, 1.0))
+            e_tilt = np.cross(measured_down, predicted_down)
+        yaw_m = true_yaw + p.yaw_std * self.rng.standard_normal()
+        d_yaw = (yaw_m - euler_from_quat(self.q)[2] + math.pi) % (2.0 * math.pi) - math.pi
+        e_yaw = quat_rotate_inv(self.q, (0.0, 0.0, d_yaw))
+        self.bias -= p.bias_gain * (e_tilt + e_yaw) * dt
+        self.rates = np.asarray(gyro, dtype=float) - self.bias
+        w = self.rates + p.tilt_gain * e_tilt + p.yaw_gain * e_yaw
+        angle = float(np.linalg.norm(w)) * dt
+        if angle > 0.0:
+            axis = w / np.linalg.norm(w)
+            dq = np.concatenate([[math.cos(angle / 2.0)], axis * math.sin(angle / 2.0)])
+            self.q = _quat_mul(self.q, dq)
+            self.q /= np.linalg.norm(self.q)
+        # ----- position and velocity, per axis: x = (p, v), input a, measurement p
+        a = quat_rotate(self.q, accel) + np.array([0.0, 0.0, self.g])
+        self.position = self.position + self.velocity * dt + 0.5 * a * dt * dt
+        self.velocity = self.velocity + a * dt
+        f = np.array([[1.0, dt], [0.0, 1.0]])
+        gq = np.array([0.5 * dt * dt, dt])
+        cov = f @ self._cov @ f.T + np.outer(gq, gq) * p.accel_std**2
+        r = max(p.position_std, 1e-6) ** 2
+        gain = cov[:, 0] / (cov[0, 0] + r)
+        measured = np.asarray(true_position) + p.position_std * self.rng.standard_normal(3)
+        innovation = measured - self.position
+        self.position = self.position + gain[0] * innovation
+        self.velocity = self.velocity + gain[1] * innovation
+        self._cov = cov - np.outer(gain, cov[0, :])

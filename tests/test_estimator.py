@@ -1,0 +1,77 @@
+"""The SITL autopilot flying on its estimate (sitl.sensors.estimator), as PX4 flies on EKF2's.
+
+With noise on, the controllers see the noise through the estimate, so two seeds fly two
+trajectories; on the true state (the thesis's perfect estimation) they fly one. In hover the
+attitude estimate stays within a few tenths of a degree of the truth, where EKF2 is in hover.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sitl.control.gains import load_controllers
+from sitl.sensors.estimator import SCHEMA, load_estimator_params
+from sitl.server.server import ServerOptions, SitlServer
+from sitl.server.sitl_scenario import load_sitl_scenario
+from sitl.vehicle import load_vehicle
+
+HOVER = 4.0  # s of simulated hover
+
+
+def hover(seed: int, estimate: bool):
+    sc = load_sitl_scenario("experiment")
+    sc.target = None  # hover at the start point, no target into the wall
+    opts = ServerOptions(endpoints=(), clock="free", quiet=True, noise=True, estimate=estimate,
+                         seed=seed)  # fmt: skip
+    server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
+    positions, attitude_error, position_error = [], [], []
+    while server.sim.t < HOVER - 1e-9:
+        server.step()
+        positions.append(server.sim.y[0:3].copy())
+        if server.estimator is not None:
+            q_true, q_est = server.sim.y[6:10], server.estimator.q
+            angle = 2.0 * np.arccos(min(1.0, abs(float(np.dot(q_true, q_est)))))
+            attitude_error.append(np.degrees(angle))
+            position_error.append(np.linalg.norm(server.estimator.position - server.sim.y[0:3]))
+    return np.array(positions), np.array(attitude_error), np.array(position_error)
+
+
+@pytest.fixture(scope="module")
+def flights():
+    return {(seed, est): hover(seed, est) for seed in (1, 2) for est in (True, False)}
+
+
+def test_noise_changes_the_trajectory_only_through_the_estimate(flights):
+    on_truth_1, on_truth_2 = flights[(1, False)][0], flights[(2, False)][0]
+    assert np.array_equal(on_truth_1, on_truth_2)  # perfect estimation: the noise is not seen
+    on_estimate_1, on_estimate_2 = flights[(1, True)][0], flights[(2, True)][0]
+    differ = np.max(np.linalg.norm(on_estimate_1 - on_estimate_2, axis=1))
+    assert differ > 1e-3  # m: each seed flies its own trajectory
+    # and both still hover where they should (within 5 cm of the start point)
+    start = np.asarray(load_sitl_scenario("experiment").start)
+    for flight in (on_estimate_1, on_estimate_2):
+        assert np.max(np.linalg.norm(flight[200:] - start, axis=1)) < 0.05
+
+
+def test_hover_attitude_error_is_within_a_few_tenths_of_a_degree(flights):
+    for seed in (1, 2):
+        _, attitude_error, position_error = flights[(seed, True)]
+        settled = attitude_error[200:]  # after the first second
+        rms = float(np.sqrt(np.mean(settled**2)))
+        assert rms < 0.4, f"seed {seed}: attitude error RMS {rms:.2f}°"
+        assert settled.max() < 1.0
+        assert np.max(position_error[200:]) < 0.01  # m, from 2 mm motion capture
+
+
+def test_estimator_parameters_are_validated(tmp_path):
+    assert set(SCHEMA) == set(vars(load_estimator_params()))
+    bad = tmp_path / "estimator.toml"
+    bad.write_text(
+        "tilt_gain = -1.0\nyaw_gain = 0.5\nbias_gain = 0.002\naccel_gate = 0.1\n"
+        "position_std = 0.002\nyaw_std = 0.002\naccel_std = 1.5\n"
+    )
+    from sitl.paramfile import ParamError
+
+    with pytest.raises(ParamError, match="tilt_gain"):
+        load_estimator_params(bad)
