@@ -4,9 +4,10 @@ Values are what PX4's estimator would publish: ATTITUDE*, LOCAL_POSITION_NED and
 GLOBAL_POSITION_INT report what the autopilot believes (``s.cmd.state()`` and ``s.estimate``:
 the estimator's output when the server runs one, else the true state, the thesis's perfect
 estimation, through the effects' ``estimate`` hooks), HIGHRES_IMU the IMU with its noise.
-Position is also given as PX4 SITL gives it outdoors: a GPS with a 3D fix (GPS_RAW_INT), GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, and the
-SYS_STATUS health bits (GPS, gyro, accelerometer, magnetometer, pre-arm check) and
-ESTIMATOR_STATUS flags that MAVSDK's ``health`` and QGroundControl read. The battery is not
+Position is also given as PX4 SITL gives it outdoors: a GPS with a 3D fix (GPS_RAW_INT),
+GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, and the SYS_STATUS health bits (GPS, gyro,
+accelerometer, magnetometer, pre-arm check) and ESTIMATOR_STATUS flags that MAVSDK's
+``health`` and QGroundControl read. The battery is not
 modelled: BATTERY_STATUS reports a full 4S pack and an unknown current (−1), as a PX4 without a
 current sensor does. Time stamps follow the simulated clock: ``time_usec``/``time_boot_ms``
 since boot, SYSTEM_TIME's Unix time from a fixed epoch plus simulated time. NED↔geodetic uses a
