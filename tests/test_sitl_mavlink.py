@@ -165,23 +165,26 @@ def test_pymavlink_script_flies_the_experiment_into_the_wall():
         stream(start, 0.3)
         assert command(c, 176, 1, 6) == 0
         stream(start, 2.0)
-        peak, first_over_usec = 0.0, None  # the first sample above 1 g
+        peak, peak_usec = 0.0, 0
         end = time.monotonic() + 4.0
-        while time.monotonic() < end and first_over_usec is None:
+        while time.monotonic() < end and peak <= G:
             c.mav.set_position_target_local_ned_send(
                 0, 1, 1, 1, mask, *target, 0, 0, 0, 0, 0, 0, 0, 0
             )
             for _ in range(10):
                 m = c.recv_match(type="HIGHRES_IMU", blocking=True, timeout=0.1)
-                if m is None:
-                    continue
-                peak = max(peak, math.hypot(m.xacc, m.yacc))
-                if peak > G and first_over_usec is None:
-                    first_over_usec = m.time_usec
+                if m is not None and math.hypot(m.xacc, m.yacc) > peak:
+                    peak, peak_usec = math.hypot(m.xacc, m.yacc), m.time_usec
         assert peak > G
         assert server.sim.contacts and server.sim.contacts[0].bumper in (0, 3)  # fore bumpers
-        # the wall's: the first sample above 1 g comes within 20 ms of first contact
-        assert 0.0 <= first_over_usec * 1e-6 - server.sim.contacts[0].t_start < 0.02
+        # The spike is the wall's: its sample lies within a contact (one 5 ms sample of slack
+        # at the end, as the IMU samples the contact force of the step before). Which sample
+        # the client saw first depends on what UDP delivered in real time, not on the physics.
+        t_peak = peak_usec * 1e-6
+        assert any(
+            c.t_start <= t_peak <= (c.t_end if math.isfinite(c.t_end) else server.sim.t) + 0.005
+            for c in server.sim.contacts
+        ), (t_peak, server.sim.contacts)
 
 
 def test_lockstep_is_deterministic_and_waits_for_the_companion():
