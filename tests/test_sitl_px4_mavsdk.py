@@ -20,6 +20,12 @@ from mavsdk.asyncio.plugins.mission import (  # noqa: E402
     MissionItem,
     MissionPlan,
 )
+from mavsdk.asyncio.plugins.offboard import (  # noqa: E402
+    OffboardAsync,
+    PositionNedYaw,
+    VelocityBodyYawspeed,
+    VelocityNedYaw,
+)
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
@@ -163,3 +169,44 @@ async def test_mavsdk_mission_of_three_waypoints_flies_into_the_wall():
             contact = server.sim.contacts[0]
             assert contact.bumper in (0, 3) and contact.v_i > 0.3  # fore bumpers, at speed
             assert not await mission.is_mission_finished()  # the wall stops it short
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_offboard_velocity_ned_velocity_body_and_position():
+    """MAVSDK's offboard_velocity_ned / offboard_velocity_body / offboard_position_ned
+    examples: each setpoint kind moves the vehicle the way it says."""
+    with running_sitl("ground", duration=240.0, noise=False) as (server, (url,)):
+        async with Mavsdk(sdk_config()) as sdk:
+            drone = await connect(sdk, url)
+            telemetry, action = TelemetryAsync(drone), ActionAsync(drone)
+            offboard = OffboardAsync(drone)
+            await first(telemetry.subscribe_health_all_ok(), bool)
+            await action.arm()
+            await action.takeoff()
+            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 60.0)
+
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 90.0))
+            await offboard.start()
+            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD)
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.5, 0.0, 90.0))  # east, face east
+            await asyncio.sleep(2.0)
+            v = (await first(telemetry.subscribe_position_velocity_ned())).velocity
+            assert v.east_m_s == pytest.approx(0.5, abs=0.1) and abs(v.north_m_s) < 0.1
+            yaw = (await first(telemetry.subscribe_attitude_euler())).yaw_deg
+            assert yaw == pytest.approx(90.0, abs=3.0)
+            # body frame: forward is east now
+            await offboard.set_velocity_body(VelocityBodyYawspeed(0.4, 0.0, 0.0, 0.0))
+            await asyncio.sleep(2.0)
+            v = (await first(telemetry.subscribe_position_velocity_ned())).velocity
+            assert v.east_m_s == pytest.approx(0.4, abs=0.1) and abs(v.north_m_s) < 0.1
+            # position: back over home, 1 m lower
+            await offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -1.5, 0.0))
+            for _ in range(300):
+                p = server.sim.y[0:3]
+                if abs(p[0]) < 0.05 and abs(p[1]) < 0.05 and abs(p[2] + 1.5) < 0.05:
+                    break
+                await asyncio.sleep(0.1)
+            pv = await first(telemetry.subscribe_position_velocity_ned())
+            assert abs(pv.position.north_m) < 0.1 and abs(pv.position.east_m) < 0.1
+            assert pv.position.down_m == pytest.approx(-1.5, abs=0.1)
+            await offboard.stop()

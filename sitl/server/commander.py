@@ -66,6 +66,7 @@ class OffboardSetpoint:
     position: np.ndarray | None = None  # m NED, per axis NaN when masked
     velocity: np.ndarray | None = None  # m/s NED, per axis NaN when masked
     yaw: float | None = None  # rad
+    yaw_rate: float | None = None  # rad/s, used when no yaw is given
 
 
 class Commander:
@@ -113,6 +114,7 @@ class Commander:
         # what the controllers fly on: (position m NED, velocity m/s NED, q body→NED, rates
         # rad/s FRD) from the server's estimator, or None for the true state (perfect estimation)
         self.estimated: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._offboard_yaw: float | None = None  # rad, the moving heading of a yaw-rate setpoint
         self._mission_version = -1  # the plan version the navigator flies
         self.offboard: OffboardSetpoint | None = None
         self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
@@ -366,7 +368,17 @@ class Commander:
             return thrust, self.position.attitude_moment(r, rates, r_d, rates_sp)
         target = np.where(np.isnan(sp.position), pos, sp.position)
         vel_sp = np.where(np.isnan(sp.velocity), 0.0, sp.velocity)
-        yaw = self._yaw() if sp.yaw is None else sp.yaw
+        if sp.yaw is not None:
+            yaw = sp.yaw
+        elif sp.yaw_rate is not None:  # turn at that rate: a heading target that moves
+            if self._offboard_yaw is None:
+                self._offboard_yaw = self._yaw()
+            self._offboard_yaw += sp.yaw_rate * self.dt
+            yaw = self._offboard_yaw
+        else:
+            yaw = self._yaw()
+        if sp.yaw_rate is None or sp.yaw is not None:
+            self._offboard_yaw = None
         thrust, moment, _ = self.position.update(
             target, yaw, pos, vel, q, rates, self.dt, vel_sp,
             acc_xy_max=self.params["MPC_ACC_HOR_MAX"],

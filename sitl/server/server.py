@@ -463,22 +463,29 @@ class SitlServer:
         )
 
     def _position_target(self, msg) -> None:
-        if msg.coordinate_frame != 1:  # MAV_FRAME_LOCAL_NED
-            self.dropped["setpoint frame not LOCAL_NED"] += 1
-            return
-        m = msg.type_mask
+        frame, m = msg.coordinate_frame, msg.type_mask
         pos = np.array([msg.x, msg.y, msg.z], dtype=float)
         vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
         pos[[bool(m & b) for b in (1, 2, 4)]] = np.nan
         vel[[bool(m & b) for b in (8, 16, 32)]] = np.nan
+        if frame == 8 and np.all(np.isnan(pos)):
+            # MAV_FRAME_BODY_NED (MAVSDK's set_velocity_body): forward-right-down turned by the
+            # heading only, as PX4 reads it
+            yaw = _yaw_of(self.cmd.state()[2])
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            vel = np.array([c * vel[0] - s_ * vel[1], s_ * vel[0] + c * vel[1], vel[2]])
+        elif frame != 1:  # MAV_FRAME_LOCAL_NED
+            self.dropped["setpoint frame not LOCAL_NED (or BODY_NED velocity)"] += 1
+            return
         used = np.concatenate([pos[~np.isnan(pos)], vel[~np.isnan(vel)]])
         if not np.all(np.isfinite(used)) or np.abs(used).max(initial=0.0) > 1e4:
             self.dropped["invalid setpoint (position/velocity)"] += 1
             return
         yaw = None if m & 1024 or not math.isfinite(msg.yaw) else float(msg.yaw)
-        self.cmd.setpoint(
-            OffboardSetpoint(kind="position", t=self.sim.t, position=pos, velocity=vel, yaw=yaw)
-        )
+        yaw_rate = None if m & 2048 or not math.isfinite(msg.yaw_rate) else float(msg.yaw_rate)
+        sp = OffboardSetpoint(kind="position", t=self.sim.t, position=pos, velocity=vel, yaw=yaw,
+                              yaw_rate=yaw_rate)  # fmt: skip
+        self.cmd.setpoint(sp)
 
     def _flush_messages(self) -> None:
         for severity, text in self.cmd.messages:
