@@ -90,24 +90,32 @@ class Mode(Enum):
 
 
 class Px4Personality:
-    """PX4 on the wire (see the module docstring)."""
+    """PX4 on the wire (see the module docstring). The method names are those of the
+    personality interface the ArduCopter personality (sitl.server.ardupilot) implements."""
 
-    name = "PX4"
+    name = "px4"
     autopilot = MAV_AUTOPILOT_PX4
 
-    def heartbeat_mode(self, mode: Mode, armed: bool) -> tuple[int, int]:
+    def heartbeat(self, mode: Mode, armed: bool) -> tuple[int, int]:
         """(base_mode, custom_mode) of HEARTBEAT."""
         return mode.base_mode(armed), mode.custom_mode
 
-    def mode_from_set_mode(self, base: float, custom: float, sub: float) -> Mode | None:
-        """The mode MAV_CMD_DO_SET_MODE asks for (params 1–3), None if not one of ours."""
-        if not int(base) & FLAG_CUSTOM_MODE_ENABLED:
+    def mode_from_command(self, base_mode: int, custom: int, sub: int) -> Mode | None:
+        """The mode MAV_CMD_DO_SET_MODE (params 1–3) asks for, None if not one of ours."""
+        if not base_mode & FLAG_CUSTOM_MODE_ENABLED:
             return None
-        return Mode.from_custom(int(custom), int(sub))
+        return Mode.from_custom(custom, sub)
+
+    def mode_name(self, mode: Mode) -> str:
+        return mode.label
+
+    def request_mode(self, cmd, mode: Mode, t: float) -> int:
+        """Switch the commander to ``mode`` at simulated time ``t`` (s); a MAV_RESULT."""
+        return cmd.request_mode(mode, t)
 
     def takeoff_altitude(self, param7: float, home_amsl: float) -> float:
         """MAV_CMD_NAV_TAKEOFF's param 7 as m above home: PX4 reads it AMSL; NaN: its default
-        (MIS_TAKEOFF_ALT)."""
+        (MIS_TAKEOFF_ALT). (ArduCopter reads it relative to home.)"""
         return param7 - home_amsl if math.isfinite(param7) else math.nan
 
 

@@ -357,12 +357,13 @@ class SitlServer:
         elif c == 17:  # MAV_CMD_NAV_LOITER_UNLIM
             result = cmd.request_mode(Mode.HOLD, t)
         elif c == 176:  # MAV_CMD_DO_SET_MODE
-            mode = self.personality.mode_from_set_mode(p[0], p[1], p[2])
+            base, main, sub = (int(x) if math.isfinite(x) else -1 for x in p[:3])
+            mode = self.personality.mode_from_command(base, main, sub) if base >= 0 else None
             if mode is None:
-                self.statustext(4, f"Mode refused: {int(p[1])}/{int(p[2])} is not a mode here")
+                self.statustext(4, f"Mode refused: {main}/{sub} is not a mode here")
                 result = DENIED
             else:
-                result = cmd.request_mode(mode, t)
+                result = self.personality.request_mode(cmd, mode, t)
         elif c == 192:  # MAV_CMD_DO_REPOSITION: param1 speed, param4 yaw (deg), x/y/z
             result = self._reposition(msg, p)
         elif c == 178:  # MAV_CMD_DO_CHANGE_SPEED: param1 speed type, param2 m/s

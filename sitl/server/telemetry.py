@@ -132,7 +132,7 @@ def build(mav, name: str, s) -> object | None:
     t_ms = t_us // 1000
     q = sim.y[6:10]
     if name == "HEARTBEAT":
-        base_mode, custom_mode = s.personality.heartbeat_mode(s.cmd.mode, s.cmd.armed)
+        base_mode, custom_mode = s.personality.heartbeat(s.cmd.mode, s.cmd.armed)
         return mav.heartbeat_encode(
             type=2,  # MAV_TYPE_QUADROTOR
             autopilot=s.personality.autopilot,
