@@ -59,8 +59,8 @@ def test_hover_attitude_error_is_within_a_few_tenths_of_a_degree(flights):
         _, attitude_error, position_error = flights[(seed, True)]
         settled = attitude_error[200:]  # after the first second
         rms = float(np.sqrt(np.mean(settled**2)))
-        assert rms < 0.4, f"seed {seed}: attitude error RMS {rms:.2f}°"
-        assert settled.max() < 1.0
+        assert rms < 0.3, f"seed {seed}: attitude error RMS {rms:.2f}°"
+        assert settled.max() < 0.6
         assert np.max(position_error[200:]) < 0.01  # m, from 2 mm motion capture
 
 

@@ -41,9 +41,9 @@ SCHEMA = {  # what each one is: params/estimator.toml
 
 @dataclass(frozen=True)
 class EstimatorParams:
-    tilt_gain: float = 0.05
+    tilt_gain: float = 0.02
     yaw_gain: float = 0.5
-    bias_gain: float = 0.002
+    bias_gain: float = 0.0005
     accel_gate: float = 0.1
     position_std: float = 0.002
     yaw_std: float = 0.002
