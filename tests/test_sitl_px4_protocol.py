@@ -336,3 +336,19 @@ def test_forwarding_between_endpoints_follows_px4_rules():
     gcs.outbox += twice + twice
     server.step()
     assert len([m for m in companion.take("NAMED_VALUE_FLOAT") if m.name == "gcs_value"]) == 1
+
+
+def test_do_land_start_jumps_to_the_plans_landing_sequence():
+    server, (gcs,) = make_server()
+    items = [_item(gcs.mav, 0, 16, 1.0, 0.0, 2.0), _item(gcs.mav, 1, 16, 1.0, 1.0, 2.0),
+             _item(gcs.mav, 2, 189, frame=2), _item(gcs.mav, 3, 16, 0.3, 0.3, 1.5),
+             _item(gcs.mav, 4, 21, 0.3, 0.3, 0.0)]  # fmt: skip
+    assert command(server, gcs, 189) == 2  # no plan yet: refused, and said why
+    assert "no DO_LAND_START" in texts(gcs)[0]
+    assert upload(server, gcs, items)[0].type == 0
+    take_off(server, gcs)
+    assert command(server, gcs, 189) == 0  # MAV_CMD_DO_LAND_START
+    assert server.cmd.mode.name == "MISSION"
+    assert run(server, 40.0, lambda: server.cmd.landed)
+    assert [m.seq for m in gcs.take("MISSION_ITEM_REACHED")] == [3]  # 0 and 1 were skipped
+    assert np.linalg.norm(server.sim.y[0:2] - [0.3, 0.3]) < 0.15
