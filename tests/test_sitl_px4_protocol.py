@@ -352,3 +352,14 @@ def test_do_land_start_jumps_to_the_plans_landing_sequence():
     assert run(server, 40.0, lambda: server.cmd.landed)
     assert [m.seq for m in gcs.take("MISSION_ITEM_REACHED")] == [3]  # 0 and 1 were skipped
     assert np.linalg.norm(server.sim.y[0:2] - [0.3, 0.3]) < 0.15
+
+
+def test_land_with_auto_disarm_off_stays_armed_and_idle_on_the_ground():
+    server, (gcs,) = make_server()
+    take_off(server, gcs)
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"COM_DISARM_LAND", -1.0, 9))  # PX4: never
+    assert command(server, gcs, 21) == 0  # MAV_CMD_NAV_LAND
+    assert run(server, 20.0, lambda: server.cmd.landed)
+    run(server, 5.0)
+    assert server.cmd.armed and server.cmd.landed and server.on_ground  # idle, not lifting
+    assert np.all(server.rotor_cmd <= server.sim.vehicle.omega_min + 1e-6)

@@ -115,6 +115,7 @@ class Commander:
         # rad/s FRD) from the server's estimator, or None for the true state (perfect estimation)
         self.estimated: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._offboard_yaw: float | None = None  # rad, the moving heading of a yaw-rate setpoint
+        self.idle_on_ground = False  # landed by Land/Return/a mission: motors idle, no guidance
         self._mission_version = -1  # the plan version the navigator flies
         self.offboard: OffboardSetpoint | None = None
         self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
@@ -154,6 +155,7 @@ class Commander:
     def set_mode(self, mode: Mode, reason: str = "") -> None:
         if mode != self.mode:
             self.nav.clear()
+            self.idle_on_ground = False
         if mode in (Mode.POSCTL, Mode.HOLD) and mode != self.mode:
             self._capture_hold()
         if mode == Mode.ALTCTL and mode != self.mode:
@@ -174,6 +176,7 @@ class Commander:
             return DENIED
         self.armed = arm
         self.disarm_at = math.inf
+        self.idle_on_ground = False
         if arm:
             if self.landed:
                 self.home = self.position_now  # PX4 sets home where it arms
@@ -217,6 +220,7 @@ class Commander:
             self.say(4, "Mission refused: no mission uploaded")
             return DENIED
         self.set_mode(Mode.MISSION)
+        self.idle_on_ground = False
         self._mission_version = -1  # (re)start it in update(), once armed
         return ACCEPTED
 
@@ -258,6 +262,7 @@ class Commander:
         self._ramp_z = pos[2]
         self.hold_yaw = self._yaw()
         self.set_mode(Mode.TAKEOFF)
+        self.idle_on_ground = False
         self.say(6, f"Takeoff to {alt:.1f} m")
         return ACCEPTED
 
@@ -288,12 +293,9 @@ class Commander:
         if not self.armed:
             self.last_thrust = 0.0
             return np.zeros(4)
-        if (
-            self.landed
-            and self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION)
-            and (self.nav.descent is not None or self.disarm_at < math.inf)
-        ):
-            # landed, waiting for the auto-disarm: the motors idle, as PX4's land detector
+        if self.landed and self.idle_on_ground:
+            # landed at the end of Land, Return or a mission: the motors idle until the
+            # auto-disarm (or, with COM_DISARM_LAND −1, until a new take-off), as PX4's
             self.nav.descent = None
             self.last_thrust = 0.0
             return self.mixer.rotor_speeds(0.0, np.zeros(3))
@@ -407,6 +409,7 @@ class Commander:
             self.mode in (Mode.RTL, Mode.MISSION) and self.nav.descent is not None
         )
         if landing and self.armed:
+            self.idle_on_ground = True
             self.say(6, "Landing detected")
             delay = self.params["COM_DISARM_LAND"]
             if delay >= 0:
