@@ -90,7 +90,7 @@ def main() -> None:
         f"  'behind real time' reports: {len(behind)}" + (f" ({behind[0]!r} …)" if behind else "")
     )
     for line in err.splitlines():
-        if "compiled" in line or "behind" in line or "stopped" in line:
+        if "kernel ready" in line or "behind" in line or "stopped" in line:
             print(f"  sitl: {line}")
 
 

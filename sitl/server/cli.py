@@ -47,8 +47,8 @@ def run(args) -> int:
     )
     server = SitlServer(vehicle, load_controllers(), scenario, options)
     if not args.quiet and server.warm_up_seconds > 1.0:
-        print(f"crp sitl: compiled the physics kernel in {server.warm_up_seconds:.1f} s "
-              "(first run; cached from now on)", file=sys.stderr)  # fmt: skip
+        print(f"crp sitl: physics kernel ready in {server.warm_up_seconds:.1f} s (compiled on "
+              "a first run, then loaded from the numba cache)", file=sys.stderr)  # fmt: skip
     if not args.quiet:
         print(
             f"crp sitl: {vehicle.name}, scenario {args.scenario} ({scenario.description}), "
