@@ -172,9 +172,10 @@ async def test_mavsdk_mission_of_three_waypoints_flies_into_the_wall():
 
 
 @pytest.mark.asyncio
-async def test_mavsdk_offboard_velocity_ned_velocity_body_and_position():
-    """MAVSDK's offboard_velocity_ned / offboard_velocity_body / offboard_position_ned
-    examples: each setpoint kind moves the vehicle the way it says."""
+async def test_mavsdk_offboard_velocity_and_position_then_goto_and_return():
+    """MAVSDK's offboard_velocity_ned / offboard_velocity_body / offboard_position_ned and goto
+    examples: each setpoint kind moves the vehicle the way it says; then Return lands it at
+    home and it disarms."""
     with running_sitl("ground", duration=240.0, noise=False) as (server, (url,)):
         async with Mavsdk(sdk_config()) as sdk:
             drone = await connect(sdk, url)
@@ -210,3 +211,18 @@ async def test_mavsdk_offboard_velocity_ned_velocity_body_and_position():
             assert abs(pv.position.north_m) < 0.1 and abs(pv.position.east_m) < 0.1
             assert pv.position.down_m == pytest.approx(-1.5, abs=0.1)
             await offboard.stop()
+
+            # MAVSDK's goto example (DO_REPOSITION), then Return: home is where it armed
+            lat, lon = latlon(1.0, -0.5)
+            await action.goto_location(lat, lon, tm.HOME_ALT + 2.0, 0.0)
+            for _ in range(300):
+                if math.dist(server.sim.y[0:3], (1.0, -0.5, -2.0)) < 0.1:
+                    break
+                await asyncio.sleep(0.1)
+            assert math.dist(server.sim.y[0:3], (1.0, -0.5, -2.0)) < 0.1
+            await action.return_to_launch()
+            await first(
+                telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH
+            )
+            await first(telemetry.subscribe_armed(), lambda armed: not armed, 90.0)
+            assert math.hypot(*server.sim.y[0:2]) < 0.15  # landed at home
