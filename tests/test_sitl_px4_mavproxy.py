@@ -73,6 +73,7 @@ def test_mavproxy_params_long_text_takeoff_return_and_auto_disarm(tmp_path):
         # fewer 200 Hz streams: MAVProxy's console is not what this test measures
         for name in ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "SERVO_OUTPUT_RAW"):
             server.rates.every[name] = 0
+        server.rates.every["ATTITUDE"] = 20  # 10 Hz
         mp = Console(url, tmp_path)
         try:
             mp.wait_for("Detected vehicle 1:1")
@@ -84,6 +85,11 @@ def test_mavproxy_params_long_text_takeoff_return_and_auto_disarm(tmp_path):
             mp.type("param set MPC_TILTMAX_AIR 150")
             whole = mp.wait_for("Out of range, MPC_TILTMAX_AIR")
             assert whole.endswith("allowed [20, 89] deg")  # the chunks joined, reason first
+            # lower than the defaults (2.5 m, 3 m): a shorter flight, and a float set
+            mp.type("param set MIS_TAKEOFF_ALT 1.2")
+            mp.type("param set RTL_RETURN_ALT 1.5")
+            assert wait_until(lambda: server.cmd.params["RTL_RETURN_ALT"] == 1.5)
+            assert server.cmd.params["MIS_TAKEOFF_ALT"] == pytest.approx(1.2)
             mp.type("arm throttle")
             assert wait_until(lambda: server.cmd.armed)
             mp.type("takeoff 2")
