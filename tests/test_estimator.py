@@ -75,3 +75,22 @@ def test_estimator_parameters_are_validated(tmp_path):
 
     with pytest.raises(ParamError, match="tilt_gain"):
         load_estimator_params(bad)
+
+
+def test_estimator_status_reports_the_estimators_own_innovations():
+    from sitl.server import telemetry
+
+    for estimate in (True, False):
+        sc = load_sitl_scenario("experiment")
+        sc.target = None
+        opts = ServerOptions(endpoints=(), clock="free", quiet=True, estimate=estimate, seed=3)
+        server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
+        ratios = []
+        for _ in range(200):
+            server.step()
+            m = telemetry.build(server.mav, "ESTIMATOR_STATUS", server)
+            ratios.append((m.pos_horiz_ratio, m.pos_vert_ratio, m.mag_ratio))
+        if estimate:  # a consistent filter: its innovations pass their 5σ gates
+            assert 0.0 < np.max(ratios) < 1.0 and 0.0 < m.pos_horiz_accuracy < 0.005
+        else:  # perfect estimation: nothing to report
+            assert np.max(ratios) == 0.0 and m.pos_horiz_accuracy == 0.0

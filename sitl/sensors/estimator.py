@@ -39,6 +39,9 @@ SCHEMA = {  # what each one is: params/estimator.toml
 }
 
 
+GATE = 5.0  # σ: the innovation gate of the ratios reported (EKF2's default position gate)
+
+
 @dataclass(frozen=True)
 class EstimatorParams:
     tilt_gain: float = 0.02
@@ -82,6 +85,11 @@ class Estimator:
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
         self._cov = np.array([[self.p.position_std**2 + 1e-6, 0.0], [0.0, 1.0]])  # per axis
+        # innovation test ratios as EKF2 reports them (innovation² / (gate² · its variance),
+        # gate 5σ; under 1 passes), for ESTIMATOR_STATUS
+        self.pos_horiz_ratio = 0.0
+        self.pos_vert_ratio = 0.0
+        self.yaw_ratio = 0.0
 
     def reset(self, position, velocity, q) -> None:
         """Start from a known state (the vehicle at rest where it boots, or a scenario's)."""
@@ -103,6 +111,7 @@ class Estimator:
         yaw_m = true_yaw + p.yaw_std * self.rng.standard_normal()
         d_yaw = (yaw_m - euler_from_quat(self.q)[2] + math.pi) % (2.0 * math.pi) - math.pi
         e_yaw = quat_rotate_inv(self.q, (0.0, 0.0, d_yaw))
+        self.yaw_ratio = d_yaw**2 / (GATE**2 * max(p.yaw_std, 1e-6) ** 2)
         self.bias -= p.bias_gain * (e_tilt + e_yaw) * dt
         self.rates = np.asarray(gyro, dtype=float) - self.bias
         w = self.rates + p.tilt_gain * e_tilt + p.yaw_gain * e_yaw
@@ -123,6 +132,13 @@ class Estimator:
         gain = cov[:, 0] / (cov[0, 0] + r)
         measured = np.asarray(true_position) + p.position_std * self.rng.standard_normal(3)
         innovation = measured - self.position
+        ratio = innovation**2 / (GATE**2 * (cov[0, 0] + r))
+        self.pos_horiz_ratio, self.pos_vert_ratio = float(max(ratio[0], ratio[1])), float(ratio[2])
         self.position = self.position + gain[0] * innovation
         self.velocity = self.velocity + gain[1] * innovation
         self._cov = cov - np.outer(gain, cov[0, :])
+
+    @property
+    def position_accuracy(self) -> float:
+        """1σ of the position estimate (m), per axis."""
+        return float(math.sqrt(self._cov[0, 0]))

@@ -207,8 +207,14 @@ def build(mav, name: str, s) -> object | None:
             "PRED_POS_HORIZ_ABS",
         ):
             flags |= getattr(s.dialect, f"ESTIMATOR_{f}")  # fmt: skip
-        # innovation test ratios of a converged estimator (< 1 passes), accuracies in m
-        return mav.estimator_status_encode(t_us, flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.8)
+        est = s.estimator
+        if est is None:  # perfect estimation: nothing to reject, no error
+            return mav.estimator_status_encode(t_us, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        # the estimator's innovation test ratios (< 1 passes) and 1σ accuracies (m)
+        acc = est.position_accuracy
+        return mav.estimator_status_encode(t_us, flags, 0.0, est.pos_horiz_ratio,
+                                           est.pos_vert_ratio, est.yaw_ratio, 0.0, 0.0,
+                                           acc * math.sqrt(2.0), acc)  # fmt: skip
     if name == "MISSION_CURRENT":
         m = s.mission
         total = len(m.items)
