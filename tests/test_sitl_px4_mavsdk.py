@@ -95,11 +95,9 @@ async def test_mavsdk_health_checks_pass_then_take_off_and_land_with_the_disarm_
 
             await action.land()
             await first(telemetry.subscribe_in_air(), lambda air: not air, 60.0)
-            touched = server.sim.t
             await first(telemetry.subscribe_armed(), lambda armed: not armed, 60.0)
-            disarmed = server.sim.t
-    # the 2 s of COM_DISARM_LAND, within the 0.5–1 s that MAVSDK's streams take to report
-    assert 1.0 < disarmed - touched < 3.0
+    # disarmed the 2 s of COM_DISARM_LAND after touching down, to the 5 ms sample
+    assert server.cmd.auto_disarmed_at - server.cmd.landed_at == pytest.approx(2.0, abs=0.006)
 
 
 @pytest.mark.asyncio

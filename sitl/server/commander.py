@@ -116,6 +116,8 @@ class Commander:
         self.estimated: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._offboard_yaw: float | None = None  # rad, the moving heading of a yaw-rate setpoint
         self.idle_on_ground = False  # landed by Land/Return/a mission: motors idle, no guidance
+        self.landed_at = math.nan  # s, simulated time of the last touch-down
+        self.auto_disarmed_at = math.nan  # s, simulated time of the last auto-disarm
         self._mission_version = -1  # the plan version the navigator flies
         self.offboard: OffboardSetpoint | None = None
         self.offboard_lost_at = math.nan  # s, simulated time of the last loss of offboard
@@ -288,6 +290,7 @@ class Commander:
             self._offboard_lost()
         if self.armed and t >= self.disarm_at - 1e-9:
             self.armed, self.disarm_at = False, math.inf
+            self.auto_disarmed_at = t
             self.say(6, "Disarmed by auto disarm on land")
             self.set_mode(Mode.POSCTL)
         if not self.armed:
@@ -405,6 +408,7 @@ class Commander:
         """Called by the server when the vehicle settles on the ground: in Land, Return or a
         mission's landing it disarms COM_DISARM_LAND s later (PX4's auto-disarm; −1: never)."""
         self.landed = True
+        self.landed_at = self.sim.t
         landing = self.mode == Mode.LAND or (
             self.mode in (Mode.RTL, Mode.MISSION) and self.nav.descent is not None
         )
