@@ -97,10 +97,9 @@ def test_mavproxy_params_long_text_takeoff_return_and_auto_disarm(tmp_path):
             mp.type("long NAV_RETURN_TO_LAUNCH")
             mp.wait_for("NAV_RETURN_TO_LAUNCH: ACCEPTED")
             assert wait_until(lambda: server.cmd.landed, 90.0)
-            touched = server.sim.t
-            assert server.cmd.armed
             assert wait_until(lambda: not server.cmd.armed)
-            assert server.sim.t - touched > 1.9  # COM_DISARM_LAND (read here a sample or two late)
+            gap = server.cmd.auto_disarmed_at - server.cmd.landed_at
+            assert gap == pytest.approx(2.0, abs=0.006)  # COM_DISARM_LAND, to the sample
             mp.wait_for("Disarmed by auto disarm on land")
         finally:
             console = mp.close()
