@@ -363,3 +363,21 @@ def test_land_with_auto_disarm_off_stays_armed_and_idle_on_the_ground():
     run(server, 5.0)
     assert server.cmd.armed and server.cmd.landed and server.on_ground  # idle, not lifting
     assert np.all(server.rotor_cmd <= server.sim.vehicle.omega_min + 1e-6)
+
+
+def test_pause_and_continue_a_mission_from_its_current_item():
+    server, (gcs,) = make_server()
+    items = [_item(gcs.mav, 0, 16, 0.0, 0.0, 2.0), _item(gcs.mav, 1, 16, 1.0, 0.0, 2.0),
+             _item(gcs.mav, 2, 16, 1.0, 1.0, 2.0)]  # fmt: skip
+    assert upload(server, gcs, items)[0].type == 0
+    assert command(server, gcs, 193, 0) == 2  # nothing to pause
+    assert command(server, gcs, 400, 1) == 0
+    assert command(server, gcs, 300) == 0
+    assert run(server, 30.0, lambda: server.mission.current == 1)
+    assert command(server, gcs, 193, 0) == 0  # pause: Hold where it is
+    assert server.cmd.mode.name == "HOLD"
+    run(server, 2.0)
+    assert command(server, gcs, 193, 1) == 0  # continue: item 1 onwards, not from the start
+    assert run(server, 30.0, lambda: server.cmd.nav.finished)
+    reached = [m.seq for m in gcs.take("MISSION_ITEM_REACHED")]
+    assert reached[0] == 0 and reached[-2:] == [1, 2]

@@ -372,6 +372,11 @@ class SitlServer:
             if self.mission.items and 0 <= int(p[0]) < len(self.mission.items):
                 self.mission.current = int(p[0])
             result = cmd.start_mission()
+        elif c == 193:  # MAV_CMD_DO_PAUSE_CONTINUE (QGroundControl's pause): 0 Hold, 1 resume
+            if math.isfinite(p[0]) and int(p[0]) == 0:
+                result = cmd.request_mode(Mode.HOLD, t) if cmd.mode == Mode.MISSION else DENIED
+            else:
+                result = cmd.start_mission()  # from its current item
         elif c == 224:  # MAV_CMD_DO_SET_MISSION_CURRENT
             seq = int(p[0]) if math.isfinite(p[0]) else -1
             if 0 <= seq < len(self.mission.items):
