@@ -125,11 +125,12 @@ class OnboardCore:
         if (
             kind in ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
             and self.autopilot_seen
-            and ((msg.get_srcSystem(), msg.get_srcComponent()) != self.target)
+            and msg.get_srcSystem() != self.target[0]
         ):
-            # an autopilot forwards what others send (a ground station, another component):
-            # only the autopilot's own state is the vehicle's
-            self.timeline.counts[f"{kind} not from the autopilot"] += 1
+            # an autopilot forwards what other systems send (a ground station replaying a log,
+            # another vehicle): only this vehicle's state is its state. (By system, not
+            # component: a log's first HEARTBEAT may be a camera's or a gimbal's.)
+            self.timeline.counts[f"{kind} not from this vehicle"] += 1
             return out
         if kind == "HIGHRES_IMU":
             accel = (msg.xacc, msg.yacc, msg.zacc)

@@ -39,3 +39,26 @@ def test_ground_station_receives_the_companions_statustext_and_named_values():
     # what the companion sends the autopilot alone stays with the autopilot, as in PX4
     assert "SET_ATTITUDE_TARGET" not in seen and "COMMAND_LONG" not in seen
     assert server.router.forwarded > 0
+
+
+def test_the_companion_ignores_vehicle_state_from_another_system():
+    """Forwarding brings a ground station's traffic to the companion: IMU samples from another
+    system (a ground station replaying a log, say) are counted and never enter the pipeline."""
+    from bridge.onboard import OnboardCore, OnboardOptions
+    from crp_onboard.params import load_params
+
+    dialect = load_dialect()
+    core = OnboardCore(load_params(), OnboardOptions(quiet=True), dialect)
+    autopilot = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    other = dialect.MAVLink(None, srcSystem=42, srcComponent=1)
+    parser = dialect.MAVLink(None)
+
+    def deliver(mav, msg):
+        return [r for m in parser.parse_buffer(msg.pack(mav)) for r in core.handle(m)]
+
+    deliver(autopilot, autopilot.heartbeat_encode(2, 12, 0, 0, 3))
+    deliver(other, other.highres_imu_encode(5000, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    deliver(autopilot, autopilot.highres_imu_encode(5000, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                                    0, 0))  # fmt: skip
+    assert core.timeline.counts["HIGHRES_IMU not from this vehicle"] == 1  # only the other's
+    assert core._last_imu_usec == 5000  # the autopilot's own sample was taken
