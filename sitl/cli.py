@@ -167,6 +167,12 @@ def _add_sitl(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed [0]")
     p.add_argument("--no-noise", action="store_true", help="perfect sensing")
     p.add_argument(
+        "--true-state",
+        action="store_true",
+        help="the controllers fly on the true state (the thesis's perfect estimation), not on "
+        "the estimate from the noisy sensors",
+    )
+    p.add_argument(
         "--tlog", type=out_file, help="record every message sent and received to this tlog"
     )
     add_signing(p, default_link=0)
