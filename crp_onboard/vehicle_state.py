@@ -6,7 +6,8 @@ so a replayed log gives the same decisions as the live flight), it knows:
 
 * the autopilot: its (system, component) id, fixed by ``target`` or taken from the first
   HEARTBEAT of the target system whose ``autopilot`` is not MAV_AUTOPILOT_INVALID (a ground
-  station's and a companion's own HEARTBEAT say INVALID), and its kind (PX4, ArduPilot, or an
+  station's and a companion's own HEARTBEAT say INVALID) and whose ``type`` is a vehicle's
+  (not a camera's, a gimbal's, …: :data:`NOT_AN_AUTOPILOT`), and its kind (PX4, ArduPilot, or an
   autopilot crp does not know how to command: monitor only);
 * armed (MAV_MODE_FLAG_SAFETY_ARMED in ``base_mode``), the flight mode (``custom_mode``, named
   in PX4's or ArduCopter's numbering), the landed state (MAV_LANDED_STATE_*), and the health of
@@ -61,6 +62,15 @@ LANDED_STATE_NAMES = {
     mavlink.MAV_LANDED_STATE_LANDING: "landing",
 }
 _IMU_SENSORS = mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+# HEARTBEAT types that are components of a vehicle or of the ground, never its autopilot (some
+# cameras and gimbals fill ``autopilot`` with GENERIC, so that field alone does not say)
+NOT_AN_AUTOPILOT = frozenset(
+    getattr(mavlink, f"MAV_TYPE_{name}")
+    for name in ("GCS", "ONBOARD_CONTROLLER", "GIMBAL", "ADSB", "CAMERA", "CHARGING_STATION",
+                 "FLARM", "SERVO", "ODID", "BATTERY", "PARACHUTE", "LOG", "OSD", "IMU", "GPS",
+                 "WINCH", "ANTENNA_TRACKER")
+    if hasattr(mavlink, f"MAV_TYPE_{name}")
+)  # fmt: skip
 
 
 class Autopilot(Enum):
@@ -152,7 +162,7 @@ class VehicleState:
                   base_mode: int, custom_mode: int,
                   now_usec: int | None) -> list[Notice]:  # fmt: skip
         """One HEARTBEAT from anyone; returns what must be said about it."""
-        if autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        if autopilot == mavlink.MAV_AUTOPILOT_INVALID or mav_type in NOT_AN_AUTOPILOT:
             return []  # a ground station, a companion, a camera: not an autopilot
         out: list[Notice] = []
         wrong_component = self.component is not None and component != self.component

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from sitl.server.server import personality
 from sitl.studies.flight import fly
 from tests.sitl_harness import free_udp_port, onboard_process, running_sitl
 
@@ -59,7 +60,10 @@ pytest.importorskip("MAVProxy", reason="MAVProxy is in the test extra")
 def test_mavproxy_mode_command_with_arducopter_names(tmp_path):
     """MAVProxy decodes the HEARTBEAT as ArduCopter and its ``mode`` command, by name, changes
     the SITL's mode (DO_SET_MODE with ArduCopter's numbers)."""
-    with running_sitl("ground", duration=120.0, autopilot="ardupilot") as (server, (url,)):
+    with running_sitl("ground", duration=120.0, personality=personality("ardupilot")) as (
+        server,
+        (url,),
+    ):
         proc = subprocess.Popen(
             [sys.executable, "-m", "MAVProxy.mavproxy", f"--master={url}",
              f"--state-basedir={tmp_path}", "--default-modules=mode", "--streamrate=-1",
@@ -93,7 +97,10 @@ def test_mavproxy_mode_command_with_arducopter_names(tmp_path):
 def test_set_mode_message_parameters_and_refused_modes_as_arducopter():
     """pymavlink as a ground station: SET_MODE (ArduPilot answers with a COMMAND_ACK naming
     message 11), ArduCopter's parameter names, and a mode this vehicle cannot fly refused."""
-    with running_sitl("ground", duration=60.0, autopilot="ardupilot") as (_server, (url,)):
+    with running_sitl("ground", duration=60.0, personality=personality("ardupilot")) as (
+        _server,
+        (url,),
+    ):
         gcs = mavutil.mavlink_connection(url, source_system=255)
         try:
             hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10)

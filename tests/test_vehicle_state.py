@@ -310,3 +310,15 @@ def test_the_live_process_answers_only_the_autopilots_address():
     assert kinds(got_a, "CRP_STATUS") and not collided(got_a)
     sent_to_x = [m.get_type() for m in got_x]
     assert not {"CRP_STATUS", "COMMAND_LONG", "SET_ATTITUDE_TARGET"} & set(sent_to_x), sent_to_x
+
+
+def test_a_cameras_heartbeat_is_not_taken_for_the_autopilot():
+    """A log's first HEARTBEAT may be a camera's (component 100) with autopilot GENERIC."""
+    core, ap = _core(), Autopilot_()
+    camera = Autopilot_(component=100, autopilot=mavlink.MAV_AUTOPILOT_GENERIC)
+    cam_hb = camera._m(camera.mav.heartbeat_encode(mavlink.MAV_TYPE_CAMERA,
+                                                   mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 4))  # fmt: skip
+    core.handle(cam_hb)
+    assert not core.vehicle.known
+    core.handle(ap.heartbeat())
+    assert core.target == (1, 1) and core.vehicle.autopilot is Autopilot.PX4

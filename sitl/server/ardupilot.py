@@ -15,12 +15,16 @@ What a companion, MAVProxy or Mission Planner sees of ArduCopter, over the same 
 
 The modes this vehicle flies, in ArduCopter's terms: ALT_HOLD (attitude from the scenario,
 altitude held), LOITER (position hold), GUIDED (holds where it was entered; take-off with
-MAV_CMD_NAV_TAKEOFF), LAND and GUIDED_NOGPS. Other ArduCopter modes are refused with a
-STATUSTEXT. GUIDED_NOGPS here always reads SET_ATTITUDE_TARGET's thrust as thrust, which is
+MAV_CMD_NAV_TAKEOFF, its altitude relative to home), AUTO (the mission), RTL, LAND and
+GUIDED_NOGPS. Other ArduCopter modes are refused with a STATUSTEXT. The interface is
+``sitl.server.px4.Px4Personality``'s, plus two hooks PX4 does not need (``setpoint_lost``,
+``adapt_params``). GUIDED_NOGPS here always reads SET_ATTITUDE_TARGET's thrust as thrust, which is
 ArduCopter's behaviour with GUID_OPTIONS bit 3 set; GUID_OPTIONS reads 8 and is read-only.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -29,7 +33,6 @@ from crp_onboard.vehicle_state import ARDUCOPTER_MODES, ARDUCOPTER_NUMBERS
 from sitl.rotations import euler_from_quat, quat_from_euler
 from sitl.server.commander import ACCEPTED, Commander, OffboardSetpoint
 from sitl.server.parameters import REAL32, Param
-from sitl.server.personality import Personality
 from sitl.server.px4 import Mode
 
 # the vehicle's modes as ArduCopter numbers them (take-off is flown in GUIDED)
@@ -38,6 +41,8 @@ _NUMBER = {
     Mode.POSCTL: ARDUCOPTER_NUMBERS["LOITER"],
     Mode.HOLD: ARDUCOPTER_NUMBERS["GUIDED"],
     Mode.TAKEOFF: ARDUCOPTER_NUMBERS["GUIDED"],
+    Mode.MISSION: ARDUCOPTER_NUMBERS["AUTO"],
+    Mode.RTL: ARDUCOPTER_NUMBERS["RTL"],
     Mode.LAND: ARDUCOPTER_NUMBERS["LAND"],
     Mode.OFFBOARD: ARDUCOPTER_NUMBERS["GUIDED_NOGPS"],
 }
@@ -46,7 +51,7 @@ _GUIDED = (Mode.HOLD, Mode.TAKEOFF, Mode.OFFBOARD)
 GUID_OPTIONS = 8  # bit 3: SET_ATTITUDE_TARGET's thrust is thrust (not a climb rate)
 
 
-class ArduCopter(Personality):
+class ArduCopter:
     name = "ardupilot"
     autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 
@@ -75,10 +80,14 @@ class ArduCopter(Personality):
             cmd.set_mode(Mode.OFFBOARD)
             return ACCEPTED
         before = cmd.mode
-        result = cmd.request_mode(mode, t)
+        result = cmd.request_mode(mode, t)  # (take-off, land, RTL and AUTO as the vehicle flies)
         if result == ACCEPTED and cmd.mode != before:
             cmd.say(6, f"Mode {self.mode_name(cmd.mode)}")
         return result
+
+    def takeoff_altitude(self, param7: float, home_amsl: float) -> float:
+        """MAV_CMD_NAV_TAKEOFF's param 7: ArduCopter reads it as m above home (PX4: AMSL)."""
+        return param7 if math.isfinite(param7) else math.nan
 
     def setpoint_lost(self, cmd: Commander) -> None:
         # ArduCopter stays in GUIDED_NOGPS: level, holding its climb rate at zero

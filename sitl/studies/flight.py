@@ -18,7 +18,7 @@ import numpy as np
 from sitl.classify import classify, inclination_many
 from sitl.control.gains import load_controllers
 from sitl.rotations import quat_rotate_many
-from sitl.server.server import ServerOptions, SitlServer
+from sitl.server.server import ServerOptions, SitlServer, personality
 from sitl.server.sitl_scenario import load_sitl_scenario
 from sitl.trial import CLASSIFY_WINDOW
 from sitl.vehicle import load_vehicle
@@ -79,7 +79,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
         until=None, faults: dict | None = None, signing=None, vehicle=None,
         effects: list | None = None, messages: list | None = None,
-        autopilot: str = "px4") -> Flight:  # fmt: skip
+        autopilot: str = "px4", controllers=None) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -89,6 +89,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     ``vehicle`` (a ``sitl.vehicle.Vehicle``) replaces the scenario's; ``effects`` are
     ``sitl.effects.Effect`` plug-ins added to the simulator. ``messages``, if given, receives
     every message sent and received, in order, as a tlog would hold them (crp gap's logs).
+    ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml.
     ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter)."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
@@ -97,8 +98,9 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
                          tlog=tlog, ground=ground, signing=signing,
-                         autopilot=autopilot)  # fmt: skip
-    server = SitlServer(vehicle or load_vehicle(sc.vehicle), load_controllers(), sc, opts,
+                         personality=personality(autopilot))  # fmt: skip
+    server = SitlServer(vehicle or load_vehicle(sc.vehicle), controllers or load_controllers(),
+                        sc, opts,
                         effects=effects)  # fmt: skip
     if companion == "inprocess":
         from bridge.links import InProcessLink
