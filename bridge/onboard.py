@@ -53,7 +53,7 @@ from bridge.links import open_link
 from bridge.signing import signing_from_args
 from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
-from crp_onboard.messages import RECOVERING
+from crp_onboard.messages import RECOVERING, AttitudeSetpoint
 from crp_onboard.pairing import Pairer
 from crp_onboard.params import PipelineParams, load_params
 from crp_onboard.pipeline import Pipeline, StepOutput
@@ -309,7 +309,7 @@ class OnboardCore:
             abort = "CRP: aborted, vehicle " + ("disarmed" if v.armed is False else "landed")
         self.stream.samples_used += 1
         out += self._retry_params(t)
-        return out + self._on_output(self.pipeline.step(s, abort))
+        return out + self._on_output(self.pipeline.step(s, abort), s.q)
 
     def _say(self, notices: list[Notice], t: int) -> list:
         out = []
@@ -353,7 +353,7 @@ class OnboardCore:
                     0, 0, 0, 0, 0))  # fmt: skip
         return out + self._param_requests()
 
-    def _on_output(self, o: StepOutput) -> list:
+    def _on_output(self, o: StepOutput, q_now=None) -> list:
         st = o.status
         t = st.time_usec
         tl = self.timeline
@@ -376,6 +376,13 @@ class OnboardCore:
         commanding = self.commanding
         sysid, comp = self.target
         sp = o.setpoint
+        if (sp is None and q_now is not None and self.vehicle.autopilot is Autopilot.PX4
+                and any(m.mode == "offboard" for m in o.modes)):  # fmt: skip
+            # PX4 enters Offboard only with a live setpoint stream, and the benign stream may
+            # not have started yet (the autopilot became known after the first samples): the
+            # benign setpoint of this sample, the attitude it has at hover thrust, goes first
+            sp = AttitudeSetpoint(t, q_now, None, self.pipeline.reorientation.p.hover_thrust,
+                                  recovery=False)  # fmt: skip
         if sp is not None and commanding:
             # ArduCopter needs no setpoint stream before GUIDED_NOGPS: only from detection on
             ardupilot = self.vehicle.autopilot is Autopilot.ARDUPILOT

@@ -60,10 +60,8 @@ pytest.importorskip("MAVProxy", reason="MAVProxy is in the test extra")
 def test_mavproxy_mode_command_with_arducopter_names(tmp_path):
     """MAVProxy decodes the HEARTBEAT as ArduCopter and its ``mode`` command, by name, changes
     the SITL's mode (DO_SET_MODE with ArduCopter's numbers)."""
-    with running_sitl("ground", duration=120.0, personality=personality("ardupilot")) as (
-        server,
-        (url,),
-    ):
+    arducopter = personality("ardupilot")
+    with running_sitl("ground", duration=120.0, personality=arducopter) as (server, (url,)):
         proc = subprocess.Popen(
             [sys.executable, "-m", "MAVProxy.mavproxy", f"--master={url}",
              f"--state-basedir={tmp_path}", "--default-modules=mode", "--streamrate=-1",
@@ -97,10 +95,8 @@ def test_mavproxy_mode_command_with_arducopter_names(tmp_path):
 def test_set_mode_message_parameters_and_refused_modes_as_arducopter():
     """pymavlink as a ground station: SET_MODE (ArduPilot answers with a COMMAND_ACK naming
     message 11), ArduCopter's parameter names, and a mode this vehicle cannot fly refused."""
-    with running_sitl("ground", duration=60.0, personality=personality("ardupilot")) as (
-        _server,
-        (url,),
-    ):
+    arducopter = personality("ardupilot")
+    with running_sitl("ground", duration=60.0, personality=arducopter) as (_server, (url,)):
         gcs = mavutil.mavlink_connection(url, source_system=255)
         try:
             hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10)

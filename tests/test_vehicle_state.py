@@ -132,9 +132,9 @@ def test_disarm_mid_recovery_aborts_and_hands_back():
     core, ap = _core(), Autopilot_()
     core.handle(ap.heartbeat())
     core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
-    out = fly_stream(core, ap, 0.1, spike_at=(0.05,))
-    assert core.recovering
-    out = fly_stream(core, ap, 0.1, t0=0.1, hooks={0: [ap.heartbeat(armed=False)]})
+    out = fly_stream(core, ap, 0.065, spike_at=(0.05,))
+    assert core.recovering  # detected, characterization under way
+    out = fly_stream(core, ap, 0.1, t0=0.065, hooks={0: [ap.heartbeat(armed=False)]})
     assert not core.recovering
     assert any("aborted, vehicle disarmed" in t for t in texts(out))
     assert [(c.param2, c.param3) for c in mode_commands(out)][:1] == [(4, 3)]  # Hold
@@ -316,8 +316,9 @@ def test_a_cameras_heartbeat_is_not_taken_for_the_autopilot():
     """A log's first HEARTBEAT may be a camera's (component 100) with autopilot GENERIC."""
     core, ap = _core(), Autopilot_()
     camera = Autopilot_(component=100, autopilot=mavlink.MAV_AUTOPILOT_GENERIC)
-    cam_hb = camera._m(camera.mav.heartbeat_encode(mavlink.MAV_TYPE_CAMERA,
-                                                   mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 4))  # fmt: skip
+    generic = mavlink.MAV_AUTOPILOT_GENERIC
+    hb = camera.mav.heartbeat_encode(mavlink.MAV_TYPE_CAMERA, generic, 0, 0, 4)
+    cam_hb = camera._m(hb)
     core.handle(cam_hb)
     assert not core.vehicle.known
     core.handle(ap.heartbeat())
