@@ -11,9 +11,49 @@ from the CM (FRD), Ω̂ = q̂ ⊙ ω̂ and Ω̂̇ = q̂ ⊙ ω̂̇ (ω̂̇ by di
 
     â' = â + Ω̂̇ × (q̂ ⊙ (−r_S)) + Ω̂ × (Ω̂ × (q̂ ⊙ (−r_S)))                 (5.4)
 
-Detection always uses (5.1), as the thesis does. The flag rises at most once per spike: after it
-has risen, it can rise again only once the horizontal acceleration has fallen back below the
-threshold and the flag has been cleared by a successful recovery (:meth:`clear`).
+The flag rises at most once per spike: after it has risen, it can rise again only once the
+spike is over and the flag has been cleared by a successful recovery (:meth:`clear`). The wall
+normal is always (5.3) of â (or of (5.4)'s â'), as printed.
+
+Two detectors decide what a spike is (``detector`` in params/pipeline.toml):
+
+``"thesis"`` — (5.2) as printed: ‖[â_X, â_Y]‖ > 1 g. With the thesis's Q_acc taken as white
+noise at 200 Hz this fires on noise alone every ~33 s of hover, and in a Table 5–2 approach
+tilted 40° (g tan ζ ≈ 0.84 g of steady horizontal acceleration) on noise before contact.
+
+``"robust"`` (the default in pipeline.toml) — the thesis's spike test, applied to what changed:
+
+    d_k   = â_k − m_{k−1}                     change from the recent mean m (NED, m/s²)
+    m_k   = m_{k−1} + α_m c_k d_k             α = 1 − exp(−Δt/τ), τ_m = 0.1 s
+    C_h   = P R̂ (Q̂ + σ_f² I_h) R̂ᵀ Pᵀ         the horizontal noise covariance at this attitude
+    Q̂_k   = Q̂_{k−1} + α_Q (c_k² e e ᵀ − Q̂)   running body-frame covariance, e = R̂ᵀ d_k, τ_Q = 2 s
+    spike ⇔ ‖d_h‖ > floor (0.9 g)  and  d_hᵀ C_h⁻¹ d_h > n_σ² (5.5²)  and  |d_Z| ≤ r_v ‖d_h‖
+
+with R̂ the rotation of q̂, P the projection on NED X, Y, and c_k ≤ 1 clipping a sample's
+update to 4 σ (an outlier moves the estimates by a bounded step, yet a noise level above the
+estimate still raises it). Neither estimate is updated during a spike, so a collision does not
+teach the detector that collisions are normal. Why each part, with the numbers (docs/detection.md,
+``python benchmarks/bench_detection.py``):
+
+* the change from a 0.1 s mean, not â itself: the steady g tan ζ of a tilted approach (up to
+  1 g in Table 5–2) and an attitude-estimate bias do not count toward the spike, so a
+  collision is detected as soon as its own force exceeds the threshold, whatever the vehicle
+  was doing before (median delay 4.6 ms against the thesis detector's 5.1 ms with the same
+  random-phase contacts, and no detection before contact);
+* n_σ = 5.5 σ of the measured noise (Mahalanobis distance, the noise is far from isotropic:
+  Q_acc's horizontal σ are 2.6 and 0.8 m/s² along its principal axes): a Gaussian exceeds it
+  with probability exp(−n_σ²/2) = 2.7e-7 per sample, 0.2 per hour at 200 Hz; measured, none in
+  the benchmark's hours of hover with Q_acc noise and with motor vibration up to 4× our model;
+* the floor of 0.9 g: the largest change in the air on the real 200 Hz PX4 logs of
+  ../shared/reallogs is 0.70 g (touch-and-go in a 0.4 m hover); 0.9 g leaves them alone, and
+  keeps the Table 5–2 median delay under 5 ms (1 g gives 4.9–5.0 ms);
+* the vertical ratio 1: a ground impact is vertical in the level frame; at a wall the change is
+  horizontal (|d_Z|/‖d_h‖ ≤ 0.45 at detection over 1000 Table 5–2 collisions).
+
+The recent mean starts from the first sample (and again after ``restart_after`` s without one);
+the covariance starts from ``noise_prior`` (Q_acc) weighted as ``prior_samples`` samples. A
+vehicle noisier than the prior is fully learnt in about a second: in flight the detector has run
+on the ground long before (the landed/armed gate suppresses its flag there, not its estimates).
 """
 
 from __future__ import annotations
@@ -26,6 +66,9 @@ from crp_onboard.bus import Bus
 from crp_onboard.frames import GRAVITY_NED, G, cross, rotate
 from crp_onboard.messages import CollisionDetected, DetectionFlag, Sample
 from crp_onboard.params import IdentificationParams
+
+DETECTORS = ("thesis", "robust")
+_CLIP_SIGMAS2 = 16.0  # (4 σ)²: a sample beyond it updates the estimates as if it were at 4 σ
 
 
 def inertial_acceleration(s: Sample) -> np.ndarray:
@@ -42,6 +85,112 @@ def cm_acceleration(s: Sample, a_hat: np.ndarray, gyro_before, dt: float, imu_po
     return a_hat + cross(omega_dot, r) + cross(omega, cross(omega, r))
 
 
+def rotation_matrix(q) -> tuple:
+    """R(q̂) as nested tuples (FRD → NED), for the per-sample arithmetic in plain floats."""
+    w, x, y, z = (float(c) for c in q)
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+class ThesisDetector:
+    """(5.2) as printed: a spike while ‖[â_X, â_Y]‖ > threshold."""
+
+    def __init__(self, p: IdentificationParams):
+        self.threshold = p.threshold_g * G
+
+    def spike(self, time_usec: int, a_hat, q) -> bool:
+        return math.hypot(a_hat[0], a_hat[1]) > self.threshold
+
+
+class RobustDetector:
+    """The thesis's spike test on the change from the recent mean, against the measured noise
+    (module docstring). Plain floats: it runs every sample on a small board."""
+
+    def __init__(self, p: IdentificationParams):
+        self.p = p
+        self.floor2 = (p.floor_g * G) ** 2
+        self.sigmas2 = p.noise_sigmas**2
+        self.noise_floor2 = p.noise_floor**2
+        self.cov = [[float(v) for v in row] for row in p.noise_prior]  # Q̂, (m/s²)², FRD
+        self.mean: list[float] | None = None  # m, NED m/s²
+        self.samples = 0  # since the mean (re)started
+        self.noise_samples = 0  # in the covariance (never restarted)
+        self.last_time: int | None = None
+        self.distance2 = 0.0  # d_hᵀ C_h⁻¹ d_h of the last sample
+        self.change = (0.0, 0.0, 0.0)  # d of the last sample, NED m/s²
+
+    def spike(self, time_usec: int, a_hat, q) -> bool:
+        p = self.p
+        a = (float(a_hat[0]), float(a_hat[1]), float(a_hat[2]))
+        dt = 0.0 if self.last_time is None else (time_usec - self.last_time) * 1e-6
+        self.last_time = time_usec
+        if self.mean is None or dt > p.restart_after:
+            self.mean, self.samples = list(a), 0
+        m = self.mean
+        d = (a[0] - m[0], a[1] - m[1], a[2] - m[2])
+        self.change = d
+        h2 = d[0] * d[0] + d[1] * d[1]
+        r = rotation_matrix(q)
+        c = self.cov
+        # C_h = P R Q Rᵀ Pᵀ + σ_f² I: rows X, Y of R times Q times their transpose
+        rq0 = [r[0][0] * c[0][j] + r[0][1] * c[1][j] + r[0][2] * c[2][j] for j in range(3)]
+        rq1 = [r[1][0] * c[0][j] + r[1][1] * c[1][j] + r[1][2] * c[2][j] for j in range(3)]
+        c00 = rq0[0] * r[0][0] + rq0[1] * r[0][1] + rq0[2] * r[0][2] + self.noise_floor2
+        c01 = rq0[0] * r[1][0] + rq0[1] * r[1][1] + rq0[2] * r[1][2]
+        c11 = rq1[0] * r[1][0] + rq1[1] * r[1][1] + rq1[2] * r[1][2] + self.noise_floor2
+        det = c00 * c11 - c01 * c01
+        dist2 = (c11 * d[0] * d[0] - 2.0 * c01 * d[0] * d[1] + c00 * d[1] * d[1]) / det
+        self.distance2 = dist2
+        spike = (
+            self.samples > 0
+            and h2 > self.floor2
+            and dist2 > self.sigmas2
+            and abs(d[2]) <= p.vertical_ratio * math.sqrt(h2)
+        )
+        if not spike:
+            self._learn(d, dist2, r, dt)
+        return spike
+
+    def _learn(self, d, dist2: float, r, dt: float) -> None:
+        """Update the recent mean and the noise covariance with one quiet sample."""
+        p = self.p
+        k = 1.0 if dist2 <= _CLIP_SIGMAS2 else math.sqrt(_CLIP_SIGMAS2 / dist2)
+        d = (k * d[0], k * d[1], k * d[2])
+        self.samples += 1
+        self.noise_samples += 1
+        # running averages until the time constants are reached, then exponential
+        a_m = max(1.0 - math.exp(-dt / p.mean_time_constant), 1.0 / (self.samples + 1))
+        a_q = max(
+            1.0 - math.exp(-dt / p.noise_time_constant),
+            1.0 / (self.noise_samples + p.prior_samples),
+        )
+        m = self.mean
+        m[0] += a_m * d[0]
+        m[1] += a_m * d[1]
+        m[2] += a_m * d[2]
+        e = [r[0][i] * d[0] + r[1][i] * d[1] + r[2][i] * d[2] for i in range(3)]  # Rᵀ d, FRD
+        c = self.cov
+        for i in range(3):
+            for j in range(i, 3):
+                c[i][j] += a_q * (e[i] * e[j] - c[i][j])
+                c[j][i] = c[i][j]
+
+    def noise_std(self) -> np.ndarray:
+        """σ of the running noise estimate per body axis, m/s² (for status and tests)."""
+        return np.sqrt(np.diag(np.array(self.cov)))
+
+
+def make_detector(p: IdentificationParams) -> ThesisDetector | RobustDetector:
+    if p.detector == "thesis":
+        return ThesisDetector(p)
+    if p.detector == "robust":
+        return RobustDetector(p)
+    raise ValueError(f"detector {p.detector!r}: allowed {', '.join(DETECTORS)}")
+
+
 class CollisionIdentification:
     """Subscribes to ``sample``; publishes ``detection_flag`` every sample and
     ``collision_detected`` at t_D. Subscribe ``recovered`` messages to :meth:`clear`."""
@@ -49,8 +198,9 @@ class CollisionIdentification:
     def __init__(self, bus: Bus, params: IdentificationParams):
         self.bus = bus
         self.p = params
+        self.detector = make_detector(params)
         self.flag = False
-        self.in_spike = False  # above threshold since the last time it was below
+        self.in_spike = False  # a spike since the last sample that was not one
         self._last_gyro: np.ndarray | None = None
         self._last_time = 0
         bus.subscribe("sample", self.on_sample)
@@ -69,20 +219,27 @@ class CollisionIdentification:
     def on_sample(self, s: Sample) -> None:
         a_hat = self.inertial_acceleration(s)
         horizontal = math.hypot(a_hat[0], a_hat[1])
-        above = horizontal > self.p.threshold_g * G  # (5.2)
-        if above and not self.in_spike and not self.flag:
+        spike = self.detector.spike(s.time_usec, a_hat, s.q)
+        if spike and not self.in_spike and not self.flag:
             a_wall = self.lever_arm_corrected(s, a_hat) if self.p.lever_arm else a_hat
             h = math.hypot(a_wall[0], a_wall[1])
             if h == 0.0:  # (5.4) cancelled the spike entirely: keep (5.1)'s direction
                 a_wall, h = a_hat, horizontal
+            if h == 0.0:  # "robust" on a change with â itself level: no direction to give
+                h, a_wall = 1.0, np.array([*self._change_direction(), 0.0])
             e_n = np.array([a_wall[0] / h, a_wall[1] / h, 0.0])  # (5.3)
             self.flag = True
             self.bus.publish(
                 "collision_detected", CollisionDetected(s.time_usec, e_n, a_hat, a_wall)
             )
-        self.in_spike = above
+        self.in_spike = spike
         self._last_gyro, self._last_time = s.gyro, s.time_usec
         self.bus.publish("detection_flag", DetectionFlag(s.time_usec, self.flag, horizontal))
+
+    def _change_direction(self) -> tuple[float, float]:
+        d = getattr(self.detector, "change", (1.0, 0.0, 0.0))
+        n = math.hypot(d[0], d[1]) or 1.0
+        return d[0] / n, d[1] / n
 
     def clear(self, _message=None) -> None:
         """Successful recovery: the flag goes back to 0 (it rises again on the next spike)."""

@@ -25,17 +25,33 @@ except ModuleNotFoundError:  # Python 3.10 (an ODROID's Ubuntu 22.04): the same 
 DEFAULT_FILE = Path(__file__).with_name("pipeline.toml")
 
 
+# Q_acc of §5.2, (m/s²)²: Navi's free-flight accelerometer noise (10 Hz high-passed), FRD
+Q_ACC = np.array([[1.33, 1.92, 0.11], [1.92, 5.94, 0.76], [0.11, 0.76, 1.28]])
+
+
 class PipelineParamError(ValueError):
     """A bad pipeline parameter file or value."""
 
 
 @dataclass
 class IdentificationParams:
-    threshold_g: float = 1.0  # (5.2), g
+    detector: str = "thesis"  # "thesis": (5.2) as printed; "robust": see crp_onboard.identification
+    threshold_g: float = 1.0  # (5.2), g ("thesis")
     lever_arm: bool = False  # use (5.4) for the wall normal
     imu_position: np.ndarray = field(
         default_factory=lambda: np.array([0.019, 0.0081, -0.048])
     )  # r_S, m FRD from the CM (§5.5.1)
+    # "robust" only (docs/detection.md):
+    floor_g: float = 0.9  # g: the least horizontal change from the recent mean that detects
+    noise_sigmas: float = 5.5  # the change must also exceed this many σ of the measured noise
+    mean_time_constant: float = 0.1  # s: the recent mean the change is taken from
+    noise_time_constant: float = 2.0  # s: the running noise covariance
+    noise_prior: np.ndarray = field(default_factory=lambda: Q_ACC.copy())  # (m/s²)², FRD: the
+    # covariance before any sample is measured
+    prior_samples: int = 20  # samples the prior weighs while the running covariance starts
+    noise_floor: float = 0.3  # m/s²: least noise σ per horizontal axis (a perfect sensor)
+    vertical_ratio: float = 1.0  # a change more vertical than this × horizontal is not a wall
+    restart_after: float = 0.25  # s without a sample: the recent mean starts again
 
 
 @dataclass
@@ -80,6 +96,16 @@ class PipelineParams:
 # key: (low, high) for numbers, or the allowed strings
 _RANGES = {
     "threshold_g": (0.1, 20.0),
+    "detector": ("thesis", "robust"),
+    "floor_g": (0.1, 20.0),
+    "noise_sigmas": (1.0, 50.0),
+    "mean_time_constant": (0.005, 10.0),
+    "noise_time_constant": (0.05, 600.0),
+    "noise_prior": (-1000.0, 1000.0),
+    "prior_samples": (1, 100_000),
+    "noise_floor": (0.0, 100.0),
+    "vertical_ratio": (0.0, 100.0),
+    "restart_after": (0.01, 60.0),
     "imu_position": (-1.0, 1.0),
     "q_samples_before": (0, 50),
     "accel_time_us": (1, 200_000),
@@ -118,7 +144,8 @@ def _coerce(where: str, key: str, value, default):
     if isinstance(default, np.ndarray):
         arr = np.asarray(value, dtype=float) if isinstance(value, list) else None
         if arr is None or arr.shape != default.shape or not np.all(np.isfinite(arr)):
-            raise PipelineParamError(f"{where}.{key} = {value!r}: must be {default.size} numbers")
+            shape = "x".join(map(str, default.shape))
+            raise PipelineParamError(f"{where}.{key} = {value!r}: must be {shape} numbers")
         lo, hi = allowed
         if np.any(arr < lo) or np.any(arr > hi):
             raise PipelineParamError(f"{where}.{key} = {value!r}: each in [{lo}, {hi}]")
@@ -161,6 +188,12 @@ def params_from_dict(data: dict, source: str = "<dict>") -> PipelineParams:
     out = PipelineParams(source=source)
     for name, cls in sections.items():
         setattr(out, name, _section(f"{source}: [{name}]", cls, data.get(name, {})))
+    q = out.identification.noise_prior
+    if not np.allclose(q, q.T) or np.linalg.eigvalsh(q).min() < 0.0:
+        raise PipelineParamError(
+            f"{source}: [identification].noise_prior = {q.tolist()}: must be a covariance "
+            "(symmetric, no negative eigenvalue)"
+        )
     if "fuzzy" not in data:
         raise PipelineParamError(f"{source}: missing section [fuzzy] (the Mamdani system)")
     out.fuzzy = data["fuzzy"]
