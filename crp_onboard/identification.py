@@ -114,6 +114,7 @@ class RobustDetector:
         self.floor2 = (p.floor_g * G) ** 2
         self.sigmas2 = p.noise_sigmas**2
         self.noise_floor2 = p.noise_floor**2
+        self.cos_max_tilt = math.cos(p.max_tilt)
         self.cov = [[float(v) for v in row] for row in p.noise_prior]  # Q̂, (m/s²)², FRD
         self.mean: list[float] | None = None  # m, NED m/s²
         self.samples = 0  # since the mean (re)started
@@ -149,6 +150,7 @@ class RobustDetector:
             and h2 > self.floor2
             and dist2 > self.sigmas2
             and abs(d[2]) <= p.vertical_ratio * math.sqrt(h2)
+            and r[2][2] >= self.cos_max_tilt  # R_zz = cos(tilt)
         )
         if not spike:
             self._learn(d, dist2, r, dt)

@@ -50,7 +50,9 @@ class IdentificationParams:
     # covariance before any sample is measured
     prior_samples: int = 20  # samples the prior weighs while the running covariance starts
     noise_floor: float = 0.3  # m/s²: least noise σ per horizontal axis (a perfect sensor)
-    vertical_ratio: float = 1.0  # a change more vertical than this × horizontal is not a wall
+    vertical_ratio: float = 0.6  # a change more vertical than this × horizontal is not a wall
+    max_tilt: float = math.radians(60.0)  # rad: beyond it a flip or crash is under way, not a
+    # collision in the pipeline's envelope (Table 5-2: |pitch| ≤ 45°, |roll| ≤ 15°)
     restart_after: float = 0.25  # s without a sample: the recent mean starts again
 
 
@@ -105,6 +107,7 @@ _RANGES = {
     "prior_samples": (1, 100_000),
     "noise_floor": (0.0, 100.0),
     "vertical_ratio": (0.0, 100.0),
+    "max_tilt": (0.1, math.pi),
     "restart_after": (0.01, 60.0),
     "imu_position": (-1.0, 1.0),
     "q_samples_before": (0, 50),
