@@ -13,8 +13,9 @@ detector:
    wall, so first contact falls at a random instant within a 200 Hz sample; ``--start 1mm`` is
    the campaign on main (1 mm out, contact ~1 ms after the first sample). Each trial's record is
    preceded by 3 s of its own t = 0 sample (the steady tilted approach the trial starts in), the
-   first 2 s with the flag suppressed as the landed gate suppresses it before take-off, so that a
-   detector meets the collision as in flight, with its estimates settled, not at power-on.
+   first 2 s only observed (``CollisionIdentification.observe``, as while the landed gate holds
+   detection off before take-off), so that a detector meets the collision as in flight, with its
+   estimates settled, not at power-on.
    Delay = t_D − t_C (first bumper deflection); a detection before t_C is "early" (a false one).
 2. **Hover** (false detections per hour): our IMU model sampled open-loop in a level hover
    (specific force −g on body z, a seeded yaw per run), with Q_acc noise, and with Q_acc plus
@@ -116,18 +117,19 @@ def sensed(trial: dict, sensing: str) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def first_detection(p: IdentificationParams, t, accel, gyro, q, settle: int = 0) -> float:
     """t_D (s) by the flight code's node on these samples, NaN if none; a detection in the
-    first ``settle`` samples is suppressed (the flag cleared), as the landed gate would."""
+    first ``settle`` samples cannot happen: the node only observes them, as while gated."""
     bus = Bus()
     node = CollisionIdentification(bus, p)
     hits: list = []
     bus.subscribe("collision_detected", hits.append)
     for k in range(len(t)):
-        bus.publish("sample", Sample(round(t[k] * 1e6), accel[k], gyro[k], q[k]))
+        s = Sample(round(t[k] * 1e6), accel[k], gyro[k], q[k])
+        if k < settle:
+            node.observe(s)
+            continue
+        bus.publish("sample", s)
         bus.spin()
-        if hits and k < settle:
-            hits.clear()
-            node.clear()
-        elif hits:
+        if hits:
             return hits[0].time_usec * 1e-6
     return math.nan
 

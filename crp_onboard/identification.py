@@ -52,8 +52,10 @@ teach the detector that collisions are normal. Why each part, with the numbers (
 
 The recent mean starts from the first sample (and again after ``restart_after`` s without one);
 the covariance starts from ``noise_prior`` (Q_acc) weighted as ``prior_samples`` samples. A
-vehicle noisier than the prior is fully learnt in about a second: in flight the detector has run
-on the ground long before (the landed/armed gate suppresses its flag there, not its estimates).
+vehicle noisier than the prior is learnt in about a second; until then a cold start on a
+vibrating vehicle can fire (bench_detection.py counts it: none at 1× our vibration model, a few
+in the first second at 2× and 4×). So while detection is gated off (on the ground, disarmed),
+feed the node :meth:`CollisionIdentification.observe`: the estimates learn, the flag cannot rise.
 """
 
 from __future__ import annotations
@@ -217,6 +219,13 @@ class CollisionIdentification:
             return a_hat
         dt = (s.time_usec - self._last_time) * 1e-6
         return cm_acceleration(s, a_hat, self._last_gyro, dt, self.p.imu_position)
+
+    def observe(self, s: Sample) -> None:
+        """A sample while detection is gated off (landed, disarmed, poor stream): the detector
+        learns from it (the recent mean, the noise) but the flag cannot rise. Fed this way on
+        the ground, the robust detector meets take-off with its estimates settled."""
+        self.in_spike = self.detector.spike(s.time_usec, self.inertial_acceleration(s), s.q)
+        self._last_gyro, self._last_time = s.gyro, s.time_usec
 
     def on_sample(self, s: Sample) -> None:
         a_hat = self.inertial_acceleration(s)

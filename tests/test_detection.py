@@ -27,22 +27,25 @@ def ident(detector: str):
 
 
 class Counter:
-    """A CollisionIdentification node that counts every rising flag (cleared after each)."""
+    """A CollisionIdentification node that counts every rising flag (cleared after each).
+    Samples before ``observe_before`` (µs) are only observed, as while detection is gated off."""
 
-    def __init__(self, detector: str):
+    def __init__(self, detector: str, observe_before: int = -(2**62)):
         self.bus = Bus()
         self.node = CollisionIdentification(self.bus, ident(detector))
         self.hits: list = []
         self.bus.subscribe("collision_detected", self.hits.append)
-        self.count_from = 0
+        self.observe_before = observe_before
         self.times: list[int] = []
 
     def feed(self, s: Sample) -> None:
+        if s.time_usec < self.observe_before:
+            self.node.observe(s)
+            return
         self.bus.publish("sample", s)
         self.bus.spin()
         if self.hits:
-            if s.time_usec >= self.count_from:
-                self.times.append(s.time_usec)
+            self.times.append(s.time_usec)
             self.hits.clear()
             self.node.clear()
 
@@ -71,8 +74,8 @@ def test_robust_ignores_a_standing_vehicle_with_heavy_motor_vibration_the_thesis
     samples = hover_samples(60.0, seed=11, vibration_scale=4.0)
     peak = max(math.hypot(s.accel[0], s.accel[1]) for s in samples)
     assert peak > 1.5 * G
-    robust, thesis = Counter("robust"), Counter("thesis")
-    robust.count_from = thesis.count_from = round(1e6)  # after the first second (cold start)
+    # the first second only observed (the landed gate holds detection off at power-on)
+    robust, thesis = Counter("robust", round(1e6)), Counter("thesis", round(1e6))
     for s in samples:
         robust.feed(s)
         thesis.feed(s)
@@ -199,8 +202,7 @@ def test_robust_detects_a_table_5_2_sample_within_the_delay():
                     accel
                     + np.random.default_rng(t.noise_seed).standard_normal(accel.shape) @ chol.T
                 )
-            c = Counter("robust")
-            c.count_from = round(-1e6)  # the first 2 s suppressed, as the landed gate does
+            c = Counter("robust", round(-1e6))  # the first 2 s observed, as while gated
             for k in range(len(times)):
                 c.feed(Sample(round(times[k] * 1e6), a[k], np.zeros(3), q[k]))
                 if c.times:
