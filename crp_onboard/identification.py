@@ -25,37 +25,43 @@ tilted 40° (g tan ζ ≈ 0.84 g of steady horizontal acceleration) on noise bef
 
     d_k   = â_k − m_{k−1}                     change from the recent mean m (NED, m/s²)
     m_k   = m_{k−1} + α_m c_k d_k             α = 1 − exp(−Δt/τ), τ_m = 0.1 s
-    C_h   = P R̂ (Q̂ + σ_f² I_h) R̂ᵀ Pᵀ         the horizontal noise covariance at this attitude
-    Q̂_k   = Q̂_{k−1} + α_Q (c_k² e e ᵀ − Q̂)   running body-frame covariance, e = R̂ᵀ d_k, τ_Q = 2 s
-    spike ⇔ ‖d_h‖ > floor (0.9 g)  and  d_hᵀ C_h⁻¹ d_h > n_σ² (5.5²)  and  |d_Z| ≤ r_v ‖d_h‖
+    C_h   = P R̂ (Q̂ + σ_f² I) R̂ᵀ Pᵀ           the horizontal noise covariance at this attitude
+    Q̂_k   = Q̂_{k−1} + α_Q (c_k² e eᵀ − Q̂)    running body-frame covariance, e = R̂ᵀ d_k, τ_Q = 2 s
+    spike ⇔ ‖d_h‖ > floor (0.9 g)  and  d_hᵀ C_h⁻¹ d_h > n_σ² (5.5²)
+            and |d_Z| ≤ r_v ‖d_h‖ (0.6)  and  tilt(q̂) ≤ 60°
 
 with R̂ the rotation of q̂, P the projection on NED X, Y, and c_k ≤ 1 clipping a sample's
-update to 4 σ (an outlier moves the estimates by a bounded step, yet a noise level above the
-estimate still raises it). Neither estimate is updated during a spike, so a collision does not
-teach the detector that collisions are normal. Why each part, with the numbers (docs/detection.md,
-``python benchmarks/bench_detection.py``):
+update to 4 σ: an outlier moves the estimates by a bounded step, yet a noise level above the
+estimate still raises it (unclipped for the first ``prior_samples``, while the level is learnt).
+Neither estimate is updated during a spike, so a collision does not teach the detector that
+collisions are normal. Why each part, with the numbers of ``benchmarks/bench_detection.py``
+(docs/detection.md has the tables):
 
 * the change from a 0.1 s mean, not â itself: the steady g tan ζ of a tilted approach (up to
   1 g in Table 5–2) and an attitude-estimate bias do not count toward the spike, so a
   collision is detected as soon as its own force exceeds the threshold, whatever the vehicle
-  was doing before (median delay 4.6 ms against the thesis detector's 5.1 ms with the same
-  random-phase contacts, and no detection before contact);
-* n_σ = 5.5 σ of the measured noise (Mahalanobis distance, the noise is far from isotropic:
-  Q_acc's horizontal σ are 2.6 and 0.8 m/s² along its principal axes): a Gaussian exceeds it
-  with probability exp(−n_σ²/2) = 2.7e-7 per sample, 0.2 per hour at 200 Hz; measured, none in
-  the benchmark's hours of hover with Q_acc noise and with motor vibration up to 4× our model;
+  was doing before; with Q_acc noise the thesis test fires before contact in half of the
+  Table 5–2 approaches, this one in none;
+* n_σ = 5.5 σ of the measured noise, as a Mahalanobis distance (the noise is far from
+  isotropic: Q_acc's horizontal σ are 2.6 and 0.8 m/s² along its principal axes): a Gaussian
+  exceeds it with probability exp(−n_σ²/2) = 2.7e-7 per sample, 0.19 per hour at 200 Hz; one
+  in 10 simulated hours of hover with Q_acc noise, none in 10 h with our vibration model and in
+  5 h each at 2× and 4× it;
 * the floor of 0.9 g: the largest change in the air on the real 200 Hz PX4 logs of
-  ../shared/reallogs is 0.70 g (touch-and-go in a 0.4 m hover); 0.9 g leaves them alone, and
-  keeps the Table 5–2 median delay under 5 ms (1 g gives 4.9–5.0 ms);
-* the vertical ratio 1: a ground impact is vertical in the level frame; at a wall the change is
-  horizontal (|d_Z|/‖d_h‖ ≤ 0.45 at detection over 1000 Table 5–2 collisions).
+  ../shared/reallogs is 0.70 g (touch-and-go in a 0.4 m hover: 0.5 g would fire there five
+  times); 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–5.0 ms;
+* the vertical ratio 0.6: a ground impact is vertical in the level frame (real touchdowns give
+  |d_Z|/‖d_h‖ = 0.75–0.95 at the sample that would fire); at a wall the change is horizontal
+  (≤ 0.45 at detection over 1000 noise-free Table 5–2 collisions);
+* the tilt limit 60°: beyond it a flip or crash is under way (the real crash logs fire there),
+  outside the envelope of Table 5–2 (|pitch| ≤ 45°, |roll| ≤ 15°).
 
 The recent mean starts from the first sample (and again after ``restart_after`` s without one);
 the covariance starts from ``noise_prior`` (Q_acc) weighted as ``prior_samples`` samples. A
 vehicle noisier than the prior is learnt in about a second; until then a cold start on a
-vibrating vehicle can fire (bench_detection.py counts it: none at 1× our vibration model, a few
-in the first second at 2× and 4×). So while detection is gated off (on the ground, disarmed),
-feed the node :meth:`CollisionIdentification.observe`: the estimates learn, the flag cannot rise.
+vibrating vehicle can fire (the benchmark counts it: 4 in 120 cold starts at 1× our vibration
+model, dozens at 2× and 4×). So while detection is gated off (on the ground, disarmed), feed
+the node :meth:`CollisionIdentification.observe`: the estimates learn, the flag cannot rise.
 """
 
 from __future__ import annotations
@@ -161,7 +167,8 @@ class RobustDetector:
     def _learn(self, d, dist2: float, r, dt: float) -> None:
         """Update the recent mean and the noise covariance with one quiet sample."""
         p = self.p
-        k = 1.0 if dist2 <= _CLIP_SIGMAS2 else math.sqrt(_CLIP_SIGMAS2 / dist2)
+        starting = self.noise_samples < self.p.prior_samples  # learn the level unclipped
+        k = 1.0 if dist2 <= _CLIP_SIGMAS2 or starting else math.sqrt(_CLIP_SIGMAS2 / dist2)
         d = (k * d[0], k * d[1], k * d[2])
         self.samples += 1
         self.noise_samples += 1
