@@ -113,6 +113,10 @@ class ReplaySummary:
     def imu_too_slow(self) -> bool:
         return self.imu.count == 0 or not self.imu.rate_hz >= self.min_rate_hz
 
+    @property
+    def attitude_too_slow(self) -> bool:
+        return self.attitude.count == 0 or not self.attitude.rate_hz >= self.min_rate_hz
+
     def text(self) -> str:
         lines = [f"{self.path} ({FORMATS.get(self.format, self.format)}, "
                  f"{self.duration_s:.1f} s)"]  # fmt: skip
@@ -131,6 +135,12 @@ class ReplaySummary:
             lines.append(f"  IMU TOO SLOW: {self.imu.rate_hz:.1f} Hz is below the "
                          f"{self.min_rate_hz:g} Hz detection needs ((5.2) is timed for 200 Hz "
                          "samples): detections on this log are not valid")  # fmt: skip
+        if self.imu.count and self.attitude.count == 0:
+            lines.append("  NO ATTITUDE: no IMU sample can be paired with an attitude")
+        elif self.imu.count and self.attitude_too_slow:
+            lines.append(f"  ATTITUDE TOO SLOW: {self.attitude.rate_hz:.1f} Hz is below the "
+                         f"{self.min_rate_hz:g} Hz detection needs (each sample is rotated by "
+                         "(5.1) with the attitude of its time)")  # fmt: skip
         dropped = sum(self.dropped.values())
         lines.append(f"  samples used: {self.samples_used}; dropped: {dropped}"
                      + _reasons(self.dropped))  # fmt: skip
@@ -139,20 +149,37 @@ class ReplaySummary:
             lines.append(f"  used with detection off: {not_armed}" + _reasons(self.not_armed))
         if self.other_counts:
             lines.append("  also: " + ", ".join(f"{k} {v}" for k, v in self.other_counts.items()))
-        for t, text in self.before:
-            lines.append(f"  {self._log_time(t)}  {text}")
+        for t, text, n, t_last in _collapse(self.before):
+            again = f"  (x{n}, the last at {self._log_time(t_last).strip()})" if n > 1 else ""
+            lines.append(f"  {self._log_time(t)}  {text}{again}")
         if not self.detections:
             lines.append("  no collision detected")
         for i, d in enumerate(self.detections, 1):
             lines.append(f"  detection {i} at {self._log_time(d.t_usec)} (t_D):")
-            for dt, text in d.events:
-                lines.append(f"    t_D {dt / 1000:+8.1f} ms  {text}")
+            for dt, text, n, dt_last in _collapse(d.events):
+                again = f"  (x{n}, the last at t_D {dt_last / 1000:+.1f} ms)" if n > 1 else ""
+                lines.append(f"    t_D {dt / 1000:+8.1f} ms  {text}{again}")
         if self.damage:
             lines.append(f"  STOPPED at damage: {self.damage}")
         return "\n".join(lines)
 
     def _log_time(self, t: int) -> str:
-        return f"{(t - (self.start_usec or 0)) / 1e6:8.3f} s"
+        if self.start_usec is None or t < self.start_usec:
+            return "   start  "  # said before the log's first time stamp (e.g. at its HEARTBEAT)
+        return f"{(t - self.start_usec) / 1e6:8.3f} s"
+
+
+def _collapse(events: list[tuple[int, str]]) -> list[tuple[int, str, int, int]]:
+    """Runs of events that differ only in their figures (the core says "IMU 52 Hz", then
+    "IMU 54 Hz", ...) as (first time, first text, how many, last time)."""
+    out: list[list] = []
+    for t, text in events:
+        if out and _reason_kind(out[-1][1]) == _reason_kind(text):
+            out[-1][2] += 1
+            out[-1][3] = t
+        else:
+            out.append([t, text, 1, t])
+    return [tuple(e) for e in out]
 
 
 def _reasons(c: Counter) -> str:
@@ -191,6 +218,7 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
     att_times: dict[str, list[int]] = {k: [] for k in ATTITUDE_KINDS}
     detections: list[int] = []
     not_armed: Counter = Counter()
+    variants: dict[str, Counter] = {}
     start_wall = start_log = None
     try:
         for usec, msg in open_flight_log(path_in, dialect):
@@ -222,23 +250,23 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
             off = getattr(core, "detection_off", None)
             if used and off:
                 not_armed[_reason_kind(off)] += used
+                variants.setdefault(_reason_kind(off), Counter())[off] += used
             if core.timeline.detect_usec is not None and (
                 not detections or core.timeline.detect_usec != detections[-1]
             ):
                 detections.append(core.timeline.detect_usec)
-            for reply in replies:
-                buf = reply.pack(core.mav)
-                if writer:
-                    writer.write(usec, buf)
+            if writer:  # (packing is most of a reply's cost: only when it is written)
+                for reply in replies:
+                    writer.write(usec, reply.pack(core.mav))
     except (LogError, TlogError) as exc:
         summary.damage = str(exc)
-        _finish(summary, core, imu_times, att_times, detections, not_armed)
+        _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))
         exc.summary = summary
         raise
     finally:
         if writer:
             writer.close()
-    _finish(summary, core, imu_times, att_times, detections, not_armed)
+    _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))
     return ReplayResult(core.timeline, summary)
 
 
@@ -255,7 +283,12 @@ def _samples_used(core: OnboardCore) -> int:
 
 def _reason_kind(reason: str) -> str:
     """A detection-off reason without its figures, so that counts add up by kind."""
-    return re.sub(r"\d+(\.\d+)?", "N", reason)
+    return re.sub(r"\d+(\.\d+)?", "#", reason)
+
+
+def _label_kinds(counts: Counter, variants: dict[str, Counter]) -> Counter:
+    """Counts by kind, each labelled with its most frequent wording (e.g. "IMU 25 Hz, ...")."""
+    return Counter({variants[k].most_common(1)[0][0]: n for k, n in counts.items()})
 
 
 def _autopilot_name(dialect, autopilot: int) -> str:
@@ -300,6 +333,8 @@ def run(args) -> int:
     path = Path(args.log)
     if not path.is_file():
         raise ValueError(f"{path}: no such log")
+    if args.min_rate is not None and not args.min_rate > 0:
+        raise ValueError(f"--min-rate {args.min_rate:g}: must be a rate above 0 Hz")
     out = args.out or str(path.with_suffix("")) + "-replay.tlog"
     t0 = time.perf_counter()
     try:
