@@ -30,7 +30,7 @@ detector:
    marked so.
 
 Usage: python benchmarks/bench_detection.py [--trials 1000] [--seed 1] [--start random|1mm]
-       [--hover-hours 10] [--jobs 2] [--corpus DIR] [--json FILE]
+       [--hover-hours 10] [--jobs 2 | --scheduler URL] [--corpus DIR] [--json FILE]
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ import json
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -150,7 +149,7 @@ def campaign_trial(args) -> dict:
     return evaluate_trial(fly_trial(args))
 
 
-def campaign(n: int, seed: int, start: str, jobs: int) -> list[dict]:
+def campaign(n: int, seed: int, start: str, runner) -> list[dict]:
     from sitl.studies.montecarlo import draw_trials
 
     trials = draw_trials(n, seed, "phase")
@@ -159,8 +158,7 @@ def campaign(n: int, seed: int, start: str, jobs: int) -> list[dict]:
         gaps = [0.05 + t.speed * (1.0 / RATE) * rng.uniform() for t in trials]
     else:
         gaps = [1e-3] * n
-    with ProcessPoolExecutor(jobs) as pool:
-        return list(pool.map(campaign_trial, zip(trials, gaps, strict=True), chunksize=8))
+    return runner.map(campaign_trial, list(zip(trials, gaps, strict=True)), "Table 5-2 campaign")
 
 
 def campaign_stats(rows: list[dict], det: str, sensing: str) -> dict:
@@ -217,7 +215,7 @@ def hover_run(args) -> dict:
     return {"startup": startup, "steady": steady, "seconds": RUN_SECONDS}
 
 
-def hover(hours: dict, seed: int, jobs: int) -> dict:
+def hover(hours: dict, seed: int, runner) -> dict:
     tasks, keys = [], []
     for (det, scale), h in hours.items():
         runs = max(1, round(h * 3600.0 / RUN_SECONDS))
@@ -225,13 +223,12 @@ def hover(hours: dict, seed: int, jobs: int) -> dict:
             tasks.append((det, scale, seed * 100_003 + round(scale * 10) * 1009 + i))
             keys.append((det, scale))
     out: dict = {k: {"startup": 0, "steady": 0, "seconds": 0.0, "runs": 0} for k in hours}
-    with ProcessPoolExecutor(jobs) as pool:
-        for key, r in zip(keys, pool.map(hover_run, tasks, chunksize=1), strict=True):
-            o = out[key]
-            o["startup"] += r["startup"]
-            o["steady"] += r["steady"]
-            o["seconds"] += r["seconds"]
-            o["runs"] += 1
+    for key, r in zip(keys, runner.map(hover_run, tasks, "hover", unit="run"), strict=True):
+        o = out[key]
+        o["startup"] += r["startup"]
+        o["steady"] += r["steady"]
+        o["seconds"] += r["seconds"]
+        o["runs"] += 1
     return out
 
 
@@ -298,10 +295,9 @@ def corpus_log(path: Path) -> dict:
     return row
 
 
-def corpus(folder: Path, jobs: int) -> list[dict]:
+def corpus(folder: Path, runner) -> list[dict]:
     logs = sorted(p for p in folder.iterdir() if p.suffix in (".ulg", ".bin", ".tlog"))
-    with ProcessPoolExecutor(jobs) as pool:
-        return list(pool.map(corpus_log, logs))
+    return runner.map(corpus_log, logs, "real corpus", unit="log")
 
 
 # ----- report ----------------------------------------------------------------------------------
@@ -393,14 +389,18 @@ def main() -> None:
     ap.add_argument("--hover-hours", type=float, default=10.0,
                     help="hours of hover per robust case (the thesis: a tenth)")  # fmt: skip
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--scheduler", help="a Dask scheduler (tcp://HOST:8786) instead of --jobs")
     ap.add_argument("--corpus", default=str(Path(__file__).resolve().parents[2] / "shared" /
                                             "reallogs"))  # fmt: skip
     ap.add_argument("--skip", nargs="*", default=[], choices=("campaign", "hover", "corpus"))
     ap.add_argument("--json", help="write the figures to this file")
     args = ap.parse_args()
+    from sitl.runner import Runner, Workers
+
+    runner = Runner(Workers(jobs=args.jobs, scheduler=args.scheduler))
     t0 = time.time()
     rows = None if "campaign" in args.skip else campaign(args.trials, args.seed, args.start,
-                                                           args.jobs)  # fmt: skip
+                                                           runner)  # fmt: skip
     t1 = time.time()
     hov = None
     if "hover" not in args.skip:
@@ -408,16 +408,17 @@ def main() -> None:
         hours = {("robust", 0.0): h, ("robust", 1.0): h, ("robust", 2.0): h / 2,
                  ("robust", 4.0): h / 2, ("thesis", 0.0): h / 10,
                  ("thesis", 1.0): h / 10}  # fmt: skip
-        hov = hover(hours, args.seed, args.jobs)
+        hov = hover(hours, args.seed, runner)
     t2 = time.time()
     folder = Path(args.corpus)
     logs = None
     if "corpus" not in args.skip:
         if folder.is_dir():
-            logs = corpus(folder, args.jobs)
+            logs = corpus(folder, runner)
         else:
             print(f"no corpus at {folder}: skipped")
     t3 = time.time()
+    runner.close()
     print(report(args, rows, hov, logs))
     print(f"\n(campaign {t1 - t0:.0f} s, hover {t2 - t1:.0f} s, corpus {t3 - t2:.0f} s, "
           f"{args.jobs} jobs)")  # fmt: skip
