@@ -318,7 +318,7 @@ def report(args, rows, hov, logs) -> str:
                 if args.start == "random"
                 else " (1 mm out, as main's campaign)"
             )
-            + "; 3 s steady pre-roll (2 s flag suppressed); delay = t_D - t_C",
+            + "; 3 s steady pre-roll (the first 2 s only observed); delay = t_D - t_C",
             "",
             "| detector | sensing | detected | early (before contact) | missed | median delay |"
             " p90 | max |",
