@@ -32,9 +32,13 @@ tilted 40° (g tan ζ ≈ 0.84 g of steady horizontal acceleration) on noise bef
 
 with R̂ the rotation of q̂, P the projection on NED X, Y, and c_k ≤ 1 clipping a sample's
 update to 4 σ: an outlier moves the estimates by a bounded step, yet a noise level above the
-estimate still raises it (unclipped for the first ``prior_samples``, while the level is learnt).
-Neither estimate is updated during a spike, so a collision does not teach the detector that
-collisions are normal. Why each part, with the numbers of ``benchmarks/bench_detection.py``
+estimate still raises it. While they start, the estimates are running averages of the quiet
+samples (within 3 σ); a louder one moves them only at their time constants.
+The mean is not updated during a spike, so the change of a collision is measured from before it
+for as long as it lasts; the noise estimate learns from a spike only at its time constant and
+clipped, which a collision of a few tens of ms barely moves, but which keeps a vehicle noisier
+than the prior from locking the estimate out. Why each part, with the numbers of
+``benchmarks/bench_detection.py``
 (docs/detection.md has the tables):
 
 * the change from a 0.1 s mean, not â itself: the steady g tan ζ of a tilted approach (up to
@@ -77,6 +81,7 @@ from crp_onboard.params import IdentificationParams
 
 DETECTORS = ("thesis", "robust")
 _CLIP_SIGMAS2 = 16.0  # (4 σ)²: a sample beyond it updates the estimates as if it were at 4 σ
+_QUIET_SIGMAS2 = 9.0  # (3 σ)²: within it a sample may update the starting estimates at once
 
 
 def inertial_acceleration(s: Sample) -> np.ndarray:
@@ -162,27 +167,39 @@ class RobustDetector:
         )
         if not spike:
             self._learn(d, dist2, r, dt)
+        else:  # the noise level only, slowly and clipped: no lock-out when it exceeds the prior
+            self._learn_noise(d, dist2, r, 1.0 - math.exp(-dt / p.noise_time_constant))
         return spike
 
     def _learn(self, d, dist2: float, r, dt: float) -> None:
-        """Update the recent mean and the noise covariance with one quiet sample."""
+        """Update the recent mean and the noise covariance with one sample that is not a spike.
+
+        A quiet sample (within 3 σ) updates both at once with running averages while they start
+        (the level is learnt fast); any other one only at their time constants and clipped to
+        4 σ, so a collision building up under the threshold right after a start (a campaign
+        begins at the wall) does not teach the detector that it is noise, yet a vehicle noisier
+        than the prior still raises the estimate by up to 4% a sample."""
         p = self.p
-        starting = self.noise_samples < self.p.prior_samples  # learn the level unclipped
-        k = 1.0 if dist2 <= _CLIP_SIGMAS2 or starting else math.sqrt(_CLIP_SIGMAS2 / dist2)
-        d = (k * d[0], k * d[1], k * d[2])
         self.samples += 1
         self.noise_samples += 1
-        # running averages until the time constants are reached, then exponential
-        a_m = max(1.0 - math.exp(-dt / p.mean_time_constant), 1.0 / (self.samples + 1))
-        a_q = max(
-            1.0 - math.exp(-dt / p.noise_time_constant),
-            1.0 / (self.noise_samples + p.prior_samples),
-        )
+        a_m = 1.0 - math.exp(-dt / p.mean_time_constant)
+        a_q = 1.0 - math.exp(-dt / p.noise_time_constant)
+        if dist2 <= _QUIET_SIGMAS2:
+            a_m = max(a_m, 1.0 / (self.samples + 1))
+            a_q = max(a_q, 1.0 / (self.noise_samples + p.prior_samples))
+        elif dist2 > _CLIP_SIGMAS2:
+            k = math.sqrt(_CLIP_SIGMAS2 / dist2)
+            d = (k * d[0], k * d[1], k * d[2])
         m = self.mean
         m[0] += a_m * d[0]
         m[1] += a_m * d[1]
         m[2] += a_m * d[2]
-        e = [r[0][i] * d[0] + r[1][i] * d[1] + r[2][i] * d[2] for i in range(3)]  # Rᵀ d, FRD
+        self._learn_noise(d, min(dist2, _CLIP_SIGMAS2), r, a_q)
+
+    def _learn_noise(self, d, dist2: float, r, a_q: float) -> None:
+        """Q̂ ← Q̂ + a_q (c² e eᵀ − Q̂), e = R̂ᵀ d, with d clipped to 4 σ."""
+        k = 1.0 if dist2 <= _CLIP_SIGMAS2 else math.sqrt(_CLIP_SIGMAS2 / dist2)
+        e = [k * (r[0][i] * d[0] + r[1][i] * d[1] + r[2][i] * d[2]) for i in range(3)]  # FRD
         c = self.cov
         for i in range(3):
             for j in range(i, 3):
