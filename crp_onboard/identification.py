@@ -53,7 +53,7 @@ than the prior from locking the estimate out. Why each part, with the numbers of
   5 h each at 2× and 4× it;
 * the floor of 0.9 g: the largest change in the air on the real 200 Hz PX4 logs of
   ../shared/reallogs is 0.70 g (touch-and-go in a 0.4 m hover: 0.5 g would fire there five
-  times); 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–5.0 ms;
+  times); 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–4.9 ms;
 * the vertical ratio 0.6: a ground impact is vertical in the level frame (real touchdowns give
   |d_Z|/‖d_h‖ = 0.75–0.95 at the sample that would fire); at a wall the change is horizontal
   (≤ 0.45 at detection over 1000 noise-free Table 5–2 collisions);
@@ -63,9 +63,10 @@ than the prior from locking the estimate out. Why each part, with the numbers of
 The recent mean starts from the first sample (and again after ``restart_after`` s without one);
 the covariance starts from ``noise_prior`` (Q_acc) weighted as ``prior_samples`` samples. A
 vehicle noisier than the prior is learnt in about a second; until then a cold start on a
-vibrating vehicle can fire (the benchmark counts it: 4 in 120 cold starts at 1× our vibration
-model, dozens at 2× and 4×). So while detection is gated off (on the ground, disarmed), feed
-the node :meth:`CollisionIdentification.observe`: the estimates learn, the flag cannot rise.
+vibrating vehicle can fire (the benchmark counts it: 8 in 120 cold starts at 1× our vibration
+model, 69 in 60 at 2×, 591 in 60 at 4×). So while detection is gated off (on the ground,
+disarmed), feed the node :meth:`CollisionIdentification.observe`: the estimates learn, the flag
+cannot rise.
 """
 
 from __future__ import annotations
