@@ -167,6 +167,12 @@ def _add_sitl(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed [0]")
     p.add_argument("--no-noise", action="store_true", help="perfect sensing")
     p.add_argument(
+        "--true-state",
+        action="store_true",
+        help="the controllers fly on the true state (the thesis's perfect estimation), not on "
+        "the estimate from the noisy sensors",
+    )
+    p.add_argument(
         "--tlog", type=out_file, help="record every message sent and received to this tlog"
     )
     add_signing(p, default_link=0)
@@ -208,6 +214,12 @@ def _add_montecarlo(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="seed of the draws and the IMU noise [1]")
     p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
     p.add_argument("--noise", action="store_true", help="our IMU noise (the thesis: perfect)")
+    p.add_argument("--law", choices=("release", "thesis", "pinned_thrust"),
+                   help="recovery law [pipeline.toml's reorientation.law: release]; 'thesis' is "
+                   "§5.4's two-stage law as printed (docs/recovery.md)")  # fmt: skip
+    p.add_argument("--start", choices=("approach", "contact"), default="approach",
+                   help="approach: 5 cm out at the drawn speed, as flown; contact: 1 mm out, "
+                   "the speed corrected to meet the wall at it (§3.1.3) [approach]")  # fmt: skip
     add_workers(p)
     p.add_argument(
         "--out", default="out/montecarlo", type=out_dir, help="output folder [out/montecarlo]"

@@ -25,7 +25,8 @@ def _variant(tmp_path: Path, old: str, new: str) -> Path:
 def test_presets_load_with_thesis_values():
     navi, spiri = load_vehicle("navi"), load_vehicle("spiri")
     assert navi.mass == 1.10 and spiri.mass == 0.93
-    assert navi.k_contact == 372.0 and spiri.k_contact == 40.0
+    # Spiri's k is a reading: Table 3-2 prints 40.0, read as 140 (params/vehicles/spiri.toml)
+    assert navi.k_contact == 372.0 and spiri.k_contact == 140.0
     assert spiri.inertia[0, 0] == pytest.approx(8.737e-3)
     # k_t read per RPM²: hover at ~5,570 RPM
     assert navi.hover_speed * 60 / (2 * np.pi) == pytest.approx(5568, rel=1e-3)
