@@ -106,8 +106,8 @@ def test_set_mode_message_parameters_and_refused_modes_as_arducopter():
             gcs.mav.set_mode_send(1, flag, 2)  # ALT_HOLD
             ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
             assert (ack.command, ack.result) == (mavutil.mavlink.MAVLINK_MSG_ID_SET_MODE, 0)
-            gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, flag, 6,
-                                      0, 0, 0, 0, 0)  # RTL: not flown by this SITL  # fmt: skip
+            gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, flag, 1,
+                                      0, 0, 0, 0, 0)  # ACRO: not flown by this SITL  # fmt: skip
             ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
             assert ack.result == mavutil.mavlink.MAV_RESULT_DENIED
             values = {}
