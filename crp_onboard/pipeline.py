@@ -8,8 +8,9 @@ Collision detection is gated here, not in the detector: the identification node 
 samples on ``detection_sample``, which :meth:`Pipeline.step` publishes only while
 :attr:`Pipeline.detection_armed` is set (the onboard process sets it from the vehicle's state
 and the streams' health, ``crp_onboard.vehicle_state``; a simulated campaign leaves it set).
-While it is clear the detector sees nothing, so it neither flags nor accumulates; every other
-node keeps its per-sample state.
+While it is clear the detector only observes (:meth:`CollisionIdentification.observe`): it
+keeps learning the recent mean and the vehicle's noise, so that it meets the take-off settled,
+but it cannot flag. Every other node keeps its per-sample state.
 """
 
 from __future__ import annotations
@@ -81,6 +82,8 @@ class Pipeline:
         self.bus.publish("sample", sample)
         if self.detection_armed:
             self.bus.publish("detection_sample", sample)
+        else:
+            self.identification.observe(sample)
         out = StepOutput(status=self.status)
         for topic, msg in self.bus.spin():
             if topic == "setpoint":
