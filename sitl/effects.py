@@ -1,8 +1,8 @@
 """Plug-in effects: what the thesis model leaves out, added without editing the core.
 
-An effect is an object with any of five hooks; the base class's defaults change nothing, so a
-subclass overrides only what it needs. Each hook gets a read-only :class:`Snapshot` of the
-vehicle. The simulator samples the hooks at the start of every ``Simulator.step`` (200 Hz in a
+An effect is an object with any of six hooks; the base class's defaults change nothing, so a
+subclass overrides only what it needs. Each sampled hook gets a read-only :class:`Snapshot` of
+the vehicle. The simulator samples the hooks at the start of every ``Simulator.step`` (200 Hz in a
 closed-loop run) and holds their outputs until the next sample, like any discrete-time plug-in;
 an effect that needs finer sampling sets ``rate`` (Hz) and the step is split to match.
 
@@ -14,7 +14,14 @@ hook                returns                                                     
 ``motor_command``   the commanded rotor speeds after the effect (4,)              rad/s
 ``imu``             the IMU sample after the effect (``sitl.sensors.imu.ImuSample``)      FRD
 ``estimate``        the attitude estimate ``(q, rates)`` the autopilot publishes  FRD → NED
+``plant``           the kernel's constants (``ModelArrays``) the physics flies    SI
 =================== ============================================================= ==========
+
+``plant`` is called once, when the simulator is built, with the vehicle's constants, and
+returns the ones the physics integrates: mass, inertia, the rotor and bumper positions relative
+to the CM (a shifted centre of mass), the contact law's k, n, e (as ``hm_factor``) and μ_C. The
+autopilot keeps the vehicle it was given (its mixer and hover thrust), so a ``plant`` change is
+a mismatch the controllers do not know about, as on a real vehicle.
 
 ``estimate`` changes what ATTITUDE and ATTITUDE_QUATERNION report (and so what a companion
 sees), not the state the SITL's own controllers use: its controllers fly on the true state, as
@@ -54,6 +61,10 @@ class Snapshot:
     # (4, n_walls, 6) per bumper and wall: δ (m), δ̇ (m/s), F_n (N), friction force NED (N);
     # None while no bumper touches a wall (see Simulator.contact_state)
     contact: np.ndarray | None = None
+    # the CM's inertial acceleration (NED, m/s²) and the angular acceleration ω̇ (FRD, rad/s²)
+    # at t with the inputs held over the previous step (Simulator.acceleration)
+    acceleration: np.ndarray | None = None
+    angular_acceleration: np.ndarray | None = None
 
 
 class Effect:
@@ -75,6 +86,11 @@ class Effect:
 
     def estimate(self, snap: Snapshot, q: np.ndarray, rates: np.ndarray):
         return q, rates
+
+    def plant(self, model):
+        """The physics' constants (``sitl.physics.model.ModelArrays``) with the effect: return
+        ``model._replace(...)``; called once, when the simulator is built."""
+        return model
 
 
 class RotorShutoffOnContact(Effect):

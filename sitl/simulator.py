@@ -114,7 +114,10 @@ class Simulator:
     settings: IntegratorSettings = field(default_factory=IntegratorSettings)
 
     def __post_init__(self) -> None:
-        self.model = self.vehicle.model_arrays()  # settable: packed anew on assignment
+        model = self.vehicle.model_arrays()
+        for eff in self.effects:  # the plant the physics flies (the autopilot keeps vehicle)
+            model = eff.plant(model)
+        self.model = model  # settable: packed anew on assignment
         self._walls = np.array([[*w.normal, w.offset] for w in self.walls], dtype=float).reshape(
             -1, 4
         )
@@ -212,6 +215,7 @@ class Simulator:
     def snapshot(self) -> Snapshot:
         first = self.contacts[0].t_start if self.contacts else math.nan
         touching = self.latch > 0.0
+        accel, w_dot = self.acceleration()
         return Snapshot(
             t=self.t,
             position=self.position,
@@ -222,6 +226,8 @@ class Simulator:
             in_contact=touching,
             first_contact_time=first,
             contact=self.contact_state() if touching.any() else None,
+            acceleration=accel,
+            angular_acceleration=w_dot,
         )
 
     # ----- derived quantities ------------------------------------------------------------

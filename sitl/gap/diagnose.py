@@ -12,9 +12,7 @@ report (``report``).
 from __future__ import annotations
 
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,11 +22,14 @@ from sitl.gap import events, fit, residuals
 from sitl.gap.candidates import LIBRARY
 from sitl.gap.flightlog import SIGNAL_NAMES, SIGNALS, LogError, TrialLog, read_log
 from sitl.gap.manifest import Manifest, load_manifest
+from sitl.gap.parallel import ParallelMap
 from sitl.gap.resim import Cache, TrialSetup, resimulate, setup_for
 from sitl.progress import progress_bar
 
 REPLICAS = 6  # sensor-noise re-simulations per trial for the noise band
-REFINE_TOP = 3  # candidates whose fits are refined between grid points
+REFINE_TOP = 3  # candidates fitted continuously beyond their grid
+SUBSET_Z = 4.0  # a trial stands out from noise at this many replica σ ...
+SUBSET_MIN = 3  # ... and this many such trials are an effect acting in a subset
 
 
 @dataclass
@@ -50,6 +51,7 @@ class Trial:
     nominal: np.ndarray | None = None
     # aligned replica signals minus the noise-free simulation's, (N, 15) each
     deviations: list = field(default_factory=list)
+    null_spread: float = math.inf  # standard deviation of the replicas' own gaps
 
 
 def _resim_task(task) -> TrialLog:
@@ -58,21 +60,19 @@ def _resim_task(task) -> TrialLog:
 
 
 class Runner:
-    """Runs re-simulations in worker processes, through a cache."""
+    """Runs re-simulations in worker processes (``sitl.gap.parallel``), through a cache."""
 
     def __init__(self, jobs: int | None, cache: Cache | None, progress: bool):
-        self.jobs = jobs or os.cpu_count() or 1
+        self.map = ParallelMap(jobs)
         self.cache = cache if cache is not None else Cache()
         self.progress = progress
-        self.pool: ProcessPoolExecutor | None = None
         self.simulated = 0
 
     def __enter__(self) -> Runner:
         return self
 
     def __exit__(self, *exc) -> None:
-        if self.pool is not None:
-            self.pool.shutdown()
+        self.map.close()
 
     def run(self, tasks: list[tuple], desc: str) -> list[TrialLog]:
         keys = [setup.key(chosen, seed) for setup, chosen, seed in tasks]
@@ -80,13 +80,7 @@ class Runner:
         todo = [i for i, log in enumerate(out) if log is None]
         if todo:
             bar = progress_bar(len(todo), self.progress, desc, unit="sim", leave=False)
-            if self.jobs == 1:
-                results = (_resim_task(tasks[i]) for i in todo)
-            else:
-                if self.pool is None:
-                    self.pool = ProcessPoolExecutor(max_workers=self.jobs)
-                chunk = max(1, min(8, len(todo) // (4 * self.jobs)))
-                results = self.pool.map(_resim_task, [tasks[i] for i in todo], chunksize=chunk)
+            results = self.map(_resim_task, [tasks[i] for i in todo])
             for i, log in zip(todo, results, strict=True):
                 out[i] = log
                 self.cache.put(keys[i], log)
@@ -198,21 +192,32 @@ def diagnose(
             t.nominal = _aligned(t, nominal[i])[0]
             t.deviations = [_aligned(t, r)[0] - t.nominal for r in reps]
             t.noise, t.expected = residuals.bin_noise(t.al, t.deviations)
+            t.null_spread = residuals.null_spread(t.al, t.deviations, t.noise)
         before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
         baseline = residuals.systematic(before)
+        evidence = _per_trial_evidence(trials, before, baseline)
+        # the fits run on the trials the effect acts in: all, or the subset that stands out
+        fit_trials = [trials[i] for i in evidence["fitted_on"]]
+        fit_baseline = residuals.systematic(before[evidence["fitted_on"]])
 
         # every candidate at every grid point
         fits: dict[str, fit.Fit] = {}
+        searches: dict[str, fit.Search] = {}
         for name in names:
-            fits[name] = _fit_candidate(runner, trials, vehicle, name, chosen=[])
-        # the leaders, refined between grid points and scored held-out by re-simulation
+            fits[name] = _fit_candidate(runner, fit_trials, vehicle, name, chosen=[])
+        # the leaders, fitted continuously and scored held-out by re-simulation
         for f in sorted(fits.values(), key=lambda f: f.heldout_after)[:REFINE_TOP]:
-            _refine(runner, trials, vehicle, f, chosen=[])
+            fits[f.effect], searches[f.effect] = _optimize(runner, fit_trials, vehicle, f, [])
         ranking = sorted(fits.values(), key=lambda f: f.heldout_after)
-        ranked = [_ranked(f, vehicle) for f in ranking]
+        ranked = [_ranked(f, vehicle, searches.get(f.effect)) for f in ranking]
 
-        selection, selected = _forward(runner, trials, vehicle, ranking, baseline, forward)
-        effect, status, explanation = fit.verdict(baseline, ranked, selected)
+        selection, selected = _forward(runner, fit_trials, vehicle, ranking, fit_baseline, forward)
+        effect, status, explanation = fit.verdict(fit_baseline, ranked, selected)
+        if evidence["subset"]:
+            explanation = f"{evidence['explanation']}; {explanation}"
+        elif evidence["explanation"]:
+            explanation = f"{explanation} ({evidence['explanation']})"
+        warnings = _warnings(ranked[:REFINE_TOP], effect)
         after_effect = effect or (ranked[0]["effect"] if ranked else None)
         after_logs = None
         if after_effect is not None and after_effect in fits:
@@ -249,7 +254,9 @@ def diagnose(
             for t, g in zip(trials, before, strict=True)
         ],
         "where": where,
+        "evidence": {k: v for k, v in evidence.items() if k != "explanation"},
         "ranking": ranked,
+        "warnings": warnings,
         "selection": selection,
         "verdict": effect,
         "status": status,
@@ -273,38 +280,60 @@ def _fit_candidate(
     return fit.leave_one_out(name, grid, gaps, nominal)
 
 
-def _refine(runner: Runner, trials: list[Trial], vehicle, f: fit.Fit, chosen: list) -> None:
-    """Replace the fold fits by their values refined between grid points, each scored on its
-    held-out trial by a re-simulation there."""
-    axes = {p.name: list(p.grid_for(vehicle)) for p in LIBRARY[f.effect].parameters}
-    per_fold, best = fit.refined_folds(f, axes)
-    logs = runner.run(
-        [(t.setup, [*chosen, (f.effect, v)], None) for t, v in zip(trials, per_fold, strict=True)],
-        f.effect + " refined",
-    )
-    f.after = np.array([_gap(t, log) for t, log in zip(trials, logs, strict=True)])
-    f.fold_values, f.best_values, f.refined = per_fold, best, True
+# evaluations per search box of the continuous fit: a few per parameter
+def _budget(n_params: int) -> int:
+    return 6 + 4 * n_params
 
 
-def _ranked(f: fit.Fit, vehicle) -> dict:
+def _optimize(
+    runner: Runner, trials: list[Trial], vehicle, f: fit.Fit, chosen: list
+) -> tuple[fit.Fit, fit.Search]:
+    """The candidate fitted continuously from its best grid point (``fit.optimize``), every
+    evaluation a re-simulation of every trial."""
     cand = LIBRARY[f.effect]
-    axes = {p.name: list(p.grid_for(vehicle)) for p in cand.parameters}
-    values = fit.refined_values(f, axes)
-    for name in values:
-        values[name]["value"] = f.best_values[name]
+
+    def evaluate(values: dict[str, float]) -> np.ndarray:
+        logs = runner.run(
+            [(t.setup, [*chosen, (f.effect, values)], None) for t in trials], f.effect + " fit"
+        )
+        return np.array([_gap(t, log) for t, log in zip(trials, logs, strict=True)])
+
+    return fit.optimize(f, evaluate, cand.limits(vehicle), _budget(len(cand.parameters)))
+
+
+def _ranked(f: fit.Fit, vehicle, search: fit.Search | None) -> dict:
+    cand = LIBRARY[f.effect]
+    limits = cand.limits(vehicle)
+    params = {}
+    for p in cand.parameters:
+        nominal = p.nominal_value(vehicle)
+        value = f.best_values[p.name]
+        folds = [v[p.name] for v in f.fold_values]
+        box = search.box[p.name] if search else (min(p.grid_for(vehicle)), max(p.grid_for(vehicle)))
+        params[p.name] = {
+            "value": value,
+            "std": fit.jackknife(folds),
+            "folds": [min(folds), max(folds)],
+            "unit": p.unit,
+            "nominal": nominal,
+            "bounds": list(limits[p.name]),
+            "searched": list(box),
+            # on a physical bound (the fit may want to go beyond what the bounds allow), or,
+            # for a candidate fitted on its grid only, on the grid's edge
+            "at_bound": fit.at_bound(value, limits[p.name], nominal)
+            if search
+            else fit.at_bound(value, box, nominal),
+            "folds_at_bound": sum(
+                fit.at_bound(x, limits[p.name] if search else box, nominal) is not None
+                for x in folds
+            ),
+            "widened": bool(search and p.name in search.widened),
+        }
     return {
         "effect": f.effect,
         "subsystem": cand.subsystem,
         "description": cand.description,
-        "params": {
-            p.name: {
-                **values[p.name],
-                "unit": p.unit,
-                "grid_point": f.grid[f.best][p.name],
-                "nominal": p.nominal_value(vehicle),
-            }
-            for p in cand.parameters
-        },
+        "params": params,
         "heldout_gap_before": f.heldout_before,
         "heldout_gap_after": f.heldout_after,
         "shrink": f.shrink,
@@ -316,6 +345,71 @@ def _ranked(f: fit.Fit, vehicle) -> dict:
         "confidence": fit.confidence(f),
         "fold_values": f.fold_values,
         "refined": f.refined,
+        "fit": (
+            {
+                "method": "Nelder-Mead (scipy.optimize), bounded, from the best grid point",
+                "evaluations": search.evaluations,
+                "converged": search.converged,
+            }
+            if search
+            else {"method": "grid only (not among the leaders)"}
+        ),
+    }
+
+
+def _warnings(ranked: list[dict], effect: str | None) -> list[str]:
+    """One line per fitted value on a bound (or, unrefined, on its grid's edge)."""
+    out = []
+    for r in ranked:
+        if r["confidence"] == "none" and r["effect"] != effect:
+            continue
+        for name, p in r["params"].items():
+            if p["at_bound"] is None and not p["folds_at_bound"]:
+                continue
+            lo, hi = p["bounds"] if r["refined"] else p["searched"]
+            where = "physical bound" if r["refined"] else "grid edge (not refined)"
+            side = p["at_bound"] or "a bound in some folds"
+            out.append(
+                f"{r['effect']}: {name} = {p['value']:.4g} {p['unit']} is on its {side} "
+                f"{where} [{lo:g}, {hi:g}] ({p['folds_at_bound']}/{r['n']} folds on a bound): "
+                "the data may want a value the bounds exclude, or another effect"
+            )
+    return out
+
+
+def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) -> dict:
+    """Which trials stand out from noise, each against its own noise replicas: a trial's gap
+    over the spread of its replicas' gaps (their standard deviation). When the median trial
+    is within noise but at least SUBSET_MIN trials stand out by SUBSET_Z, the effect acts in a
+    subset of the trials: the fits run on those."""
+    z = np.array(
+        [
+            g / max(t.null_spread, 1e-9) if math.isfinite(g) else 0.0
+            for t, g in zip(trials, gaps, strict=True)
+        ]
+    )
+    out = (z >= SUBSET_Z) & (gaps >= fit.NOISE_GAP**2)
+    standing = [t.name for t, o in zip(trials, out, strict=True) if o]
+    subset = not baseline > fit.NOISE_GAP and len(standing) >= SUBSET_MIN
+    fitted_on = [i for i, o in enumerate(out) if o] if subset else list(range(len(trials)))
+    explanation = ""
+    if subset:
+        explanation = (
+            f"the median trial is within noise, but {len(standing)} of {len(trials)} trials "
+            f"({', '.join(standing)}) stand out by ≥ {SUBSET_Z:g} replica σ: an effect acting "
+            "in these trials, fitted on them alone"
+        )
+    elif standing and not baseline > fit.NOISE_GAP:
+        explanation = (
+            f"{', '.join(standing)} stand{'s' if len(standing) == 1 else ''} out by ≥ "
+            f"{SUBSET_Z:g} replica σ; fewer than {SUBSET_MIN} trials, too few to fit an effect on"
+        )
+    return {
+        "trial_z": z.tolist(),
+        "standing_out": standing,
+        "subset": subset,
+        "fitted_on": fitted_on,
+        "explanation": explanation,
     }
 
 
@@ -344,7 +438,7 @@ def _forward(
     while enabled and pool and len(selected) < fit.MAX_EFFECTS and current > fit.NOISE_GAP:
         tries = [_fit_candidate(runner, trials, vehicle, name, chosen) for name in pool]
         best = min(tries, key=lambda f: f.heldout_after)
-        _refine(runner, trials, vehicle, best, chosen)
+        best, _ = _optimize(runner, trials, vehicle, best, chosen)
         gain = 1.0 - best.heldout_after / current if current > 0 else 0.0
         # earns its place: shrinks what is left by ADD_SHRINK, consistently over the folds
         ok = gain >= fit.ADD_SHRINK and best.p <= fit.NAME_P

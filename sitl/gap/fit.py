@@ -17,6 +17,7 @@ fits. Nothing is named unless the held-out data support it (:func:`verdict`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,57 +128,146 @@ def leave_one_out(effect: str, grid: list[dict], gaps: np.ndarray, nominal: int)
     )
 
 
-def refined_folds(fit: Fit, axes: dict[str, list[float]]) -> tuple[list[dict], dict]:
-    """(each fold's, all trials') fitted values refined between grid points, axis by axis."""
-    g = _relative(fit.gaps, fit.nominal)
-    total = g.sum(axis=1)
-    n = g.shape[1]
-    folds = [total - g[:, j] for j in range(n)] if n > 1 else [total]
-    per_fold = [{a: _refine(fit.grid, f, a, ax) for a, ax in axes.items()} for f in folds]
-    return per_fold, {a: _refine(fit.grid, total, a, ax) for a, ax in axes.items()}
-
-
 def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
     g = np.where(np.isfinite(gaps), gaps, np.inf)
     return g / np.maximum(gaps[nominal], 1.0)[None, :]
 
 
-def refined_values(fit: Fit, axes: dict[str, list[float]]) -> dict[str, dict[str, float]]:
-    """Fitted parameter values on all trials, refined between grid points, with the jackknife
-    standard deviation over the folds (same unit as the grid)."""
-    g = _relative(fit.gaps, fit.nominal)
-    total = g.sum(axis=1)
-    n = g.shape[1]
-    folds = [total - g[:, j] for j in range(n)] if n > 1 else [total]
-    out = {}
-    for name, axis in axes.items():
-        best = _refine(fit.grid, total, name, axis)
-        ests = np.array([_refine(fit.grid, f, name, axis) for f in folds])
-        std = math.sqrt((n - 1) / n * float(np.sum((ests - ests.mean()) ** 2))) if n > 1 else 0.0
-        out[name] = {"value": best, "std": std}
-    return out
+# ----- the continuous fit ----------------------------------------------------------------------
+EDGE = 0.01  # a fitted value within this fraction of the span from an edge is on that edge
+MAX_WIDEN = 3  # widenings of the search box towards the physical bounds
 
 
-def _refine(grid: list[dict], loss: np.ndarray, name: str, axis: list[float]) -> float:
-    """Minimum of a parabola through the best grid point and its neighbours along ``name``."""
-    k = int(np.argmin(loss))
-    here = grid[k]
-    line = {}
-    for i, pt in enumerate(grid):
-        if all(pt[o] == here[o] for o in pt if o != name) and math.isfinite(loss[i]):
-            line[pt[name]] = loss[i]
-    xs = sorted(line)
-    i = xs.index(here[name])
-    if i == 0 or i == len(xs) - 1:
-        return float(here[name])
-    x0, x1, x2 = xs[i - 1], xs[i], xs[i + 1]
-    y0, y1, y2 = line[x0], line[x1], line[x2]
-    denom = (x0 - x1) * (x0 - x2) * (x1 - x2)
-    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / denom
-    b = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / denom
-    if a <= 0:
-        return float(x1)
-    return float(min(max(-b / (2 * a), x0), x2))
+@dataclass
+class Search:
+    """What the continuous fit did: its search box per parameter, the physical bounds, which
+    parameters it widened, and where the fitted values ended up."""
+
+    box: dict[str, tuple[float, float]]
+    limits: dict[str, tuple[float, float]]
+    widened: list[str]
+    evaluations: int
+    converged: bool
+
+
+def optimize(
+    f: Fit,
+    evaluate: Callable[[dict[str, float]], np.ndarray],
+    limits: dict[str, tuple[float, float]],
+    budget: int,
+) -> tuple[Fit, Search]:
+    """Fit the candidate's parameters continuously: Nelder–Mead (scipy.optimize) within a
+    bounded box, on the summed relative gap over all trials, each evaluation a closed-loop
+    re-simulation of every trial (``evaluate(values)`` → (n_trials,) gaps), starting from the
+    best grid point of ``f``.
+
+    The box starts as the grid's span; a fit that ends on an edge of the box that is not a
+    physical bound (``limits``) widens the box on that side (doubling its span there, up to the
+    bound) and fits again from there, at most MAX_WIDEN times. Every evaluated point joins the
+    grid, and the folds are fitted again on the union (:func:`leave_one_out`): each fold picks
+    the simulated point with the least gap on its own trials, so every reported value, fold's
+    or all trials', is one that was simulated, and the held-out gap is that simulation's.
+    ``budget``: evaluations per box.
+    """
+    from scipy.optimize import minimize
+
+    names = list(limits)
+    points = [dict(pt) for pt in f.grid]
+    gaps = [np.asarray(row, dtype=float) for row in f.gaps]
+    norm = np.maximum(f.gaps[f.nominal], 1.0)
+    box = {a: (min(pt[a] for pt in points), max(pt[a] for pt in points)) for a in names}
+    box = {a: (max(lo, limits[a][0]), min(hi, limits[a][1])) for a, (lo, hi) in box.items()}
+    free = [a for a in names if box[a][1] > box[a][0]]
+    start = dict(f.grid[f.best])
+    widened: list[str] = []
+    n_eval, converged = 0, False
+
+    def loss_of(g: np.ndarray) -> float:
+        r = np.where(np.isfinite(g), g, np.inf) / norm
+        return float(np.sum(r)) if np.all(np.isfinite(r)) else 1e9
+
+    for _ in range(MAX_WIDEN + 1):
+        if not free:
+            break
+        lo = np.array([box[a][0] for a in free])
+        span = np.array([box[a][1] - box[a][0] for a in free])
+
+        base = dict(start)
+
+        def values_of(u, lo=lo, span=span, base=base) -> dict[str, float]:
+            x = lo + np.clip(u, 0.0, 1.0) * span
+            v = dict(base)
+            v.update({a: float(np.round(xi, 9)) for a, xi in zip(free, x, strict=True)})
+            return v
+
+        def objective(u) -> float:
+            nonlocal n_eval
+            v = values_of(u)
+            if v in points:
+                return loss_of(gaps[points.index(v)])
+            g = np.asarray(evaluate(v), dtype=float)
+            n_eval += 1
+            points.append(v)
+            gaps.append(g)
+            return loss_of(g)
+
+        u0 = np.array([(start[a] - box[a][0]) / (box[a][1] - box[a][0]) for a in free])
+        simplex = [u0]
+        for i in range(len(free)):  # a quarter of the box along each axis, towards its middle
+            u = u0.copy()
+            u[i] += 0.25 if u0[i] <= 0.5 else -0.25
+            simplex.append(u)
+        res = minimize(
+            objective,
+            u0,
+            method="Nelder-Mead",
+            bounds=[(0.0, 1.0)] * len(free),
+            options={
+                "maxfev": budget,
+                "initial_simplex": np.array(simplex),
+                "xatol": 0.01,
+                "fatol": 1e-3 * len(norm),
+            },
+        )
+        converged = bool(res.success)
+        losses = [loss_of(g) for g in gaps]
+        start = dict(points[int(np.argmin(losses))])
+        grown = False
+        for a in free:
+            lo_a, hi_a = box[a]
+            edge = EDGE * (hi_a - lo_a)
+            if start[a] >= hi_a - edge and hi_a < limits[a][1]:
+                box[a] = (lo_a, min(limits[a][1], hi_a + (hi_a - lo_a)))
+                grown = True
+                widened.append(a)
+            elif start[a] <= lo_a + edge and lo_a > limits[a][0]:
+                box[a] = (max(limits[a][0], lo_a - (hi_a - lo_a)), hi_a)
+                grown = True
+                widened.append(a)
+        if not grown:
+            break
+    union = leave_one_out(f.effect, points, np.array(gaps), f.nominal)
+    union.refined = True
+    return union, Search(box, dict(limits), sorted(set(widened)), n_eval, converged)
+
+
+def at_bound(value: float, limits: tuple[float, float], nominal: float) -> str | None:
+    """ "lower" or "upper" when ``value`` sits on that physical bound (and the bound is not the
+    nominal value, where "no change" is a legitimate answer), else None."""
+    lo, hi = limits
+    edge = EDGE * (hi - lo)
+    if value <= lo + edge and abs(lo - nominal) > edge:
+        return "lower"
+    if value >= hi - edge and abs(hi - nominal) > edge:
+        return "upper"
+    return None
+
+
+def jackknife(values: list[float]) -> float:
+    """Jackknife standard deviation of a statistic from its leave-one-out estimates."""
+    x = np.asarray(values, dtype=float)
+    n = len(x)
+    return math.sqrt((n - 1) / n * float(np.sum((x - x.mean()) ** 2))) if n > 1 else 0.0
 
 
 def confidence(fit: Fit) -> str:

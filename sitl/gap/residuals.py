@@ -111,6 +111,15 @@ def bin_noise(al: Aligned, deviations: list[np.ndarray]) -> tuple[np.ndarray, fl
     return noise, float(np.median(levels)) if levels else 1.0
 
 
+def null_spread(al: Aligned, deviations: list[np.ndarray], noise: np.ndarray) -> float:
+    """Standard deviation of the replicas' own gaps (``bin_noise``'s levels): how far a trial's
+    gap strays from 0 through noise alone. Infinite with fewer than two replicas."""
+    if len(deviations) < 2:
+        return math.inf
+    levels = [float(np.nanmean(bin_means(al, r) ** 2 / noise)) for r in deviations]
+    return float(np.std(levels, ddof=1))
+
+
 def trial_gap(
     sim_binned: np.ndarray, real_binned: np.ndarray, noise: np.ndarray, expected: float
 ) -> float:

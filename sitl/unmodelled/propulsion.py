@@ -2,32 +2,81 @@
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from sitl.effects import Effect, Snapshot
 from sitl.rotations import quat_rotate
+from sitl.unmodelled.delay import FractionalDelay
 
 
 class ContactThrustLoss(Effect):
-    """Rotors whose bumper touches a wall lose a fraction of their thrust while it touches.
+    """Rotors near a touching bumper lose thrust, with their own onset and recovery (§4.2.3).
 
-    §4.2.3: on intense first contacts Navi's propellers touched the bumper or the wall, which
-    "would undoubtedly slow its rotation". Modelled as a thrust gain ``1 − fraction`` on k_t Ω²
-    of rotor j while bumper j is in contact with any wall.
+    On intense first contacts Navi's propellers touched the bumper or the wall, which "would
+    undoubtedly slow its rotation". Rotor j's loss L_j follows a first-order lag towards its
+    target: ``fraction`` while bumper j touches a wall, ``fraction · others`` while another
+    bumper touches (0: only the rotors whose bumpers touch lose thrust; 1: all rotors do), 0
+    otherwise; it rises with time constant ``onset`` (s) and decays with ``recovery`` (s), 0
+    being instantaneous. The thrust gain on k_t Ω² is 1 − L_j. With both time constants 0 and
+    ``others`` 0 this is a loss of ``fraction`` exactly while the bumper touches.
     """
 
-    def __init__(self, fraction: float):
+    def __init__(
+        self, fraction: float, onset: float = 0.0, recovery: float = 0.0, others: float = 0.0
+    ):
         if not 0.0 <= fraction <= 1.0:
             raise ValueError(f"fraction must be within [0, 1], got {fraction}")
+        if not (0.0 <= onset <= 1.0 and 0.0 <= recovery <= 2.0):
+            raise ValueError(
+                f"onset must be within [0, 1] s and recovery within [0, 2] s, got "
+                f"{onset}, {recovery}"
+            )
+        if not 0.0 <= others <= 1.0:
+            raise ValueError(f"others must be within [0, 1], got {others}")
         self.fraction = float(fraction)
+        self.onset, self.recovery, self.others = float(onset), float(recovery), float(others)
+        self._loss = np.zeros(4)
+        self._t: float | None = None
 
     def thrust_gain(self, snap: Snapshot):
         touching = snap.in_contact.any(axis=1)
-        if not touching.any():
+        if touching.any():
+            target = np.where(touching, self.fraction, self.fraction * self.others)
+        else:
+            target = np.zeros(4)
+        dt = 0.0 if self._t is None else max(snap.t - self._t, 0.0)
+        self._t = snap.t
+        tau = np.where(target > self._loss, self.onset, self.recovery)
+        with np.errstate(divide="ignore", over="ignore"):
+            step = np.where(tau > 0.0, -np.expm1(-dt / np.where(tau > 0.0, tau, 1.0)), 1.0)
+        self._loss = self._loss + step * (target - self._loss)
+        if not self._loss.any():
             return None
-        return np.where(touching, 1.0 - self.fraction, 1.0)
+        return 1.0 - self._loss
+
+
+class RotorThrustSpread(Effect):
+    """Rotor-to-rotor spread of the thrust coefficient k_t (propellers and motors are not
+    identical): rotor j's gain on k_t Ω² is ``1 + roll s_roll,j + pitch s_pitch,j + diagonal
+    s_diag,j`` with the sign patterns of the quad-x layout (rotors starboard front, starboard
+    rear, port rear, port front): s_roll = (+, +, −, −) (starboard stronger), s_pitch =
+    (+, −, −, +) (front stronger), s_diag = (+, −, +, −) (one diagonal stronger). The three
+    patterns are the spreads that leave the total thrust unchanged; a common scale of k_t is
+    the mass's business (``MassProperties``). Factors are fractions (0.05: ±5 %).
+    """
+
+    PATTERNS = np.array(
+        [[1.0, 1.0, -1.0, -1.0], [1.0, -1.0, -1.0, 1.0], [1.0, -1.0, 1.0, -1.0]]
+    )  # roll, pitch, diagonal
+
+    def __init__(self, roll: float = 0.0, pitch: float = 0.0, diagonal: float = 0.0):
+        spread = np.array([roll, pitch, diagonal], dtype=float)
+        if not np.all(np.abs(spread) <= 0.3):
+            raise ValueError(f"spread factors must be within ±0.3, got {spread.tolist()}")
+        self.gain = 1.0 + spread @ self.PATTERNS
+
+    def thrust_gain(self, snap: Snapshot):
+        return self.gain
 
 
 class WallEffect(Effect):
@@ -58,20 +107,20 @@ class WallEffect(Effect):
 class ActuatorLatency(Effect):
     """Rotor commands reach the motors ``latency`` seconds late (ESC protocol, PWM period).
 
-    A FIFO of the commands at the simulator's step rate (200 Hz in a SITL flight), so the delay
-    is a whole number of steps: latency is rounded to the nearest ``step`` seconds.
+    A fractional delay line (``sitl.unmodelled.delay``) at the simulator's step (200 Hz in a
+    SITL flight): any latency is applied as given, between whole steps by interpolating the
+    two commands around the delayed instant.
     """
 
     def __init__(self, latency: float, step: float = 0.005):
         if not 0.0 <= latency <= 0.2:
             raise ValueError(f"latency must be within [0, 0.2] s, got {latency}")
-        self.delay = round(latency / step)
-        self._queue: deque[np.ndarray] = deque()
+        self.latency = float(latency)
+        self._line = FractionalDelay(latency / step)
 
     def motor_command(self, snap: Snapshot, cmd: np.ndarray) -> np.ndarray:
-        if self.delay == 0:
+        if self._line.delay == 0.0:
             return cmd
-        if not self._queue:  # the motors spun at the current speed before the record began
-            self._queue.extend([snap.rotor_speeds.copy()] * self.delay)
-        self._queue.append(np.array(cmd, dtype=float))
-        return self._queue.popleft()
+        if self._line.empty:  # the motors spun at the current speed before the record began
+            self._line.prime(snap.rotor_speeds)
+        return self._line(cmd)

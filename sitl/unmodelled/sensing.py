@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 
 from sitl.effects import Effect, Snapshot
 from sitl.rotations import quat_from_euler, quat_multiply, rotation_matrix
 from sitl.sensors.imu import ImuSample
+from sitl.unmodelled.delay import FractionalDelay
 
 
 class ImuMisalignment(Effect):
@@ -29,22 +29,45 @@ class ImuMisalignment(Effect):
 
 class ImuLatency(Effect):
     """The IMU's samples arrive ``latency`` seconds late (filter group delay, bus), stamped as
-    current: a FIFO at the sample rate, so the delay is rounded to whole ``step`` seconds."""
+    current: a fractional delay line at the sample rate (``sitl.unmodelled.delay``), so any
+    latency is applied as given (7.5 ms is 1.5 samples at 200 Hz, not 2)."""
 
     def __init__(self, latency: float, step: float = 0.005):
         if not 0.0 <= latency <= 0.1:
             raise ValueError(f"latency must be within [0, 0.1] s, got {latency}")
-        self.delay = round(latency / step)
-        self._queue: deque[ImuSample] = deque()
+        self.latency = float(latency)
+        self._line = FractionalDelay(latency / step)
 
     def imu(self, snap: Snapshot, sample, rng):
-        if self.delay == 0:
+        if self._line.delay == 0.0:
             return sample
-        if not self._queue:
-            self._queue.extend([sample] * self.delay)
-        self._queue.append(sample)
-        old = self._queue.popleft()
-        return ImuSample(sample.t, old.accel, old.gyro)
+        out = self._line(np.concatenate([sample.accel, sample.gyro]))
+        return ImuSample(sample.t, out[:3], out[3:])
+
+
+class SensorError(Effect):
+    """Scale-factor and bias errors of the IMU, per axis (FRD): the gyroscope reads
+    ``(1 + gyro_scale) ω + gyro_bias`` and the accelerometer ``(1 + accel_scale) f +
+    accel_bias``, element by element. Scales are fractions (0.02: 2 % high), biases in rad/s
+    and m/s². MEMS IMUs of Navi's class are specified to ±1–3 % and 0.5 °/s, 0.5 m/s² before
+    calibration."""
+
+    def __init__(self, gyro_scale=(0.0,) * 3, gyro_bias=(0.0,) * 3,
+                 accel_scale=(0.0,) * 3, accel_bias=(0.0,) * 3):  # fmt: skip
+        arrays = [np.asarray(a, dtype=float) for a in (gyro_scale, gyro_bias, accel_scale,
+                                                       accel_bias)]  # fmt: skip
+        if any(a.shape != (3,) for a in arrays):
+            raise ValueError("sensor scales and biases are 3-vectors (FRD)")
+        self.gyro_scale, self.gyro_bias, self.accel_scale, self.accel_bias = arrays
+        if not (np.all(np.abs(self.gyro_scale) <= 0.5) and np.all(np.abs(self.accel_scale) <= 0.5)):
+            raise ValueError("scale errors must be within ±0.5 (±50 %)")
+
+    def imu(self, snap: Snapshot, sample, rng):
+        return ImuSample(
+            sample.t,
+            (1.0 + self.accel_scale) * sample.accel + self.accel_bias,
+            (1.0 + self.gyro_scale) * sample.gyro + self.gyro_bias,
+        )
 
 
 class AttitudeEstimateError(Effect):
