@@ -25,36 +25,128 @@ from dataclasses import replace
 
 import numpy as np
 
+from sitl.gap.parallel import ParallelMap
+
 # feature: (observed column, simulated summary key, scale for the combined residual)
 FEATURES = {
     "delta_init": ("exp_delta_init_m", "delta_init", 1e-3),  # 1 mm
     "first_contact_duration": ("exp_duration_s", "first_contact_duration", 2e-3),  # 2 ms: a
     # frame of the thesis's 500 frame/s camera
 }
-# candidate: (vehicle field, grid of values as multiples of nominal ("scale") or absolute)
+# candidate: its parameters, each (vehicle field, "scale" (multiples of nominal) or "abs",
+# start grid, physical bounds in the same terms)
 CANDIDATES = {
-    "contact stiffness k (×)": ("k_contact", "scale", np.geomspace(0.25, 16.0, 13)),
-    "contact exponent n": ("n_contact", "abs", np.linspace(0.4, 1.6, 13)),
-    "restitution e": ("restitution", "abs", np.linspace(0.1, 0.95, 12)),
-    "wall friction μ_C": ("mu_c", "abs", np.linspace(0.0, 0.8, 9)),
+    "contact stiffness k (×)": (
+        ("k_contact", "scale", np.geomspace(0.25, 16.0, 13), (0.05, 50.0)),
+    ),
+    "contact exponent n": (("n_contact", "abs", np.linspace(0.4, 1.6, 13), (0.2, 3.0)),),
+    "contact stiffness and exponent (k ×, n)": (
+        ("k_contact", "scale", np.geomspace(0.5, 4.0, 4), (0.05, 50.0)),
+        ("n_contact", "abs", np.linspace(0.4, 1.0, 4), (0.2, 3.0)),
+    ),
+    "restitution e": (("restitution", "abs", np.linspace(0.1, 0.95, 12), (0.02, 0.99)),),
+    "wall friction μ_C": (("mu_c", "abs", np.linspace(0.0, 0.8, 9), (0.0, 1.5)),),
 }
+FIT_BUDGET = 14  # Nelder–Mead evaluations (each every trial) per search box and parameter
 
 
 def _sim(task) -> tuple[float, float]:
     from sitl.trial import run_trial
     from sitl.vehicle import load_vehicle
 
-    vehicle_name, field, value, sc = task
+    vehicle_name, values, sc = task
     v = load_vehicle(vehicle_name)
-    if field is not None:
-        v = replace(v, **{field: value})
+    if values:
+        v = replace(v, **dict(values))
     s = run_trial(v, sc).summary
     return (s.get("delta_init", math.nan), s.get("first_contact_duration", math.nan))
 
 
-def _simulate_all(tasks, jobs):
-    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count()) as pool:
-        return list(pool.map(_sim, tasks, chunksize=4))
+def _simulate_all(tasks, pm):
+    return list(pm(_sim, tasks))
+
+
+def _rms(r: np.ndarray, scale: np.ndarray) -> float:
+    """RMS of the scaled residuals over trials and features."""
+    return float(np.sqrt(np.nanmean((r / scale) ** 2)))
+
+
+def _trial_loss(r: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(n_trials,) mean squared scaled residual of each trial (inf where nothing simulated)."""
+    with np.errstate(invalid="ignore"):
+        loss = np.nanmean((r / scale) ** 2, axis=-1)
+    return np.where(np.isfinite(loss), loss, np.inf)
+
+
+def _fit(name, spec, vehicle, nominal, scs, obs, scale, before, pm) -> dict:
+    """One candidate: its start grid, a continuous bounded fit from the best grid point
+    (``sitl.gap.fit.optimize``, on the summed squared scaled residual), and leave-one-out
+    folds over every simulated point, so that each reported value was simulated."""
+    import itertools
+
+    from sitl.gap import fit as gapfit
+
+    fields = [f for f, *_ in spec]
+    nominal_values = {f: float(getattr(nominal, f)) for f in fields}
+
+    def absolute(values: dict[str, float]) -> dict[str, float]:
+        return {
+            f: values[f] * nominal_values[f] if kind == "scale" else values[f]
+            for f, kind, *_ in spec
+        }
+
+    def simulate(points: list[dict[str, float]]) -> np.ndarray:
+        tasks = [(vehicle, tuple(absolute(p).items()), sc) for p in points for sc in scs]
+        return np.array(_simulate_all(tasks, pm)).reshape(len(points), len(scs), len(FEATURES))
+
+    axes = []
+    for f, kind, grid, _ in spec:
+        nom = 1.0 if kind == "scale" else nominal_values[f]
+        axes.append(sorted({*map(float, grid), nom}))
+    grid = [dict(zip(fields, pt, strict=True)) for pt in itertools.product(*axes)]
+    nominal_point = {f: 1.0 if kind == "scale" else nominal_values[f] for f, kind, *_ in spec}
+    sims = {i: s for i, s in enumerate(simulate(grid))}
+    losses = np.array([_trial_loss(sims[i] - obs, scale) for i in range(len(grid))])
+    start = gapfit.leave_one_out(name, grid, losses, grid.index(nominal_point), relative=False)
+    limits = {f: (float(lo), float(hi)) for f, _, _, (lo, hi) in spec}
+    extra: list[np.ndarray] = []
+
+    def evaluate(values: dict[str, float]) -> np.ndarray:
+        s = simulate([values])[0]
+        extra.append(s)
+        return _trial_loss(s - obs, scale)
+
+    union, search = gapfit.optimize(start, evaluate, limits, FIT_BUDGET * len(spec))
+    all_sims = [sims[i] for i in range(len(grid))] + extra
+    held = np.array([all_sims[k][i] - obs[i] for i, k in enumerate(union.fold_choice)])
+    after = _rms(held, scale)
+    params = {}
+    for f, kind, *_ in spec:
+        unit = "× nominal" if kind == "scale" else ""
+        folds = [v[f] for v in union.fold_values]
+        value = union.best_values[f]
+        nom = nominal_point[f]
+        params[f] = {
+            "value": value * nominal_values[f] if kind == "scale" else value,
+            "fitted": value,
+            "unit": unit,
+            "std": gapfit.jackknife(folds),
+            "folds": [min(folds), max(folds)],
+            "bounds": list(limits[f]),
+            "searched": list(search.box[f]),
+            "at_bound": gapfit.at_bound(value, limits[f], nom),
+            "folds_at_bound": sum(gapfit.at_bound(x, limits[f], nom) is not None for x in folds),
+            "widened": f in search.widened,
+            "nominal": nominal_values[f],
+        }
+    return {
+        "effect": name,
+        "params": params,
+        "heldout_gap_before": before,
+        "heldout_gap_after": after,
+        "shrink": 1.0 - after / before if before > 0 else 0.0,
+        "simulations": len(scs) * (len(grid) + len(extra)),
+    }
 
 
 def _sign_test(r: np.ndarray) -> float:
@@ -82,50 +174,28 @@ def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None =
     scale = np.array([FEATURES[f][2] for f in FEATURES])
     nominal = load_vehicle(vehicle)
 
-    base = np.array(_simulate_all([(vehicle, None, None, sc) for sc in scs], jobs))
-    resid = base - obs
-    where = {}
-    speed = np.array([t["speed_m_s"] for t in trials])
-    zeta = np.array([t["zeta_deg"] for t in trials])
-    for j, f in enumerate(FEATURES):
-        r = resid[:, j]
-        where[f] = {
-            "mean_residual": float(np.nanmean(r)),
-            "positive_in": f"{int(np.sum(r > 0))}/{int(np.sum(np.isfinite(r)))}",
-            "sign_test_p": _sign_test(r),
-            "slope_per_m_s": float(np.polyfit(speed, r, 1)[0]),
-            "slope_per_deg_zeta": float(np.polyfit(zeta, r, 1)[0]),
-        }
-    systematic = any(w["sign_test_p"] < 0.01 for w in where.values())
-
-    def gap(r):  # RMS of the scaled residuals over trials and features
-        return float(np.sqrt(np.nanmean((r / scale) ** 2)))
-
-    before = gap(resid)
-    ranking = []
-    for name, (field, kind, grid) in CANDIDATES.items():
-        if candidates is not None and name not in candidates:
-            continue
-        nominal_value = getattr(nominal, field)
-        values = grid * nominal_value if kind == "scale" else grid
-        tasks = [(vehicle, field, float(v), sc) for v in values for sc in scs]
-        sims = np.array(_simulate_all(tasks, jobs)).reshape(len(values), len(scs), len(FEATURES))
-        held, chosen = [], []
-        for i in range(len(scs)):
-            train = [k for k in range(len(scs)) if k != i]
-            errs = [gap(sims[g, train] - obs[train]) for g in range(len(values))]
-            g_best = int(np.nanargmin(errs))
-            chosen.append(values[g_best])
-            held.append(sims[g_best, i] - obs[i])
-        after = gap(np.array(held))
-        ranking.append({
-            "effect": name,
-            "params": {field: float(np.median(chosen)), "range_over_folds": [
-                float(np.min(chosen)), float(np.max(chosen))], "nominal": float(nominal_value)},
-            "heldout_gap_before": before,
-            "heldout_gap_after": after,
-            "shrink": 1.0 - after / before if before > 0 else 0.0,
-        })  # fmt: skip
+    with ParallelMap(jobs) as pm:
+        base = np.array(_simulate_all([(vehicle, (), sc) for sc in scs], pm))
+        resid = base - obs
+        where = {}
+        speed = np.array([t["speed_m_s"] for t in trials])
+        zeta = np.array([t["zeta_deg"] for t in trials])
+        for j, f in enumerate(FEATURES):
+            r = resid[:, j]
+            where[f] = {
+                "mean_residual": float(np.nanmean(r)),
+                "positive_in": f"{int(np.sum(r > 0))}/{int(np.sum(np.isfinite(r)))}",
+                "sign_test_p": _sign_test(r),
+                "slope_per_m_s": float(np.polyfit(speed, r, 1)[0]),
+                "slope_per_deg_zeta": float(np.polyfit(zeta, r, 1)[0]),
+            }
+        systematic = any(w["sign_test_p"] < 0.01 for w in where.values())
+        before = _rms(resid, scale)
+        ranking = []
+        for name, spec in CANDIDATES.items():
+            if candidates is not None and name not in candidates:
+                continue
+            ranking.append(_fit(name, spec, vehicle, nominal, scs, obs, scale, before, pm))
     ranking.sort(key=lambda r: -r["shrink"])
     best = ranking[0]
     if not systematic:
@@ -134,14 +204,28 @@ def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None =
     elif best["shrink"] >= 0.5:
         verdict = best["effect"]
         reason = f"{best['effect']} halves the held-out gap ({100 * best['shrink']:.0f}% shrink)"
-        rivals = [r["effect"] for r in ranking[1:] if r["shrink"] >= best["shrink"] - 0.05]
-        if rivals:  # these data cannot tell them apart: say so rather than pick one
+        # a rival of another family (no parameter in common: k alone and (k, n) are one
+        # family) as good: these data cannot tell them apart, say so rather than pick one
+        rivals = [
+            r["effect"]
+            for r in ranking[1:]
+            if r["shrink"] >= best["shrink"] - 0.05 and not set(r["params"]) & set(best["params"])
+        ]
+        if rivals:
             reason += f"; low confidence: {' and '.join(rivals)} as good within 5 points"
     else:
         verdict = None
         reason = "unexplained: no candidate halves the held-out gap"
+    warnings = [
+        f"{r['effect']}: {f} = {p['value']:.4g} is on its {p['at_bound'] or 'bound in some folds'}"
+        f" bound [{p['bounds'][0]:g}, {p['bounds'][1]:g}]{' ' + p['unit'] if p['unit'] else ''}"
+        f" ({p['folds_at_bound']}/{len(trials)} folds on a bound)"
+        for r in ranking
+        for f, p in r["params"].items()
+        if p["at_bound"] is not None or p["folds_at_bound"]
+    ]
     return {"vehicle": vehicle, "trials": len(trials), "where": where, "ranking": ranking,
-            "verdict": verdict, "reason": reason}  # fmt: skip
+            "verdict": verdict, "reason": reason, "warnings": warnings}  # fmt: skip
 
 
 def format_report(rep: dict) -> str:
@@ -152,14 +236,26 @@ def format_report(rep: dict) -> str:
             f" sign test p {w['sign_test_p']:.2g}, slope {w['slope_per_m_s']:+.3g} per m/s, "
             f"{w['slope_per_deg_zeta']:+.3g} per deg ζ"
         )
-    lines.append("ranking (leave-one-out held-out gap, scaled RMS):")
+    lines.append(
+        "ranking (leave-one-out held-out gap, scaled RMS; fitted value ± jackknife σ, the folds' "
+        "range, the physical bounds):"
+    )
     for r in rep["ranking"]:
-        (field, value), *_ = r["params"].items()
-        lo, hi = r["params"]["range_over_folds"]
-        lines.append(f"  {r['effect']:<26} {r['heldout_gap_before']:7.2f} -> "
-                     f"{r['heldout_gap_after']:7.2f}  shrink {100 * r['shrink']:5.1f}%   "
-                     f"{field} = {value:.4g} (folds {lo:.4g}..{hi:.4g}; nominal "
-                     f"{r['params']['nominal']:.4g})")  # fmt: skip
+        lines.append(
+            f"  {r['effect']:<40} {r['heldout_gap_before']:7.2f} -> "
+            f"{r['heldout_gap_after']:7.2f}  shrink {100 * r['shrink']:5.1f}%"
+        )
+        for f, p in r["params"].items():
+            unit = f" {p['unit']}" if p["unit"] else ""
+            flag = f"  ON ITS {p['at_bound'].upper()} BOUND" if p["at_bound"] else ""
+            wid = "  (search widened)" if p["widened"] else ""
+            lines.append(
+                f"      {f} = {p['value']:.4g} ({p['fitted']:.4g} ± {p['std']:.2g}{unit}; folds "
+                f"{p['folds'][0]:.4g}..{p['folds'][1]:.4g}; bounds {p['bounds'][0]:g}..."
+                f"{p['bounds'][1]:g}; nominal {p['nominal']:.4g}){flag}{wid}"
+            )
+    for w in rep.get("warnings", []):
+        lines.append(f"warning: {w}")
     lines.append(f"verdict: {rep['verdict']} ({rep['reason']})")
     return "\n".join(lines)
 

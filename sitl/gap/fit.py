@@ -73,7 +73,10 @@ class Fit:
     after: np.ndarray  # (n_trials,) held-out gap per trial with the fold's fit
     fold_values: list[dict[str, float]]  # each fold's fitted values
     best_values: dict[str, float]  # fitted on all trials
-    refined: bool = False  # fold fits refined between grid points and re-simulated
+    refined: bool = False  # fitted continuously beyond the grid (``optimize``)
+    # each trial's gap relative to its nominal gap (floored at 1) in the fits' loss, so that
+    # every trial weighs the same; False: the plain sum of the trials' gaps
+    relative: bool = True
 
     @property
     def heldout_before(self) -> float:
@@ -104,10 +107,12 @@ class Fit:
         return wilcoxon_greater((self.before - self.after) / np.maximum(np.abs(self.before), 1.0))
 
 
-def leave_one_out(effect: str, grid: list[dict], gaps: np.ndarray, nominal: int) -> Fit:
+def leave_one_out(
+    effect: str, grid: list[dict], gaps: np.ndarray, nominal: int, relative: bool = True
+) -> Fit:
     """Fit ``grid`` (per-trial gaps ``gaps``) fold by fold, leaving one trial out each time."""
     n = gaps.shape[1]
-    g = _relative(gaps, nominal)
+    g = _relative(gaps, nominal) if relative else np.where(np.isfinite(gaps), gaps, np.inf)
     total = g.sum(axis=1)
     choice = np.array(
         [int(np.argmin(total - g[:, j])) if n > 1 else int(np.argmin(total)) for j in range(n)]
@@ -125,6 +130,7 @@ def leave_one_out(effect: str, grid: list[dict], gaps: np.ndarray, nominal: int)
         after=after,
         fold_values=[dict(grid[k]) for k in choice],
         best_values=dict(grid[best]),
+        relative=relative,
     )
 
 
@@ -174,7 +180,7 @@ def optimize(
     names = list(limits)
     points = [dict(pt) for pt in f.grid]
     gaps = [np.asarray(row, dtype=float) for row in f.gaps]
-    norm = np.maximum(f.gaps[f.nominal], 1.0)
+    norm = np.maximum(f.gaps[f.nominal], 1.0) if f.relative else np.ones(f.gaps.shape[1])
     box = {a: (min(pt[a] for pt in points), max(pt[a] for pt in points)) for a in names}
     box = {a: (max(lo, limits[a][0]), min(hi, limits[a][1])) for a, (lo, hi) in box.items()}
     free = [a for a in names if box[a][1] > box[a][0]]
@@ -246,7 +252,7 @@ def optimize(
                 widened.append(a)
         if not grown:
             break
-    union = leave_one_out(f.effect, points, np.array(gaps), f.nominal)
+    union = leave_one_out(f.effect, points, np.array(gaps), f.nominal, f.relative)
     union.refined = True
     return union, Search(box, dict(limits), sorted(set(widened)), n_eval, converged)
 

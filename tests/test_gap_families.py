@@ -1,0 +1,182 @@
+"""crp gap's candidate families and honest fits: fractional latencies, the thrust-loss family's
+time constants, mass properties through ``Effect.plant`` and the snapshot's angular
+acceleration, sensor scale and bias, rotor k_t spread, the star design, the continuous
+bounded fit (widened, on a bound, every value simulated) and per-trial evidence."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from sitl.effects import Snapshot
+from sitl.gap import fit
+from sitl.gap.candidates import LIBRARY, Context, apply
+from sitl.gap.diagnose import _per_trial_evidence
+from sitl.sensors.imu import Imu, ImuSample
+from sitl.simulator import Simulator, Wall
+from sitl.unmodelled.delay import FractionalDelay
+from sitl.unmodelled.mass import MassProperties
+from sitl.unmodelled.propulsion import ActuatorLatency, ContactThrustLoss, RotorThrustSpread
+from sitl.unmodelled.sensing import ImuLatency, SensorError
+from sitl.vehicle import load_vehicle
+
+
+def snap(t=0.0, touching=(), **kw) -> Snapshot:
+    contact = np.zeros((4, 1), bool)
+    for j in touching:
+        contact[j, 0] = True
+    base = dict(
+        t=t,
+        position=np.zeros(3),
+        velocity=np.zeros(3),
+        quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+        body_rates=np.zeros(3),
+        rotor_speeds=np.full(4, 500.0),
+        in_contact=contact,
+        first_contact_time=math.nan,
+    )
+    return Snapshot(**{**base, **kw})
+
+
+# ----- what is reported is what is simulated --------------------------------------------------
+def test_a_latency_between_samples_is_simulated_as_given():
+    line = FractionalDelay(1.5)
+    out = [float(line([k])[0]) for k in range(6)]
+    assert out == pytest.approx([0.0, 0.0, 0.5, 1.5, 2.5, 3.5])  # a ramp, 1.5 samples late
+    imu = ImuLatency(0.0075)  # 7.5 ms at 200 Hz: 1.5 samples, not rounded to 2
+    reads = [
+        imu.imu(snap(), ImuSample(k * 0.005, np.full(3, k), np.zeros(3)), None) for k in range(6)
+    ]
+    assert [r.accel[0] for r in reads][2:] == pytest.approx([0.5, 1.5, 2.5, 3.5])
+    act = ActuatorLatency(0.0125)  # 2.5 samples
+    s = snap(rotor_speeds=np.full(4, 400.0))
+    cmds = [act.motor_command(s, np.full(4, 400.0 + 10 * k))[0] for k in range(6)]
+    assert cmds[3:] == pytest.approx([405.0, 415.0, 425.0])
+
+
+# ----- the families' physics ---------------------------------------------------------------------
+def test_thrust_loss_sets_in_and_recovers_with_its_time_constants():
+    eff = ContactThrustLoss(0.6, onset=0.01, recovery=0.05, others=0.25)
+    assert eff.thrust_gain(snap(0.0)) is None  # nothing touched yet
+    gains = [eff.thrust_gain(snap(0.005 * k, touching=(0,))) for k in range(1, 41)]
+    g = gains[-1]
+    assert g[0] == pytest.approx(0.4, abs=1e-3)  # the touching rotor: 1 − fraction
+    assert g[1:] == pytest.approx([0.85] * 3, abs=1e-3)  # the others: 1 − others · fraction
+    # after one onset time constant, 1 − e⁻¹ of the loss (sampled every 5 ms from t = 5 ms)
+    assert 1.0 - gains[1][0] == pytest.approx(0.6 * (1 - math.exp(-1.0)), rel=1e-6)
+    t_release = 0.2
+    released = [eff.thrust_gain(snap(t_release + 0.005 * k)) for k in range(1, 11)]
+    lost = 1.0 - released[-1][0]  # 50 ms after release: e⁻¹ of the loss left
+    assert lost == pytest.approx(0.6 * math.exp(-1.0), rel=1e-3)
+    instant = ContactThrustLoss(0.4)
+    assert instant.thrust_gain(snap(0.005, touching=(2,))) == pytest.approx([1, 1, 0.6, 1])
+    assert instant.thrust_gain(snap(0.010)) is None
+
+
+def test_rotor_spread_keeps_the_total_thrust():
+    eff = RotorThrustSpread(roll=0.05, pitch=-0.02, diagonal=0.01)
+    g = eff.thrust_gain(snap())
+    assert g.sum() == pytest.approx(4.0)
+    assert g[0] + g[1] - g[2] - g[3] == pytest.approx(4 * 0.05)  # starboard stronger
+
+
+def test_sensor_scale_and_bias_per_axis():
+    eff = SensorError(gyro_scale=(0.1, 0.0, -0.05), accel_bias=(0.0, 0.3, 0.0))
+    out = eff.imu(snap(), ImuSample(0.0, np.array([1.0, 2.0, -9.8]), np.ones(3)), None)
+    assert out.gyro == pytest.approx([1.1, 1.0, 0.95])
+    assert out.accel == pytest.approx([1.0, 2.3, -9.8])
+
+
+def test_a_shifted_centre_of_mass_pitches_the_vehicle_and_moves_the_imu_lever_arm():
+    navi = load_vehicle("navi")
+    d = np.array([0.02, 0.0, 0.0])  # the true CM 20 mm forward of the file's
+    sim = Simulator(navi, walls=[Wall.thesis(10.0)], effects=[MassProperties(d)])
+    sim.reset(position=(0.0, 0.0, -2.0))
+    snap_ = sim.snapshot()
+    i_yy = sim.model.inertia[1, 1]  # about the true CM (parallel axis included)
+    assert i_yy == pytest.approx(navi.inertia[1, 1] + navi.mass * 0.02**2)
+    nominal = Simulator(navi, walls=[Wall.thesis(10.0)])
+    nominal.reset(position=(0.0, 0.0, -2.0))
+    moment0 = navi.inertia @ nominal.snapshot().angular_acceleration  # the file's own trim
+    thrust = 4 * navi.k_t * navi.hover_speed**2
+    # thrust through the file's CM, now 20 mm behind the true one: nose down by d_x T
+    expected = sim.model.inertia_inv @ (moment0 + np.array([0.0, -0.02 * thrust, 0.0]))
+    assert snap_.angular_acceleration == pytest.approx(expected, rel=1e-6, abs=1e-9)
+    assert snap_.angular_acceleration[1] < -10.0  # rad/s²: the vehicle pitches, visibly
+    # the IMU reads the specific force at its true place, r_S − d from the true CM
+    imu = Imu(navi.imu, noise=False)
+    reading = imu.sample(sim).accel
+    moved = type(navi.imu)(**{**navi.imu.__dict__, "position": navi.imu.position - d})
+    plain = Simulator(navi, walls=[Wall.thesis(10.0)])
+    plain.model = sim.model  # the same plant, without the effect's IMU correction
+    plain.reset(position=(0.0, 0.0, -2.0))
+    assert reading == pytest.approx(Imu(moved, noise=False).true_specific_force(plain), abs=1e-9)
+
+
+def test_star_design_and_missing_values_are_nominal():
+    navi = load_vehicle("navi")
+    loss = LIBRARY["contact-thrust-loss"]
+    grid = loss.grid(navi)
+    assert loss.nominal(navi) in grid
+    # every point varies at most one parameter away from the centre (fraction 0.5)
+    centre = {"fraction": 0.5, "onset": 0.0, "recovery": 0.0, "others": 0.0}
+    for pt in grid:
+        if pt != loss.nominal(navi):
+            assert sum(pt[k] != centre[k] for k in pt) <= 1
+    assert len(grid) < 20  # not the 7·3·4·3 of a product
+    # a parameter not given takes its nominal value
+    change = apply(Context(navi, (Wall.thesis(),)), [("contact-thrust-loss", {"fraction": 0.5})])
+    (eff,) = change.effects
+    assert (eff.fraction, eff.onset, eff.recovery, eff.others) == (0.5, 0.0, 0.0, 0.0)
+    for name in ("mass-properties", "gyro-scale", "accel-bias", "rotor-spread", "imu-position"):
+        assert name in LIBRARY and all(p.bounds for p in LIBRARY[name].parameters)
+
+
+# ----- the continuous fit ---------------------------------------------------------------------
+def _quadratic_fit(optimum: float, limits=(0.0, 10.0)):
+    """A 1-parameter 'candidate' whose per-trial gap is (x − optimum)² + 1, grid 0..2."""
+    grid = [{"x": x} for x in (0.0, 1.0, 2.0)]
+    n = 4
+    gap = lambda x: np.full(n, (x - optimum) ** 2 + 1.0)  # noqa: E731
+    calls = []
+
+    def evaluate(values):
+        calls.append(values["x"])
+        return gap(values["x"])
+
+    f = fit.leave_one_out("q", grid, np.array([gap(p["x"]) for p in grid]), nominal=0)
+    union, search = fit.optimize(f, evaluate, {"x": limits}, budget=20)
+    return union, search, calls
+
+
+def test_a_fit_beyond_the_grid_widens_the_search_and_lands_inside_the_bounds():
+    union, search, calls = _quadratic_fit(3.3)
+    assert search.widened == ["x"] and search.box["x"][1] > 2.0
+    assert union.best_values["x"] == pytest.approx(3.3, abs=0.1)
+    assert fit.at_bound(union.best_values["x"], (0.0, 10.0), 0.0) is None
+    # every reported value, all trials' and each fold's, is a point that was simulated
+    simulated = {0.0, 1.0, 2.0, *calls}
+    assert union.best_values["x"] in simulated
+    assert all(v["x"] in simulated for v in union.fold_values)
+
+
+def test_a_fit_wanting_more_than_the_bound_says_so():
+    union, _, _ = _quadratic_fit(25.0, limits=(0.0, 10.0))
+    assert union.best_values["x"] == pytest.approx(10.0, abs=0.1)
+    assert fit.at_bound(union.best_values["x"], (0.0, 10.0), 0.0) == "upper"
+    assert fit.at_bound(0.0, (0.0, 10.0), 0.0) is None  # the nominal end is "no change"
+
+
+# ----- per-trial evidence -----------------------------------------------------------------------
+def test_an_effect_in_a_few_trials_is_fitted_on_them():
+    trials = [SimpleNamespace(name=f"t{i}", null_spread=0.01) for i in range(10)]
+    gaps = np.zeros(10)
+    gaps[[2, 5, 7]] = [0.8, 1.2, 0.5]  # three trials far outside their noise replicas
+    ev = _per_trial_evidence(trials, gaps, fit_baseline := 0.0)
+    assert ev["subset"] and ev["fitted_on"] == [2, 5, 7] and fit_baseline == 0.0
+    gaps[[5, 7]] = 0.0
+    ev = _per_trial_evidence(trials, gaps, 0.0)
+    assert not ev["subset"] and ev["standing_out"] == ["t2"] and len(ev["fitted_on"]) == 10
