@@ -21,7 +21,12 @@ def test_appendix_a_gap_is_systematic_and_a_stiffer_contact_explains_it():
     assert w["first_contact_duration"]["mean_residual"] > 0.015
     best, other = rep["ranking"]
     assert best["effect"] == "contact stiffness k (×)" and best["shrink"] >= 0.5
-    assert best["params"]["k_contact"] > best["params"]["nominal"]  # stiffer than Table 3-1
+    k = best["params"]["k_contact"]
+    assert k["value"] > k["nominal"]  # stiffer than Table 3-1
+    # fitted continuously, inside its physical bounds, with its jackknife spread over folds
+    assert k["at_bound"] is None and k["folds_at_bound"] == 0
+    assert k["bounds"][0] < k["fitted"] < k["bounds"][1] and 0.0 <= k["std"] < k["fitted"]
+    assert k["folds"][0] <= k["fitted"] <= k["folds"][1]
     assert other["shrink"] < 0.5
     assert rep["verdict"] == "contact stiffness k (×)"
 

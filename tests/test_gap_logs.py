@@ -173,8 +173,10 @@ def logs_root(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("withheld")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("effect", list(WITHHELD))
 def test_withheld_effect_is_named(effect, shared_cache, logs_root):
+    """Full size: every family withheld at its first strength, the whole library tried."""
     values = WITHHELD[effect][0]
     folder = generate(logs_root / effect, (effect, values), n=8, seed=1)
     # forward selection (tried by the CLI test) adds nothing to what is asserted here
@@ -186,21 +188,63 @@ def test_withheld_effect_is_named(effect, shared_cache, logs_root):
     assert rep["where"]["subsystem"] == LIBRARY[effect].subsystem or rep["verdict"] is None
 
 
-def test_no_effect_needs_no_effect(shared_cache, logs_root):
+def test_thrust_loss_family_finds_depth_and_recovery(logs_root):
+    """The smaller faithful version: the issue's first miss, a thrust loss with its own
+    recovery (off every grid point), found with its time constant by the continuous fit (the
+    whole library's ranking is the slow test's)."""
+    values = {"fraction": 0.6, "recovery": 120.0}
+    folder = generate(logs_root / "thrust-loss-small", ("contact-thrust-loss", values), n=5, seed=1)
+    rep, _ = diagnose(
+        folder,
+        effects=["contact-thrust-loss"],
+        replicas=3,
+        progress=False,
+        forward=False,
+    )
+    top = rep["ranking"][0]
+    assert top["effect"] == "contact-thrust-loss" and top["shrink"] >= 0.5
+    assert rep["verdict"] == "contact-thrust-loss"
+    p = top["params"]
+    assert p["fraction"]["value"] == pytest.approx(0.6, abs=0.1)
+    assert p["recovery"]["value"] == pytest.approx(120.0, abs=60.0)
+    assert p["recovery"]["value"] not in LIBRARY["contact-thrust-loss"].parameters[2].grid
+    assert top["refined"] and top["fit"]["evaluations"] > 0
+    assert all(v["at_bound"] is None for v in p.values()) and rep["warnings"] == []
+
+
+@pytest.mark.slow
+def test_no_effect_needs_no_effect_whole_library(shared_cache, logs_root):
     folder = generate(logs_root / "none", None, n=8, seed=1)
     rep, _ = diagnose(folder, cache=shared_cache, progress=False, forward=False)
     assert rep["status"] == "no effect needed" and rep["verdict"] is None
 
 
-class GyroScaleError(Effect):
-    """Not in the library: the gyroscope reads 8 % high."""
+def test_no_effect_needs_no_effect(logs_root):
+    # the status is decided on the nominal gap, before any candidate: one candidate suffices
+    folder = generate(logs_root / "none-small", None, n=5, seed=1)
+    rep, _ = diagnose(folder, effects=["airframe-drag"], replicas=3, progress=False)
+    assert rep["status"] == "no effect needed" and rep["verdict"] is None
+    from sitl.gap.fit import within_noise
+
+    ev = rep["evidence"]
+    assert within_noise(rep["where"]["gap"], ev["combined_z"]) and not ev["subset"]
+
+
+class FrameRinging(Effect):
+    """Not in the library: the frame rings after the impact, a 40 Hz damped oscillation of
+    the accelerometer's x axis (structural, not rigid-body motion)."""
 
     def imu(self, snap, sample, rng):
-        return ImuSample(sample.t, sample.accel, sample.gyro * 1.08)
+        if math.isnan(snap.first_contact_time):
+            return sample
+        age = snap.t - snap.first_contact_time
+        ring = 6.0 * math.exp(-age / 0.08) * math.sin(2 * math.pi * 40.0 * age)
+        return ImuSample(sample.t, sample.accel + np.array([ring, 0.0, 0.0]), sample.gyro)
 
 
+@pytest.mark.slow
 def test_an_effect_outside_the_library_is_not_named(shared_cache, logs_root):
-    folder = generate(logs_root / "gyro-scale", None, n=8, seed=1, effects=[GyroScaleError])
+    folder = generate(logs_root / "ringing", None, n=8, seed=1, effects=[FrameRinging])
     rep, _ = diagnose(folder, cache=shared_cache, progress=False, forward=False)
     assert rep["verdict"] is None
     assert rep["status"] in ("unexplained", "low confidence", "no effect needed")

@@ -212,7 +212,9 @@ def diagnose(
         ranked = [_ranked(f, vehicle, searches.get(f.effect)) for f in ranking]
 
         selection, selected = _forward(runner, fit_trials, vehicle, ranking, fit_baseline, forward)
-        effect, status, explanation = fit.verdict(fit_baseline, ranked, selected)
+        effect, status, explanation = fit.verdict(
+            fit_baseline, ranked, selected, evidence["combined_z"]
+        )
         if evidence["subset"]:
             explanation = f"{evidence['explanation']}; {explanation}"
         elif evidence["explanation"]:
@@ -390,8 +392,13 @@ def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) 
     )
     out = (z >= SUBSET_Z) & (gaps >= fit.NOISE_GAP**2)
     standing = [t.name for t, o in zip(trials, out, strict=True) if o]
-    subset = not baseline > fit.NOISE_GAP and len(standing) >= SUBSET_MIN
+    # Stouffer's combination: the trials' gaps together, against noise alone
+    combined = float(np.sum(z) / math.sqrt(len(z))) if len(z) else 0.0
+    quiet = fit.within_noise(baseline, combined)
+    subset = quiet and len(standing) >= SUBSET_MIN
     fitted_on = [i for i, o in enumerate(out) if o] if subset else list(range(len(trials)))
+    if subset:
+        combined = float(np.sum(z[fitted_on]) / math.sqrt(len(fitted_on)))
     explanation = ""
     if subset:
         explanation = (
@@ -399,13 +406,14 @@ def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) 
             f"({', '.join(standing)}) stand out by ≥ {SUBSET_Z:g} replica σ: an effect acting "
             "in these trials, fitted on them alone"
         )
-    elif standing and not baseline > fit.NOISE_GAP:
+    elif standing and quiet:
         explanation = (
             f"{', '.join(standing)} stand{'s' if len(standing) == 1 else ''} out by ≥ "
             f"{SUBSET_Z:g} replica σ; fewer than {SUBSET_MIN} trials, too few to fit an effect on"
         )
     return {
         "trial_z": z.tolist(),
+        "combined_z": combined,
         "standing_out": standing,
         "subset": subset,
         "fitted_on": fitted_on,

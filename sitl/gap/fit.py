@@ -30,6 +30,7 @@ NAME_P = 0.05  # ... with the held-out improvement this consistent across trials
 TENTATIVE_SHRINK = 0.2  # below this, "unexplained"
 ADD_SHRINK = 0.5  # forward selection: an added effect must shrink the remaining gap this much
 MAX_EFFECTS = 3
+NULL_Z = 2.5  # the trials' combined z against their noise replicas (Stouffer) for a gap
 
 
 def sign_test_greater(k: int, n: int) -> float:
@@ -229,10 +230,10 @@ def optimize(
             method="Nelder-Mead",
             bounds=[(0.0, 1.0)] * len(free),
             options={
-                "maxfev": budget,
+                "maxfev": budget if not widened else max(budget // 2, len(free) + 2),
                 "initial_simplex": np.array(simplex),
                 "xatol": 0.01,
-                "fatol": 1e-3 * len(norm),
+                "fatol": 5e-3 * len(norm),
             },
         )
         converged = bool(res.success)
@@ -284,18 +285,32 @@ def confidence(fit: Fit) -> str:
     return "none"
 
 
+def within_noise(baseline_gap: float, noise_z: float = math.inf) -> bool:
+    """The nominal model agrees with the logs within their noise: the systematic gap is below
+    NOISE_GAP, or the trials' gaps together are not distinguishable from what the model's
+    own noise replicas give (``noise_z``, their combined z, below NULL_Z)."""
+    return not baseline_gap > NOISE_GAP or not noise_z >= NULL_Z
+
+
 def verdict(
-    baseline_gap: float, ranking: list[dict], selected: list[str]
+    baseline_gap: float, ranking: list[dict], selected: list[str], noise_z: float = math.inf
 ) -> tuple[str | None, str, str]:
-    """(effect or None, status, explanation) from the baseline gap and the ranking."""
-    if not baseline_gap > NOISE_GAP:
+    """(effect or None, status, explanation) from the baseline gap, the trials' combined z
+    against their noise replicas, and the ranking."""
+    if within_noise(baseline_gap, noise_z):
+        why = (
+            f"the systematic gap is {baseline_gap:.2f} noise σ (below {NOISE_GAP})"
+            if not baseline_gap > NOISE_GAP
+            else (
+                f"the systematic gap is {baseline_gap:.2f} noise σ, but the trials' gaps "
+                f"together are {noise_z:.1f} σ from what the model's own noise gives (needs "
+                f"{NULL_Z:g})"
+            )
+        )
         return (
             None,
             "no effect needed",
-            (
-                f"the systematic gap is {baseline_gap:.2f} noise σ (below {NOISE_GAP}): the "
-                "simulation agrees with the logs within their noise"
-            ),
+            f"{why}: the simulation agrees with the logs within their noise",
         )
     if not ranking:
         return None, "unexplained", "no candidate could be evaluated"

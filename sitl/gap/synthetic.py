@@ -29,7 +29,7 @@ WALL_DISTANCE = 1.5  # m, the thesis wall X = 1.5 (normal −X)
 # runs all of them.
 WITHHELD: dict[str, list[dict[str, float]]] = {
     "rotor-shutoff": [{"rate": 6.0}, {"rate": 12.0}],
-    "contact-thrust-loss": [{"fraction": 0.5}, {"fraction": 0.7}],
+    "contact-thrust-loss": [{"fraction": 0.6, "recovery": 120.0}, {"fraction": 0.7}],
     "wall-effect": [{"coefficient": 0.15}, {"coefficient": -0.25}],
     "rotor-drag": [{"coefficient": 0.05}, {"coefficient": 0.03}],
     "airframe-drag": [{"cd_area": 0.15}, {"cd_area": 0.06}],
@@ -42,9 +42,15 @@ WITHHELD: dict[str, list[dict[str, float]]] = {
         {"time_constant": 0.0, "latency": 30.0},
     ],
     # the real IMU at the CM, r_S of §5.5.1 forgotten: (−19, ·, +48) mm off
-    "imu-position": [{"dx": -19.0, "dz": 48.0}, {"dx": 30.0, "dz": -25.0}],
+    "imu-position": [{"dx": -19.0, "dy": 12.0, "dz": 48.0}, {"dx": 30.0, "dz": -25.0}],
     "imu-misalignment": [{"roll": 3.0, "pitch": -3.0}, {"roll": 0.0, "pitch": 2.5}],
     "imu-latency": [{"latency": 25.0}, {"latency": 10.0}],
+    "mass-properties": [{"cm_x": 12.0, "cm_z": 25.0}, {"mass": 1.15, "inertia": 1.3}],
+    "rotor-spread": [{"roll": 6.0, "diagonal": -4.0}],
+    "gyro-scale": [{"x": 8.0, "y": 8.0, "z": 8.0}, {"x": 0.0, "y": -5.0, "z": 0.0}],
+    "accel-scale": [{"x": 10.0, "y": 0.0, "z": -4.0}],
+    "gyro-bias": [{"x": 0.0, "y": 2.0, "z": -1.0}],
+    "accel-bias": [{"x": 0.4, "y": -0.3, "z": 0.0}],
     "attitude-estimate": [
         {"lag": 40.0, "heading_error": 4.0},
         {"lag": 0.0, "heading_error": -5.0},
