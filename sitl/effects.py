@@ -1,6 +1,6 @@
 """Plug-in effects: what the thesis model leaves out, added without editing the core.
 
-An effect is an object with any of six hooks; the base class's defaults change nothing, so a
+An effect is an object with any of seven hooks; the base class's defaults change nothing, so a
 subclass overrides only what it needs. Each sampled hook gets a read-only :class:`Snapshot` of
 the vehicle. The simulator samples the hooks at the start of every ``Simulator.step`` (200 Hz in a
 closed-loop run) and holds their outputs until the next sample, like any discrete-time plug-in;
@@ -14,8 +14,13 @@ hook                returns                                                     
 ``motor_command``   the commanded rotor speeds after the effect (4,)              rad/s
 ``imu``             the IMU sample after the effect (``sitl.sensors.imu.ImuSample``)      FRD
 ``estimate``        the attitude estimate ``(q, rates)`` the autopilot publishes  FRD → NED
+``contact_law``     factors on k, n, μ_C of each contact (4 bumpers × walls × 3)  —
 ``plant``           the kernel's constants (``ModelArrays``) the physics flies    SI
 =================== ============================================================= ==========
+
+``contact_law`` changes the Hunt–Crossley law (2.10)–(2.14) of each bumper against each wall
+separately: a softer bumper, a slipperier wall, a bumper whose exponent changes once it has
+been crushed; an array that broadcasts to (4, n_walls, 3), or None.
 
 ``plant`` is called once, when the simulator is built, with the vehicle's constants, and
 returns the ones the physics integrates: mass, inertia, the rotor and bumper positions relative
@@ -86,6 +91,9 @@ class Effect:
 
     def estimate(self, snap: Snapshot, q: np.ndarray, rates: np.ndarray):
         return q, rates
+
+    def contact_law(self, snap: Snapshot):
+        return None
 
     def plant(self, model):
         """The physics' constants (``sitl.physics.model.ModelArrays``) with the effect: return

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sitl.effects import Effect, Snapshot
+from sitl.physics.contact import WALL_COLUMNS
 from sitl.physics.dynamics import contact_outputs_packed, derivatives_packed
 from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance_packed
 from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, pack
@@ -118,9 +119,12 @@ class Simulator:
         for eff in self.effects:  # the plant the physics flies (the autopilot keeps vehicle)
             model = eff.plant(model)
         self.model = model  # settable: packed anew on assignment
-        self._walls = np.array([[*w.normal, w.offset] for w in self.walls], dtype=float).reshape(
-            -1, 4
-        )
+        # rows (e_N, c) and each bumper's contact-law factors (k, n, μ_C), sitl.physics.contact
+        nw0 = len(self.walls)
+        self._walls = np.ones((nw0, WALL_COLUMNS))
+        for k, w in enumerate(self.walls):
+            self._walls[k, :4] = (*w.normal, w.offset)
+        self._law = np.ones((4, nw0, 3))
         nw = self._walls.shape[0]
         self.y = np.zeros(N_STATE)
         self.y[6] = 1.0
@@ -263,6 +267,7 @@ class Simulator:
         cmd = np.array(rotor_cmd, dtype=float)
         gain = np.ones(4)
         wrench = np.zeros(6)
+        law = np.ones_like(self._law)
         snap = self.snapshot()
         for eff in self.effects:
             cmd = np.asarray(eff.motor_command(snap, cmd), dtype=float)
@@ -273,9 +278,16 @@ class Simulator:
             if wr is not None:
                 wrench[:3] += wr[0]
                 wrench[3:] += wr[1]
+            c = eff.contact_law(snap)
+            if c is not None:
+                law = law * np.broadcast_to(np.asarray(c, dtype=float), law.shape)
         self._cmd[:] = cmd
         self._gain[:] = gain
         self._wrench[:] = wrench
+        if not np.array_equal(law, self._law):
+            self._law = law
+            # walls[k, 4 + 3j + c] = law[j, k, c]
+            self._walls[:, 4:] = law.transpose(1, 0, 2).reshape(law.shape[1], 12)
 
     def step(self, dt: float, rotor_cmd) -> None:
         """Advance by ``dt`` (s) with commanded rotor speeds ``rotor_cmd`` (4, rad/s)."""

@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from sitl.effects import Snapshot
+from sitl.effects import Effect, Snapshot
 from sitl.gap import fit
 from sitl.gap.candidates import LIBRARY, Context, apply
 from sitl.gap.diagnose import _per_trial_evidence
@@ -180,3 +180,41 @@ def test_an_effect_in_a_few_trials_is_fitted_on_them():
     gaps[[5, 7]] = 0.0
     ev = _per_trial_evidence(trials, gaps, 0.0)
     assert not ev["subset"] and ev["standing_out"] == ["t2"] and len(ev["fitted_on"]) == 10
+
+
+# ----- the contact law per contact ------------------------------------------------------------
+class _Law(Effect):
+    """An effect changing the contact law of some bumpers (k, n, μ_C factors)."""
+
+    def __init__(self, law):
+        self.law = np.asarray(law, dtype=float)
+
+    def contact_law(self, snap):
+        return self.law
+
+
+def _collide(vehicle, effects=()):
+    sim = Simulator(vehicle, walls=[Wall.thesis(1.5)], effects=list(effects))
+    sim.reset(position=(1.5 - 0.2, 0.0, -2.0), velocity_ned=(2.0, 0.0, 0.0))
+    for _ in range(40):
+        sim.step(0.005, np.full(4, vehicle.hover_speed))
+    return sim
+
+
+def test_a_per_contact_law_is_the_same_physics_as_the_vehicle_parameter():
+    from dataclasses import replace
+
+    navi = load_vehicle("navi")
+    # every contact with k × 2, n × 0.8, μ_C × 0: the vehicle with those parameters, exactly
+    law = _Law([2.0, 0.8, 0.0])
+    changed = replace(navi, k_contact=2 * navi.k_contact, n_contact=0.8 * navi.n_contact)
+    a, b = _collide(navi, [law]), _collide(changed.with_friction(0.0))
+    assert a.contacts and a.y == pytest.approx(b.y, rel=1e-9, abs=1e-12)
+    # one bumper only: its contacts change, the thesis's law elsewhere
+    only0 = np.ones((4, 1, 3))
+    only0[0, 0, 0] = 4.0
+    c, d = _collide(navi, [_Law(only0)]), _collide(navi)
+    first = {x.bumper for x in d.contacts}
+    assert 0 in first  # bumper 0 touches in this collision
+    peak = lambda s: max(x.peak_normal_force for x in s.contacts if x.bumper == 0)  # noqa: E731
+    assert peak(c) > 1.2 * peak(d)

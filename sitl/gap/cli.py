@@ -13,13 +13,18 @@ def list_effects() -> str:
     from sitl.vehicle import load_vehicle
 
     navi = load_vehicle("navi")
-    lines = [f"{len(LIBRARY)} candidate effects (grids shown for Navi; nominal marked *):"]
+    lines = [
+        f"{len(LIBRARY)} candidate effects (for Navi: each parameter's unit, physical bounds the "
+        "continuous fit stays within, and start grid, nominal marked *):"
+    ]
     for c in LIBRARY.values():
-        lines.append(f"\n{c.name}  [{c.subsystem}]\n    {c.description}")
+        design = f", {len(c.grid(navi))} start points ({c.design})"
+        lines.append(f"\n{c.name}  [{c.subsystem}{design}]\n    {c.description}")
         for p in c.parameters:
             nominal = p.nominal_value(navi)
+            lo, hi = p.limits(navi)
             grid = ", ".join(f"{x:g}*" if x == nominal else f"{x:g}" for x in p.grid_for(navi))
-            lines.append(f"    {p.name} ({p.unit or '-'}): {grid}")
+            lines.append(f"    {p.name} ({p.unit or '-'}) in [{lo:g}, {hi:g}]: {grid}")
     return "\n".join(lines)
 
 
@@ -41,6 +46,7 @@ def format_report(rep: dict) -> str:
     for r in rep["ranking"]:
         params = ", ".join(
             f"{k} {v['value']:.4g}±{v['std']:.2g} {v['unit']}".rstrip()
+            + (f" (ON {v['at_bound'].upper()} BOUND)" if v.get("at_bound") else "")
             for k, v in r["params"].items()
         )
         lines.append(
@@ -56,6 +62,8 @@ def format_report(rep: dict) -> str:
             for s in rep["selection"]
         )
         lines.append(f"forward selection: {steps}")
+    for w in rep.get("warnings", []):
+        lines.append(f"warning: {w}")
     lines.append(f"verdict: {rep['verdict']} ({rep['status']}): {rep['explanation']}")
     lines.append(f"{rep['simulations']} re-simulations in {rep['elapsed_s']:.0f} s")
     return "\n".join(lines)

@@ -4,7 +4,11 @@ A wall is a plane given by its unit normal ``e_N`` (NED, pointing out of the wal
 space, as in the thesis) and an offset ``c`` so that the wall surface is ``e_N · x = c``; a point
 ``x`` penetrates the wall by ``δ = c − e_N · x`` when that is positive. The thesis's wall at
 ``X = d`` facing the vehicle is ``e_N = (−1, 0, 0)``, ``c = −d``; (2.21) is then
-``δ = p_C · (−e_N) − d``. Walls are rows ``(e_Nx, e_Ny, e_Nz, c)`` of a ``(n_walls, 4)`` array.
+``δ = p_C · (−e_N) − d``. Walls are rows ``(e_Nx, e_Ny, e_Nz, c)`` of a ``(n_walls, 4)`` array,
+optionally followed by the contact law of each bumper against that wall: for bumper j the
+columns ``4 + 3j … 6 + 3j`` are factors on k, n and μ_C of (2.10)–(2.14) (``WALL_COLUMNS`` = 16
+columns; a 4-column array is the thesis's law, the same for every contact). Plug-in effects
+change these factors (``sitl.effects.Effect.contact_law``).
 
 Closed-form contact point. The thesis intersects each bumper circle with the wall (2.16), takes
 the two intersection points and bisects them (2.17)–(2.18), flipping the sign when more than
@@ -74,8 +78,25 @@ def bumper_geometry_body(m, j, clearance_cm, e_n_body):
     return delta, r_c
 
 
+WALL_COLUMNS = 16  # e_N (3), c, then (k, n, μ_C) factors for each of the 4 bumpers
+
+
+@njit(cache=True)
+def law_factors(walls, k, j):
+    """(k, n, μ_C) factors of bumper j against wall k (1, 1, 1 for a 4-column wall array)."""
+    if walls.shape[1] < WALL_COLUMNS:
+        return 1.0, 1.0, 1.0
+    return walls[k, 4 + 3 * j], walls[k, 5 + 3 * j], walls[k, 6 + 3 * j]
+
+
 @njit(cache=True)
 def contact_force(m, r_c, v, w, e_n_body, delta, v_i):
+    """The thesis's contact law, the same for every contact (:func:`contact_force_law`)."""
+    return contact_force_law(m, r_c, v, w, e_n_body, delta, v_i, 1.0, 1.0, 1.0)
+
+
+@njit(cache=True)
+def contact_force_law(m, r_c, v, w, e_n_body, delta, v_i, k_factor, n_factor, mu_factor):
     """Normal and friction force of one penetrating bumper, (2.10)–(2.14) and (2.22)–(2.24).
 
     Everything is in FRD body components: (2.22)'s contact-point velocity before its rotation
@@ -90,6 +111,7 @@ def contact_force(m, r_c, v, w, e_n_body, delta, v_i):
         e_n_body: wall unit normal in FRD components.
         delta: penetration δ > 0 (m).
         v_i: latched impact speed v_i (m/s), already floored at ``m.v_i_min``.
+        k_factor, n_factor, mu_factor: this contact's k, n and μ_C as factors on the model's.
 
     Returns:
         (F_n, δ̇, F_C): normal force magnitude (N, never negative), penetration rate (m/s) and
@@ -97,18 +119,19 @@ def contact_force(m, r_c, v, w, e_n_body, delta, v_i):
     """
     p_c_dot = add(v, cross(w, r_c))  # (2.22), body components
     delta_dot = -dot(p_c_dot, e_n_body)  # (2.23)
-    lam = m.hm_factor * m.k_contact / v_i  # (2.11)
-    dn = delta**m.n_contact
+    k_c = m.k_contact * k_factor
+    lam = m.hm_factor * k_c / v_i  # (2.11)
+    dn = delta ** (m.n_contact * n_factor)
     # (2.10). When the bumper springs back faster than the wall can follow, the damping term
     # would make F_n negative, i.e. the wall would pull the bumper; a wall cannot pull, so the
     # force is held at zero instead.
-    f_n = max(0.0, lam * dn * delta_dot + m.k_contact * dn)
+    f_n = max(0.0, lam * dn * delta_dot + k_c * dn)
     # (2.12), written for any wall: the velocity less its normal part.
     v_t = sub(p_c_dot, scale(dot(p_c_dot, e_n_body), e_n_body))
     speed_t = math.sqrt(dot(v_t, v_t))
     # (2.13)–(2.14) together: μ(|v_t|) v_t/|v_t| = μ_C v_t / max(|v_t|, v_th), which is also
     # well defined at v_t = 0.
-    f_f = scale(-m.mu_c * f_n / max(speed_t, m.v_th), v_t)
+    f_f = scale(-m.mu_c * mu_factor * f_n / max(speed_t, m.v_th), v_t)
     f_c = add(scale(f_n, e_n_body), f_f)  # (2.24)
     return f_n, delta_dot, f_c
 

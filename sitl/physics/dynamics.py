@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from sitl.physics.contact import bumper_geometry_body, contact_force, impact_speed
+from sitl.physics.contact import bumper_geometry_body, contact_force_law, impact_speed, law_factors
 from sitl.physics.model import unpack
 from sitl.physics.quat import add, cross, dot, mat_vec, rotate, rotate_inv, row, scale, sub
 
@@ -42,7 +42,8 @@ def derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, dy):
         thrust_gain: per-rotor multiplier on k_t Ω² (4,), 1 for the thesis model.
         wrench: external force (0:3) and moment (3:6) on the CM, FRD, N and N·m.
         m: ModelArrays.
-        walls: (n_walls, 4) rows (e_N, c), see sitl.physics.contact.
+        walls: (n_walls, 4) rows (e_N, c), or (n_walls, 16) with each contact's law factors,
+            see sitl.physics.contact.
         latch: (4, n_walls) latched v_i per bumper and wall, 0 where not in contact.
         dy: output (17,).
     """
@@ -86,7 +87,8 @@ def derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, dy):
                 # then cut so that the latch happens within a few micrometres of δ = 0.
                 dd = -dot(add(v, cross(w, r_c)), e_nb)
                 v_i = impact_speed(m, dd)
-            _, _, f_cj = contact_force(m, r_c, v, w, e_nb, delta, v_i)  # (2.24), FRD
+            kf, nf, muf = law_factors(walls, k, j)
+            _, _, f_cj = contact_force_law(m, r_c, v, w, e_nb, delta, v_i, kf, nf, muf)  # (2.24)
             f_c = add(f_c, f_cj)  # (2.26)
             m_c = add(m_c, cross(r_c, f_cj))  # (2.25), (2.27)
 
@@ -146,7 +148,8 @@ def contact_outputs(y, m, walls, latch, out):
             v_i = latch[j, k]
             if v_i <= 0.0:
                 v_i = impact_speed(m, -dot(add(v, cross(w, r_c)), e_nb))
-            f_n, dd, f_cj = contact_force(m, r_c, v, w, e_nb, delta, v_i)
+            kf, nf, muf = law_factors(walls, k, j)
+            f_n, dd, f_cj = contact_force_law(m, r_c, v, w, e_nb, delta, v_i, kf, nf, muf)
             f_f = rotate(q, sub(f_cj, scale(f_n, e_nb)))  # friction alone, in NED
             out[j, k, 1] = dd
             out[j, k, 2] = f_n

@@ -1,0 +1,418 @@
+"""crp gap against effects it was not written with: the independent benchmark.
+
+The effects below are implemented here, as ``sitl.effects.Effect`` plug-ins, without
+``sitl.unmodelled``'s code and mostly in other functional forms (piecewise-linear thrust loss
+and shut-off, exponential wall effect, quadratic rotor drag, linear airframe drag, per-rotor
+motor lags, a boxcar IMU filter for latency, a second-order estimate lag, a non-linear gyro
+scale, one weak rotor), some acting in only a subset of trials or varying in time, some in
+pairs, some outside the library altogether. Each data set is flown by ``sitl.gap.synthetic``
+(the SITL with the onboard core, Navi's sensor noise, trial seeds never used elsewhere) and
+handed, logs and manifest only, to ``crp gap``'s diagnosis with the whole library.
+
+Printed: one line per case, the confusion matrix (the family each case is an instance of,
+against the verdict), and the issue's figures: the withheld family named (shrink ≥ 50 %,
+p ≤ 0.05) in in-library cases, "no effect needed" on noise only, out-of-library effects never
+named, pairs yielding the pair or "low confidence", and every fit that ended on a bound.
+``--current`` adds the library's own withheld forms (``sitl.gap.synthetic.WITHHELD``, first
+strength each) to the matrix.
+
+    python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--jobs N]
+        [--current] [--only NAME,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sitl.effects import Effect
+from sitl.gap.diagnose import diagnose
+from sitl.gap.resim import Cache
+from sitl.gap.synthetic import WITHHELD, generate
+from sitl.rotations import quat_rotate, quat_rotate_inv
+from sitl.sensors.imu import ImuSample
+from sitl.vehicle import load_vehicle
+
+NAVI = load_vehicle("navi")
+
+
+# ----- effects written for this benchmark ----------------------------------------------------
+def _since_contact(snap) -> float:
+    return snap.t - snap.first_contact_time if not math.isnan(snap.first_contact_time) else -1.0
+
+
+class RampedThrustLoss(Effect):
+    """The rotors whose bumpers touch lose thrust along a straight ramp to ``depth`` over
+    ``ramp`` s, keep it while touching, and regain it along a straight ramp over ``back`` s
+    after release (the library's family is first-order)."""
+
+    def __init__(self, depth=0.55, ramp=0.015, back=0.15, min_speed=0.0):
+        self.depth, self.ramp, self.back, self.min_speed = depth, ramp, back, min_speed
+        self.level = np.zeros(4)
+        self.t_last = None
+        self.active = None
+
+    def thrust_gain(self, snap):
+        if self.active is None and not math.isnan(snap.first_contact_time):
+            # only intense first contacts (the thesis's §4.2.3) when min_speed is set
+            self.active = float(np.linalg.norm(snap.velocity)) >= self.min_speed
+        dt = 0.0 if self.t_last is None else snap.t - self.t_last
+        self.t_last = snap.t
+        if not self.active:
+            return None
+        touching = snap.in_contact.any(axis=1)
+        up = self.depth * dt / self.ramp
+        down = self.depth * dt / self.back
+        self.level = np.where(
+            touching, np.minimum(self.level + up, self.depth), np.maximum(self.level - down, 0.0)
+        )
+        return 1.0 - self.level if self.level.any() else None
+
+
+class LeverArm(Effect):
+    """The accelerometer sits ``r`` (FRD, m) from where the file says: rigid-body kinematics
+    from the snapshot's angular acceleration and rates."""
+
+    def __init__(self, r=(-0.022, 0.017, 0.041)):
+        self.r = np.asarray(r, dtype=float)
+
+    def imu(self, snap, sample, rng):
+        w, wd, r = snap.body_rates, snap.angular_acceleration, self.r
+        extra = np.cross(wd, r) + np.cross(w, np.cross(w, r))
+        return ImuSample(sample.t, sample.accel + extra, sample.gyro)
+
+
+class QuadraticRotorDrag(Effect):
+    """In-plane rotor drag growing with the square of the in-plane airspeed, at the CM."""
+
+    def __init__(self, c=0.02):
+        self.c = c
+
+    def wrench(self, snap):
+        v = quat_rotate_inv(snap.quaternion, snap.velocity)
+        v[2] = 0.0
+        thrust = NAVI.k_t * float(np.sum(snap.rotor_speeds**2))  # N
+        return -self.c * thrust * np.linalg.norm(v) * v, np.zeros(3)
+
+
+class LinearDrag(Effect):
+    """Airframe drag linear in the velocity (a low-Reynolds-number law), N per m/s."""
+
+    def __init__(self, b=0.35):
+        self.b = b
+
+    def wrench(self, snap):
+        return quat_rotate_inv(snap.quaternion, -self.b * snap.velocity), np.zeros(3)
+
+
+class PerRotorLag(Effect):
+    """Each motor follows its command with its own first-order lag (ESCs not matched)."""
+
+    def __init__(self, taus=(0.03, 0.05, 0.04, 0.06), step=0.005):
+        self.a = step / (np.asarray(taus) + step)
+        self.omega = None
+
+    def motor_command(self, snap, cmd):
+        if self.omega is None:
+            self.omega = snap.rotor_speeds.astype(float)
+        self.omega = self.omega + self.a * (np.asarray(cmd) - self.omega)
+        return self.omega
+
+
+class BoxcarImu(Effect):
+    """The IMU's samples are the mean of the last four (an anti-aliasing filter, 7.5 ms of
+    group delay at 200 Hz, and a smoothing the library's pure delay does not have)."""
+
+    def __init__(self, n=4):
+        self.buf = []
+        self.n = n
+
+    def imu(self, snap, sample, rng):
+        self.buf = ([*self.buf, sample])[-self.n :]
+        acc = np.mean([s.accel for s in self.buf], axis=0)
+        gyr = np.mean([s.gyro for s in self.buf], axis=0)
+        return ImuSample(sample.t, acc, gyr)
+
+
+class SecondOrderEstimateLag(Effect):
+    """The attitude estimate lags through two cascaded first-order filters (25 ms each)."""
+
+    def __init__(self, tau=0.025, step=0.005):
+        self.a = step / (tau + step)
+        self.q1 = self.q2 = None
+
+    def estimate(self, snap, q, rates):
+        q = np.asarray(q, dtype=float)
+        if self.q1 is None:
+            self.q1, self.q2 = q.copy(), q.copy()
+        if self.q1 @ q < 0:
+            q = -q
+        self.q1 = self.q1 + self.a * (q - self.q1)
+        self.q1 /= np.linalg.norm(self.q1)
+        self.q2 = self.q2 + self.a * (self.q1 - self.q2)
+        self.q2 /= np.linalg.norm(self.q2)
+        return self.q2, rates
+
+
+class NonlinearGyro(Effect):
+    """The gyroscope reads 7 % high on x and y plus a small cubic term."""
+
+    def imu(self, snap, sample, rng):
+        g = sample.gyro
+        out = g * np.array([1.07, 1.07, 1.0]) + 0.004 * g**3
+        return ImuSample(sample.t, sample.accel, out)
+
+
+class WeakRotor(Effect):
+    """Rotor 2 (port rear) gives 9 % less thrust than the others (a chipped propeller)."""
+
+    def thrust_gain(self, snap):
+        return np.array([1.0, 1.0, 0.91, 1.0])
+
+
+class ExponentialWallEffect(Effect):
+    """Rotor thrust rises near the wall as 1 + c exp(−d/λ), d the hub's distance (m)."""
+
+    def __init__(self, c=0.25, lam=0.06, wall_x=1.5):
+        self.c, self.lam, self.wall_x = c, lam, wall_x
+
+    def thrust_gain(self, snap):
+        hubs_x = [snap.position[0] + quat_rotate(snap.quaternion, r)[0] for r in NAVI.rotor_pos]
+        d = np.maximum(self.wall_x - np.array(hubs_x), 0.0)  # the wall is X = 1.5 m
+        return 1.0 + self.c * np.exp(-d / self.lam)
+
+
+class LinearShutoff(Effect):
+    """After first contact every rotor winds down linearly to idle over 0.25 s."""
+
+    def motor_command(self, snap, cmd):
+        age = _since_contact(snap)
+        if age < 0:
+            return cmd
+        return np.asarray(cmd) * max(0.0, 1.0 - age / 0.25)
+
+
+class AccelOffset(Effect):
+    """The accelerometer reads 0.35 m/s² high on x and 0.25 m/s² low on y."""
+
+    def imu(self, snap, sample, rng):
+        return ImuSample(sample.t, sample.accel + np.array([0.35, -0.25, 0.0]), sample.gyro)
+
+
+class ForwardCm(Effect):
+    """The true centre of mass sits 14 mm forward and 6 mm to starboard of the file's."""
+
+    d = np.array([0.014, 0.006, 0.0])
+
+    def plant(self, model):
+        return model._replace(
+            rotor_pos=np.ascontiguousarray(model.rotor_pos - self.d),
+            bumper_centre=np.ascontiguousarray(model.bumper_centre - self.d),
+        )
+
+    def imu(self, snap, sample, rng):
+        r = -self.d
+        w, wd = snap.body_rates, snap.angular_acceleration
+        return ImuSample(
+            sample.t, sample.accel + np.cross(wd, r) + np.cross(w, np.cross(w, r)), sample.gyro
+        )
+
+
+class StiffContact(Effect):
+    """The issue's withheld contact: k × 1.8 and n × 0.72 (between the grid's points)."""
+
+    def plant(self, model):
+        return model._replace(k_contact=model.k_contact * 1.8, n_contact=model.n_contact * 0.72)
+
+
+class SlipperyWall(Effect):
+    """μ_C = 0.08 (a glossy wall) instead of the file's."""
+
+    def plant(self, model):
+        return model._replace(mu_c=0.08)
+
+
+class FrameRinging(Effect):
+    """Out of the library: a 40 Hz damped ringing of the frame in the accelerometer's x."""
+
+    def imu(self, snap, sample, rng):
+        age = _since_contact(snap)
+        if age < 0:
+            return sample
+        ring = 6.0 * math.exp(-age / 0.08) * math.sin(2 * math.pi * 40.0 * age)
+        return ImuSample(sample.t, sample.accel + np.array([ring, 0.0, 0.0]), sample.gyro)
+
+
+class DownwardGust(Effect):
+    """Out of the library: a 1.5 N downward gust for 0.3 s, 0.1 s after first contact."""
+
+    def wrench(self, snap):
+        age = _since_contact(snap)
+        if not 0.1 <= age < 0.4:
+            return None
+        return quat_rotate_inv(snap.quaternion, np.array([0.0, 0.0, 1.5])), np.zeros(3)
+
+
+# (label, kind, family or families, factories): kind is "in", "out", "pair", "none"
+CASES = [
+    ("ramped thrust loss", "in", ("contact-thrust-loss",), [RampedThrustLoss]),
+    (
+        "thrust loss on intense contacts only",
+        "in",
+        ("contact-thrust-loss",),
+        [lambda: RampedThrustLoss(depth=0.7, min_speed=2.1)],
+    ),
+    ("3-D accelerometer lever arm", "in", ("imu-position",), [LeverArm]),
+    ("quadratic rotor drag", "in", ("rotor-drag",), [QuadraticRotorDrag]),
+    ("linear airframe drag", "in", ("airframe-drag",), [LinearDrag]),
+    ("per-rotor motor lags", "in", ("motor-dynamics",), [PerRotorLag]),
+    ("boxcar IMU filter", "in", ("imu-latency",), [BoxcarImu]),
+    ("second-order estimate lag", "in", ("attitude-estimate",), [SecondOrderEstimateLag]),
+    ("non-linear gyro scale", "in", ("gyro-scale",), [NonlinearGyro]),
+    ("one weak rotor", "in", ("rotor-spread",), [WeakRotor]),
+    ("exponential wall effect", "in", ("wall-effect",), [ExponentialWallEffect]),
+    ("linear rotor wind-down", "in", ("rotor-shutoff",), [LinearShutoff]),
+    ("accelerometer offset", "in", ("accel-bias",), [AccelOffset]),
+    ("CM forward and to starboard", "in", ("mass-properties",), [ForwardCm]),
+    ("stiff contact k×1.8, n×0.72", "in", ("contact-stiffness",), [StiffContact]),
+    ("slippery wall", "in", ("wall-friction",), [SlipperyWall]),
+    ("noise only", "none", (), []),
+    ("frame ringing", "out", (), [FrameRinging]),
+    ("downward gust", "out", (), [DownwardGust]),
+    (
+        "thrust loss + lever arm",
+        "pair",
+        ("contact-thrust-loss", "imu-position"),
+        [RampedThrustLoss, LeverArm],
+    ),
+    (
+        "rotor drag + gyro scale",
+        "pair",
+        ("rotor-drag", "gyro-scale"),
+        [QuadraticRotorDrag, NonlinearGyro],
+    ),
+]
+
+
+def _selected(rep: dict) -> list[str]:
+    accepted = [s for s in rep["selection"] if s["accepted"]]
+    return accepted[-1]["effects"] if accepted else []
+
+
+def outcome(kind: str, families: tuple[str, ...], rep: dict) -> tuple[str, bool]:
+    """(what happened, whether it is what the issue asks for)."""
+    verdict, status = rep["verdict"], rep["status"]
+    if kind == "none":
+        return status, status == "no effect needed"
+    if kind == "out":
+        return f"{status}: {verdict}", verdict is None
+    if kind == "pair":
+        sel = set(_selected(rep)) if verdict else set()
+        if sel == set(families):
+            return "the pair", True
+        if verdict is None:
+            return status, status in ("low confidence", "unexplained")
+        if verdict in families:
+            return f"{'+'.join(sorted(sel))} (one of the pair)", False
+        return f"wrong: {verdict}", False
+    return (f"{status}: {verdict}", verdict == families[0])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--current", action="store_true", help="add the library's own forms")
+    ap.add_argument("--only", help="comma-separated case labels (substrings)")
+    args = ap.parse_args()
+    cases = [(label, kind, fam, facs, None) for label, kind, fam, facs in CASES]
+    if args.current:
+        cases += [
+            (f"library form: {name} {values[0]}", "in", (name,), [], (name, values[0]))
+            for name, values in WITHHELD.items()
+        ]
+    if args.only:
+        keys = [k.strip() for k in args.only.split(",")]
+        cases = [c for c in cases if any(k in c[0] for k in keys)]
+    cache = Cache()
+    rows = []
+    start = time.perf_counter()
+    load0 = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (label, kind, families, factories, library_effect) in enumerate(cases):
+            folder = generate(
+                Path(tmp) / f"case{i:02d}",
+                library_effect,
+                n=args.trials,
+                seed=args.seed,
+                effects=factories or None,
+                jobs=args.jobs,
+            )
+            t0 = time.perf_counter()
+            rep, _ = diagnose(folder, jobs=args.jobs, cache=cache, progress=False)
+            what, ok = outcome(kind, families, rep)
+            top = rep["ranking"][0]
+            rows.append((label, kind, families, rep, what, ok))
+            print(
+                f"{'ok ' if ok else 'NO '} {label:42s} [{kind:4s}] gap {rep['where']['gap']:6.2f}"
+                f" → {what:38s} top {top['effect']:20s} shrink {100 * top['shrink']:5.1f}% "
+                f"p {top['p']:.3g}  sel {'+'.join(_selected(rep)) or '-'}  "
+                f"({time.perf_counter() - t0:.0f} s, {rep['simulations']} sims)",
+                flush=True,
+            )
+            for w in rep["warnings"]:
+                print(f"      bound: {w}", flush=True)
+    elapsed = time.perf_counter() - start
+
+    fams = sorted({f for _, kind, fam, *_ in rows for f in fam})
+    cols = [*fams, "(none)"]
+    print(
+        "\nconfusion matrix: rows the withheld family (single in-library cases), "
+        "columns the verdict"
+    )
+    print(" " * 22 + " ".join(f"{c[:7]:>7s}" for c in cols))
+    for fam in fams:
+        counts = [0] * len(cols)
+        for _, kind, families, rep, *_ in rows:
+            if kind == "in" and families[0] == fam:
+                v = rep["verdict"]
+                counts[cols.index(v) if v in cols else len(cols) - 1] += 1
+        if any(counts):
+            print(f"{fam:21s} " + " ".join(f"{c:7d}" for c in counts))
+
+    def score(kind):
+        sel = [ok for _, k, *_, ok in rows if k == kind]
+        return f"{sum(sel)}/{len(sel)}"
+
+    in_rows = [r for r in rows if r[1] == "in"]
+    named = sum(
+        1
+        for _, _, fam, rep, _, _ in in_rows
+        if rep["verdict"] == fam[0]
+        and rep["ranking"][0]["shrink"] >= 0.5
+        and rep["ranking"][0]["p"] <= 0.05
+    )
+    wrong = sum(1 for _, _, fam, rep, _, _ in in_rows if rep["verdict"] not in (None, fam[0]))
+    bounds = sum(len(r[3]["warnings"]) for r in rows)
+    print(
+        f"\nin-library: withheld family named (shrink ≥ 50 %, p ≤ 0.05) {named}/{len(in_rows)}"
+        f" ({100 * named / max(len(in_rows), 1):.0f} %), another family named {wrong}"
+        f"\nnoise only, 'no effect needed': {score('none')}"
+        f"\nout of library, nothing named: {score('out')}"
+        f"\npairs, the pair or 'low confidence'/'unexplained': {score('pair')}"
+        f"\nfits reported on a bound: {bounds}"
+        f"\n{len(rows)} cases × {args.trials} trials in {elapsed:.0f} s, {cache.misses} "
+        f"re-simulations ({cache.hits} from the cache), {os.cpu_count()} cores, load average "
+        f"{load0[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
+    )
+
+
+if __name__ == "__main__":
+    main()
