@@ -11,21 +11,17 @@ and the held-out residual is kept. The ranking is by the held-out gap's shrink; 
 names an effect only if it halves the held-out gap, says *no effect needed* when the residuals
 are not systematic, and *unexplained* otherwise.
 
-Usage: python -m sitl.gap.features [--vehicle navi] [--jobs N]
+Run it with ``crp gap --vehicle navi|spiri`` or ``crp gap --features CSV``.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
 
-from sitl.gap.parallel import ParallelMap
+from sitl.runner import Runner, Workers
 
 # feature: (observed column, simulated summary key, scale for the combined residual)
 FEATURES = {
@@ -62,8 +58,8 @@ def _sim(task) -> tuple[float, float]:
     return (s.get("delta_init", math.nan), s.get("first_contact_duration", math.nan))
 
 
-def _simulate_all(tasks, pm):
-    return list(pm(_sim, tasks))
+def _simulate_all(tasks, runner: Runner):
+    return runner.map(_sim, tasks, "features-only gap", leave=False)
 
 
 def _rms(r: np.ndarray, scale: np.ndarray) -> float:
@@ -78,7 +74,7 @@ def _trial_loss(r: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(loss), loss, np.inf)
 
 
-def _fit(name, spec, vehicle, nominal, scs, obs, scale, before, pm) -> dict:
+def _fit(name, spec, vehicle, nominal, scs, obs, scale, before, runner: Runner) -> dict:
     """One candidate: its start grid, a continuous bounded fit from the best grid point
     (``sitl.gap.fit.optimize``, on the summed squared scaled residual), and leave-one-out
     folds over every simulated point, so that each reported value was simulated."""
@@ -97,7 +93,7 @@ def _fit(name, spec, vehicle, nominal, scs, obs, scale, before, pm) -> dict:
 
     def simulate(points: list[dict[str, float]]) -> np.ndarray:
         tasks = [(vehicle, tuple(absolute(p).items()), sc) for p in points for sc in scs]
-        return np.array(_simulate_all(tasks, pm)).reshape(len(points), len(scs), len(FEATURES))
+        return np.array(_simulate_all(tasks, runner)).reshape(len(points), len(scs), len(FEATURES))
 
     axes = []
     for f, kind, grid, _ in spec:
@@ -160,11 +156,17 @@ def _sign_test(r: np.ndarray) -> float:
 
 
 def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None = None,
-             candidates: tuple[str, ...] | None = None,
-             features: str | None = None) -> dict:  # fmt: skip
+             candidates: tuple[str, ...] | None = None, features: str | None = None,
+             scheduler=None, progress: bool = False) -> dict:  # fmt: skip
     """The report (see module docstring); ``limit`` trials and some ``candidates`` for a quick
     look (and the tests); ``features``: a CSV of the same columns as
     params/experiments/navi_appendix_a.csv instead of the thesis's own trials."""
+    with Runner(Workers(jobs, scheduler), progress) as runner:
+        return _diagnose(runner, vehicle, limit, candidates, features)
+
+
+def _diagnose(runner: Runner, vehicle: str, limit: int | None,
+              candidates: tuple[str, ...] | None, features: str | None) -> dict:  # fmt: skip
     from sitl.studies.reconstruct import load_experiments, scenario_for
     from sitl.vehicle import load_vehicle
 
@@ -174,28 +176,27 @@ def diagnose(vehicle: str = "navi", jobs: int | None = None, limit: int | None =
     scale = np.array([FEATURES[f][2] for f in FEATURES])
     nominal = load_vehicle(vehicle)
 
-    with ParallelMap(jobs) as pm:
-        base = np.array(_simulate_all([(vehicle, (), sc) for sc in scs], pm))
-        resid = base - obs
-        where = {}
-        speed = np.array([t["speed_m_s"] for t in trials])
-        zeta = np.array([t["zeta_deg"] for t in trials])
-        for j, f in enumerate(FEATURES):
-            r = resid[:, j]
-            where[f] = {
-                "mean_residual": float(np.nanmean(r)),
-                "positive_in": f"{int(np.sum(r > 0))}/{int(np.sum(np.isfinite(r)))}",
-                "sign_test_p": _sign_test(r),
-                "slope_per_m_s": float(np.polyfit(speed, r, 1)[0]),
-                "slope_per_deg_zeta": float(np.polyfit(zeta, r, 1)[0]),
-            }
-        systematic = any(w["sign_test_p"] < 0.01 for w in where.values())
-        before = _rms(resid, scale)
-        ranking = []
-        for name, spec in CANDIDATES.items():
-            if candidates is not None and name not in candidates:
-                continue
-            ranking.append(_fit(name, spec, vehicle, nominal, scs, obs, scale, before, pm))
+    base = np.array(_simulate_all([(vehicle, (), sc) for sc in scs], runner))
+    resid = base - obs
+    where = {}
+    speed = np.array([t["speed_m_s"] for t in trials])
+    zeta = np.array([t["zeta_deg"] for t in trials])
+    for j, f in enumerate(FEATURES):
+        r = resid[:, j]
+        where[f] = {
+            "mean_residual": float(np.nanmean(r)),
+            "positive_in": f"{int(np.sum(r > 0))}/{int(np.sum(np.isfinite(r)))}",
+            "sign_test_p": _sign_test(r),
+            "slope_per_m_s": float(np.polyfit(speed, r, 1)[0]),
+            "slope_per_deg_zeta": float(np.polyfit(zeta, r, 1)[0]),
+        }
+    systematic = any(w["sign_test_p"] < 0.01 for w in where.values())
+    before = _rms(resid, scale)
+    ranking = []
+    for name, spec in CANDIDATES.items():
+        if candidates is not None and name not in candidates:
+            continue
+        ranking.append(_fit(name, spec, vehicle, nominal, scs, obs, scale, before, runner))
     ranking.sort(key=lambda r: -r["shrink"])
     best = ranking[0]
     if not systematic:
@@ -260,23 +261,6 @@ def format_report(rep: dict) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--vehicle", default="navi", choices=("navi",))
-    ap.add_argument("--jobs", type=int)
-    ap.add_argument("--json", help="write the report here")
-    args = ap.parse_args()
-    rep = diagnose(args.vehicle, args.jobs)
-    print(format_report(rep))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rep, f, indent=2)
-
-
-if __name__ == "__main__":
-    main()
-
-
 # ----- Spiri, Table 4–2: categories only ------------------------------------------------------
 DIRECTION = {"AB": "away", "AS": "away", "L": "level", "TS": "toward", "TB": "toward"}
 SPIRI_CANDIDATES = {
@@ -307,15 +291,17 @@ def _spiri_sim(task) -> str:
     return run_trial(v, sc).summary.get("category", "none")
 
 
-def diagnose_spiri(jobs: int | None = None) -> dict:
+def diagnose_spiri(jobs: int | None = None, scheduler=None, progress: bool = False) -> dict:
     """Which effect makes Spiri's simulated categories agree with Table 4–2's experiments:
     leave-one-out on the flip direction (toward, away, level) of each trial."""
     from sitl.studies.reconstruct import load_experiments
 
     trials = load_experiments("spiri")
     truth = [DIRECTION[t["exp_category"]] for t in trials]
-    with ProcessPoolExecutor(max_workers=jobs or os.cpu_count()) as pool:
-        base = list(pool.map(_spiri_sim, [(t, None, None) for t in trials]))
+    with Runner(Workers(jobs, scheduler), progress) as pool:
+        base = pool.map(
+            _spiri_sim, [(t, None, None) for t in trials], "Spiri, no effect", leave=False
+        )
         n = len(trials)
 
         def rate(cats, idx) -> float:
@@ -325,7 +311,7 @@ def diagnose_spiri(jobs: int | None = None) -> dict:
         ranking = []
         for effect, grid in SPIRI_CANDIDATES.items():
             tasks = [(t, effect, g) for g in grid for t in trials]
-            cats = list(pool.map(_spiri_sim, tasks, chunksize=2))
+            cats = pool.map(_spiri_sim, tasks, f"Spiri, {effect}", leave=False)
             table = [cats[k * n:(k + 1) * n] for k in range(len(grid))]  # fmt: skip
             held, chosen = [], []
             for i in range(n):
