@@ -46,7 +46,11 @@ register(
         name="steady-wind",
         subsystem="propulsion",
         description="steady wind along the wall normal (> 0 blows away from the wall), m/s",
-        parameters=(Parameter("speed", "m/s", (-6.0, -4.0, -2.0, 2.0, 4.0, 6.0), nominal=0.0),),
+        parameters=(
+            Parameter(
+                "speed", "m/s", (-6.0, -4.0, -2.0, 2.0, 4.0, 6.0), nominal=0.0, bounds=(-15.0, 15.0)
+            ),
+        ),
         build=build,
     )
 )
