@@ -4,9 +4,11 @@ For every effect of the library, at each strength of ``STRENGTHS``, simulated fl
 (sitl.gap.synthetic: the SITL with the onboard core, Navi's sensor noise, seed-drawn speeds,
 ζ and ψ) are made with that effect switched on and handed, logs and manifest only, to the
 diagnosis. Printed: the confusion matrix (withheld effect against the top-ranked one and the
-verdict), the held-out shrink, and for "none" and an effect outside the library (a gyroscope
-scale-factor error) the status. Then the time to diagnose 10 trials against the whole library
-from a cold cache (the issue's < 10 min on this 2-core machine).
+verdict), the held-out shrink, and for "none" and an effect outside the library (the frame
+ringing of benchmarks/bench_gap_independent.py) the status. The effects here are the
+library's own forms; bench_gap_independent.py is the benchmark with other forms. Then the
+time to diagnose 10 trials against the whole library from a cold cache (the issue's < 10 min
+on this 2-core machine).
 
     python benchmarks/bench_gap.py [--trials 8] [--seed 1] [--jobs N] [--quick]
 
@@ -23,24 +25,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_gap_independent import FrameRinging  # benchmarks/ is the script's own folder
 
-from sitl.effects import Effect
 from sitl.gap.diagnose import diagnose
 from sitl.gap.resim import Cache
 from sitl.gap.synthetic import WITHHELD, generate
-from sitl.sensors.imu import ImuSample
 
 STRENGTHS = WITHHELD  # the first strength of each is the test suite's
-
-
-class GyroScaleError(Effect):
-    """Not in the library: the gyroscope reads 1 + scale times the true rate."""
-
-    def __init__(self, scale: float = 0.08):
-        self.scale = scale
-
-    def imu(self, snap, sample, rng):
-        return ImuSample(sample.t, sample.accel, sample.gyro * (1.0 + self.scale))
 
 
 def run(
@@ -89,7 +80,7 @@ def main() -> None:
                 )
         for label, effect, extra in (
             ("none", None, None),
-            ("gyro scale +8% (not in library)", None, [GyroScaleError]),
+            ("frame ringing (not in library)", None, [FrameRinging]),
         ):
             rep = run(effect, args.trials, args.seed, args.jobs, cache, root, extra)
             top = rep["ranking"][0]

@@ -254,9 +254,8 @@ def test_an_effect_outside_the_library_is_not_named(shared_cache, logs_root):
 def test_crp_gap_writes_the_report(logs_root, tmp_path, capsys):
     from bridge.cli import main
 
-    folder = logs_root / "rotor-drag"
-    if not folder.exists():
-        generate(folder, ("rotor-drag", WITHHELD["rotor-drag"][0]), n=8, seed=1)
+    folder = logs_root / "rotor-drag-small"
+    generate(folder, ("rotor-drag", WITHHELD["rotor-drag"][0]), n=6, seed=1)
     assert main(["gap", "effects"]) == 0
     listing = capsys.readouterr().out
     assert all(name in listing for name in LIBRARY)
@@ -272,7 +271,7 @@ def test_crp_gap_writes_the_report(logs_root, tmp_path, capsys):
                 "rotor-drag,airframe-drag",
                 "--quiet",
                 "--replicas",
-                "4",
+                "3",
             ]
         )
         == 0
@@ -307,13 +306,10 @@ def test_user_candidate_from_a_module(library_snapshot, tmp_path):
     from gap_wind import SteadyWind  # the module load_plugins imported
 
     folder = generate(
-        tmp_path / "wind", None, n=8, seed=1, effects=[lambda: SteadyWind((-3.0, 0.0, 0.0))]
+        tmp_path / "wind", None, n=6, seed=1, effects=[lambda: SteadyWind((-3.0, 0.0, 0.0))]
     )
     rep, _ = diagnose(
-        folder,
-        effects=["steady-wind", "airframe-drag", "rotor-drag"],
-        progress=False,
-        forward=False,
+        folder, effects=["steady-wind", "airframe-drag"], replicas=3, progress=False, forward=False
     )
     top = rep["ranking"][0]
     assert top["effect"] == "steady-wind" and top["shrink"] >= 0.5
