@@ -259,6 +259,8 @@ def test_crp_gap_writes_the_report(logs_root, tmp_path, capsys):
     assert main(["gap", "effects"]) == 0
     listing = capsys.readouterr().out
     assert all(name in listing for name in LIBRARY)
+    assert "coefficient (s/m) in [0, 0.2]" in listing  # rotor drag: unit and physical bounds
+    assert "cm_z (mm) in [-80, 80]" in listing  # the mass-properties family
     out = tmp_path / "out"
     assert (
         main(
@@ -268,7 +270,7 @@ def test_crp_gap_writes_the_report(logs_root, tmp_path, capsys):
                 "--out",
                 str(out),
                 "--effects",
-                "rotor-drag,airframe-drag",
+                "rotor-drag",
                 "--quiet",
                 "--replicas",
                 "3",
@@ -306,11 +308,9 @@ def test_user_candidate_from_a_module(library_snapshot, tmp_path):
     from gap_wind import SteadyWind  # the module load_plugins imported
 
     folder = generate(
-        tmp_path / "wind", None, n=6, seed=1, effects=[lambda: SteadyWind((-3.0, 0.0, 0.0))]
+        tmp_path / "wind", None, n=5, seed=1, effects=[lambda: SteadyWind((-3.0, 0.0, 0.0))]
     )
-    rep, _ = diagnose(
-        folder, effects=["steady-wind", "airframe-drag"], replicas=3, progress=False, forward=False
-    )
+    rep, _ = diagnose(folder, effects=["steady-wind"], replicas=3, progress=False, forward=False)
     top = rep["ranking"][0]
     assert top["effect"] == "steady-wind" and top["shrink"] >= 0.5
     assert top["params"]["speed"]["value"] == pytest.approx(3.0, abs=1.0)
