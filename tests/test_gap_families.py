@@ -71,6 +71,10 @@ def test_thrust_loss_sets_in_and_recovers_with_its_time_constants():
     released = [eff.thrust_gain(snap(t_release + 0.005 * k)) for k in range(1, 11)]
     lost = 1.0 - released[-1][0]  # 50 ms after release: e⁻¹ of the loss left
     assert lost == pytest.approx(0.6 * math.exp(-1.0), rel=1e-3)
+    gentle = ContactThrustLoss(0.5, min_speed=2.0)  # only intense first contacts lose thrust
+    assert gentle.thrust_gain(snap(0.005, touching=(0,), velocity=np.array([1.5, 0, 0]))) is None
+    hard = ContactThrustLoss(0.5, min_speed=2.0)
+    assert hard.thrust_gain(snap(0.005, touching=(0,), velocity=np.array([2.4, 0, 0])))[0] == 0.5
     instant = ContactThrustLoss(0.4)
     assert instant.thrust_gain(snap(0.005, touching=(2,))) == pytest.approx([1, 1, 0.6, 1])
     assert instant.thrust_gain(snap(0.010)) is None
@@ -122,7 +126,7 @@ def test_star_design_and_missing_values_are_nominal():
     grid = loss.grid(navi)
     assert loss.nominal(navi) in grid
     # every point varies at most one parameter away from the centre (fraction 0.5)
-    centre = {"fraction": 0.5, "onset": 0.0, "recovery": 0.0, "others": 0.0}
+    centre = {"fraction": 0.5, "onset": 0.0, "recovery": 0.0, "others": 0.0, "min_speed": 0.0}
     for pt in grid:
         if pt != loss.nominal(navi):
             assert sum(pt[k] != centre[k] for k in pt) <= 1
@@ -130,7 +134,7 @@ def test_star_design_and_missing_values_are_nominal():
     # a parameter not given takes its nominal value
     change = apply(Context(navi, (Wall.thesis(),)), [("contact-thrust-loss", {"fraction": 0.5})])
     (eff,) = change.effects
-    assert (eff.fraction, eff.onset, eff.recovery, eff.others) == (0.5, 0.0, 0.0, 0.0)
+    assert (eff.fraction, eff.onset, eff.recovery, eff.others, eff.min_speed) == (0.5, 0, 0, 0, 0)
     for name in ("mass-properties", "gyro-scale", "accel-bias", "rotor-spread", "imu-position"):
         assert name in LIBRARY and all(p.bounds for p in LIBRARY[name].parameters)
 

@@ -225,7 +225,7 @@ def _thrust_loss(v, ctx):
     if v["fraction"] <= 0.0:
         return Change(ctx.vehicle, [])
     eff = ContactThrustLoss(
-        v["fraction"], v["onset"] * 1e-3, v["recovery"] * 1e-3, v["others"]
+        v["fraction"], v["onset"] * 1e-3, v["recovery"] * 1e-3, v["others"], v["min_speed"]
     )  # ms → s
     return Change(ctx.vehicle, [eff])
 
@@ -366,7 +366,8 @@ for _c in (
         "propulsion",
         "rotors whose bumper touches lose this fraction of thrust (§4.2.3), the others "
         "`others` times as much while any bumper touches; the loss sets in and recovers "
-        "with first-order time constants onset and recovery",
+        "with first-order time constants onset and recovery; only on contacts at min_speed "
+        "or faster",
         (
             Parameter(
                 "fraction",
@@ -379,6 +380,7 @@ for _c in (
             Parameter("onset", "ms", (10.0, 30.0), nominal=0.0, bounds=(0.0, 200.0)),
             Parameter("recovery", "ms", (20.0, 80.0, 200.0), nominal=0.0, bounds=(0.0, 1000.0)),
             Parameter("others", "", (0.3, 0.7), nominal=0.0, bounds=(0.0, 1.0)),
+            Parameter("min_speed", "m/s", (1.6, 2.1), nominal=0.0, bounds=(0.0, 4.0)),
         ),
         _thrust_loss,
         design="star",

@@ -19,10 +19,18 @@ class ContactThrustLoss(Effect):
     otherwise; it rises with time constant ``onset`` (s) and decays with ``recovery`` (s), 0
     being instantaneous. The thrust gain on k_t Ω² is 1 − L_j. With both time constants 0 and
     ``others`` 0 this is a loss of ``fraction`` exactly while the bumper touches.
+
+    ``min_speed`` (m/s): only flights whose speed at first contact reaches it lose thrust (the
+    thesis saw the propellers touch on *intense* first contacts); 0, every flight.
     """
 
     def __init__(
-        self, fraction: float, onset: float = 0.0, recovery: float = 0.0, others: float = 0.0
+        self,
+        fraction: float,
+        onset: float = 0.0,
+        recovery: float = 0.0,
+        others: float = 0.0,
+        min_speed: float = 0.0,
     ):
         if not 0.0 <= fraction <= 1.0:
             raise ValueError(f"fraction must be within [0, 1], got {fraction}")
@@ -33,13 +41,21 @@ class ContactThrustLoss(Effect):
             )
         if not 0.0 <= others <= 1.0:
             raise ValueError(f"others must be within [0, 1], got {others}")
+        if not 0.0 <= min_speed <= 10.0:
+            raise ValueError(f"min_speed must be within [0, 10] m/s, got {min_speed}")
         self.fraction = float(fraction)
         self.onset, self.recovery, self.others = float(onset), float(recovery), float(others)
+        self.min_speed = float(min_speed)
         self._loss = np.zeros(4)
         self._t: float | None = None
+        self._intense: bool | None = None  # decided at the first contact
 
     def thrust_gain(self, snap: Snapshot):
         touching = snap.in_contact.any(axis=1)
+        if self._intense is None and touching.any():
+            self._intense = float(np.linalg.norm(snap.velocity)) >= self.min_speed
+        if self._intense is False:
+            return None
         if touching.any():
             target = np.where(touching, self.fraction, self.fraction * self.others)
         else:
