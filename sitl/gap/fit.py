@@ -9,9 +9,12 @@ simulation cannot pull the fit to where it helps that trial alone. The held-out 
 and after is the systematic RMS over the held-out trials (``residuals.systematic``), and the
 shrink is ``1 − after/before``.
 
-Fitted values are refined between grid points by a parabola through the summed gap and its two
-neighbours along each axis; their uncertainty is the jackknife spread of the folds' refined
-fits. Nothing is named unless the held-out data support it (:func:`verdict`).
+The leading candidates are then fitted continuously (:func:`optimize`: bounded Nelder–Mead
+from the best grid point, the search box widened towards the physical bounds when a fit lands
+on its edge); the folds choose again among every simulated point, so each reported value was
+simulated. Uncertainty is the jackknife spread of the folds' values (:func:`jackknife`); a
+value on a physical bound is flagged (:func:`at_bound`). Nothing is named unless the held-out
+data support it (:func:`verdict`).
 """
 
 from __future__ import annotations
