@@ -89,7 +89,9 @@ class LeverArm(Effect):
 
 
 class QuadraticRotorDrag(Effect):
-    """In-plane rotor drag growing with the square of the in-plane airspeed, at the CM."""
+    """In-plane drag of each rotor growing with the square of the in-plane airspeed, at its hub
+    (so it also pitches the vehicle). Applied at the CM instead, c T |v| v with T ≈ m g is the
+    airframe-drag law: the diagnosis named airframe-drag for that version, rightly."""
 
     def __init__(self, c=0.02):
         self.c = c
@@ -97,8 +99,9 @@ class QuadraticRotorDrag(Effect):
     def wrench(self, snap):
         v = quat_rotate_inv(snap.quaternion, snap.velocity)
         v[2] = 0.0
-        thrust = NAVI.k_t * float(np.sum(snap.rotor_speeds**2))  # N
-        return -self.c * thrust * np.linalg.norm(v) * v, np.zeros(3)
+        thrust = NAVI.k_t * snap.rotor_speeds**2  # (4,) N
+        forces = -self.c * thrust[:, None] * (np.linalg.norm(v) * v)[None, :]  # (4, 3) FRD
+        return forces.sum(axis=0), np.cross(NAVI.rotor_pos, forces).sum(axis=0)
 
 
 class LinearDrag(Effect):
