@@ -53,17 +53,21 @@ def _add_replay(sub) -> None:
         sub,
         "replay",
         "bridge.replay:run",
-        help="feed a logged flight (tlog) through the onboard process",
-        description="Replay a tlog through the same onboard process and write its outputs to a "
-        "new tlog; the same log gives the same output frames, byte for byte.",
+        help="feed a logged flight (PX4 .ulg, ArduPilot .bin, .tlog) through the onboard process",
+        description="Replay a flight log (PX4 ULog, ArduPilot DataFlash or MAVLink tlog, told "
+        'apart by content; ULog needs pip install "crp[logs]") through the same onboard '
+        "process, write its outputs to a new tlog (the same log gives the same output frames, "
+        "byte for byte) and print a summary: rates, samples used and dropped, detections.",
     )
-    p.add_argument("tlog", type=in_file,
-                   help="input tlog (from crp sitl, crp onboard, QGC or MAVProxy)")  # fmt: skip
+    p.add_argument("log", type=in_file,
+                   help="input log: .ulg, .bin or .tlog (PX4, ArduPilot, QGC, crp)")  # fmt: skip
     p.add_argument("--out", type=out_file, help="output tlog [<input>-replay.tlog]")
     p.add_argument("--params", type=in_file,
                    help="pipeline parameter file [params/pipeline.toml]")  # fmt: skip
     p.add_argument("--no-characterization", action="store_true")
     p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
+    p.add_argument("--min-rate", type=float, metavar="HZ",
+                   help="slowest IMU/attitude rate detection accepts [pipeline's]")  # fmt: skip
 
 
 def register(sub) -> None:
