@@ -308,7 +308,7 @@ def test_user_candidate_from_a_module(library_snapshot, tmp_path):
     from gap_wind import SteadyWind  # the module load_plugins imported
 
     folder = generate(
-        tmp_path / "wind", None, n=5, seed=1, effects=[lambda: SteadyWind((-3.0, 0.0, 0.0))]
+        tmp_path / "wind", None, n=8, seed=1, effects=[lambda: SteadyWind((-3.0, 0.0, 0.0))]
     )
     rep, _ = diagnose(folder, effects=["steady-wind"], replicas=3, progress=False, forward=False)
     top = rep["ranking"][0]

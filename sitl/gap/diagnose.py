@@ -29,6 +29,7 @@ REPLICAS = 6  # sensor-noise re-simulations per trial for the noise band
 REFINE_TOP = 3  # candidates fitted continuously beyond their grid
 SUBSET_Z = 4.0  # a trial stands out from noise at this many replica σ ...
 SUBSET_MIN = 3  # ... and this many such trials are an effect acting in a subset
+Z_CLIP = 3.0  # a trial's z counts at most this much in the trials' combined z
 
 
 @dataclass
@@ -390,13 +391,16 @@ def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) 
     )
     out = (z >= SUBSET_Z) & (gaps >= fit.NOISE_GAP**2)
     standing = [t.name for t, o in zip(trials, out, strict=True) if o]
-    # Stouffer's combination: the trials' gaps together, against noise alone
-    combined = float(np.sum(z) / math.sqrt(len(z))) if len(z) else 0.0
+    # Stouffer's combination of the trials' z, each clipped at ±Z_CLIP: the trials together,
+    # against noise alone, without one trial that diverged (a detector fired on a noise spike)
+    # deciding it for the others
+    zc = np.clip(z, -Z_CLIP, Z_CLIP)
+    combined = float(np.sum(zc) / math.sqrt(len(z))) if len(z) else 0.0
     quiet = fit.within_noise(baseline, combined)
     subset = quiet and len(standing) >= SUBSET_MIN
     fitted_on = [i for i, o in enumerate(out) if o] if subset else list(range(len(trials)))
     if subset:
-        combined = float(np.sum(z[fitted_on]) / math.sqrt(len(fitted_on)))
+        combined = float(np.sum(zc[fitted_on]) / math.sqrt(len(fitted_on)))
     explanation = ""
     if subset:
         explanation = (
