@@ -31,6 +31,7 @@ import numpy as np
 from bridge.dialect import load as load_dialect
 from bridge.links import open_link
 from bridge.signing import signing_from_args
+from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
 from crp_onboard.messages import RECOVERING
 from crp_onboard.pairing import Pairer
@@ -83,6 +84,7 @@ class OnboardCore:
             from bridge.signing import apply
 
             apply(self.mav, self.opt.signing)
+        self.texts = StatusTextSender(self.mav)  # long texts in MAVLink 2 chunks, whole
         self.params = params
         self.pipeline = Pipeline(params)
         self.pairer = Pairer()
@@ -119,6 +121,16 @@ class OnboardCore:
             if msg.param_id == "MPC_THR_HOVER" and 0.05 <= msg.param_value <= 0.95:
                 self.pipeline.reorientation.p.hover_thrust = float(msg.param_value)
                 self.hover_thrust_known = True
+            return out
+        if (
+            kind in ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
+            and self.autopilot_seen
+            and msg.get_srcSystem() != self.target[0]
+        ):
+            # an autopilot forwards what other systems send (a ground station replaying a log,
+            # another vehicle): only this vehicle's state is its state. (By system, not
+            # component: a log's first HEARTBEAT may be a camera's or a gimbal's.)
+            self.timeline.counts[f"{kind} not from this vehicle"] += 1
             return out
         if kind == "HIGHRES_IMU":
             accel = (msg.xacc, msg.yacc, msg.zacc)
@@ -181,7 +193,7 @@ class OnboardCore:
             tl.cri = o.characterized.cri
         for ph in o.phases:
             tl.events.append((ph.time_usec, ph.text))
-            out.append(self.mav.statustext_encode(ph.severity, ph.text[:50].encode()))
+            out.extend(self.texts.messages(ph.severity, ph.text))
         sysid, comp = self.target
         sp = o.setpoint
         if sp is not None:
@@ -277,10 +289,11 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
             elif core.recovering and not warned and now - last_sample > stale_after:
                 warned = True
                 text = f"CRP: IMU stopped {1e3 * (now - last_sample):.0f} ms, not commanding"
-                buf = core.mav.statustext_encode(2, text[:50].encode()).pack(core.mav)
-                link.write(buf)
-                if writer:
-                    writer.write(int(time.time() * 1e6), buf)
+                for m in core.texts.messages(2, text):
+                    buf = m.pack(core.mav)
+                    link.write(buf)
+                    if writer:
+                        writer.write(int(time.time() * 1e6), buf)
                 core.timeline.events.append((core.pipeline.status.time_usec, text))
             if not options.quiet and len(core.timeline.events) > printed:
                 for t, text in core.timeline.events[printed:]:

@@ -11,9 +11,62 @@ from the CM (FRD), Ω̂ = q̂ ⊙ ω̂ and Ω̂̇ = q̂ ⊙ ω̂̇ (ω̂̇ by di
 
     â' = â + Ω̂̇ × (q̂ ⊙ (−r_S)) + Ω̂ × (Ω̂ × (q̂ ⊙ (−r_S)))                 (5.4)
 
-Detection always uses (5.1), as the thesis does. The flag rises at most once per spike: after it
-has risen, it can rise again only once the horizontal acceleration has fallen back below the
-threshold and the flag has been cleared by a successful recovery (:meth:`clear`).
+The flag rises at most once per spike: after it has risen, it can rise again only once the
+spike is over and the flag has been cleared by a successful recovery (:meth:`clear`). The wall
+normal is always (5.3) of â (or of (5.4)'s â'), as printed.
+
+Two detectors decide what a spike is (``detector`` in params/pipeline.toml):
+
+``"thesis"`` — (5.2) as printed: ‖[â_X, â_Y]‖ > 1 g. With the thesis's Q_acc taken as white
+noise at 200 Hz this fires on noise alone every ~33 s of hover, and in a Table 5–2 approach
+tilted 40° (g tan ζ ≈ 0.84 g of steady horizontal acceleration) on noise before contact.
+
+``"robust"`` (the default in pipeline.toml) — the thesis's spike test, applied to what changed:
+
+    d_k   = â_k − m_{k−1}                     change from the recent mean m (NED, m/s²)
+    m_k   = m_{k−1} + α_m c_k d_k             α = 1 − exp(−Δt/τ), τ_m = 0.1 s
+    C_h   = P R̂ (Q̂ + σ_f² I) R̂ᵀ Pᵀ           the horizontal noise covariance at this attitude
+    Q̂_k   = Q̂_{k−1} + α_Q (c_k² e eᵀ − Q̂)    running body-frame covariance, e = R̂ᵀ d_k, τ_Q = 2 s
+    spike ⇔ ‖d_h‖ > floor (0.9 g)  and  d_hᵀ C_h⁻¹ d_h > n_σ² (5.5²)
+            and |d_Z| ≤ r_v ‖d_h‖ (0.6)  and  tilt(q̂) ≤ 60°
+
+with R̂ the rotation of q̂, P the projection on NED X, Y, and c_k ≤ 1 clipping a sample's
+update to 4 σ: an outlier moves the estimates by a bounded step, yet a noise level above the
+estimate still raises it. While they start, the estimates are running averages of the quiet
+samples (within 3 σ); a louder one moves them only at their time constants.
+The mean is not updated during a spike, so the change of a collision is measured from before it
+for as long as it lasts; the noise estimate learns from a spike only at its time constant and
+clipped, which a collision of a few tens of ms barely moves, but which keeps a vehicle noisier
+than the prior from locking the estimate out. Why each part, with the numbers of
+``benchmarks/bench_detection.py``
+(docs/detection.md has the tables):
+
+* the change from a 0.1 s mean, not â itself: the steady g tan ζ of a tilted approach (up to
+  1 g in Table 5–2) and an attitude-estimate bias do not count toward the spike, so a
+  collision is detected as soon as its own force exceeds the threshold, whatever the vehicle
+  was doing before; with Q_acc noise the thesis test fires before contact in half of the
+  Table 5–2 approaches, this one in none;
+* n_σ = 5.5 σ of the measured noise, as a Mahalanobis distance (the noise is far from
+  isotropic: Q_acc's horizontal σ are 2.6 and 0.8 m/s² along its principal axes): a Gaussian
+  exceeds it with probability exp(−n_σ²/2) = 2.7e-7 per sample, 0.19 per hour at 200 Hz; one
+  in 10 simulated hours of hover with Q_acc noise, none in 10 h with our vibration model and in
+  5 h each at 2× and 4× it;
+* the floor of 0.9 g: the largest change in the air on the real 200 Hz PX4 logs of
+  ../shared/reallogs is 0.70 g (touch-and-go in a 0.4 m hover: 0.5 g would fire there five
+  times); 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–4.9 ms;
+* the vertical ratio 0.6: a ground impact is vertical in the level frame (real touchdowns give
+  |d_Z|/‖d_h‖ = 0.75–0.95 at the sample that would fire); at a wall the change is horizontal
+  (≤ 0.45 at detection over 1000 noise-free Table 5–2 collisions);
+* the tilt limit 60°: beyond it a flip or crash is under way (the real crash logs fire there),
+  outside the envelope of Table 5–2 (|pitch| ≤ 45°, |roll| ≤ 15°).
+
+The recent mean starts from the first sample (and again after ``restart_after`` s without one);
+the covariance starts from ``noise_prior`` (Q_acc) weighted as ``prior_samples`` samples. A
+vehicle noisier than the prior is learnt in about a second; until then a cold start on a
+vibrating vehicle can fire (the benchmark counts it: 8 in 120 cold starts at 1× our vibration
+model, 69 in 60 at 2×, 591 in 60 at 4×). So while detection is gated off (on the ground,
+disarmed), feed the node :meth:`CollisionIdentification.observe`: the estimates learn, the flag
+cannot rise.
 """
 
 from __future__ import annotations
@@ -26,6 +79,10 @@ from crp_onboard.bus import Bus
 from crp_onboard.frames import GRAVITY_NED, G, cross, rotate
 from crp_onboard.messages import CollisionDetected, DetectionFlag, Sample
 from crp_onboard.params import IdentificationParams
+
+DETECTORS = ("thesis", "robust")
+_CLIP_SIGMAS2 = 16.0  # (4 σ)²: a sample beyond it updates the estimates as if it were at 4 σ
+_QUIET_SIGMAS2 = 9.0  # (3 σ)²: within it a sample may update the starting estimates at once
 
 
 def inertial_acceleration(s: Sample) -> np.ndarray:
@@ -42,6 +99,127 @@ def cm_acceleration(s: Sample, a_hat: np.ndarray, gyro_before, dt: float, imu_po
     return a_hat + cross(omega_dot, r) + cross(omega, cross(omega, r))
 
 
+def rotation_matrix(q) -> tuple:
+    """R(q̂) as nested tuples (FRD → NED), for the per-sample arithmetic in plain floats."""
+    w, x, y, z = (float(c) for c in q)
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+class ThesisDetector:
+    """(5.2) as printed: a spike while ‖[â_X, â_Y]‖ > threshold."""
+
+    def __init__(self, p: IdentificationParams):
+        self.threshold = p.threshold_g * G
+
+    def spike(self, time_usec: int, a_hat, q) -> bool:
+        return math.hypot(a_hat[0], a_hat[1]) > self.threshold
+
+
+class RobustDetector:
+    """The thesis's spike test on the change from the recent mean, against the measured noise
+    (module docstring). Plain floats: it runs every sample on a small board."""
+
+    def __init__(self, p: IdentificationParams):
+        self.p = p
+        self.floor2 = (p.floor_g * G) ** 2
+        self.sigmas2 = p.noise_sigmas**2
+        self.noise_floor2 = p.noise_floor**2
+        self.cos_max_tilt = math.cos(p.max_tilt)
+        self.cov = [[float(v) for v in row] for row in p.noise_prior]  # Q̂, (m/s²)², FRD
+        self.mean: list[float] | None = None  # m, NED m/s²
+        self.samples = 0  # since the mean (re)started
+        self.noise_samples = 0  # in the covariance (never restarted)
+        self.last_time: int | None = None
+        self.distance2 = 0.0  # d_hᵀ C_h⁻¹ d_h of the last sample
+        self.change = (0.0, 0.0, 0.0)  # d of the last sample, NED m/s²
+
+    def spike(self, time_usec: int, a_hat, q) -> bool:
+        p = self.p
+        a = (float(a_hat[0]), float(a_hat[1]), float(a_hat[2]))
+        dt = 0.0 if self.last_time is None else (time_usec - self.last_time) * 1e-6
+        self.last_time = time_usec
+        if self.mean is None or dt > p.restart_after:
+            self.mean, self.samples = list(a), 0
+        m = self.mean
+        d = (a[0] - m[0], a[1] - m[1], a[2] - m[2])
+        self.change = d
+        h2 = d[0] * d[0] + d[1] * d[1]
+        r = rotation_matrix(q)
+        c = self.cov
+        # C_h = P R Q Rᵀ Pᵀ + σ_f² I: rows X, Y of R times Q times their transpose
+        rq0 = [r[0][0] * c[0][j] + r[0][1] * c[1][j] + r[0][2] * c[2][j] for j in range(3)]
+        rq1 = [r[1][0] * c[0][j] + r[1][1] * c[1][j] + r[1][2] * c[2][j] for j in range(3)]
+        c00 = rq0[0] * r[0][0] + rq0[1] * r[0][1] + rq0[2] * r[0][2] + self.noise_floor2
+        c01 = rq0[0] * r[1][0] + rq0[1] * r[1][1] + rq0[2] * r[1][2]
+        c11 = rq1[0] * r[1][0] + rq1[1] * r[1][1] + rq1[2] * r[1][2] + self.noise_floor2
+        det = c00 * c11 - c01 * c01
+        dist2 = (c11 * d[0] * d[0] - 2.0 * c01 * d[0] * d[1] + c00 * d[1] * d[1]) / det
+        self.distance2 = dist2
+        spike = (
+            self.samples > 0
+            and h2 > self.floor2
+            and dist2 > self.sigmas2
+            and abs(d[2]) <= p.vertical_ratio * math.sqrt(h2)
+            and r[2][2] >= self.cos_max_tilt  # R_zz = cos(tilt)
+        )
+        if not spike:
+            self._learn(d, dist2, r, dt)
+        else:  # the noise level only, slowly and clipped: no lock-out when it exceeds the prior
+            self._learn_noise(d, dist2, r, 1.0 - math.exp(-dt / p.noise_time_constant))
+        return spike
+
+    def _learn(self, d, dist2: float, r, dt: float) -> None:
+        """Update the recent mean and the noise covariance with one sample that is not a spike.
+
+        A quiet sample (within 3 σ) updates both at once with running averages while they start
+        (the level is learnt fast); any other one only at their time constants and clipped to
+        4 σ, so a collision building up under the threshold right after a start (a campaign
+        begins at the wall) does not teach the detector that it is noise, yet a vehicle noisier
+        than the prior still raises the estimate by up to 4% a sample."""
+        p = self.p
+        self.samples += 1
+        self.noise_samples += 1
+        a_m = 1.0 - math.exp(-dt / p.mean_time_constant)
+        a_q = 1.0 - math.exp(-dt / p.noise_time_constant)
+        if dist2 <= _QUIET_SIGMAS2:
+            a_m = max(a_m, 1.0 / (self.samples + 1))
+            a_q = max(a_q, 1.0 / (self.noise_samples + p.prior_samples))
+        elif dist2 > _CLIP_SIGMAS2:
+            k = math.sqrt(_CLIP_SIGMAS2 / dist2)
+            d = (k * d[0], k * d[1], k * d[2])
+        m = self.mean
+        m[0] += a_m * d[0]
+        m[1] += a_m * d[1]
+        m[2] += a_m * d[2]
+        self._learn_noise(d, min(dist2, _CLIP_SIGMAS2), r, a_q)
+
+    def _learn_noise(self, d, dist2: float, r, a_q: float) -> None:
+        """Q̂ ← Q̂ + a_q (c² e eᵀ − Q̂), e = R̂ᵀ d, with d clipped to 4 σ."""
+        k = 1.0 if dist2 <= _CLIP_SIGMAS2 else math.sqrt(_CLIP_SIGMAS2 / dist2)
+        e = [k * (r[0][i] * d[0] + r[1][i] * d[1] + r[2][i] * d[2]) for i in range(3)]  # FRD
+        c = self.cov
+        for i in range(3):
+            for j in range(i, 3):
+                c[i][j] += a_q * (e[i] * e[j] - c[i][j])
+                c[j][i] = c[i][j]
+
+    def noise_std(self) -> np.ndarray:
+        """σ of the running noise estimate per body axis, m/s² (for status and tests)."""
+        return np.sqrt(np.diag(np.array(self.cov)))
+
+
+def make_detector(p: IdentificationParams) -> ThesisDetector | RobustDetector:
+    if p.detector == "thesis":
+        return ThesisDetector(p)
+    if p.detector == "robust":
+        return RobustDetector(p)
+    raise ValueError(f"detector {p.detector!r}: allowed {', '.join(DETECTORS)}")
+
+
 class CollisionIdentification:
     """Subscribes to ``sample``; publishes ``detection_flag`` every sample and
     ``collision_detected`` at t_D. Subscribe ``recovered`` messages to :meth:`clear`."""
@@ -49,8 +227,9 @@ class CollisionIdentification:
     def __init__(self, bus: Bus, params: IdentificationParams):
         self.bus = bus
         self.p = params
+        self.detector = make_detector(params)
         self.flag = False
-        self.in_spike = False  # above threshold since the last time it was below
+        self.in_spike = False  # a spike since the last sample that was not one
         self._last_gyro: np.ndarray | None = None
         self._last_time = 0
         bus.subscribe("sample", self.on_sample)
@@ -66,23 +245,37 @@ class CollisionIdentification:
         dt = (s.time_usec - self._last_time) * 1e-6
         return cm_acceleration(s, a_hat, self._last_gyro, dt, self.p.imu_position)
 
+    def observe(self, s: Sample) -> None:
+        """A sample while detection is gated off (landed, disarmed, poor stream): the detector
+        learns from it (the recent mean, the noise) but the flag cannot rise. Fed this way on
+        the ground, the robust detector meets take-off with its estimates settled."""
+        self.in_spike = self.detector.spike(s.time_usec, self.inertial_acceleration(s), s.q)
+        self._last_gyro, self._last_time = s.gyro, s.time_usec
+
     def on_sample(self, s: Sample) -> None:
         a_hat = self.inertial_acceleration(s)
         horizontal = math.hypot(a_hat[0], a_hat[1])
-        above = horizontal > self.p.threshold_g * G  # (5.2)
-        if above and not self.in_spike and not self.flag:
+        spike = self.detector.spike(s.time_usec, a_hat, s.q)
+        if spike and not self.in_spike and not self.flag:
             a_wall = self.lever_arm_corrected(s, a_hat) if self.p.lever_arm else a_hat
             h = math.hypot(a_wall[0], a_wall[1])
             if h == 0.0:  # (5.4) cancelled the spike entirely: keep (5.1)'s direction
                 a_wall, h = a_hat, horizontal
+            if h == 0.0:  # "robust" on a change with â itself level: no direction to give
+                h, a_wall = 1.0, np.array([*self._change_direction(), 0.0])
             e_n = np.array([a_wall[0] / h, a_wall[1] / h, 0.0])  # (5.3)
             self.flag = True
             self.bus.publish(
                 "collision_detected", CollisionDetected(s.time_usec, e_n, a_hat, a_wall)
             )
-        self.in_spike = above
+        self.in_spike = spike
         self._last_gyro, self._last_time = s.gyro, s.time_usec
         self.bus.publish("detection_flag", DetectionFlag(s.time_usec, self.flag, horizontal))
+
+    def _change_direction(self) -> tuple[float, float]:
+        d = getattr(self.detector, "change", (1.0, 0.0, 0.0))
+        n = math.hypot(d[0], d[1]) or 1.0
+        return d[0] / n, d[1] / n
 
     def clear(self, _message=None) -> None:
         """Successful recovery: the flag goes back to 0 (it rises again on the next spike)."""

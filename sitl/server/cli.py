@@ -39,15 +39,22 @@ def run(args) -> int:
         lockstep_timeout=args.lockstep_timeout,
         seed=args.seed,
         noise=not args.no_noise,
+        # as PX4 flies on EKF2's output; perfect sensing has nothing to estimate
+        estimate=not (args.no_noise or getattr(args, "true_state", False)),
         tlog=args.tlog,
         quiet=args.quiet,
         signing=signing_from_args(args.signing_key, args.signing_link_id),
     )
     server = SitlServer(vehicle, load_controllers(), scenario, options)
+    if not args.quiet and server.warm_up_seconds > 1.0:
+        print(f"crp sitl: physics kernel ready in {server.warm_up_seconds:.1f} s (compiled on "
+              "a first run, then loaded from the numba cache)", file=sys.stderr)  # fmt: skip
     if not args.quiet:
         print(
             f"crp sitl: {vehicle.name}, scenario {args.scenario} ({scenario.description}), "
-            f"{options.clock}, seed {options.seed}; MAVLink on {', '.join(options.endpoints)}"
+            f"{options.clock}, seed {options.seed}, "
+            f"{'flying on the estimate' if options.estimate else 'flying on the true state'}; "
+            f"MAVLink on {', '.join(options.endpoints)}"
             + ("; MAVLink 2 signing on" if options.signing is not None else ""),
             file=sys.stderr,
         )
@@ -59,6 +66,12 @@ def run(args) -> int:
             if options.clock == "lockstep"
             else ""
         )
+        late = (
+            f"; fell behind real time {server.late_resyncs}× (largest lag "
+            f"{server.largest_lag * 1e3:.0f} ms)"
+            if server.late_resyncs
+            else ""
+        )
         print(f"crp sitl: stopped at t = {server.sim.t:.2f} s; dropped {dict(server.dropped)}"
-              f"{lockstep}", file=sys.stderr)  # fmt: skip
+              f"{lockstep}{late}", file=sys.stderr)  # fmt: skip
     return 0
