@@ -217,6 +217,9 @@ def _add_montecarlo(sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="seed of the draws and the IMU noise [1]")
     p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
     p.add_argument("--noise", action="store_true", help="our IMU noise (the thesis: perfect)")
+    p.add_argument("--detector", choices=("robust", "thesis"),
+                   help="collision detector [pipeline.toml's identification.detector: robust]; "
+                   "'thesis' is (5.2) as printed (docs/detection.md)")  # fmt: skip
     p.add_argument("--law", choices=("release", "thesis", "pinned_thrust"),
                    help="recovery law [pipeline.toml's reorientation.law: release]; 'thesis' is "
                    "§5.4's two-stage law as printed (docs/recovery.md)")  # fmt: skip

@@ -58,11 +58,12 @@ class Trial:
     sample_phase: float = 0.0  # [0, 1): the start's share of a sample's travel (see START_GAP)
     start: str = "approach"  # "approach" (START_GAP out, real flight) or "contact" (1 mm, §3.1.3)
     law: str = ""  # recovery law (crp_onboard reorientation.law); "": pipeline.toml's
+    detector: str = ""  # collision detector (identification.detector); "": pipeline.toml's
 
 
 def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
                 characterization: bool = True, noise: bool = False, law: str = "",
-                start: str = "approach") -> list[Trial]:  # fmt: skip
+                start: str = "approach", detector: str = "") -> list[Trial]:  # fmt: skip
     """``n`` trials of Table 5–2 from ``seed``."""
     if kind not in KINDS:
         raise ValueError(f"campaign kind {kind!r}: allowed {', '.join(KINDS)}")
@@ -86,6 +87,7 @@ def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
             float(phase[i]),
             start,
             law,
+            detector,
         )
         for i in range(n)
     ]
@@ -139,6 +141,11 @@ def run_phase_trial(t: Trial) -> dict:
     sc = _scenario(t, 1.5)
     imu = Imu(vehicle.imu, seed=t.noise_seed, noise=t.noise)
     r = run_trial(vehicle, sc, record_dt=0.005, imu=imu)
+    from crp_onboard.params import load_params
+
+    identification = load_params().identification
+    if t.detector:
+        identification.detector = t.detector
     s = r.summary
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": bool(s.get("collided"))}
     if not row["collided"]:
@@ -150,7 +157,7 @@ def run_phase_trial(t: Trial) -> dict:
         "category": s["category"],
         "omega_xy_peak": s["omega_xy_peak"],
     }
-    ind = indicators_of(r)
+    ind = indicators_of(r, identification)
     row |= ind
     row["detection_delay_ms"] = 1e3 * (ind["t_detect"] - s["first_contact_time"])
     x = [ind[k] for k in ("inclination_deg", "accel_xy_g", "flip_angle_deg", "omega_xy")]
@@ -172,6 +179,8 @@ def run_full_trial(t: Trial, params=None, controllers=None) -> dict:
     params = params if params is not None else load_params()
     if t.law:
         params.reorientation.law = t.law
+    if t.detector:
+        params.identification.detector = t.detector
     params.characterization.enabled = t.characterization
     params.reorientation.timeout = RECOVERY_LIMIT
 

@@ -213,7 +213,8 @@ def run(args) -> int:
     for name, kind, characterization in chosen:
         trials = draw_trials(args.trials, args.seed, kind, args.vehicle, characterization,
                              args.noise, law=getattr(args, "law", None) or "",
-                             start=getattr(args, "start", "approach"))  # fmt: skip
+                             start=getattr(args, "start", "approach"),
+                             detector=getattr(args, "detector", None) or "")  # fmt: skip
         t0 = time.perf_counter()
         rows = run_campaign(trials, jobs=args.jobs, scheduler=args.scheduler,
                             progress=not args.quiet)  # fmt: skip
@@ -235,6 +236,7 @@ def run(args) -> int:
         f"--seed {args.seed} --vehicle {args.vehicle}"
         + (" --noise" if args.noise else "")
         + (f" --law {args.law}" if getattr(args, "law", None) else "")
+        + (f" --detector {args.detector}" if getattr(args, "detector", None) else "")
         + f" --start {getattr(args, 'start', 'approach')}",
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
     }
