@@ -248,8 +248,11 @@ class CollisionIdentification:
     def observe(self, s: Sample) -> None:
         """A sample while detection is gated off (landed, disarmed, poor stream): the detector
         learns from it (the recent mean, the noise) but the flag cannot rise. Fed this way on
-        the ground, the robust detector meets take-off with its estimates settled."""
-        self.in_spike = self.detector.spike(s.time_usec, self.inertial_acceleration(s), s.q)
+        the ground, the robust detector meets take-off with its estimates settled. The spike
+        latch is left open: a collision under way when detection re-arms (after a stream gap,
+        say) is flagged on its first armed sample."""
+        self.detector.spike(s.time_usec, self.inertial_acceleration(s), s.q)
+        self.in_spike = False
         self._last_gyro, self._last_time = s.gyro, s.time_usec
 
     def on_sample(self, s: Sample) -> None:

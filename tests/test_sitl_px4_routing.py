@@ -46,6 +46,7 @@ def test_the_companion_ignores_vehicle_state_from_another_system():
     system (a ground station replaying a log, say) are counted and never enter the pipeline."""
     from bridge.onboard import OnboardCore, OnboardOptions
     from crp_onboard.params import load_params
+    from crp_onboard.stream_health import WRONG_SOURCE
 
     dialect = load_dialect()
     core = OnboardCore(load_params(), OnboardOptions(quiet=True), dialect)
@@ -60,5 +61,5 @@ def test_the_companion_ignores_vehicle_state_from_another_system():
     deliver(other, other.highres_imu_encode(5000, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
     deliver(autopilot, autopilot.highres_imu_encode(5000, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0,
                                                     0, 0))  # fmt: skip
-    assert core.timeline.counts["HIGHRES_IMU not from this vehicle"] == 1  # only the other's
+    assert core.stream.dropped[WRONG_SOURCE] == 1  # only the other's
     assert core._last_imu_usec == 5000  # the autopilot's own sample was taken
