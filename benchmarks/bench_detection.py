@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.frames import GRAVITY_NED, G
 from crp_onboard.identification import CollisionIdentification, make_detector
@@ -120,13 +121,13 @@ def first_detection(p: IdentificationParams, t, accel, gyro, q, settle: int = 0)
     bus = Bus()
     node = CollisionIdentification(bus, p)
     hits: list = []
-    bus.subscribe("collision_detected", hits.append)
+    bus.subscribe(topics.COLLISION_DETECTED, hits.append)
     for k in range(len(t)):
         s = Sample(round(t[k] * 1e6), accel[k], gyro[k], q[k])
         if k < settle:
             node.observe(s)
             continue
-        bus.publish("sample", s)
+        bus.publish(topics.SAMPLE, s)
         bus.spin()
         if hits:
             return hits[0].time_usec * 1e-6
@@ -279,10 +280,10 @@ def corpus_log(path: Path) -> dict:
         bus = Bus()
         node = CollisionIdentification(bus, identification(det))
         hits: list = []
-        bus.subscribe("collision_detected", hits.append)
+        bus.subscribe(topics.COLLISION_DETECTED, hits.append)
         times_all, times_gated = [], []
         for s, gate in samples:
-            bus.publish("sample", s)
+            bus.publish(topics.SAMPLE, s)
             bus.spin()
             if hits:
                 t = (hits[0].time_usec - t0) * 1e-6

@@ -11,34 +11,47 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
+from crp_onboard.topics import Topic
+
+M = TypeVar("M")
 Callback = Callable[[Any], None]
 
 
 class Bus:
-    """Topics by name; with ``keep_log`` every message delivered is also kept in :attr:`log`
-    (for tests and offline analysis; off in flight, where it would grow without bound)."""
+    """Typed topics (:mod:`crp_onboard.topics`); with ``keep_log`` every message delivered is
+    also kept in :attr:`log` (for tests and offline analysis; off in flight, where it would grow
+    without bound)."""
 
     def __init__(self, keep_log: bool = False, max_per_spin: int = 10_000):
-        self._subscribers: dict[str, list[Callback]] = {}
-        self._queue: deque[tuple[str, Any]] = deque()
-        self.log: list[tuple[str, Any]] | None = [] if keep_log else None
+        self._subscribers: dict[Topic, list[Callback]] = {}
+        self._queue: deque[tuple[Topic, Any]] = deque()
+        self.log: list[tuple[Topic, Any]] | None = [] if keep_log else None
         self.max_per_spin = max_per_spin  # a guard against nodes that publish in a loop
 
-    def subscribe(self, topic: str, callback: Callback) -> None:
+    def subscribe(self, topic: Topic[M], callback: Callable[[M], None]) -> None:
+        if not isinstance(topic, Topic):
+            raise TypeError(f"bus: subscribe to a crp_onboard.topics.Topic, not {topic!r}")
         self._subscribers.setdefault(topic, []).append(callback)
 
-    def publish(self, topic: str, message: Any) -> None:
+    def publish(self, topic: Topic[M], message: M) -> None:
+        if type(message) is not topic.message:
+            raise TypeError(f"bus: {topic.name} carries {topic.message.__name__}, "
+                            f"not {type(message).__name__}")  # fmt: skip
         self._queue.append((topic, message))
 
-    def remapped(self, **topics: str) -> RemappedBus:
-        """This bus as a node sees it with topics renamed (ROS's remapping): a node built on
-        ``bus.remapped(sample="detection_sample")`` subscribes to ``detection_sample`` where
-        its code says ``sample``, so the pipeline decides what it receives."""
-        return RemappedBus(self, topics)
+    def remapped(self, remap: dict[Topic, Topic]) -> RemappedBus:
+        """This bus as a node sees it with topics replaced (ROS's remapping): a node built on
+        ``bus.remapped({SAMPLE: DETECTION_SAMPLE})`` subscribes to DETECTION_SAMPLE where its
+        code says SAMPLE, so the pipeline decides what it receives."""
+        for old, new in remap.items():
+            if old.message is not new.message:
+                raise TypeError(f"bus: cannot remap {old.name} to {new.name}: "
+                                f"{old.message.__name__} vs {new.message.__name__}")  # fmt: skip
+        return RemappedBus(self, remap)
 
-    def spin(self) -> list[tuple[str, Any]]:
+    def spin(self) -> list[tuple[Topic, Any]]:
         """Deliver everything queued; returns the (topic, message) pairs delivered, in order."""
         delivered = []
         while self._queue:
@@ -54,14 +67,14 @@ class Bus:
 
 
 class RemappedBus:
-    """A view of a :class:`Bus` whose topic names are renamed by ``topics`` (old → new)."""
+    """A view of a :class:`Bus` whose topics are replaced by ``remap`` (old → new)."""
 
-    def __init__(self, bus: Bus, topics: dict[str, str]):
+    def __init__(self, bus: Bus, remap: dict[Topic, Topic]):
         self._bus = bus
-        self._topics = topics
+        self._remap = remap
 
-    def subscribe(self, topic: str, callback: Callback) -> None:
-        self._bus.subscribe(self._topics.get(topic, topic), callback)
+    def subscribe(self, topic: Topic[M], callback: Callable[[M], None]) -> None:
+        self._bus.subscribe(self._remap.get(topic, topic), callback)
 
-    def publish(self, topic: str, message: Any) -> None:
-        self._bus.publish(self._topics.get(topic, topic), message)
+    def publish(self, topic: Topic[M], message: M) -> None:
+        self._bus.publish(self._remap.get(topic, topic), message)

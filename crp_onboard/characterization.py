@@ -22,6 +22,7 @@ from collections import deque
 
 import numpy as np
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.frames import UP, G, cross, rotate
 from crp_onboard.messages import Characterized, CollisionDetected, Indicators, Sample
@@ -63,8 +64,8 @@ class CollisionCharacterization:
         self._q_history: deque[np.ndarray] = deque(maxlen=params.q_samples_before + 1)
         self._pending: CollisionDetected | None = None
         self._values: dict[int, tuple[float, int]] = {}
-        bus.subscribe("collision_detected", self.on_detected)
-        bus.subscribe("sample", self.on_sample)
+        bus.subscribe(topics.COLLISION_DETECTED, self.on_detected)
+        bus.subscribe(topics.SAMPLE, self.on_sample)
 
     def on_detected(self, d: CollisionDetected) -> None:
         # The sample at t_D has already been appended to the history (nodes see "sample"
@@ -92,4 +93,4 @@ class CollisionCharacterization:
                              (v[1][1], v[2][1], v[3][1], v[4][1]))  # fmt: skip
             cri = float(self.fuzzy.evaluate(ind.as_tuple()))
             self._pending = None
-            self.bus.publish("characterized", Characterized(s.time_usec, cri, ind))
+            self.bus.publish(topics.CHARACTERIZED, Characterized(s.time_usec, cri, ind))

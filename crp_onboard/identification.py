@@ -75,6 +75,7 @@ import math
 
 import numpy as np
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.frames import GRAVITY_NED, G, cross, rotate
 from crp_onboard.messages import CollisionDetected, DetectionFlag, Sample
@@ -232,7 +233,7 @@ class CollisionIdentification:
         self.in_spike = False  # a spike since the last sample that was not one
         self._last_gyro: np.ndarray | None = None
         self._last_time = 0
-        bus.subscribe("sample", self.on_sample)
+        bus.subscribe(topics.SAMPLE, self.on_sample)
 
     def inertial_acceleration(self, s: Sample) -> np.ndarray:
         """â by (5.1), NED m/s²."""
@@ -266,11 +267,11 @@ class CollisionIdentification:
             e_n = np.array([a_wall[0] / h, a_wall[1] / h, 0.0])  # (5.3)
             self.flag = True
             self.bus.publish(
-                "collision_detected", CollisionDetected(s.time_usec, e_n, a_hat, a_wall)
+                topics.COLLISION_DETECTED, CollisionDetected(s.time_usec, e_n, a_hat, a_wall)
             )
         self.in_spike = spike
         self._last_gyro, self._last_time = s.gyro, s.time_usec
-        self.bus.publish("detection_flag", DetectionFlag(s.time_usec, self.flag, horizontal))
+        self.bus.publish(topics.DETECTION_FLAG, DetectionFlag(s.time_usec, self.flag, horizontal))
 
     def _change_direction(self) -> tuple[float, float]:
         d = getattr(self.detector, "change", (1.0, 0.0, 0.0))

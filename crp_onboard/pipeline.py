@@ -20,16 +20,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.characterization import CollisionCharacterization
 from crp_onboard.fuzzy import from_dict
 from crp_onboard.identification import CollisionIdentification
 from crp_onboard.messages import (
+    FINISHED,
     AttitudeSetpoint,
     Characterized,
     CollisionDetected,
+    DetectionFlag,
     ModeRequest,
-    Phase,
     PhaseChange,
     Sample,
     Status,
@@ -58,7 +60,7 @@ class Pipeline:
         p = self.params
         self.bus = Bus(keep_log=keep_log)
         self.identification = CollisionIdentification(
-            self.bus.remapped(sample="detection_sample"), p.identification
+            self.bus.remapped({topics.SAMPLE: topics.DETECTION_SAMPLE}), p.identification
         )
         self.detection_armed = True
         self.fuzzy = from_dict(p.fuzzy)
@@ -71,40 +73,54 @@ class Pipeline:
             self.bus, p.reorientation, characterization=p.characterization.enabled,
             imu_position=p.identification.imu_position,
         )  # fmt: skip
-        self.bus.subscribe("recovered", self.identification.clear)
+        self.bus.subscribe(topics.RECOVERED, self.identification.clear)
         self.status = Status()
+        # What one step returns is collected as the pipeline's own subscriptions, in bus order.
+        self._out = StepOutput(status=self.status)
+        self.bus.subscribe(topics.SETPOINT, self._on_setpoint)
+        self.bus.subscribe(topics.PHASE, self._on_phase)
+        self.bus.subscribe(topics.MODE, self._on_mode)
+        self.bus.subscribe(topics.COLLISION_DETECTED, self._on_detected)
+        self.bus.subscribe(topics.CHARACTERIZED, self._on_characterized)
+        self.bus.subscribe(topics.DETECTION_FLAG, self._on_flag)
+
+    def _on_setpoint(self, m: AttitudeSetpoint) -> None:
+        self._out.setpoint = m
+
+    def _on_phase(self, m: PhaseChange) -> None:
+        self._out.phases.append(m)
+
+    def _on_mode(self, m: ModeRequest) -> None:
+        self._out.modes.append(m)
+
+    def _on_detected(self, m: CollisionDetected) -> None:
+        self._out.detected = m
+        self.status.wall_normal = m.wall_normal
+
+    def _on_characterized(self, m: Characterized) -> None:
+        self._out.characterized = m
+        self.status.cri = m.cri
+
+    def _on_flag(self, m: DetectionFlag) -> None:
+        self.status.collision = m.collision
 
     def step(self, sample: Sample, abort: str | None = None) -> StepOutput:
         """Run every node on one sample; returns what it produced, in bus order. ``abort``
         (a reason) ends a recovery under way first: the vehicle can no longer be commanded."""
         if abort is not None:
             self.reorientation.abort(sample.time_usec, abort)
-        self.bus.publish("sample", sample)
+        self.bus.publish(topics.SAMPLE, sample)
         if self.detection_armed:
-            self.bus.publish("detection_sample", sample)
+            self.bus.publish(topics.DETECTION_SAMPLE, sample)
         else:
             self.identification.observe(sample)
-        out = StepOutput(status=self.status)
-        for topic, msg in self.bus.spin():
-            if topic == "setpoint":
-                out.setpoint = msg
-            elif topic == "phase":
-                out.phases.append(msg)
-            elif topic == "mode":
-                out.modes.append(msg)
-            elif topic == "collision_detected":
-                out.detected = msg
-                self.status.wall_normal = msg.wall_normal
-            elif topic == "characterized":
-                out.characterized = msg
-                self.status.cri = msg.cri
-            elif topic == "detection_flag":
-                self.status.collision = msg.collision
+        out = self._out = StepOutput(status=self.status)
+        self.bus.spin()
         st = self.status
         st.time_usec = sample.time_usec
         st.phase = self.reorientation.phase
         out.status = Status(st.time_usec, st.collision, st.cri, st.wall_normal.copy(), st.phase)
-        if st.phase in (Phase.RECOVERED, Phase.ABORTED) and out.phases:
+        if st.phase in FINISHED and out.phases:
             # The collision is over: the next status starts clean (the phase says how it ended).
             st.cri, st.wall_normal = math.nan, np.full(3, np.nan)
         return out

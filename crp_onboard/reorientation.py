@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.frames import (
     GRAVITY_NED,
@@ -44,6 +45,7 @@ from crp_onboard.frames import (
 )
 from crp_onboard.identification import inertial_acceleration
 from crp_onboard.messages import (
+    FINISHED,
     RECOVERING,
     AttitudeSetpoint,
     Characterized,
@@ -90,14 +92,14 @@ class ReorientationControl:
         self._last: Sample | None = None  # the sample being processed
         self._upright_since: int | None = None  # µs: since when the stage-2 criteria hold
         self.v_z = VerticalVelocity(imu_position)  # fall since t_D, for vertical damping
-        bus.subscribe("collision_detected", self.on_detected)
-        bus.subscribe("characterized", self.on_characterized)
-        bus.subscribe("sample", self.on_sample)
+        bus.subscribe(topics.COLLISION_DETECTED, self.on_detected)
+        bus.subscribe(topics.CHARACTERIZED, self.on_characterized)
+        bus.subscribe(topics.SAMPLE, self.on_sample)
 
     # ----- events -------------------------------------------------------------------------
     def _enter(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
         self.phase = phase
-        self.bus.publish("phase", PhaseChange(t, phase, text, severity))
+        self.bus.publish(topics.PHASE, PhaseChange(t, phase, text, severity))
 
     def on_detected(self, d: CollisionDetected) -> None:
         if self.phase in RECOVERING:
@@ -108,7 +110,7 @@ class ReorientationControl:
         self._enter(d.time_usec, Phase.IDENTIFIED,
                     f"CRP: collision, e_N {d.wall_normal[0]:+.2f} {d.wall_normal[1]:+.2f}",
                     severity=4)  # fmt: skip
-        self.bus.publish("mode", ModeRequest(d.time_usec, "offboard"))
+        self.bus.publish(topics.MODE, ModeRequest(d.time_usec, "offboard"))
         if not self.characterization:
             self._enter(d.time_usec, Phase.REORIENT_UPRIGHT, "CRP: upright (no characterization)")
             self._control(self._last)
@@ -136,14 +138,14 @@ class ReorientationControl:
             return
         if self.phase not in RECOVERING:
             self.yaw = yaw_of(s.q)  # the heading to keep: the last one before a collision
-        if self.phase in (Phase.IDLE, Phase.RECOVERED, Phase.ABORTED, Phase.IDENTIFIED):
+        if self.phase in FINISHED or self.phase in (Phase.IDLE, Phase.IDENTIFIED):
             # The benign stream: PX4 enters offboard only with live setpoints, so they flow
             # before any collision (from the first sample on); they hold the current attitude
             # at hover thrust, and are acted on only between detection and the first recovery
             # setpoint, while characterization is under way.
             if self.phase == Phase.IDENTIFIED or (self._samples - 1) % self.p.benign_every == 0:
-                self.bus.publish("setpoint", AttitudeSetpoint(t, s.q, None, self.p.hover_thrust,
-                                                              recovery=False))  # fmt: skip
+                benign = AttitudeSetpoint(t, s.q, None, self.p.hover_thrust, recovery=False)
+                self.bus.publish(topics.SETPOINT, benign)
             return
         self._control(s)
 
@@ -160,7 +162,7 @@ class ReorientationControl:
             if pinned == RELEASE:
                 # let go (crp_onboard.release): no thrust, and no moment asked of the rate loop
                 self._upright_since = None
-                self.bus.publish("setpoint", AttitudeSetpoint(t, None, np.array(s.gyro, float),
+                self.bus.publish(topics.SETPOINT, AttitudeSetpoint(t, None, np.array(s.gyro, float),
                                                               0.0, recovery=True))  # fmt: skip
                 return
         if self.phase == Phase.REORIENT_THRUST:
@@ -204,7 +206,7 @@ class ReorientationControl:
             sp = AttitudeSetpoint(s.time_usec, None, rates, thrust, recovery=True)
         else:
             sp = AttitudeSetpoint(s.time_usec, q_d, None, thrust, recovery=True)
-        self.bus.publish("setpoint", sp)
+        self.bus.publish(topics.SETPOINT, sp)
 
     def upright_thrust(self, tilt: float) -> float:
         """Stage-2 thrust: hover thrust over cos(tilt), so that the weight stays carried while
@@ -246,5 +248,5 @@ class ReorientationControl:
 
     def _finish(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
         self._enter(t, phase, text, severity)
-        self.bus.publish("mode", ModeRequest(t, self.p.handback_mode))
-        self.bus.publish("recovered", phase)
+        self.bus.publish(topics.MODE, ModeRequest(t, self.p.handback_mode))
+        self.bus.publish(topics.RECOVERED, phase)

@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.frames import G, rotate_inv
 from crp_onboard.identification import CollisionIdentification, inertial_acceleration
@@ -34,7 +35,7 @@ class Counter:
         self.bus = Bus()
         self.node = CollisionIdentification(self.bus, ident(detector))
         self.hits: list = []
-        self.bus.subscribe("collision_detected", self.hits.append)
+        self.bus.subscribe(topics.COLLISION_DETECTED, self.hits.append)
         self.observe_before = observe_before
         self.times: list[int] = []
 
@@ -42,7 +43,7 @@ class Counter:
         if s.time_usec < self.observe_before:
             self.node.observe(s)
             return
-        self.bus.publish("sample", s)
+        self.bus.publish(topics.SAMPLE, s)
         self.bus.spin()
         if self.hits:
             self.times.append(s.time_usec)

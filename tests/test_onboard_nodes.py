@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.characterization import flip_angle_deg, inclination_deg
 from crp_onboard.frames import G, from_euler, rotate, rotate_inv
@@ -40,24 +41,24 @@ def test_detection_latches_once_per_spike_and_clears_on_recovery():
     bus = Bus()
     node = CollisionIdentification(bus, IdentificationParams())
     flags, detections = [], []
-    bus.subscribe("detection_flag", lambda m: flags.append(m.collision))
-    bus.subscribe("collision_detected", detections.append)
+    bus.subscribe(topics.DETECTION_FLAG, lambda m: flags.append(m.collision))
+    bus.subscribe(topics.COLLISION_DETECTED, detections.append)
     spike = _accel_for((1.2 * G, 0.5 * G, 0.0))  # 1.3 g horizontal
     below = _accel_for((0.9 * G, 0.0, 0.0))  # 0.9 g: under the threshold (5.2)
     readings = [AT_REST, below, spike, spike, below, AT_REST]
     for k, a in enumerate(readings):
-        bus.publish("sample", _sample(k, a))
+        bus.publish(topics.SAMPLE, _sample(k, a))
         bus.spin()
     assert flags == [False, False, True, True, True, True]  # latched until recovery
     assert len(detections) == 1 and detections[0].time_usec == 2 * 5000
     e_n = detections[0].wall_normal  # (5.3): along the horizontal acceleration
     assert e_n == pytest.approx(np.array([1.2, 0.5, 0.0]) / math.hypot(1.2, 0.5))
     node.clear()
-    bus.publish("sample", _sample(6, spike))  # a new spike after recovery: detected again
+    bus.publish(topics.SAMPLE, _sample(6, spike))  # a new spike after recovery: detected again
     bus.spin()
     assert len(detections) == 2
     node.clear()  # recovery while still in that spike: no new detection until it ends
-    bus.publish("sample", _sample(7, spike))
+    bus.publish(topics.SAMPLE, _sample(7, spike))
     bus.spin()
     assert len(detections) == 2
 

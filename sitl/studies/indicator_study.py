@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.characterization import CollisionCharacterization
 from crp_onboard.identification import CollisionIdentification
@@ -50,11 +51,13 @@ def indicators_of(result, identification: IdentificationParams | None = None) ->
     keep = _Keep()
     CollisionCharacterization(bus, CharacterizationParams(), keep)
     detected = []
-    bus.subscribe("collision_detected", detected.append)
+    bus.subscribe(topics.COLLISION_DETECTED, detected.append)
     imu = result.imu
     for k in range(len(imu["t"])):
         t_us = round(imu["t"][k] * 1e6)
-        bus.publish("sample", Sample(t_us, imu["accel"][k], imu["gyro"][k], result.quaternion[k]))
+        bus.publish(
+            topics.SAMPLE, Sample(t_us, imu["accel"][k], imu["gyro"][k], result.quaternion[k])
+        )
         bus.spin()
         if keep.inputs is not None:
             break
