@@ -280,7 +280,7 @@ class OnboardCore:
     def _param_value(self, msg) -> list:
         pid = msg.param_id
         if pid == HOVER_PARAM.get(self.vehicle.autopilot) and 0.05 <= msg.param_value <= 0.95:
-            self.pipeline.reorientation.p.hover_thrust = float(msg.param_value)
+            self.pipeline.hover_thrust = float(msg.param_value)
             self.hover_thrust_known = True
         elif pid == "GUID_OPTIONS" and self.vehicle.autopilot is Autopilot.ARDUPILOT:
             known = self.guided_thrust is not None
@@ -381,8 +381,7 @@ class OnboardCore:
             # PX4 enters Offboard only with a live setpoint stream, and the benign stream may
             # not have started yet (the autopilot became known after the first samples): the
             # benign setpoint of this sample, the attitude it has at hover thrust, goes first
-            sp = AttitudeSetpoint(t, q_now, None, self.pipeline.reorientation.p.hover_thrust,
-                                  recovery=False)  # fmt: skip
+            sp = AttitudeSetpoint(t, q_now, None, self.pipeline.hover_thrust, recovery=False)
         if sp is not None and commanding:
             # ArduCopter needs no setpoint stream before GUIDED_NOGPS: only from detection on
             ardupilot = self.vehicle.autopilot is Autopilot.ARDUPILOT

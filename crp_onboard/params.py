@@ -161,6 +161,11 @@ _RANGES = {
 }
 
 
+def range_of(key: str) -> tuple:
+    """The allowed range (low, high) of a parameter, or its allowed strings."""
+    return _RANGES[key]
+
+
 def _coerce(where: str, key: str, value, default):
     allowed = _RANGES.get(key)
     if isinstance(default, bool):

@@ -36,7 +36,7 @@ from crp_onboard.messages import (
     Sample,
     Status,
 )
-from crp_onboard.params import PipelineParams, load_params
+from crp_onboard.params import PipelineParams, load_params, range_of
 from crp_onboard.reorientation import ReorientationControl
 
 
@@ -83,6 +83,18 @@ class Pipeline:
         self.bus.subscribe(topics.COLLISION_DETECTED, self._on_detected)
         self.bus.subscribe(topics.CHARACTERIZED, self._on_characterized)
         self.bus.subscribe(topics.DETECTION_FLAG, self._on_flag)
+
+    @property
+    def hover_thrust(self) -> float:
+        """The normalized thrust that hovers (the autopilot's MPC_THR_HOVER or MOT_THST_HOVER)."""
+        return self.reorientation.p.hover_thrust
+
+    @hover_thrust.setter
+    def hover_thrust(self, value: float) -> None:
+        lo, hi = range_of("hover_thrust")
+        if not lo <= value <= hi:
+            raise ValueError(f"hover thrust {value}: allowed [{lo}, {hi}]")
+        self.reorientation.p.hover_thrust = value
 
     def _on_setpoint(self, m: AttitudeSetpoint) -> None:
         self._out.setpoint = m

@@ -50,8 +50,6 @@ class Autopilot:
         self.position = MellingerKumar(params.mellinger_kumar, v.mass, v.inertia, sim.model.gravity)
         self.mixer = Mixer(v)
         self.setpoint = Setpoint()
-        self.last_thrust = v.mass * sim.model.gravity
-        self.last_moment = np.zeros(3)
 
     def update(self) -> np.ndarray:
         """One control period: rotor speed commands (rad/s) from the current state."""
@@ -70,5 +68,4 @@ class Autopilot:
             )
         else:
             raise ValueError(f"unknown autopilot mode {sp.mode!r} (use 'attitude' or 'position')")
-        self.last_thrust, self.last_moment = thrust, moment
         return self.mixer.rotor_speeds(thrust, moment)

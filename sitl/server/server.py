@@ -147,7 +147,6 @@ class SitlServer:
         self.epoch_us = int(time.time() * 1e6)  # SYSTEM_TIME's Unix time at boot
         self.rotor_cmd = np.zeros(4)
         self.answered_usec = -1  # time_usec of the newest CRP_STATUS
-        self.companion_seen = False
         self.lockstep_timeouts = 0
         self.lockstep_resends = 0
         self.late_resyncs = 0  # real time: how often the clock fell behind and was re-based
@@ -294,7 +293,6 @@ class SitlServer:
             ):
                 getattr(self, method)(msg)
         elif kind == "CRP_STATUS":
-            self.companion_seen = True
             self.answered_usec = max(self.answered_usec, int(msg.time_usec))
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self.send(self.mav.timesync_encode(round(self.sim.t * 1e9), msg.ts1))

@@ -176,7 +176,7 @@ def build(mav, name: str, s) -> object | None:
             else 65535
         )
         return mav.gps_raw_int_encode(
-            t_us, 3, lat, lon, alt, round(GPS_EPH * 100), round(GPS_EPV * 100),
+            t_us, s.dialect.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, round(GPS_EPH * 100), round(GPS_EPV * 100),
             round(ground * 100), cog, GPS_SATELLITES, alt, 500, 800, 200, 0, 0,
         )  # fmt: skip
     if name == "ALTITUDE":
@@ -192,8 +192,10 @@ def build(mav, name: str, s) -> object | None:
         return mav.vfr_hud_encode(ground, ground, hdg, throttle, HOME_ALT - sim.y[2], -v[2])
     if name == "BATTERY_STATUS":
         cells = [round(CELL_FULL * 1000)] * CELLS + [65535] * (10 - CELLS)
-        # id 0, all functions, LiPo, temperature unknown, current and consumption unknown
-        return mav.battery_status_encode(0, 0, 1, 32767, cells, -1, -1, -1, 100)
+        # id 0, temperature unknown (INT16_MAX), current and consumption unknown (-1), full
+        d = s.dialect
+        return mav.battery_status_encode(0, d.MAV_BATTERY_FUNCTION_ALL, d.MAV_BATTERY_TYPE_LIPO,
+                                         32767, cells, -1, -1, -1, 100)  # fmt: skip
     if name == "ESTIMATOR_STATUS":
         flags = 0
         for f in (
