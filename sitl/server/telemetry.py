@@ -175,8 +175,9 @@ def build(mav, name: str, s) -> object | None:
             if ground > 0.1
             else 65535
         )
+        fix = s.dialect.GPS_FIX_TYPE_3D_FIX
         return mav.gps_raw_int_encode(
-            t_us, s.dialect.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, round(GPS_EPH * 100), round(GPS_EPV * 100),
+            t_us, fix, lat, lon, alt, round(GPS_EPH * 100), round(GPS_EPV * 100),
             round(ground * 100), cog, GPS_SATELLITES, alt, 500, 800, 200, 0, 0,
         )  # fmt: skip
     if name == "ALTITUDE":
