@@ -15,6 +15,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Iterator
+from typing import Protocol
 
 os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
 
@@ -62,6 +63,20 @@ def serial_device(url: str) -> tuple[str | None, int]:
 def is_loopback(url: str) -> bool:
     host = host_of(url)
     return host is None or host.startswith(LOOPBACK)
+
+
+class MavlinkLink(Protocol):
+    """What the SITL server and the companion process need of a link: raw frames out, parsed
+    messages in, a file descriptor to wait on (None: poll). :class:`Link` (UDP, TCP, serial),
+    :class:`InProcessLink` and :class:`FaultyLink` are the three kinds."""
+
+    def fileno(self) -> int | None: ...
+
+    def write(self, buf: bytes) -> None: ...
+
+    def receive(self, dropped: Counter) -> Iterator: ...
+
+    def close(self) -> None: ...
 
 
 class Link:

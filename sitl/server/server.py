@@ -28,7 +28,7 @@ from typing import ClassVar
 import numpy as np
 
 from bridge.dialect import load as load_dialect
-from bridge.links import Link, open_link
+from bridge.links import MavlinkLink, open_link
 from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
 from sitl.control.gains import ControllerParams
@@ -125,7 +125,7 @@ class SitlServer:
         self.mav = self.dialect.MAVLink(
             None, srcSystem=options.system_id, srcComponent=options.component_id
         )
-        self.links: list[Link] = [
+        self.links: list[MavlinkLink] = [
             open_link(url, self.dialect, options.system_id, options.component_id)
             for url in options.endpoints
         ]
@@ -232,7 +232,7 @@ class SitlServer:
                     self._forward(link, msg)
         self.mission.tick()
 
-    def _forward(self, source: Link, msg) -> None:
+    def _forward(self, source: MavlinkLink, msg) -> None:
         """Pass a received frame on to the other endpoints (sitl.server.routing's rules)."""
         others = [link for link in self.links if link is not source]
         if others and self.router.should_forward(source, msg):
@@ -274,7 +274,7 @@ class SitlServer:
                                           "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
                                           "MISSION_REQUEST", "MISSION_ACK"}  # fmt: skip
 
-    def handle(self, link: Link, msg) -> None:
+    def handle(self, link: MavlinkLink, msg) -> None:
         kind = msg.get_type()
         self.received[kind] += 1
         method = self._TARGETED.get(kind)
