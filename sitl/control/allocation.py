@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sitl.control.mixer import allocation_matrix
 from sitl.vehicle import Vehicle
 
 
@@ -43,10 +44,7 @@ class SequentialDesaturation:
     """Collective thrust (N) and body moment (N·m, FRD) to rotor speeds (rad/s)."""
 
     def __init__(self, vehicle: Vehicle, airmode: bool = True, yaw_thrust_margin: float = 0.15):
-        x, y = vehicle.rotor_pos[:, 0], vehicle.rotor_pos[:, 1]
-        self.allocation = np.vstack(
-            [np.ones(4), -y, x, -vehicle.rotor_spin * vehicle.k_d / vehicle.k_t]
-        )
+        self.allocation = allocation_matrix(vehicle)
         self.inverse = np.linalg.inv(self.allocation)
         self.k_t = vehicle.k_t
         self.f_min = vehicle.k_t * vehicle.omega_min**2

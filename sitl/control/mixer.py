@@ -14,12 +14,16 @@ import numpy as np
 from sitl.vehicle import Vehicle
 
 
+def allocation_matrix(vehicle: Vehicle) -> np.ndarray:
+    """Rotor thrusts (N) to (collective N, roll, pitch, yaw moment N·m, FRD): the quadrotor's
+    geometry (rotor positions, spin directions) and k_d / k_t."""
+    x, y = vehicle.rotor_pos[:, 0], vehicle.rotor_pos[:, 1]
+    return np.vstack([np.ones(4), -y, x, -vehicle.rotor_spin * vehicle.k_d / vehicle.k_t])
+
+
 class Mixer:
     def __init__(self, vehicle: Vehicle):
-        x, y = vehicle.rotor_pos[:, 0], vehicle.rotor_pos[:, 1]
-        self.allocation = np.vstack(
-            [np.ones(4), -y, x, -vehicle.rotor_spin * vehicle.k_d / vehicle.k_t]
-        )
+        self.allocation = allocation_matrix(vehicle)
         self.inverse = np.linalg.inv(self.allocation)
         self.k_t = vehicle.k_t
         self.f_min = vehicle.k_t * vehicle.omega_min**2
