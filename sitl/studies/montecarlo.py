@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -105,13 +105,21 @@ def _vehicle(name: str):
     return _CACHE[name]
 
 
+def _pipeline_params():
+    """params/pipeline.toml, read once per worker process; callers copy what they change."""
+    if "params" not in _CACHE:
+        from crp_onboard.params import load_params
+
+        _CACHE["params"] = load_params()
+    return _CACHE["params"]
+
+
 def _fuzzy_variants():
     """The CRI systems of Figure 5–9: both rule sets, rule set 1 only, rule set 2 only."""
     if "fuzzy" not in _CACHE:
         from crp_onboard.fuzzy import from_dict
-        from crp_onboard.params import load_params
 
-        spec = load_params().fuzzy
+        spec = _pipeline_params().fuzzy
         _CACHE["fuzzy"] = {
             "cri": from_dict(spec),
             "cri_rs1": from_dict(spec, rule_sets=["1"]),
@@ -141,11 +149,8 @@ def run_phase_trial(t: Trial) -> dict:
     sc = _scenario(t, 1.5)
     imu = Imu(vehicle.imu, seed=t.noise_seed, noise=t.noise)
     r = run_trial(vehicle, sc, record_dt=0.005, imu=imu)
-    from crp_onboard.params import load_params
-
-    identification = load_params().identification
-    if t.detector:
-        identification.detector = t.detector
+    base = _pipeline_params().identification
+    identification = replace(base, detector=t.detector or base.detector)
     s = r.summary
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": bool(s.get("collided"))}
     if not row["collided"]:
