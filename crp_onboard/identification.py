@@ -119,6 +119,10 @@ class ThesisDetector:
     def spike(self, time_usec: int, a_hat, q) -> bool:
         return math.hypot(a_hat[0], a_hat[1]) > self.threshold
 
+    def wall_vector(self, a_wall):
+        """What (5.3) normalizes: â (or (5.4)'s â') itself, as printed."""
+        return a_wall
+
 
 class RobustDetector:
     """The thesis's spike test on the change from the recent mean, against the measured noise
@@ -172,6 +176,16 @@ class RobustDetector:
         else:  # the noise level only, slowly and clipped: no lock-out when it exceeds the prior
             self._learn_noise(d, dist2, r, 1.0 - math.exp(-dt / p.noise_time_constant))
         return spike
+
+    def wall_vector(self, a_wall):
+        """What (5.3) normalizes: the collision's own acceleration, â (or (5.4)'s â') less the
+        recent mean it is detected against. The mean holds what the vehicle was doing before
+        the wall (the g tan ζ of a tilted approach, up to 1 g in Table 5–2), which (5.3) of â
+        itself would add to the wall's: at the first sample the change exceeds the floor, a
+        steep approach's tilt still cancels most of the contact's acceleration, and ê_N of â
+        points anywhere (errors of 45–165° in the ζ > 28° trials of the Monte Carlo)."""
+        m = self.mean if self.mean is not None else (0.0, 0.0, 0.0)
+        return np.array([a_wall[0] - m[0], a_wall[1] - m[1], a_wall[2] - m[2]])
 
     def _learn(self, d, dist2: float, r, dt: float) -> None:
         """Update the recent mean and the noise covariance with one sample that is not a spike.
@@ -262,6 +276,7 @@ class CollisionIdentification:
         spike = self.detector.spike(s.time_usec, a_hat, s.q)
         if spike and not self.in_spike and not self.flag:
             a_wall = self.lever_arm_corrected(s, a_hat) if self.p.lever_arm else a_hat
+            a_wall = self.detector.wall_vector(a_wall)
             h = math.hypot(a_wall[0], a_wall[1])
             if h == 0.0:  # (5.4) cancelled the spike entirely: keep (5.1)'s direction
                 a_wall, h = a_hat, horizontal
