@@ -119,9 +119,10 @@ class ThesisDetector:
     def spike(self, time_usec: int, a_hat, q) -> bool:
         return math.hypot(a_hat[0], a_hat[1]) > self.threshold
 
-    def wall_vector(self, a_wall):
-        """What (5.3) normalizes: â (or (5.4)'s â') itself, as printed."""
-        return a_wall
+    def wall_vector(self, a_hat, a_cm, lever_arm: bool):
+        """What (5.3) normalizes, NED m/s²: â itself, or (5.4)'s â' with ``lever_arm``, as
+        printed."""
+        return a_cm if lever_arm else a_hat
 
 
 class RobustDetector:
@@ -177,15 +178,19 @@ class RobustDetector:
             self._learn_noise(d, dist2, r, 1.0 - math.exp(-dt / p.noise_time_constant))
         return spike
 
-    def wall_vector(self, a_wall):
-        """What (5.3) normalizes: the collision's own acceleration, â (or (5.4)'s â') less the
-        recent mean it is detected against. The mean holds what the vehicle was doing before
-        the wall (the g tan ζ of a tilted approach, up to 1 g in Table 5–2), which (5.3) of â
-        itself would add to the wall's: at the first sample the change exceeds the floor, a
-        steep approach's tilt still cancels most of the contact's acceleration, and ê_N of â
-        points anywhere (errors of 45–165° in the ζ > 28° trials of the Monte Carlo)."""
+    def wall_vector(self, a_hat, a_cm, lever_arm: bool):
+        """What (5.3) normalizes, NED m/s²: the collision's own CM acceleration, (5.4)'s â' less
+        the recent mean it was detected against (whatever ``lever_arm`` says).
+
+        The mean holds what the vehicle was doing before the wall, the g tan ζ of a tilted
+        approach (up to 1 g in Table 5–2), which (5.3) of â would add to the wall's: at the
+        first sample where the change exceeds the floor, a steep approach's tilt still cancels
+        most of the contact's acceleration and ê_N of â points anywhere (errors of 45–165° in
+        the ζ > 28° failures of the Monte Carlo, docs/recovery.md). The impact's angular
+        acceleration at the IMU's lever arm r_S (tens of rad/s² × 5 cm) is also a change, not
+        the wall's: (5.4) removes it (the mean, taken before the impact, has none)."""
         m = self.mean if self.mean is not None else (0.0, 0.0, 0.0)
-        return np.array([a_wall[0] - m[0], a_wall[1] - m[1], a_wall[2] - m[2]])
+        return np.array([a_cm[0] - m[0], a_cm[1] - m[1], a_cm[2] - m[2]])
 
     def _learn(self, d, dist2: float, r, dt: float) -> None:
         """Update the recent mean and the noise covariance with one sample that is not a spike.
@@ -275,8 +280,8 @@ class CollisionIdentification:
         horizontal = math.hypot(a_hat[0], a_hat[1])
         spike = self.detector.spike(s.time_usec, a_hat, s.q)
         if spike and not self.in_spike and not self.flag:
-            a_wall = self.lever_arm_corrected(s, a_hat) if self.p.lever_arm else a_hat
-            a_wall = self.detector.wall_vector(a_wall)
+            a_cm = self.lever_arm_corrected(s, a_hat)
+            a_wall = self.detector.wall_vector(a_hat, a_cm, self.p.lever_arm)
             h = math.hypot(a_wall[0], a_wall[1])
             if h == 0.0:  # (5.4) cancelled the spike entirely: keep (5.1)'s direction
                 a_wall, h = a_hat, horizontal
