@@ -87,6 +87,12 @@ class ReorientationParams:
     law: str = "release"  # "release" (ours), "thesis" (§5.4 as printed), "pinned_thrust"
     arrest_rate: float = 3.0  # 1/s: pinned and still turning into the wall this fast: arrest
     contact_free_g: float = 1.0  # g: recovered also needs the horizontal â below this
+    away_distance: float = 0.0  # m off the wall (IMU lower bound, crp_onboard.away): recovered
+    # also needs it ("release" law; 0: off)
+    away_tilt: float = 0.25  # rad: the tilt toward ê_N while short of away_distance
+    away_contact_g: float = 0.5  # g: body x-y CM specific force above it is a wall contact
+    away_rebound: float = 0.0  # share of the velocity gained after the contact's peak taken as
+    # the velocity leaving the wall (0: none, a strict lower bound)
 
 
 @dataclass
@@ -158,6 +164,10 @@ _RANGES = {
     "law": ("release", "thesis", "pinned_thrust"),
     "arrest_rate": (0.0, 20.0),
     "contact_free_g": (0.1, 20.0),
+    "away_distance": (0.0, 2.0),
+    "away_tilt": (0.0, 0.8),
+    "away_contact_g": (0.05, 5.0),
+    "away_rebound": (0.0, 1.0),
 }
 
 

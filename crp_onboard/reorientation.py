@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from crp_onboard import topics
+from crp_onboard.away import AwayFromWall
 from crp_onboard.bus import Bus
 from crp_onboard.frames import (
     GRAVITY_NED,
@@ -92,6 +93,8 @@ class ReorientationControl:
         self._last: Sample | None = None  # the sample being processed
         self._upright_since: int | None = None  # µs: since when the stage-2 criteria hold
         self.v_z = VerticalVelocity(imu_position)  # fall since t_D, for vertical damping
+        # how far surely off the wall since t_D (crp_onboard.away)
+        self.away = AwayFromWall(imu_position, params.away_contact_g, params.away_rebound)
         bus.subscribe(topics.COLLISION_DETECTED, self.on_detected)
         bus.subscribe(topics.CHARACTERIZED, self.on_characterized)
         bus.subscribe(topics.SAMPLE, self.on_sample)
@@ -106,6 +109,7 @@ class ReorientationControl:
             return
         self._upright_since = None
         self.v_z.reset(self._last)
+        self.away.reset(self._last, d.wall_normal)
         self.t_detect, self.e_n = d.time_usec, d.wall_normal
         self._enter(d.time_usec, Phase.IDENTIFIED,
                     f"CRP: collision, e_N {d.wall_normal[0]:+.2f} {d.wall_normal[1]:+.2f}",
@@ -153,6 +157,7 @@ class ReorientationControl:
         """The recovery setpoint of one sample (or the end of a stage)."""
         t = s.time_usec
         self.v_z.update(s)
+        self.away.update(s)
         if (t - self.t_detect) * 1e-6 > self.p.timeout:
             self._finish(t, Phase.ABORTED, f"CRP: aborted, not upright {self.p.timeout:g} s after "
                          "detection", severity=2)  # fmt: skip
@@ -184,7 +189,9 @@ class ReorientationControl:
         # vehicle still upright and slow at the instant of impact is not taken as recovered
         a_hat = inertial_acceleration(s)
         free = math.hypot(a_hat[0], a_hat[1]) < self.p.contact_free_g * G
-        if not (tilt < self.p.upright_tolerance and steady and free):
+        # and, with the release law, surely off the wall by away_distance (crp_onboard.away)
+        off = self._away_needed() is None
+        if not (tilt < self.p.upright_tolerance and steady and free and off):
             self._upright_since = None
         elif self._upright_since is None:
             self._upright_since = t
@@ -194,7 +201,21 @@ class ReorientationControl:
             recovery_ms = (t - self.t_detect) / 1000.0
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
-        self._publish(s, from_euler(0.0, 0.0, self.yaw), self._unpin(s, self.upright_thrust(tilt)))
+        away = self._away_needed()
+        if away is None:
+            q_d = from_euler(0.0, 0.0, self.yaw)
+        else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall
+            q_d = attitude_with_thrust_along(away, self.yaw)
+        self._publish(s, q_d, self._unpin(s, self.upright_thrust(tilt)))
+
+    def _away_needed(self) -> np.ndarray | None:
+        """The thrust direction (NED, along a − g) that moves the vehicle off the wall, while it
+        is short of ``away_distance`` (release law); ``None`` once far enough, or when off."""
+        if self.p.law != "release" or self.p.away_distance <= 0.0:
+            return None
+        if self.away.x >= self.p.away_distance or not np.all(np.isfinite(self.e_n)):
+            return None
+        return G * math.tan(self.p.away_tilt) * np.asarray(self.e_n, float) - GRAVITY_NED
 
     def _publish(self, s: Sample, q_d: np.ndarray, thrust: float) -> None:
         """The recovery setpoint toward attitude ``q_d``, as an attitude or as body rates."""
