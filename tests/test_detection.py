@@ -104,6 +104,29 @@ def test_robust_ignores_a_tilted_approach_and_fires_on_the_first_sample_of_a_1g_
     assert robust.times == [round(k_contact / RATE * 1e6)]
 
 
+def test_robust_wall_normal_is_the_contacts_not_the_tilts():
+    """A steep approach (0.84 g toward the wall +X, 0.3 g sideways from a roll), then a contact
+    of 1.3 g along −X. At detection â is −0.46 g, +0.30 g: (5.3) of it would be 33° off the
+    wall; the robust detector's ê_N is (5.3) of the change and points out of the wall (−X)."""
+    zeta = math.radians(40.0)
+    q = np.array([math.cos(zeta / 2), 0.0, -math.sin(zeta / 2), 0.0])  # pitch −ζ: thrust to +X
+    a_before = np.array([G * math.tan(zeta), 0.3 * G, 0.0])  # NED, the approach's acceleration
+    contact = np.array([-1.3 * G, 0.0, 0.0])
+    bus = Bus()
+    CollisionIdentification(bus, ident("robust"))
+    hits: list = []
+    bus.subscribe(topics.COLLISION_DETECTED, hits.append)
+    gravity = np.array([0.0, 0.0, G])
+    for k in range(100):
+        a = a_before + (contact if k >= 80 else 0.0)
+        bus.publish(topics.SAMPLE, Sample(k * 5000, rotate_inv(q, a - gravity), np.zeros(3), q))
+        bus.spin()
+    assert len(hits) == 1 and hits[0].time_usec == 80 * 5000
+    a_hat = hits[0].accel
+    assert math.degrees(math.atan2(a_hat[1], -a_hat[0])) == pytest.approx(33.1, abs=0.5)
+    assert hits[0].wall_normal == pytest.approx([-1.0, 0.0, 0.0], abs=1e-6)
+
+
 @pytest.mark.parametrize(
     ("change", "tilt_deg", "fires"),
     [

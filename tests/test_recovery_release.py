@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from crp_onboard.frames import G
 from crp_onboard.params import load_params
 from crp_onboard.release import ARREST, RELEASE, into_wall_rate, state
 from sitl.rotations import quat_from_euler
@@ -37,14 +38,14 @@ def test_release_frees_a_35_degree_collision_the_thesis_law_does_not(law, frees)
     row = run_full_trial(Trial(0, 0.0, -35.0, 0.0, 1.5, "full"), params=p)
     assert row["collided"] and row["zeta_deg"] == pytest.approx(35.0, abs=0.5)
     assert row["success"] is frees
-    if frees:
-        assert row["recovery_time"] < 3.0 and row["drift_away_from_wall"] > 0.0
+    if frees:  # upright and at least 0.10 m off the wall (the IMU's lower bound: 0.12 m)
+        assert row["recovery_time"] < 3.0 and row["drift_away_from_wall"] >= 0.10
 
 
-def _run_after_spike(params, gyro_after, spike_samples=4, n=30):
+def _run_after_spike(params, gyro_after, spike_samples=4, n=30, away_tilt=0.0):
     """A 3 g wall spike along +X (no characterization: stage 2 from detection), then a level
-    vehicle with body rates ``gyro_after``; returns the phase after each sample."""
-    from crp_onboard.frames import G
+    vehicle with body rates ``gyro_after`` (or, with ``away_tilt``, one pitched that much nose
+    down, flying off along −X at g tan(away_tilt)); returns the phase after each sample."""
     from crp_onboard.messages import Sample
     from crp_onboard.pipeline import Pipeline
 
@@ -55,9 +56,13 @@ def _run_after_spike(params, gyro_after, spike_samples=4, n=30):
     phases = []
     for k in range(n):
         spike = 5 <= k < 5 + spike_samples
+        q = level
         accel = np.array([-3.0 * G, 0.0, -G]) if spike else hover
+        if away_tilt and k >= 5 + spike_samples:
+            q = quat_from_euler(0.0, away_tilt, 0.0)
+            accel = np.array([0.0, 0.0, -G / math.cos(away_tilt)])
         gyro = np.zeros(3) if k < 5 + spike_samples else np.asarray(gyro_after, float)
-        phases.append(pipe.step(Sample(k * 5000, accel, gyro, level)).status.phase)
+        phases.append(pipe.step(Sample(k * 5000, accel, gyro, q)).status.phase)
     return phases
 
 
@@ -68,10 +73,61 @@ def test_completion_needs_off_the_wall_upright_and_steady_but_not_yaw_still():
 
     p = load_params()
     assert p.reorientation.rate_tolerance == pytest.approx(1.0)
-    yaw = _run_after_spike(load_params(), (0.0, 0.0, 3.0))
+    yaw = _run_after_spike(_no_away(), (0.0, 0.0, 3.0))
     k_done = yaw.index(Phase.RECOVERED)
     assert k_done == 9  # the first sample after the 4-sample spike (5..8): still upright
-    roll = _run_after_spike(load_params(), (1.5, 0.0, 0.0))
+    roll = _run_after_spike(_no_away(), (1.5, 0.0, 0.0))
     assert Phase.RECOVERED not in roll
-    long_spike = _run_after_spike(load_params(), (0.0, 0.0, 0.0), spike_samples=20)
+    long_spike = _run_after_spike(_no_away(), (0.0, 0.0, 0.0), spike_samples=20)
     assert long_spike.index(Phase.RECOVERED) == 25  # not while the wall still pushes
+
+
+def _no_away():
+    p = load_params()
+    p.reorientation.away_distance = 0.0
+    return p
+
+
+def test_completion_needs_the_vehicle_off_the_wall_by_away_distance():
+    """After the spike, a vehicle hovering level where it touched is never recovered; one
+    flying off along ê_N at g tan(0.25 rad) is, once ½ a t² passes away_distance (with
+    away_rebound 0, the strict lower bound; the default also counts half the velocity the spike
+    gave after its peak, and so recovers sooner)."""
+    from crp_onboard.messages import Phase
+
+    p = load_params()
+    assert p.reorientation.away_distance == pytest.approx(0.12)
+    strict = load_params()
+    strict.reorientation.away_rebound = 0.0
+    stays = _run_after_spike(strict, (0.0, 0.0, 0.0), n=200)
+    assert Phase.RECOVERED not in stays
+    tilt = p.reorientation.away_tilt
+    leaves = _run_after_spike(strict, (0.0, 0.0, 0.0), n=200, away_tilt=tilt)
+    k_done = leaves.index(Phase.RECOVERED)
+    t_needed = math.sqrt(2.0 * 0.12 / (G * math.tan(tilt)))  # s of free flight from rest
+    k_free = 9 + 2  # the first sample after the spike (5..8), and the 3-sample contact mean
+    assert k_done == pytest.approx(k_free + t_needed / 0.005, abs=1.5)
+    sooner = _run_after_spike(load_params(), (0.0, 0.0, 0.0), n=200, away_tilt=tilt)
+    assert sooner.index(Phase.RECOVERED) < k_done - 10
+
+
+def test_away_from_wall_is_zero_in_contact_and_restarts_at_a_new_contact():
+    from crp_onboard.away import AwayFromWall
+    from crp_onboard.messages import Sample
+
+    away = AwayFromWall((0.019, 0.0081, -0.048), contact_g=0.5, rebound=0.0)
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    tilt = 0.25
+    q_away = quat_from_euler(0.0, tilt, 0.0)  # nose down: thrust toward −X (= ê_N)
+    thrust = np.array([0.0, 0.0, -G / math.cos(tilt)])
+    away.reset(Sample(0, np.array([-3.0 * G, 0.0, -G]), np.zeros(3), level), E_N)
+    xs = []
+    for k in range(1, 120):
+        wall = k < 4 or 80 <= k < 83  # the first contact, and a second one at k = 80
+        accel = np.array([-3.0 * G, 0.0, -G]) if wall else thrust
+        xs.append(away.update(Sample(k * 5000, accel, np.zeros(3), level if wall else q_away)))
+    assert xs[:5] == [0.0] * 5  # in contact, and the 3-sample mean still says so
+    t = (79 - 6) * 0.005  # free from sample 6 to 79
+    assert xs[78] == pytest.approx(0.5 * G * math.tan(tilt) * t * t, rel=0.05)
+    assert xs[80] == 0.0 and xs[81] == 0.0  # back at the wall: from its surface again
+    assert 0.0 < xs[-1] < xs[78]
