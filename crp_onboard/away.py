@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from crp_onboard.frames import G, cross
+from crp_onboard.frames import G, cross, rotate
 from crp_onboard.identification import cm_acceleration, inertial_acceleration
 from crp_onboard.messages import Sample
 
@@ -46,8 +46,8 @@ class AwayFromWall:
         self.r_s = np.asarray(imu_position, dtype=float)  # m, FRD from the CM
         self.contact = contact_g * G  # m/s²
         self.rebound = rebound  # share of the velocity gained after the peak kept at the end
-        self._peak = -math.inf  # m/s²: the contact's largest CM acceleration along e_N so far
-        self._gain = 0.0  # m/s: the velocity gained along e_N since that peak
+        self._peak = -math.inf  # m/s²: the contact's largest push along e_N so far
+        self._gain = 0.0  # m/s: the velocity the push gave along e_N since that peak
         self.e_n = np.array([1.0, 0.0, 0.0])
         self.x = 0.0  # m along e_N since the contact ended (a lower bound)
         self.v = 0.0  # m/s along e_N (a lower bound)
@@ -86,9 +86,13 @@ class AwayFromWall:
                 self._peak, self._gain = -math.inf, 0.0
             self.in_contact = True
             self.x = self.v = 0.0
-            if a_n > self._peak:
-                self._peak, self._gain = a_n, 0.0
-            self._gain += a_n * dt
+            # the wall's own push off it: the body x-y force in NED, along ê_N (not the
+            # thrust's share, which a tilted vehicle has with or without a wall)
+            f_xy = self._recent[-1]
+            push = float(rotate(s.q, (f_xy[0], f_xy[1], 0.0)) @ self.e_n)
+            if push > self._peak:
+                self._peak, self._gain = push, 0.0
+            self._gain += push * dt
             return self.x
         if self.in_contact:  # the contact is over: leaving with a share of the rebound
             self.v = self.rebound * max(self._gain, 0.0)

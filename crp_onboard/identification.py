@@ -178,7 +178,7 @@ class RobustDetector:
             self._learn_noise(d, dist2, r, 1.0 - math.exp(-dt / p.noise_time_constant))
         return spike
 
-    def wall_vector(self, a_hat, a_cm, lever_arm: bool):
+    def wall_vector(self, a_hat, a_cm, lever_arm: bool, mean=None):
         """What (5.3) normalizes, NED m/s²: the collision's own CM acceleration, (5.4)'s â' less
         the recent mean it was detected against (whatever ``lever_arm`` says).
 
@@ -189,7 +189,7 @@ class RobustDetector:
         the ζ > 28° failures of the Monte Carlo, docs/recovery.md). The impact's angular
         acceleration at the IMU's lever arm r_S (tens of rad/s² × 5 cm) is also a change, not
         the wall's: (5.4) removes it (the mean, taken before the impact, has none)."""
-        m = self.mean if self.mean is not None else (0.0, 0.0, 0.0)
+        m = mean if mean is not None else self.mean if self.mean is not None else (0.0, 0.0, 0.0)
         return np.array([a_cm[0] - m[0], a_cm[1] - m[1], a_cm[2] - m[2]])
 
     def _learn(self, d, dist2: float, r, dt: float) -> None:
@@ -252,6 +252,8 @@ class CollisionIdentification:
         self.in_spike = False  # a spike since the last sample that was not one
         self._last_gyro: np.ndarray | None = None
         self._last_time = 0
+        self._pending: tuple | None = None  # (t_D, â, a_wall) while ê_N waits a sample
+        self._pending_mean: tuple = (0.0, 0.0, 0.0)  # the robust detector's mean at t_D
         bus.subscribe(topics.SAMPLE, self.on_sample)
 
     def inertial_acceleration(self, s: Sample) -> np.ndarray:
@@ -278,23 +280,43 @@ class CollisionIdentification:
     def on_sample(self, s: Sample) -> None:
         a_hat = self.inertial_acceleration(s)
         horizontal = math.hypot(a_hat[0], a_hat[1])
+        pending = self._pending
         spike = self.detector.spike(s.time_usec, a_hat, s.q)
-        if spike and not self.in_spike and not self.flag:
+        if pending is not None:  # the robust detector's ê_N, from the sample after t_D
+            self._pending = None
+            t_d, a_hat_d, a_wall_d = pending
+            a_next = self.detector.wall_vector(a_hat, self.lever_arm_corrected(s, a_hat), True,
+                                               mean=self._pending_mean)  # fmt: skip
+            if math.hypot(a_next[0], a_next[1]) >= self.detector.floor2**0.5:
+                a_wall_d = a_next  # the contact still on: its first full sample
+            self._publish_detection(t_d, a_hat_d, a_wall_d)
+        elif spike and not self.in_spike and not self.flag:
             a_cm = self.lever_arm_corrected(s, a_hat)
             a_wall = self.detector.wall_vector(a_hat, a_cm, self.p.lever_arm)
-            h = math.hypot(a_wall[0], a_wall[1])
-            if h == 0.0:  # (5.4) cancelled the spike entirely: keep (5.1)'s direction
-                a_wall, h = a_hat, horizontal
-            if h == 0.0:  # "robust" on a change with â itself level: no direction to give
-                h, a_wall = 1.0, np.array([*self._change_direction(), 0.0])
-            e_n = np.array([a_wall[0] / h, a_wall[1] / h, 0.0])  # (5.3)
             self.flag = True
-            self.bus.publish(
-                topics.COLLISION_DETECTED, CollisionDetected(s.time_usec, e_n, a_hat, a_wall)
-            )
+            if isinstance(self.detector, RobustDetector):
+                # The flag rises now (t_D); ê_N waits one sample: the contact's force at t_D is
+                # the small start of its rise, whose direction the impact's first millisecond
+                # (the bumper's friction, the lever arm's rotation) still turns by up to 50°
+                # in the Monte Carlo's steep trials; one sample later it is the wall's (median
+                # error 8° against 13° with noise, docs/recovery.md)
+                self._pending = (s.time_usec, a_hat, a_wall)
+                self._pending_mean = tuple(self.detector.mean)
+            else:
+                self._publish_detection(s.time_usec, a_hat, a_wall)
         self.in_spike = spike
         self._last_gyro, self._last_time = s.gyro, s.time_usec
         self.bus.publish(topics.DETECTION_FLAG, DetectionFlag(s.time_usec, self.flag, horizontal))
+
+    def _publish_detection(self, t_d: int, a_hat, a_wall) -> None:
+        """``collision_detected`` for t_D (â at t_D), with ê_N by (5.3) of ``a_wall``."""
+        h = math.hypot(a_wall[0], a_wall[1])
+        if h == 0.0:  # (5.4) cancelled the spike entirely: keep (5.1)'s direction
+            a_wall, h = a_hat, math.hypot(a_hat[0], a_hat[1])
+        if h == 0.0:  # "robust" on a change with â itself level: no direction to give
+            h, a_wall = 1.0, np.array([*self._change_direction(), 0.0])
+        e_n = np.array([a_wall[0] / h, a_wall[1] / h, 0.0])  # (5.3)
+        self.bus.publish(topics.COLLISION_DETECTED, CollisionDetected(t_d, e_n, a_hat, a_wall))
 
     def _change_direction(self) -> tuple[float, float]:
         d = getattr(self.detector, "change", (1.0, 0.0, 0.0))

@@ -60,11 +60,14 @@ def run_trial(
     effects: list[Effect] | tuple = (),
     settings: IntegratorSettings | None = None,
     imu: Imu | None = None,
+    imu_warmup: int = 0,
 ) -> TrialResult:
     """Simulate one collision and measure its response (see module docstring).
 
     With ``imu``, the IMU is sampled at every control period (200 Hz) and kept in
-    ``result.imu`` with its seed.
+    ``result.imu`` with its seed; ``imu_warmup`` samples of the starting state (one noise draw
+    each) come first, in ``result.imu["warmup_accel"]``/``["warmup_gyro"]`` (for a detector to
+    observe before the record, as on a vehicle flying up to the start).
     """
     ctl = controllers or load_controllers()
     if sc.friction is not None:
@@ -84,6 +87,7 @@ def run_trial(
     cmd = pilot.update()
     sim.reset(position=position, velocity_ned=velocity, quaternion=q, rotor_speeds=cmd)
 
+    warm = [imu.sample(sim) for _ in range(imu_warmup)] if imu is not None else []
     control_dt = 1.0 / ctl.rate
     per_control = max(1, round(control_dt / record_dt))
     record_dt = control_dt / per_control
@@ -129,6 +133,8 @@ def run_trial(
             "gyro": np.array([x.gyro for x in imu_rec]).reshape(-1, 3),
             "seed": imu.seed,
             "noise": imu.noise,
+            "warmup_accel": np.array([x.accel for x in warm]).reshape(-1, 3),
+            "warmup_gyro": np.array([x.gyro for x in warm]).reshape(-1, 3),
         }
     return result
 

@@ -45,8 +45,8 @@ class Counter:
             return
         self.bus.publish(topics.SAMPLE, s)
         self.bus.spin()
-        if self.hits:
-            self.times.append(s.time_usec)
+        if self.hits:  # t_D (the robust detector hands ê_N over one sample later)
+            self.times.append(self.hits[0].time_usec)
             self.hits.clear()
             self.node.clear()
 

@@ -75,11 +75,24 @@ class Flight:
         return sorted({m.phase for m in self.status})
 
 
+def _warm_up(identification, server, seconds: float, rate: float = 200.0) -> None:
+    """Feed ``identification`` ``seconds`` of the server's starting state as IMU samples before
+    its first one (times before it, one IMU-model noise draw each): see :func:`fly`."""
+    from crp_onboard.messages import Sample
+
+    q, _ = server.estimate
+    n = round(seconds * rate)
+    t0 = round(server.sim.t * 1e6)
+    for k in range(n, 0, -1):
+        imu = server.imu.sample(server.sim)
+        identification.observe(Sample(t0 - round(k * 1e6 / rate), imu.accel, imu.gyro, q))
+
+
 def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
         until=None, faults: dict | None = None, signing=None, vehicle=None,
         effects: list | None = None, messages: list | None = None,
-        autopilot: str = "px4", controllers=None) -> Flight:  # fmt: skip
+        autopilot: str = "px4", controllers=None, warmup: float = 0.0) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -90,7 +103,12 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     ``sitl.effects.Effect`` plug-ins added to the simulator. ``messages``, if given, receives
     every message sent and received, in order, as a tlog would hold them (crp gap's logs).
     ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml.
-    ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter)."""
+    ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter).
+    ``warmup`` (s, in-process only): before the flight, the companion's collision detector
+    observes that long of the starting state's 200 Hz IMU samples (each with its own noise draw
+    of the SITL's IMU model) and attitude estimate, through ``CollisionIdentification.observe``
+    (learning, unable to flag): a vehicle's detector has run for its whole flight before a
+    scenario's start, so it meets the first sample with its recent mean and noise settled."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
@@ -120,6 +138,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
                 link.write(telemetry.build(server.mav, name, server).pack(server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
+        if warmup > 0.0:
+            _warm_up(core.pipeline.identification, server, warmup)
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
                     server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)

@@ -47,12 +47,17 @@ class _Keep:
 def indicators_of(result, identification: IdentificationParams | None = None) -> dict:
     """t_D and the four indicators the flight code computes from a trial's IMU record."""
     bus = Bus()
-    CollisionIdentification(bus, identification or IdentificationParams())  # it subscribes
+    node = CollisionIdentification(bus, identification or IdentificationParams())
     keep = _Keep()
     CollisionCharacterization(bus, CharacterizationParams(), keep)
     detected = []
     bus.subscribe(topics.COLLISION_DETECTED, detected.append)
     imu = result.imu
+    warm = imu.get("warmup_accel", np.zeros((0, 3)))
+    t0 = round(imu["t"][0] * 1e6)
+    for k in range(len(warm)):  # the flight up to the start: observed, as while gated
+        t_us = t0 - round((len(warm) - k) * 1e6 * (imu["t"][1] - imu["t"][0]))
+        node.observe(Sample(t_us, warm[k], imu["warmup_gyro"][k], result.quaternion[0]))
     for k in range(len(imu["t"])):
         t_us = round(imu["t"][k] * 1e6)
         bus.publish(

@@ -39,6 +39,10 @@ RECOVERY_LIMIT = 3.0  # s after first contact (§5.6.2)
 START_GAP = 0.05  # m
 SAMPLE_DT = 0.005  # s
 KINDS = ("phase", "full")
+# A real vehicle's collision detector has run for its whole flight before the 5 cm start: the
+# flight code observes (gated: learning, unable to flag) this long of the starting state's IMU
+# samples first, each with its own noise draw (sitl.studies.flight.fly's ``warmup``)
+WARMUP = 2.0  # s
 
 
 @dataclass(frozen=True)
@@ -148,7 +152,7 @@ def run_phase_trial(t: Trial) -> dict:
     vehicle = _vehicle(t.vehicle)
     sc = _scenario(t, 1.5)
     imu = Imu(vehicle.imu, seed=t.noise_seed, noise=t.noise)
-    r = run_trial(vehicle, sc, record_dt=0.005, imu=imu)
+    r = run_trial(vehicle, sc, record_dt=0.005, imu=imu, imu_warmup=round(WARMUP / SAMPLE_DT))
     base = _pipeline_params().identification
     identification = replace(base, detector=t.detector or base.detector)
     s = r.summary
@@ -199,7 +203,7 @@ def run_full_trial(t: Trial, params=None, controllers=None) -> dict:
 
     f = fly(sitl_sc, RECOVERY_LIMIT + 1.5, companion="inprocess", seed=t.noise_seed,
             noise=t.noise, params=params, ground=False, until=done,
-            controllers=controllers)  # fmt: skip
+            controllers=controllers, warmup=WARMUP)  # fmt: skip
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": not math.isnan(f.first_contact)}
     if not row["collided"]:
         return row
