@@ -67,3 +67,25 @@ def test_a_local_dask_cluster_gives_the_local_results():
                                   dashboard_address=None) as cluster:  # fmt: skip
         dask = run_campaign(trials, scheduler=cluster.scheduler_address, progress=False)
     assert same(dask, local)
+
+
+def test_trial_warm_up_is_the_starting_state_with_its_own_noise_draws():
+    """The campaign's warm-up (WARMUP s before the 5 cm start): samples of the steady starting
+    state, one IMU-noise draw each, so the detector meets the start with its estimates settled."""
+    from sitl.scenario import CollisionScenario
+    from sitl.sensors.imu import Imu
+    from sitl.studies.montecarlo import SAMPLE_DT, WARMUP, _vehicle
+    from sitl.trial import run_trial
+
+    v = _vehicle("navi")
+    sc = CollisionScenario.from_euler(5.0, -20.0, 10.0, 1.0, duration=0.02, gap=0.05,
+                                      approach=True)  # fmt: skip
+    n = round(WARMUP / SAMPLE_DT)
+    quiet = run_trial(v, sc, record_dt=0.005, imu=Imu(v.imu, seed=3, noise=False), imu_warmup=n)
+    noisy = run_trial(v, sc, record_dt=0.005, imu=Imu(v.imu, seed=3, noise=True), imu_warmup=n)
+    w0, w = quiet.imu["warmup_accel"], noisy.imu["warmup_accel"]
+    assert w0.shape == w.shape == (n, 3)
+    assert np.allclose(w0, quiet.imu["accel"][0])  # the start state, as the record's first sample
+    sigma = np.sqrt(np.diag(v.imu.accel_covariance))
+    assert np.all(np.abs(w.mean(axis=0) - w0[0]) < 4.0 * sigma / math.sqrt(n))
+    assert np.allclose(w.std(axis=0), sigma, rtol=0.15)  # independent draws, not one repeated

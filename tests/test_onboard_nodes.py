@@ -121,7 +121,9 @@ def test_pipeline_detects_characterizes_and_engages_in_order():
     params = load_params()
     outs = _collision_stream(Pipeline(params), direction=+1.0)
     detected = [o for o in outs if o.detected is not None]
-    assert len(detected) == 1 and detected[0].status.time_usec == 20 * 5000
+    # t_D is the spike's first sample; the robust detector hands ê_N over with the next one
+    assert len(detected) == 1 and detected[0].detected.time_usec == 20 * 5000
+    assert detected[0].status.time_usec == 21 * 5000 and outs[20].status.collision
     # the estimate points away from the wall: e_N = −X
     assert detected[0].detected.wall_normal == pytest.approx([-1.0, 0.0, 0.0])
     char = [o for o in outs if o.characterized is not None]

@@ -29,17 +29,23 @@ def test_pinned_state_from_attitude_and_rates():
     assert state(q, np.zeros(3), np.full(3, np.nan), pa, 1.0) is None  # no ê_N yet
 
 
-@pytest.mark.parametrize("law, frees", [("thesis", False), ("release", True)])
-def test_release_frees_a_35_degree_collision_the_thesis_law_does_not(law, frees):
+@pytest.mark.parametrize(
+    "law, away, frees", [("thesis", 0.0, False), ("release", 0.0, True), ("release", 0.12, True)]
+)
+def test_release_frees_a_35_degree_collision_the_thesis_law_does_not(law, away, frees):
     """ζ = 35° at 1.5 m/s, head on: the thesis law leaves the vehicle flat on the wall until
-    the 3 s limit; letting go frees it and it is upright and off the wall within it."""
+    the 3 s limit; letting go frees it and it is upright and off the wall within it; with
+    away_distance 0.12 m (the IMU's lower bound) it ends at least 0.10 m off the wall."""
     p = load_params()
     p.reorientation.law = law
+    p.reorientation.away_distance = away
     row = run_full_trial(Trial(0, 0.0, -35.0, 0.0, 1.5, "full"), params=p)
     assert row["collided"] and row["zeta_deg"] == pytest.approx(35.0, abs=0.5)
     assert row["success"] is frees
-    if frees:  # upright and at least 0.10 m off the wall (the IMU's lower bound: 0.12 m)
-        assert row["recovery_time"] < 3.0 and row["drift_away_from_wall"] >= 0.10
+    if frees:
+        assert row["recovery_time"] < 3.0 and row["drift_away_from_wall"] > 0.0
+    if frees and away:
+        assert row["drift_away_from_wall"] >= 0.10
 
 
 def _run_after_spike(params, gyro_after, spike_samples=4, n=30, away_tilt=0.0):
@@ -82,6 +88,12 @@ def test_completion_needs_off_the_wall_upright_and_steady_but_not_yaw_still():
     assert long_spike.index(Phase.RECOVERED) == 25  # not while the wall still pushes
 
 
+def _with_away(distance: float = 0.12):
+    p = load_params()
+    p.reorientation.away_distance = distance
+    return p
+
+
 def _no_away():
     p = load_params()
     p.reorientation.away_distance = 0.0
@@ -95,9 +107,8 @@ def test_completion_needs_the_vehicle_off_the_wall_by_away_distance():
     gave after its peak, and so recovers sooner)."""
     from crp_onboard.messages import Phase
 
-    p = load_params()
-    assert p.reorientation.away_distance == pytest.approx(0.12)
-    strict = load_params()
+    p = _with_away()
+    strict = _with_away()
     strict.reorientation.away_rebound = 0.0
     stays = _run_after_spike(strict, (0.0, 0.0, 0.0), n=200)
     assert Phase.RECOVERED not in stays
@@ -107,7 +118,7 @@ def test_completion_needs_the_vehicle_off_the_wall_by_away_distance():
     t_needed = math.sqrt(2.0 * 0.12 / (G * math.tan(tilt)))  # s of free flight from rest
     k_free = 9 + 2  # the first sample after the spike (5..8), and the 3-sample contact mean
     assert k_done == pytest.approx(k_free + t_needed / 0.005, abs=1.5)
-    sooner = _run_after_spike(load_params(), (0.0, 0.0, 0.0), n=200, away_tilt=tilt)
+    sooner = _run_after_spike(_with_away(), (0.0, 0.0, 0.0), n=200, away_tilt=tilt)
     assert sooner.index(Phase.RECOVERED) < k_done - 10
 
 
