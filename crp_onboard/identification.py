@@ -12,8 +12,10 @@ from the CM (FRD), Ω̂ = q̂ ⊙ ω̂ and Ω̂̇ = q̂ ⊙ ω̂̇ (ω̂̇ by di
     â' = â + Ω̂̇ × (q̂ ⊙ (−r_S)) + Ω̂ × (Ω̂ × (q̂ ⊙ (−r_S)))                 (5.4)
 
 The flag rises at most once per spike: after it has risen, it can rise again only once the
-spike is over and the flag has been cleared by a successful recovery (:meth:`clear`). The wall
-normal is always (5.3) of â (or of (5.4)'s â'), as printed.
+spike is over and the flag has been cleared by a successful recovery (:meth:`clear`). The
+thesis detector's wall normal is (5.3) of â (or of (5.4)'s â') at t_D, as printed; the robust
+detector's is (5.3) of its change, of (5.4)'s CM acceleration, at the sample after t_D
+(:meth:`RobustDetector.wall_vector`; ``collision_detected`` then carries t_D one sample late).
 
 Two detectors decide what a spike is (``detector`` in params/pipeline.toml):
 
