@@ -20,7 +20,7 @@ from pathlib import Path
 
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import LogError, open_flight_log
-from bridge.onboard import OnboardOptions
+from bridge.companion import OnboardOptions
 from bridge.replay import replay_log
 from bridge.tlog import TlogError
 from crp_onboard.params import load_params

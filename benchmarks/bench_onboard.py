@@ -33,7 +33,7 @@ import numpy as np
 
 from bridge.dialect import load as load_dialect
 from bridge.framing import read_frames
-from bridge.onboard import OnboardCore, OnboardOptions
+from bridge.companion import OnboardCore, OnboardOptions
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
 from sitl.studies.flight import fly

@@ -212,7 +212,7 @@ class InProcessLink:
     """A link to a peer in this process, for deterministic runs without sockets.
 
     ``peer`` is anything with a ``mav`` (a dialect MAVLink object to pack with) and a
-    ``handle(message) -> list of messages`` (``bridge.onboard.OnboardCore`` is one). Frames
+    ``handle(message) -> list of messages`` (``bridge.companion.OnboardCore`` is one). Frames
     written to the link are parsed as a socket's would be and handed to the peer at once; its
     replies are packed, and come back, parsed, from :meth:`receive`. Every value therefore
     crosses the same float32 fields as over UDP, so a run over this link and a lockstep run

@@ -3,7 +3,7 @@
 Reads any flight log (PX4 ULog, ArduPilot DataFlash, MAVLink tlog: :mod:`bridge.flightlog`),
 keeps the messages the autopilot sent (not the companion's own, so a tlog recorded by ``crp
 onboard`` or by the SITL replays as well as a ground station's), passes them to
-:class:`bridge.onboard.OnboardCore` in log order, and writes its outputs to a new tlog, each
+:class:`bridge.companion.OnboardCore` in log order, and writes its outputs to a new tlog, each
 stamped with the time stamp of the input record that caused it. Nothing depends on the wall
 clock: the same input log gives the same output frames, byte for byte. ``--realtime`` paces the
 input at the log's own time stamps (for watching a ground station), otherwise it runs as fast
@@ -31,7 +31,7 @@ import numpy as np
 
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import FORMATS, LogError, detect_format, open_flight_log
-from bridge.onboard import OnboardCore, OnboardOptions, Timeline
+from bridge.companion import OnboardCore, OnboardOptions, Timeline
 from bridge.tlog import TlogError, TlogWriter
 from crp_onboard.params import PipelineParams, load_params
 
@@ -309,8 +309,8 @@ def _finish(summary: ReplaySummary, core: OnboardCore, imu_times, att_times, det
     stream = getattr(core, "stream", None)
     if stream is not None:
         summary.dropped.update(stream.dropped)
-    elif core.pairer.unpaired:
-        summary.dropped["before first attitude"] += core.pairer.unpaired
+    elif core.intake.pairer.unpaired:
+        summary.dropped["before first attitude"] += core.intake.pairer.unpaired
     summary.not_armed = not_armed
     summary.other_counts.update(core.timeline.counts)
     events = sorted(core.timeline.events, key=lambda e: e[0])

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from bridge.dialect import load as load_dialect
-from bridge.onboard import OnboardOptions
+from bridge.companion import OnboardOptions
 from bridge.replay import replay
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params

@@ -17,7 +17,7 @@ import pytest
 from bridge.cli import main as crp
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import LogError
-from bridge.onboard import OnboardCore, OnboardOptions
+from bridge.companion import OnboardCore, OnboardOptions
 from bridge.replay import replay_log
 from bridge.tlog import TlogError, TlogWriter
 from crp_onboard.params import load_params

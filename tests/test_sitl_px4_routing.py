@@ -44,7 +44,7 @@ def test_ground_station_receives_the_companions_statustext_and_named_values():
 def test_the_companion_ignores_vehicle_state_from_another_system():
     """Forwarding brings a ground station's traffic to the companion: IMU samples from another
     system (a ground station replaying a log, say) are counted and never enter the pipeline."""
-    from bridge.onboard import OnboardCore, OnboardOptions
+    from bridge.companion import OnboardCore, OnboardOptions
     from crp_onboard.params import load_params
     from crp_onboard.stream_health import WRONG_SOURCE
 
@@ -62,4 +62,4 @@ def test_the_companion_ignores_vehicle_state_from_another_system():
     deliver(autopilot, autopilot.highres_imu_encode(5000, 0, 0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0,
                                                     0, 0))  # fmt: skip
     assert core.stream.dropped[WRONG_SOURCE] == 1  # only the other's
-    assert core._last_imu_usec == 5000  # the autopilot's own sample was taken
+    assert core.intake.last_imu_usec == 5000  # the autopilot's own sample was taken

@@ -104,7 +104,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
                         effects=effects)  # fmt: skip
     if companion == "inprocess":
         from bridge.links import InProcessLink
-        from bridge.onboard import OnboardCore, OnboardOptions
+        from bridge.companion import OnboardCore, OnboardOptions
         from crp_onboard.params import load_params
 
         core = OnboardCore(params or load_params(), OnboardOptions(quiet=True), server.dialect)

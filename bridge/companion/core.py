@@ -1,0 +1,291 @@
+"""``OnboardCore``: MAVLink in, MAVLink out, the pipeline in between, with no clock and no I/O.
+
+A live flight and a replay of its tlog give the same frames: everything time-driven (the
+companion's HEARTBEAT at 1 Hz, the start-up requests, retries) runs on the autopilot's time
+stamps, not on the wall clock. The protocols are handled apart: the 200 Hz inputs
+(:mod:`.intake`), the vehicle's state (``crp_onboard.vehicle_state``), the parameters read
+(:mod:`.parameters`), the mode handshake (:mod:`.modes`) and what is published
+(:mod:`.publisher`); this module routes messages to them and gates the pipeline.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from bridge.companion.intake import SampleIntake
+from bridge.companion.modes import ModeHandshake
+from bridge.companion.parameters import ParameterReader
+from bridge.companion.publisher import Publisher
+from bridge.dialect import load as load_dialect
+from bridge.statustext import StatusTextSender
+from crp_onboard.messages import RECOVERING, AttitudeSetpoint, Sample
+from crp_onboard.params import PipelineParams
+from crp_onboard.pipeline import Pipeline, StepOutput
+from crp_onboard.stream_health import WRONG_SOURCE, StreamHealth
+from crp_onboard.vehicle_state import Autopilot, Notice, VehicleState
+
+SAMPLE_INTERVAL_US = 5000  # the 200 Hz the pipeline is designed for
+INPUT_STREAMS = (
+    (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, SAMPLE_INTERVAL_US),
+    (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, SAMPLE_INTERVAL_US),
+    (mavlink.MAVLINK_MSG_ID_ATTITUDE, SAMPLE_INTERVAL_US),
+    (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000),  # the landed state, 5 Hz
+)
+_SAMPLES = frozenset({"HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE"})
+# the vehicle can no longer be commanded through a recovery
+_GROUNDED = (mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_LANDING)
+# detection switched off for these reasons is routine, said at INFO; any other at WARNING
+_ROUTINE_OFF = ("disarmed", "on the ground", "in the air for")
+
+
+@dataclass
+class OnboardOptions:
+    system_id: int = 1  # the vehicle's system id (a companion shares it)
+    component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+    named_value_float: bool = True
+    request_streams: bool = True
+    quiet: bool = False
+    signing: object | None = None  # bridge.signing.Signing: sign all, accept only signed
+    target_system: int | None = None  # the autopilot's system (None: system_id)
+    target_component: int | None = None  # the autopilot's component (None: its HEARTBEAT's)
+
+
+@dataclass
+class Timeline:
+    """What happened, for the console and for tests: (time_usec, text) events and counters."""
+
+    events: list[tuple[int, str]] = field(default_factory=list)
+    samples: int = 0
+    first_recovery_setpoint_usec: int | None = None
+    detect_usec: int | None = None
+    cri: float = math.nan
+    counts: Counter = field(default_factory=Counter)
+
+
+class OnboardCore:
+    """MAVLink in, MAVLink out, the pipeline in between (see the package docstring).
+
+    For replay summaries and the console: :attr:`stream` (``StreamHealth``: rates, gaps,
+    ``samples_used`` and ``dropped`` by reason), :attr:`vehicle` (``VehicleState``: autopilot,
+    armed, landed state, mode), :attr:`detection_off` (why detection is not armed, or None)
+    and :attr:`timeline`."""
+
+    def __init__(self, params: PipelineParams, options: OnboardOptions | None = None,
+                 dialect=None):  # fmt: skip
+        self.opt = options or OnboardOptions()
+        self.dialect = dialect or load_dialect()
+        self.mav = self.dialect.MAVLink(
+            None, srcSystem=self.opt.system_id, srcComponent=self.opt.component_id
+        )
+        if self.opt.signing is not None:
+            from bridge.signing import apply
+
+            apply(self.mav, self.opt.signing)
+        self.params = params
+        vp = params.vehicle
+        self.vehicle = VehicleState(
+            vp, self.opt.target_system or self.opt.system_id, self.opt.target_component
+        )
+        self.stream = StreamHealth(vp.min_rate)
+        self.timeline = Timeline()
+        # the message ids this core reads (a link may leave the others undecoded,
+        # bridge.framing); ATTITUDE leaves once ATTITUDE_QUATERNION has been seen
+        self.wanted_ids: set[int] = {
+            getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in self._handlers()
+        }
+        self.intake = SampleIntake(self.stream, vp.max_attitude_age, self.wanted_ids)
+        self.parameters = ParameterReader(self.mav, self.vehicle)
+        self.modes = ModeHandshake(self.mav, self.vehicle, self.timeline.counts)
+        self.publisher = Publisher(self.mav, self.opt.named_value_float)
+        self.texts = StatusTextSender(self.mav)  # long texts in MAVLink 2 chunks, whole
+        self.detection_off: str | None = "no autopilot HEARTBEAT yet"
+        self._new_pipeline()
+        self._dispatch = self._handlers()
+
+    def _handlers(self) -> dict:
+        return {
+            "HEARTBEAT": self._heartbeat,
+            "HIGHRES_IMU": self.intake_imu,
+            "ATTITUDE_QUATERNION": self.intake_attitude_quaternion,
+            "ATTITUDE": self.intake_attitude,
+            "EXTENDED_SYS_STATE": lambda m: self.vehicle.extended_sys_state(m.landed_state),
+            "SYS_STATUS": self._sys_status,
+            "COMMAND_ACK": self.modes_ack,
+            "PARAM_VALUE": self._param_value,
+        }
+
+    def _new_pipeline(self) -> None:
+        self.pipeline = Pipeline(self.params)
+        self.pipeline.detection_armed = False
+        if self.parameters.hover_thrust is not None:
+            self.pipeline.hover_thrust = self.parameters.hover_thrust
+        self.intake.reset()
+
+    @property
+    def target(self) -> tuple[int, int]:
+        """The autopilot: (system, component)."""
+        return self.vehicle.target
+
+    @property
+    def autopilot_seen(self) -> bool:
+        return self.vehicle.known
+
+    @property
+    def commanding(self) -> bool:
+        """Whether this autopilot may be sent commands and setpoints at all."""
+        ap = self.vehicle.autopilot
+        return ap is Autopilot.PX4 or (
+            ap is Autopilot.ARDUPILOT and self.parameters.guided_thrust is True
+        )
+
+    @property
+    def recovering(self) -> bool:
+        """True between a detection and the end of its recovery."""
+        return self.pipeline.reorientation.phase in RECOVERING
+
+    # ----- input --------------------------------------------------------------------------
+    def handle(self, msg) -> list:
+        """One received message → the messages to send now, in order."""
+        kind = msg.get_type()
+        handler = self._dispatch.get(kind)
+        if handler is None:
+            return []  # telemetry this process does not use (often left undecoded)
+        if kind != "HEARTBEAT":
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if src != self.vehicle.target:
+                if kind in _SAMPLES:
+                    self.stream.dropped[WRONG_SOURCE] += 1
+                else:
+                    self.timeline.counts[f"{kind} from another system/component"] += 1
+                return []
+        return handler(msg) or []
+
+    def intake_imu(self, msg) -> list:
+        samples = self.intake.imu(msg)
+        if samples is None:  # a repeat: the last status again
+            last = self.publisher.last_status
+            return [last] if last is not None else []
+        return self._samples(samples)
+
+    def intake_attitude_quaternion(self, msg) -> list:
+        return self._samples(self.intake.attitude_quaternion(msg))
+
+    def intake_attitude(self, msg) -> list:
+        return self._samples(self.intake.attitude(msg))
+
+    def _sys_status(self, m) -> None:
+        self.vehicle.sys_status(m.onboard_control_sensors_present,
+                                m.onboard_control_sensors_enabled,
+                                m.onboard_control_sensors_health)  # fmt: skip
+
+    def modes_ack(self, msg) -> None:
+        self.modes.ack(msg)
+
+    def _samples(self, samples: list[Sample]) -> list:
+        out: list = []
+        for s in samples:
+            out += self._process(s)
+        return out
+
+    def _heartbeat(self, msg) -> list:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        was_known, provisional = self.vehicle.known, self.vehicle.target
+        last = self.intake.last_imu_usec
+        now = last if last >= 0 else None
+        notices = self.vehicle.heartbeat(*src, msg.type, msg.autopilot, msg.base_mode,
+                                         msg.custom_mode, now)  # fmt: skip
+        out = self._say(notices, now or 0)
+        if not was_known and self.vehicle.known:
+            if self.vehicle.target != provisional:  # samples so far were not this autopilot's
+                self._new_pipeline()
+                self.intake.last_imu_usec = -1
+            out += self._startup_requests()
+        return out
+
+    def _param_value(self, msg) -> list:
+        notices = self.parameters.value(msg)
+        if self.parameters.hover_thrust is not None:
+            self.pipeline.hover_thrust = self.parameters.hover_thrust
+        return self._say(notices, max(self.intake.last_imu_usec, 0))
+
+    def _startup_requests(self) -> list:
+        if self.vehicle.autopilot is Autopilot.UNKNOWN:
+            return []  # monitor only: nothing addressed to an autopilot crp does not know
+        sysid, comp = self.target
+        out = []
+        if self.opt.request_streams:
+            for msg_id, interval in INPUT_STREAMS:
+                out.append(self.mav.command_long_encode(
+                    sysid, comp, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval,
+                    0, 0, 0, 0, 0))  # fmt: skip
+        return out + self.parameters.requests()
+
+    def _process(self, s: Sample) -> list:
+        """One paired sample through the gate and the pipeline."""
+        t = s.time_usec
+        out: list = []
+        reason = self.vehicle.gate(t) or self.stream.problem()
+        if reason != self.detection_off:
+            self.detection_off = reason
+            if reason is None:
+                out += self._say([Notice("CRP: detection armed")], t)
+            else:
+                severity = 6 if reason.startswith(_ROUTINE_OFF) else 4
+                out += self._say([Notice(f"CRP: detection off, {reason}", severity)], t)
+        self.pipeline.detection_armed = reason is None
+        v = self.vehicle
+        abort = None
+        if self.recovering and (v.armed is False or v.landed_state in _GROUNDED):
+            abort = "CRP: aborted, vehicle " + ("disarmed" if v.armed is False else "landed")
+        self.stream.samples_used += 1
+        out += self.parameters.retry(t)
+        return out + self._on_output(self.pipeline.step(s, abort), s.q)
+
+    def _say(self, notices: list[Notice], t: int) -> list:
+        out = []
+        for n in notices:
+            self.timeline.events.append((t, n.text))
+            out.extend(self.texts.messages(n.severity, n.text))
+        return out
+
+    # ----- output -------------------------------------------------------------------------
+    def _on_output(self, o: StepOutput, q_now=None) -> list:
+        st = o.status
+        t = st.time_usec
+        tl = self.timeline
+        tl.samples += 1
+        out = self.publisher.heartbeat(t)
+        if o.detected is not None:
+            tl.detect_usec = t
+        if o.characterized is not None:
+            tl.cri = o.characterized.cri
+        for ph in o.phases:
+            tl.events.append((ph.time_usec, ph.text))
+            out.extend(self.texts.messages(ph.severity, ph.text))
+        commanding = self.commanding
+        px4 = self.vehicle.autopilot is Autopilot.PX4
+        sp = o.setpoint
+        if sp is None and q_now is not None and px4 and any(m.mode == "offboard" for m in o.modes):
+            # PX4 enters Offboard only with a live setpoint stream, and the benign stream may
+            # not have started yet (the autopilot became known after the first samples): the
+            # benign setpoint of this sample, the attitude it has at hover thrust, goes first
+            sp = AttitudeSetpoint(t, q_now, None, self.pipeline.hover_thrust, recovery=False)
+        # ArduCopter needs no setpoint stream before GUIDED_NOGPS: only from detection on
+        if sp is not None and commanding and (px4 or sp.recovery or self.recovering):
+            if sp.recovery and tl.first_recovery_setpoint_usec is None:
+                tl.first_recovery_setpoint_usec = t
+            out.append(self.publisher.setpoint(sp, t, self.target))
+        # The mode request goes after the setpoint of the same sample: PX4 enters offboard only
+        # with a live setpoint stream, and this one may be the first.
+        for m in o.modes:
+            if not commanding:
+                tl.counts[f"mode {m.mode} not sent (monitor only)"] += 1
+                continue
+            out.append(self.modes.request(m.mode, t))
+        if commanding:
+            out += self.modes.retry(t)
+        return out + self.publisher.status(st)

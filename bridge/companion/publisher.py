@@ -1,0 +1,77 @@
+"""What the companion publishes each sample: its HEARTBEAT, CRP_STATUS, the NAMED_VALUE_FLOAT
+mirrors and SET_ATTITUDE_TARGET, as MAVLink messages addressed to the autopilot.
+
+* HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER once a second of the autopilot's IMU time;
+* CRP_STATUS (crp dialect) every sample: what the SITL's lockstep waits for;
+* NAMED_VALUE_FLOAT ``crp_flag``, ``crp_cri``, ``crp_phase`` for ground stations without the
+  dialect, at 10 Hz and at once when the flag or the phase changes (at 200 Hz the three would
+  take 16 kB/s of the link, more than CRP_STATUS and the setpoints);
+* SET_ATTITUDE_TARGET: the attitude quaternion (FRD → NED, as MAVLink's ``q``) and normalized
+  thrust, or body rates (rad/s, FRD) when the setpoint has no attitude.
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from crp_onboard.messages import AttitudeSetpoint, Status
+
+HEARTBEAT_INTERVAL_US = 1_000_000
+MIRROR_INTERVAL_US = 100_000
+# SET_ATTITUDE_TARGET type_mask: ignore body roll, pitch, yaw rates (the attitude is used)
+IGNORE_RATES = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)  # fmt: skip
+IGNORE_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+_LEVEL = (1.0, 0.0, 0.0, 0.0)
+_NO_RATES = (0.0, 0.0, 0.0)
+
+
+class Publisher:
+    """Encodes the per-sample outputs; ``named_value_float`` switches the mirrors."""
+
+    def __init__(self, mav, named_value_float: bool = True):
+        self.mav = mav
+        self.named_value_float = named_value_float
+        self._next_heartbeat_usec = 0
+        self._mirrored: tuple | None = None  # (time µs, flag, phase) of the last mirrors sent
+        self.last_status = None  # the CRP_STATUS of the newest sample, to answer repeats
+
+    def heartbeat(self, t_usec: int) -> list:
+        """The companion's HEARTBEAT when a second of IMU time has passed since the last."""
+        if t_usec < self._next_heartbeat_usec:
+            return []
+        self._next_heartbeat_usec = t_usec - t_usec % HEARTBEAT_INTERVAL_US + HEARTBEAT_INTERVAL_US
+        return [self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                          mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                          mavlink.MAV_STATE_ACTIVE)]  # fmt: skip
+
+    def status(self, st: Status) -> list:
+        """CRP_STATUS, and the mirrors when due."""
+        t = st.time_usec
+        n = st.wall_normal
+        self.last_status = self.mav.crp_status_encode(
+            t, float(st.cri), [float(n[0]), float(n[1]), float(n[2])], int(st.collision),
+            int(st.phase))  # fmt: skip
+        out = [self.last_status]
+        if self.named_value_float:
+            last = self._mirrored
+            if (last is None or t - last[0] >= MIRROR_INTERVAL_US
+                    or (st.collision, st.phase) != last[1:]):  # fmt: skip
+                self._mirrored = (t, st.collision, st.phase)
+                ms = (t // 1000) & 0xFFFFFFFF
+                nvf = self.mav.named_value_float_encode
+                out.append(nvf(ms, b"crp_flag", float(st.collision)))
+                out.append(nvf(ms, b"crp_cri", float(st.cri)))
+                out.append(nvf(ms, b"crp_phase", float(st.phase)))
+        return out
+
+    def setpoint(self, sp: AttitudeSetpoint, t_usec: int, target: tuple[int, int]):
+        """SET_ATTITUDE_TARGET for the autopilot ``target`` (system, component)."""
+        q = sp.q if sp.q is not None else _LEVEL
+        rates = sp.body_rates if sp.body_rates is not None else _NO_RATES
+        mask = IGNORE_RATES if sp.q is not None else IGNORE_ATTITUDE
+        return self.mav.set_attitude_target_encode(
+            (t_usec // 1000) & 0xFFFFFFFF, target[0], target[1], mask,
+            [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
+            float(rates[0]), float(rates[1]), float(rates[2]), float(sp.thrust))  # fmt: skip
