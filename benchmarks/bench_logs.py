@@ -18,9 +18,9 @@ import platform
 import time
 from pathlib import Path
 
+from bridge.companion import OnboardOptions
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import LogError, open_flight_log
-from bridge.companion import OnboardOptions
 from bridge.replay import replay_log
 from bridge.tlog import TlogError
 from crp_onboard.params import load_params

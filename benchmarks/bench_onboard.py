@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.dialect import load as load_dialect
-from bridge.framing import read_frames
 from bridge.companion import OnboardCore, OnboardOptions
+from bridge.dialect import load as load_dialect
+from bridge.framing import encode, read_frames
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
 from sitl.studies.flight import fly
@@ -67,7 +67,7 @@ def time_path(groups: list[bytes], dialect, replies: list | None = None):
         # as crp onboard's UDP link reads a datagram (bridge.links.Link.receive)
         for msg in read_frames(parser, dialect, frames, core.wanted_ids):
             for reply in core.handle(msg):
-                sent += len(reply.pack(core.mav))
+                sent += len(encode(reply, core.mav))
         wall[i], cpu[i] = time.perf_counter_ns() - t0, time.thread_time_ns() - c0
         if replies is not None:
             replies.append(sent)

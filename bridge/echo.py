@@ -15,6 +15,7 @@ from collections import Counter
 from collections.abc import Callable
 
 from bridge.dialect import load as load_dialect
+from bridge.framing import encode
 from bridge.links import Link
 
 SPIN = 0.005  # s after the last message during which the echo polls without sleeping
@@ -35,7 +36,7 @@ class EchoCompanion:
         self._thread: threading.Thread | None = None
 
     def send(self, msg) -> None:
-        self.link.write(msg.pack(self.mav))
+        self.link.write(encode(msg, self.mav))
 
     def poll(self, timeout: float = 0.05) -> int:
         """Wait up to ``timeout`` s for input, then handle all of it; returns how many."""

@@ -19,7 +19,7 @@ from typing import Protocol
 
 os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
 
-from bridge.framing import read_frames
+from bridge.framing import encode, read_frames
 
 LOOPBACK = ("127.", "localhost", "[::1]", "::1")
 
@@ -237,7 +237,7 @@ class InProcessLink:
             if msg.get_type() == "BAD_DATA":
                 continue
             for reply in self.peer.handle(msg):
-                self._inbox += reply.pack(self.peer.mav)
+                self._inbox += encode(reply, self.peer.mav)
 
     def receive(self, dropped: Counter) -> Iterator:
         data, self._inbox = bytes(self._inbox), bytearray()

@@ -14,6 +14,7 @@ from collections import Counter
 from pathlib import Path
 
 from bridge.companion import OnboardCore, OnboardOptions, Timeline
+from bridge.framing import encode
 from bridge.links import open_link
 from bridge.signing import signing_from_args
 from bridge.tlog import TlogWriter
@@ -71,7 +72,7 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
                 ):
                     link.pin(link.sender)  # from now on, answer the autopilot's address only
                 for reply in replies:
-                    buf = reply.pack(core.mav)
+                    buf = encode(reply, core.mav)
                     link.write(buf)
                     if writer:
                         writer.write(now_us, buf)
@@ -84,7 +85,7 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
                 warned = True
                 text = f"CRP: IMU stopped {1e3 * (now - last_sample):.0f} ms, not commanding"
                 for m in core.texts.messages(2, text):
-                    buf = m.pack(core.mav)
+                    buf = encode(m, core.mav)
                     link.write(buf)
                     if writer:
                         writer.write(int(time.time() * 1e6), buf)

@@ -29,9 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.companion import OnboardCore, OnboardOptions, Timeline
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import FORMATS, LogError, detect_format, open_flight_log
-from bridge.companion import OnboardCore, OnboardOptions, Timeline
+from bridge.framing import encode
 from bridge.tlog import TlogError, TlogWriter
 from crp_onboard.params import PipelineParams, load_params
 
@@ -257,7 +258,7 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
                 detections.append(core.timeline.detect_usec)
             if writer:  # (packing is most of a reply's cost: only when it is written)
                 for reply in replies:
-                    writer.write(usec, reply.pack(core.mav))
+                    writer.write(usec, encode(reply, core.mav))
     except (LogError, TlogError) as exc:
         summary.damage = str(exc)
         _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
 from bridge.dialect import load as load_dialect
-from bridge.framing import Frame, read_frames
+from bridge.framing import Frame, encode, read_frames
 from bridge.tlog import read_tlog
 from sitl.studies.flight import fly
 
@@ -73,3 +74,44 @@ def test_the_pure_python_crc_fallback_matches_fastcrc():
         assert crc(data, 0xFFFF) == fastcrc.crc16.mcrf4xx(data, 0xFFFF)
         assert crc(b"\x2a", crc(data, 0xFFFF)) == fastcrc.crc16.mcrf4xx(b"\x2a",
                                                    fastcrc.crc16.mcrf4xx(data, 0xFFFF))  # fmt: skip
+
+
+class _Capture:
+    def __init__(self):
+        self.data = bytearray()
+
+    def write(self, buf: bytes) -> None:
+        self.data += buf
+
+
+def test_encode_frames_as_pymavlink_sends_and_numbers_every_frame(tmp_path):
+    tlog = tmp_path / "f.tlog"
+    fly("fig3-5", 0.3, companion="inprocess", tlog=str(tlog))
+    messages = [m for _, m in read_tlog(tlog, DIALECT)]
+    kinds = {m.get_type() for m in messages}
+    assert {"NAMED_VALUE_FLOAT", "STATUSTEXT", "SET_ATTITUDE_TARGET", "CRP_STATUS"} <= kinds
+    sender = DIALECT.MAVLink(_Capture(), srcSystem=1, srcComponent=191)
+    ours = DIALECT.MAVLink(None, srcSystem=1, srcComponent=191)
+    for m in messages:
+        before = len(sender.file.data)
+        sender.send(m)  # pymavlink's own framing and sequence numbering
+        assert encode(m, ours) == bytes(sender.file.data[before:]), m.get_type()
+    assert ours.seq == sender.seq == len(messages) % 256
+
+
+def test_the_sitl_and_the_companion_number_their_frames_as_a_client_counts_them(tmp_path):
+    """pymavlink's loss accounting (what MAVProxy's link stats show) over a recorded flight:
+    every sender's sequence numbers run on with no gap."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    tlog = tmp_path / "f.tlog"
+    fly("fig3-5", 0.5, companion="inprocess", tlog=str(tlog))
+    conn = mavutil.mavlogfile(str(tlog))  # a tlog read in one pass
+    conn.mav = DIALECT.MAVLink(conn)  # the crp dialect, so that CRP_STATUS is known
+    conn.mav.robust_parsing = True
+    count = 0
+    while conn.recv_match(blocking=False) is not None:
+        count += 1
+    assert count > 500
+    assert conn.mav_loss == 0

@@ -11,8 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from bridge.dialect import load as load_dialect
 from bridge.companion import OnboardOptions
+from bridge.dialect import load as load_dialect
 from bridge.replay import replay
 from bridge.tlog import TlogError, read_tlog
 from crp_onboard.frames import G, from_euler, rotate_inv

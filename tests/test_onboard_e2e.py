@@ -15,8 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from bridge.dialect import load as load_dialect
 from bridge.companion import OnboardOptions
+from bridge.dialect import load as load_dialect
 from bridge.replay import replay
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from bridge.cli import main as crp
+from bridge.companion import OnboardCore, OnboardOptions
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import LogError
-from bridge.companion import OnboardCore, OnboardOptions
 from bridge.replay import replay_log
 from bridge.tlog import TlogError, TlogWriter
 from crp_onboard.params import load_params

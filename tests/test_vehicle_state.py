@@ -10,8 +10,8 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega
 from pymavlink.dialects.v20 import common as mavlink
 
-from bridge.dialect import load as load_dialect
 from bridge.companion import OnboardCore, OnboardOptions
+from bridge.dialect import load as load_dialect
 from crp_onboard.frames import G
 from crp_onboard.params import load_params
 from crp_onboard.stream_health import (

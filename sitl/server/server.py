@@ -28,6 +28,7 @@ from typing import ClassVar
 import numpy as np
 
 from bridge.dialect import load as load_dialect
+from bridge.framing import encode
 from bridge.links import MavlinkLink, open_link
 from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
@@ -168,7 +169,7 @@ class SitlServer:
     # ----- output ------------------------------------------------------------------------
     def send(self, msg) -> None:
         """Send to every link (at once, or with the sample's batch) and record in the tlog."""
-        buf = msg.pack(self.mav)
+        buf = encode(msg, self.mav)
         if self.tlog:
             self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), buf)
         if self._batch is None:

@@ -103,13 +103,14 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
                         sc, opts,
                         effects=effects)  # fmt: skip
     if companion == "inprocess":
-        from bridge.links import InProcessLink
         from bridge.companion import OnboardCore, OnboardOptions
+        from bridge.links import InProcessLink
         from crp_onboard.params import load_params
 
         core = OnboardCore(params or load_params(), OnboardOptions(quiet=True), server.dialect)
         link = InProcessLink(core, server.dialect)
         if faults:
+            from bridge.framing import encode
             from bridge.links import FaultyLink
             from sitl.server import telemetry
 
@@ -117,7 +118,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
             # for the whole approach; a collision preset starts at the wall): it knows the
             # autopilot, armed and in the air, so only the collision's samples cross the faults.
             for name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS"):
-                link.write(telemetry.build(server.mav, name, server).pack(server.mav))
+                link.write(encode(telemetry.build(server.mav, name, server), server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
