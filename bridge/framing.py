@@ -6,8 +6,8 @@ that is a third of the onboard process's per-sample cost, for telemetry it mostl
 A UDP datagram holds whole frames, so :func:`read_frames` walks its headers directly
 (MAVLink 2: magic 0xFD, payload length, incompatibility flags, …, 24-bit id, payload, CRC,
 13-byte signature if signed; MAVLink 1: 0xFE, length, sequence, system, component, 8-bit id),
-checks every frame's CRC (with its CRC_EXTRA), decodes the 200 Hz inputs (HIGHRES_IMU,
-ATTITUDE_QUATERNION, ATTITUDE: numbers only) itself with the dialect's own struct layout, hands
+checks every frame's CRC (with its CRC_EXTRA), decodes the messages of :data:`HOT` (the 200 Hz
+inputs and the vehicle state: numbers only) itself with the dialect's own struct layout, hands
 the other ``wanted`` ids to pymavlink's ``decode``, and returns the rest as :class:`Frame`
 undecoded, so that a flight recorder still gets every valid frame byte for byte. Anything
 unusual (no magic where a frame should start, a frame running past the datagram, a bad CRC, an
@@ -63,8 +63,10 @@ class Decoded(Frame):
     __slots__ = ("__dict__",)
 
 
-# the 200 Hz inputs: fixed layouts of numbers (an array field becomes a list)
-HOT = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
+# fixed layouts of numbers (an array field becomes a list): the 200 Hz inputs, and the
+# vehicle-state messages that arrive in the same datagrams at 1 to 5 Hz
+HOT = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE", "HEARTBEAT", "EXTENDED_SYS_STATE",
+       "SYS_STATUS", "COMMAND_ACK")  # fmt: skip
 _layouts: dict[int, dict] = {}
 
 
