@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.control.allocation import SequentialDesaturation
 from sitl.control.altitude_hold import AltitudeHold
@@ -33,7 +34,11 @@ from sitl.server.px4 import Mode
 from sitl.simulator import Simulator
 
 # MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED = mavlink.MAV_RESULT_FAILED
 
 # PARAM defaults that PX4 users know
 COM_OF_LOSS_T = 1.0  # s

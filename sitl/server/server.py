@@ -23,7 +23,6 @@ import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 
@@ -33,15 +32,18 @@ from bridge.links import MavlinkLink, open_link
 from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
 from sitl.control.gains import ControllerParams
-from sitl.rotations import quat_from_euler, quat_rotate_inv
 from sitl.sensors.estimator import Estimator, load_estimator_params
 from sitl.sensors.imu import Imu, ImuSample
 from sitl.server import telemetry
-from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, OffboardSetpoint
+from sitl.server.command_protocol import CommandProtocol
+from sitl.server.commander import Commander
+from sitl.server.ground import Ground
 from sitl.server.mission import MissionProtocol
-from sitl.server.parameters import apply_set, build_params
-from sitl.server.px4 import PX4, Mode
+from sitl.server.param_protocol import ParameterProtocol
+from sitl.server.parameters import build_params
+from sitl.server.px4 import PX4
 from sitl.server.routing import Router
+from sitl.server.setpoint_input import SetpointInput, yaw_of
 from sitl.server.sitl_scenario import SitlScenario
 from sitl.simulator import Simulator, Wall
 from sitl.vehicle import Vehicle
@@ -57,6 +59,14 @@ BATCH_BYTES = 1200  # largest datagram of batched telemetry: below a 1500-byte E
 LATE_LIMIT = 0.05
 # What a companion pairs into one pipeline sample: sent together, ahead of the rest.
 COMPANION_INPUTS = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
+MISSION_MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+                    "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
+                    "MISSION_SET_CURRENT", "MISSION_ACK")  # fmt: skip
+# what changes the vehicle: with signing on, only the companion may send these
+COMMANDING = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_ATTITUDE_TARGET",
+                        "SET_POSITION_TARGET_LOCAL_NED", "PARAM_SET", "MISSION_COUNT",
+                        "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL",
+                        "MISSION_SET_CURRENT"})  # fmt: skip
 
 
 @dataclass
@@ -154,7 +164,23 @@ class SitlServer:
         self.largest_lag = 0.0  # s of wall time, the most it fell behind
         self._batch: bytearray | None = None  # frames of the sample being sent, or None
         self._reported: Counter[str] = Counter()  # dropped input already reported
-        self.on_ground = True
+        self.ground = Ground(self.sim, self.cmd, options.ground, self.statustext)
+        self.parameters = ParameterProtocol(self.params, self.mav, self.send, self.statustext,
+                                            self.dropped)  # fmt: skip
+        self.commands = CommandProtocol(self)
+        self.setpoints = SetpointInput(self.cmd, lambda: self.sim.t, self.dropped)
+        # messages addressed to a system (target_system), and what handles each
+        self._targeted = {
+            "COMMAND_LONG": self.commands.command,
+            "COMMAND_INT": self.commands.command,
+            "SET_MODE": self.commands.set_mode,
+            "SET_ATTITUDE_TARGET": self.setpoints.attitude_target,
+            "SET_POSITION_TARGET_LOCAL_NED": self.setpoints.position_target,
+            "PARAM_REQUEST_LIST": self.parameters.request_list,
+            "PARAM_REQUEST_READ": self.parameters.request_read,
+            "PARAM_SET": self.parameters.set,
+            **{kind: self._mission for kind in MISSION_MESSAGES},
+        }
         self._wall_deadline = time.perf_counter() + DT
         scenario.apply(self)
         self.estimator: Estimator | None = None
@@ -249,38 +275,12 @@ class SitlServer:
             return False
         return True
 
-    # Messages addressed to a system (target_system), and the method that handles each.
-    _TARGETED: ClassVar[dict[str, str]] = {
-        "COMMAND_LONG": "_command",
-        "COMMAND_INT": "_command",
-        "SET_ATTITUDE_TARGET": "_attitude_target",
-        "SET_POSITION_TARGET_LOCAL_NED": "_position_target",
-        "PARAM_REQUEST_LIST": "_param_list",
-        "PARAM_REQUEST_READ": "_param_read",
-        "PARAM_SET": "_param_set",
-        "MISSION_COUNT": "_mission",
-        "MISSION_ITEM_INT": "_mission",
-        "MISSION_ITEM": "_mission",
-        "MISSION_REQUEST_LIST": "_mission",
-        "MISSION_REQUEST_INT": "_mission",
-        "MISSION_REQUEST": "_mission",
-        "MISSION_CLEAR_ALL": "_mission",
-        "MISSION_SET_CURRENT": "_mission",
-        "MISSION_ACK": "_mission",
-        "SET_MODE": "_set_mode",
-    }
-
-    # what changes the vehicle: with signing on, only the companion may send these
-    _COMMANDING = frozenset(_TARGETED) - {"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ",
-                                          "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
-                                          "MISSION_REQUEST", "MISSION_ACK"}  # fmt: skip
-
     def handle(self, link: MavlinkLink, msg) -> None:
         kind = msg.get_type()
         self.received[kind] += 1
-        method = self._TARGETED.get(kind)
+        method = self._targeted.get(kind)
         if (
-            kind in self._COMMANDING
+            kind in COMMANDING
             and self.opt.signing is not None
             and (msg.get_srcSystem(), msg.get_srcComponent()) != self.opt.companion
         ):
@@ -292,7 +292,7 @@ class SitlServer:
                 0,
                 self.opt.component_id,
             ):
-                getattr(self, method)(msg)
+                method(msg)
         elif kind == "CRP_STATUS":
             self.answered_usec = max(self.answered_usec, int(msg.time_usec))
         elif kind == "TIMESYNC" and msg.tc1 == 0:
@@ -301,222 +301,15 @@ class SitlServer:
             self.send(self.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
                                            msg.get_srcComponent()))  # fmt: skip
 
-    # ----- parameters ----------------------------------------------------------------------
-    def _param_list(self, msg) -> None:
-        for i, name in enumerate(self.params):
-            self._param_value(name, i)
-
-    def _param_value(self, name: str, index: int | None = None) -> None:
-        p = self.params[name]
-        i = list(self.params).index(name) if index is None else index
-        self.send(
-            self.mav.param_value_encode(name.encode(), p.encode(), p.kind, len(self.params), i)
-        )
-
-    def _param_read(self, msg) -> None:
-        names = list(self.params)
-        pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
-        if msg.param_index >= 0:
-            if msg.param_index < len(names):
-                self._param_value(names[msg.param_index], msg.param_index)
-            else:
-                self.dropped["param index out of range"] += 1
-        elif pid in self.params:
-            self._param_value(pid)
-        else:
-            self.dropped["unknown parameter"] += 1
-            self.statustext(4, f"unknown parameter {pid}")
-
-    def _param_set(self, msg) -> None:
-        pid = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
-        param, problem = apply_set(self.params, pid, msg.param_value, msg.param_type)
-        if problem:
-            self.dropped["invalid PARAM_SET"] += 1
-            self.statustext(4, problem)
-        if param is not None:
-            self._param_value(param.name)  # the value now in force, changed or not
-
-    # ----- commands ------------------------------------------------------------------------
-    def _ack(self, msg, result: int) -> None:
-        self.send(self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
-                                              msg.get_srcComponent()))  # fmt: skip
-
-    def _command(self, msg) -> None:
-        c = msg.command
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
-        if msg.get_type() == "COMMAND_INT":
-            p += [msg.x, msg.y, msg.z]
-        else:
-            p += [msg.param5, msg.param6, msg.param7]
-        t = self.sim.t
-        cmd = self.cmd
-        reply = None  # a message sent after the ACK (REQUEST_MESSAGE, GET_MESSAGE_INTERVAL)
-        result = UNSUPPORTED
-        if c == 400:  # MAV_CMD_COMPONENT_ARM_DISARM
-            result = cmd.arm(p[0] > 0.5, force=abs(p[1] - 21196) < 0.5)
-        elif c == 22:  # MAV_CMD_NAV_TAKEOFF
-            result = cmd.takeoff(self.personality.takeoff_altitude(p[6], telemetry.HOME_ALT), t)
-        elif c == 21:  # MAV_CMD_NAV_LAND
-            result = cmd.land()
-        elif c == 20:  # MAV_CMD_NAV_RETURN_TO_LAUNCH
-            result = cmd.return_to_launch()
-        elif c == 17:  # MAV_CMD_NAV_LOITER_UNLIM
-            result = cmd.request_mode(Mode.HOLD, t)
-        elif c == 176:  # MAV_CMD_DO_SET_MODE
-            base, main, sub = (int(x) if math.isfinite(x) else -1 for x in p[:3])
-            mode = self.personality.mode_from_command(base, main, sub) if base >= 0 else None
-            if mode is None:
-                self.statustext(4, f"Mode refused: {main}/{sub} is not a mode here")
-                result = DENIED
-            else:
-                result = self.personality.request_mode(cmd, mode, t)
-        elif c == 192:  # MAV_CMD_DO_REPOSITION: param1 speed, param4 yaw (deg), x/y/z
-            result = self._reposition(msg, p)
-        elif c == 178:  # MAV_CMD_DO_CHANGE_SPEED: param1 speed type, param2 m/s
-            result = cmd.change_speed(p[0], p[1])
-        elif c == 300:  # MAV_CMD_MISSION_START: param1 first item
-            if self.mission.items and 0 <= int(p[0]) < len(self.mission.items):
-                self.mission.current = int(p[0])
-            result = cmd.start_mission()
-        elif c == 193:  # MAV_CMD_DO_PAUSE_CONTINUE (QGroundControl's pause): 0 Hold, 1 resume
-            if math.isfinite(p[0]) and int(p[0]) == 0:
-                result = cmd.request_mode(Mode.HOLD, t) if cmd.mode == Mode.MISSION else DENIED
-            else:
-                result = cmd.start_mission()  # from its current item
-        elif c == 224:  # MAV_CMD_DO_SET_MISSION_CURRENT
-            seq = int(p[0]) if math.isfinite(p[0]) else -1
-            if 0 <= seq < len(self.mission.items):
-                self.mission.current, result = seq, ACCEPTED
-                self.mission.version += 1
-                reply = telemetry.build(self.mav, "MISSION_CURRENT", self)
-            else:
-                result = DENIED
-        elif c == 189:  # MAV_CMD_DO_LAND_START: fly the plan's landing sequence
-            starts = [it.seq for it in self.mission.items if it.command == 189]
-            if starts:
-                self.mission.current = starts[0]
-                self.mission.version += 1
-                result = cmd.start_mission()
-            else:
-                self.statustext(4, "Landing sequence refused: the mission has no DO_LAND_START")
-                result = DENIED
-        elif c == 511:  # MAV_CMD_SET_MESSAGE_INTERVAL
-            problem = self.rates.set_interval(p[0], p[1])
-            if problem is not None:
-                self.statustext(4, f"Message interval refused: {problem}")
-            result = ACCEPTED if problem is None else DENIED
-        elif c == 510:  # MAV_CMD_GET_MESSAGE_INTERVAL
-            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
-            result = ACCEPTED
-            reply = self.mav.message_interval_encode(msg_id & 0xFFFF,
-                                                     self.rates.interval_us(msg_id))  # fmt: skip
-        elif c in (512, 520, 410):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME
-            name = {520: "AUTOPILOT_VERSION", 410: "HOME_POSITION"}.get(c) or _message_name(
-                self.dialect, int(p[0])
-            )
-            reply = telemetry.build(self.mav, name, self) if name else None
-            result = ACCEPTED if reply is not None else DENIED
-        self._ack(msg, result)
-        if reply is not None:
-            self.send(reply)
-        self._flush_messages()
-
-    def _reposition(self, msg, p) -> int:
-        """DO_REPOSITION's target in m NED: COMMAND_INT's x/y degE7 (COMMAND_LONG's degrees),
-        z m in its frame (global: AMSL; relative: above home); NaN or 0/0 stays put."""
-        if msg.get_type() == "COMMAND_INT":
-            frame, lat, lon = msg.frame, msg.x * 1e-7, msg.y * 1e-7
-            here = msg.x == 0 and msg.y == 0
-        else:
-            frame, lat, lon = 0, p[4], p[5]
-            here = not (math.isfinite(lat) and math.isfinite(lon))
-        target = np.full(3, math.nan)
-        if not here:
-            target[0], target[1] = telemetry.geodetic_to_ne(lat, lon)
-        if math.isfinite(p[6]):
-            relative = frame in (3, 6)  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
-            target[2] = self.cmd.home[2] - p[6] if relative else telemetry.HOME_ALT - p[6]
-        if np.any(np.abs(np.nan_to_num(target)) > 1e5):
-            self.statustext(4, "Reposition refused: the point is over 100 km away")
-            return DENIED
-        yaw = math.radians(p[3]) if math.isfinite(p[3]) else math.nan
-        return self.cmd.reposition(target, p[0], yaw)
-
+    # ----- protocols kept here ----------------------------------------------------------
     def _mission(self, msg) -> None:
         self.mission.handle(msg)
         if msg.get_type() == "MISSION_SET_CURRENT":
             self.send(telemetry.build(self.mav, "MISSION_CURRENT", self))
-        self._flush_messages()
+        self.flush_messages()
 
-    def _change_mode(self, base: int, custom: int, sub: int) -> int:
-        """A mode change in the personality's numbers; a MAV_RESULT."""
-        mode = self.personality.mode_from_command(base, custom, sub)
-        if mode is None:
-            self.statustext(4, f"Mode refused: {custom}/{sub} is not a mode here")
-            return DENIED
-        return self.personality.request_mode(self.cmd, mode, self.sim.t)
-
-    def _set_mode(self, msg) -> None:
-        """SET_MODE (deprecated by DO_SET_MODE, still what many tools send to ArduPilot),
-        answered, as ArduPilot does, by a COMMAND_ACK naming the message id."""
-        result = self._change_mode(int(msg.base_mode), int(msg.custom_mode), 0)
-        ack = self.mav.command_ack_encode(self.dialect.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
-                                          msg.get_srcSystem(), msg.get_srcComponent())  # fmt: skip
-        self.send(ack)
-        self._flush_messages()
-
-    # ----- setpoints -------------------------------------------------------------------------
-    def _attitude_target(self, msg) -> None:
-        m = msg.type_mask
-        q = np.array(msg.q, dtype=float)
-        rates = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate])
-        use_q, use_thrust = not m & 128, not m & 64
-        use_rates = [not m & 1, not m & 2, not m & 4]
-        if use_q and not (np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-2):
-            self.dropped["invalid setpoint (quaternion)"] += 1
-            return
-        if any(u and not math.isfinite(r) for u, r in zip(use_rates, rates, strict=True)):
-            self.dropped["invalid setpoint (rates)"] += 1
-            return
-        if use_thrust and not (math.isfinite(msg.thrust) and 0.0 <= msg.thrust <= 1.0):
-            self.dropped["invalid setpoint (thrust)"] += 1
-            return
-        self.cmd.setpoint(
-            OffboardSetpoint(
-                kind="attitude",
-                t=self.sim.t,
-                q=q / np.linalg.norm(q) if use_q else None,
-                rates=np.where(use_rates, rates, 0.0) if any(use_rates) else None,
-                thrust=float(msg.thrust) if use_thrust else None,
-            )
-        )
-
-    def _position_target(self, msg) -> None:
-        frame, m = msg.coordinate_frame, msg.type_mask
-        pos = np.array([msg.x, msg.y, msg.z], dtype=float)
-        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        pos[[bool(m & b) for b in (1, 2, 4)]] = np.nan
-        vel[[bool(m & b) for b in (8, 16, 32)]] = np.nan
-        if frame == 8 and np.all(np.isnan(pos)):
-            # MAV_FRAME_BODY_NED (MAVSDK's set_velocity_body): forward-right-down turned by the
-            # heading only, as PX4 reads it
-            yaw = _yaw_of(self.cmd.state()[2])
-            c, s_ = math.cos(yaw), math.sin(yaw)
-            vel = np.array([c * vel[0] - s_ * vel[1], s_ * vel[0] + c * vel[1], vel[2]])
-        elif frame != 1:  # MAV_FRAME_LOCAL_NED
-            self.dropped["setpoint frame not LOCAL_NED (or BODY_NED velocity)"] += 1
-            return
-        used = np.concatenate([pos[~np.isnan(pos)], vel[~np.isnan(vel)]])
-        if not np.all(np.isfinite(used)) or np.abs(used).max(initial=0.0) > 1e4:
-            self.dropped["invalid setpoint (position/velocity)"] += 1
-            return
-        yaw = None if m & 1024 or not math.isfinite(msg.yaw) else float(msg.yaw)
-        yaw_rate = None if m & 2048 or not math.isfinite(msg.yaw_rate) else float(msg.yaw_rate)
-        sp = OffboardSetpoint(kind="position", t=self.sim.t, position=pos, velocity=vel, yaw=yaw,
-                              yaw_rate=yaw_rate)  # fmt: skip
-        self.cmd.setpoint(sp)
-
-    def _flush_messages(self) -> None:
+    def flush_messages(self) -> None:
+        """Say what the commander and the navigator have to say (STATUSTEXT, items reached)."""
         for severity, text in self.cmd.messages:
             self.statustext(severity, text)
         self.cmd.messages.clear()
@@ -525,15 +318,17 @@ class SitlServer:
         self.cmd.nav.reached.clear()
 
     # ----- the clock ---------------------------------------------------------------------
+    @property
+    def on_ground(self) -> bool:
+        """Resting on the ground (``sitl.server.ground``)."""
+        return self.ground.on_ground
+
+    @on_ground.setter
+    def on_ground(self, value: bool) -> None:
+        self.ground.on_ground = value
+
     def _sample_imu(self) -> ImuSample:
-        if self.on_ground:
-            # At rest on the ground: the ground carries the weight; the IMU reads −g "up".
-            s = self.imu.sample(self.sim)
-            accel = quat_rotate_inv(self.sim.y[6:10], [0.0, 0.0, -self.sim.model.gravity])
-            if self.imu.noise:
-                accel = accel + (s.accel - self.imu.true_specific_force(self.sim))
-            return ImuSample(s.t, accel, s.gyro)
-        return self.imu.sample(self.sim)
+        return self.ground.imu_sample(self.imu)
 
     def _update_estimator(self) -> None:
         """Feed this sample's IMU reading and motion-capture pose to the estimator, and hand its
@@ -542,7 +337,7 @@ class SitlServer:
         if est is None:
             return
         y = self.sim.y
-        est.update(self.imu_sample.gyro, self.imu_sample.accel, y[0:3], _yaw_of(y[6:10]))
+        est.update(self.imu_sample.gyro, self.imu_sample.accel, y[0:3], yaw_of(y[6:10]))
         self.cmd.estimated = (est.position, est.velocity, est.q, est.rates)
 
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
@@ -559,31 +354,11 @@ class SitlServer:
         return np.asarray(q, dtype=float), np.asarray(w, dtype=float)
 
     def _advance(self) -> None:
-        """Commander and physics over one sample, with a simple ground at Z = 0."""
+        """Commander and physics over one sample, on the ground or in the air."""
         self.rotor_cmd = self.cmd.update(self.sim.t)
-        self._flush_messages()
-        sim = self.sim
-        v = sim.vehicle
-        weight = v.mass * sim.model.gravity
-        if self.on_ground and self.cmd.last_thrust <= weight:
-            sim.t += DT  # resting: the ground holds the vehicle still
-            sim.y[13:17] = np.clip(self.rotor_cmd, v.omega_min, v.omega_max)
-            return
-        if self.on_ground:
-            self.on_ground = False
-            self.cmd.lifted_off()
-        sim.step(DT, self.rotor_cmd)
-        if self.opt.ground and sim.y[2] >= 0.0 and sim.velocity[2] >= 0.0:
-            speed = float(np.linalg.norm(sim.velocity))
-            if speed > 2.0:
-                self.statustext(2, f"ground impact at {speed:.1f} m/s")
-            yaw = math.atan2(2 * (sim.y[6] * sim.y[9] + sim.y[7] * sim.y[8]),
-                             1 - 2 * (sim.y[8] ** 2 + sim.y[9] ** 2))  # fmt: skip
-            sim.reset(position=(sim.y[0], sim.y[1], 0.0), quaternion=quat_from_euler(0, 0, yaw),
-                      rotor_speeds=sim.y[13:17], t=sim.t)  # fmt: skip
-            self.on_ground = True
-            self.cmd.touched_down()
-            self._flush_messages()
+        self.flush_messages()
+        self.ground.advance(DT, self.rotor_cmd)
+        self.flush_messages()  # touch-down's messages
 
     def step(self) -> None:
         """One 200 Hz sample (see module docstring)."""
@@ -675,10 +450,6 @@ class SitlServer:
             link.close()
 
 
-def _yaw_of(q) -> float:
-    return math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
-
-
 def _warm_kernel(vehicle: Vehicle, wall: Wall) -> float:
     """Run every entry point of the compiled kernel once on a throw-away simulator, so that
     numba compiles (or loads from its cache) now, before the first HEARTBEAT, and not at
@@ -702,8 +473,3 @@ def personality(name: str):
 
         return ArduCopter()
     raise ValueError(f"autopilot {name!r}: allowed px4, ardupilot")
-
-
-def _message_name(dialect, msg_id: int) -> str | None:
-    cls = dialect.mavlink_map.get(msg_id)
-    return cls.msgname if cls is not None else None
