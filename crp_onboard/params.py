@@ -3,22 +3,19 @@
 ``params/pipeline.toml`` holds them (sections ``identification``, ``characterization``,
 ``reorientation``, ``vehicle`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong
 type or a value out of range raises :class:`PipelineParamError` naming the file, the key, the
-value and what is allowed, and nothing is loaded. (The simulator has its own, richer validator;
-the flight code keeps to the standard library and numpy.)
+value and what is allowed (every problem of the file at once), and nothing is loaded. The
+validator is ``crp_onboard.paramspec``, the one the simulator's files use too.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10 (an ODROID's Ubuntu 22.04): the same parser, from PyPI
-    import tomli as tomllib
+from crp_onboard.paramspec import Field, ParamError, read_toml, validate
 
 # params/pipeline.toml, shipped inside the package (a link in the source tree, a file in the
 # wheel) so that an installed companion computer finds it without a checkout
@@ -29,7 +26,7 @@ DEFAULT_FILE = Path(__file__).with_name("pipeline.toml")
 Q_ACC = np.array([[1.33, 1.92, 0.11], [1.92, 5.94, 0.76], [0.11, 0.76, 1.28]])
 
 
-class PipelineParamError(ValueError):
+class PipelineParamError(ParamError):
     """A bad pipeline parameter file or value."""
 
 
@@ -113,125 +110,112 @@ class PipelineParams:
     source: str = ""
 
 
-# key: (low, high) for numbers, or the allowed strings
-_RANGES = {
-    "threshold_g": (0.1, 20.0),
-    "detector": ("thesis", "robust"),
-    "floor_g": (0.1, 20.0),
-    "noise_sigmas": (1.0, 50.0),
-    "mean_time_constant": (0.005, 10.0),
-    "noise_time_constant": (0.05, 600.0),
-    "noise_prior": (-1000.0, 1000.0),
-    "prior_samples": (1, 100_000),
-    "noise_floor": (0.0, 100.0),
-    "vertical_ratio": (0.0, 100.0),
-    "max_tilt": (0.1, math.pi),
-    "restart_after": (0.01, 60.0),
-    "imu_position": (-1.0, 1.0),
-    "q_samples_before": (0, 50),
-    "accel_time_us": (1, 200_000),
-    "flip_time_us": (1, 200_000),
-    "omega_time_us": (1, 200_000),
-    "a_ref_gain": (0.0, 2.0),
-    "hover_thrust": (0.05, 0.95),
-    "max_thrust": (0.1, 1.0),
-    "stage1_tolerance": (0.01, 1.5),
-    "upright_tolerance": (0.01, 1.5),
-    "rate_tolerance": (0.01, 20.0),
-    "settle_time": (0.0, 2.0),
-    "stale_after": (0.006, 5.0),
-    "vertical_damping": (0.0, 20.0),
-    "pinned_angle": (0.0, 1.6),
-    "pinned_thrust": (0.0, 1.0),
-    "timeout": (0.1, 60.0),
-    "handback_mode": ("hold", "position"),
-    "benign_every": (1, 200),
-    "setpoint_kind": ("attitude", "rates"),
-    "rate_gain": (0.1, 50.0),
-    "max_rate": (0.5, 40.0),
-    "arm_delay": (0.0, 30.0),
-    "state_timeout": (0.5, 60.0),
-    "min_rate": (1.0, 1000.0),
-    "max_attitude_age": (0.001, 1.0),
-    "ardupilot_handback": ("prior", "loiter", "alt_hold"),
-    "ardupilot_fallback": ("loiter", "alt_hold"),
-    "law": ("release", "thesis", "pinned_thrust"),
-    "arrest_rate": (0.0, 20.0),
-    "contact_free_g": (0.1, 20.0),
+def _num(low: float, high: float, unit: str = "", kind: str = "float") -> Field:
+    return Field(kind, low=low, high=high, unit=unit)
+
+
+def _int(low: int, high: int, unit: str = "") -> Field:
+    return Field("int", low=low, high=high, unit=unit)
+
+
+def _one_of(*choices: str) -> Field:
+    return Field("str", choices=choices)
+
+
+# Every key's kind, range and unit (what each means: the dataclasses above)
+SPEC: dict[str, Field] = {
+    "detector": _one_of("thesis", "robust"),
+    "threshold_g": _num(0.1, 20.0, "g"),
+    "lever_arm": Field("bool"),
+    "imu_position": Field("array", shape=(3,), low=-1.0, high=1.0, unit="m"),
+    "floor_g": _num(0.1, 20.0, "g"),
+    "noise_sigmas": _num(1.0, 50.0),
+    "mean_time_constant": _num(0.005, 10.0, "s"),
+    "noise_time_constant": _num(0.05, 600.0, "s"),
+    "noise_prior": Field("array", shape=(3, 3), low=-1000.0, high=1000.0, unit="(m/s²)²"),
+    "prior_samples": _int(1, 100_000, "samples"),
+    "noise_floor": _num(0.0, 100.0, "m/s²"),
+    "vertical_ratio": _num(0.0, 100.0),
+    "max_tilt": _num(0.1, math.pi, "rad"),
+    "restart_after": _num(0.01, 60.0, "s"),
+    "enabled": Field("bool"),
+    "q_samples_before": _int(0, 50, "samples"),
+    "accel_time_us": _int(1, 200_000, "µs"),
+    "flip_time_us": _int(1, 200_000, "µs"),
+    "omega_time_us": _int(1, 200_000, "µs"),
+    "a_ref_gain": _num(0.0, 2.0, "g"),
+    "hover_thrust": _num(0.05, 0.95, "normalized"),
+    "max_thrust": _num(0.1, 1.0, "normalized"),
+    "stage1_tolerance": _num(0.01, 1.5, "rad"),
+    "upright_tolerance": _num(0.01, 1.5, "rad"),
+    "rate_tolerance": _num(0.01, 20.0, "rad/s"),
+    "pinned_angle": _num(0.0, 1.6, "rad"),
+    "pinned_thrust": _num(0.0, 1.0, "× hover thrust"),
+    "vertical_damping": _num(0.0, 20.0, "1/s"),
+    "stale_after": _num(0.006, 5.0, "s"),
+    "settle_time": _num(0.0, 2.0, "s"),
+    "timeout": _num(0.1, 60.0, "s"),
+    "handback_mode": _one_of("hold", "position"),
+    "benign_every": _int(1, 200, "samples"),
+    "setpoint_kind": _one_of("attitude", "rates"),
+    "rate_gain": _num(0.1, 50.0, "1/s"),
+    "max_rate": _num(0.5, 40.0, "rad/s"),
+    "law": _one_of("release", "thesis", "pinned_thrust"),
+    "arrest_rate": _num(0.0, 20.0, "1/s"),
+    "contact_free_g": _num(0.1, 20.0, "g"),
+    "require_armed": Field("bool"),
+    "require_in_air": Field("bool"),
+    "arm_delay": _num(0.0, 30.0, "s"),
+    "state_timeout": _num(0.5, 60.0, "s"),
+    "min_rate": _num(1.0, 1000.0, "Hz"),
+    "max_attitude_age": _num(0.001, 1.0, "s"),
+    "ardupilot_handback": _one_of("prior", "loiter", "alt_hold"),
+    "ardupilot_fallback": _one_of("loiter", "alt_hold"),
+}
+_SECTIONS = {
+    "identification": IdentificationParams,
+    "characterization": CharacterizationParams,
+    "reorientation": ReorientationParams,
+    "vehicle": VehicleParams,
 }
 
 
 def range_of(key: str) -> tuple:
     """The allowed range (low, high) of a parameter, or its allowed strings."""
-    return _RANGES[key]
+    f = SPEC[key]
+    return f.choices if f.choices else (f.low, f.high)
 
 
-def _coerce(where: str, key: str, value, default):
-    allowed = _RANGES.get(key)
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise PipelineParamError(f"{where}.{key} = {value!r}: must be true or false")
-        return value
-    if isinstance(default, str):
-        if value not in allowed:
-            raise PipelineParamError(f"{where}.{key} = {value!r}: allowed {', '.join(allowed)}")
-        return value
-    if isinstance(default, np.ndarray):
-        arr = np.asarray(value, dtype=float) if isinstance(value, list) else None
-        if arr is None or arr.shape != default.shape or not np.all(np.isfinite(arr)):
-            shape = "x".join(map(str, default.shape))
-            raise PipelineParamError(f"{where}.{key} = {value!r}: must be {shape} numbers")
-        lo, hi = allowed
-        if np.any(arr < lo) or np.any(arr > hi):
-            raise PipelineParamError(f"{where}.{key} = {value!r}: each in [{lo}, {hi}]")
-        return arr
-    kind = int if isinstance(default, int) else float
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or (kind is int and not isinstance(value, int))
-    ):
-        raise PipelineParamError(f"{where}.{key} = {value!r}: must be {kind.__name__}")
-    lo, hi = allowed
-    if not (math.isfinite(value) and lo <= value <= hi):
-        raise PipelineParamError(f"{where}.{key} = {value!r}: allowed [{lo}, {hi}]")
-    return kind(value)
-
-
-def _section(where: str, cls, data: dict):
-    obj = cls()
-    names = {f.name for f in fields(cls)}
-    for key, value in data.items():
-        if key not in names:
-            raise PipelineParamError(
-                f"{where}: unknown key {key!r}; allowed: {', '.join(sorted(names))}"
-            )
-        setattr(obj, key, _coerce(where, key, value, getattr(obj, key)))
-    return obj
+def _schema(cls) -> dict[str, Field]:
+    """The section's schema: every field optional, defaulting to the dataclass's value."""
+    defaults = cls()
+    return {f.name: replace(SPEC[f.name], optional=True, default=getattr(defaults, f.name))
+            for f in fields(cls)}  # fmt: skip
 
 
 def params_from_dict(data: dict, source: str = "<dict>") -> PipelineParams:
     """Validated :class:`PipelineParams` from a dict laid out like params/pipeline.toml."""
-    sections = {
-        "identification": IdentificationParams,
-        "characterization": CharacterizationParams,
-        "reorientation": ReorientationParams,
-        "vehicle": VehicleParams,
-    }
-    unknown = set(data) - set(sections) - {"fuzzy", "description"}
+    problems: list[str] = []
+    unknown = set(data) - set(_SECTIONS) - {"fuzzy", "description"}
     if unknown:
-        raise PipelineParamError(f"{source}: unknown section(s) {sorted(unknown)}")
+        allowed = ", ".join([*_SECTIONS, "fuzzy", "description"])
+        problems.append(f"{source}: unknown section(s) {sorted(unknown)} (allowed: {allowed})")
+    if "fuzzy" not in data:
+        problems.append(f"{source}: missing section [fuzzy] (the Mamdani system)")
     out = PipelineParams(source=source)
-    for name, cls in sections.items():
-        setattr(out, name, _section(f"{source}: [{name}]", cls, data.get(name, {})))
+    for name, cls in _SECTIONS.items():
+        values, found = validate(data.get(name, {}), _schema(cls), source, name + ".")
+        problems += found
+        if not found:
+            setattr(out, name, cls(**values))
+    if problems:
+        raise PipelineParamError("\n".join(problems))
     q = out.identification.noise_prior
     if not np.allclose(q, q.T) or np.linalg.eigvalsh(q).min() < 0.0:
         raise PipelineParamError(
             f"{source}: [identification].noise_prior = {q.tolist()}: must be a covariance "
             "(symmetric, no negative eigenvalue)"
         )
-    if "fuzzy" not in data:
-        raise PipelineParamError(f"{source}: missing section [fuzzy] (the Mamdani system)")
     out.fuzzy = data["fuzzy"]
     return out
 
@@ -240,9 +224,7 @@ def load_params(path: str | Path | None = None) -> PipelineParams:
     """Load and validate a pipeline parameter file (default: params/pipeline.toml)."""
     p = Path(path) if path is not None else DEFAULT_FILE
     try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise PipelineParamError(f"{p}: no such pipeline parameter file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise PipelineParamError(f"{p}: not valid TOML: {exc}") from None
+        data = read_toml(p, "pipeline parameter file")
+    except ParamError as exc:
+        raise PipelineParamError(str(exc)) from None
     return params_from_dict(data, str(p))

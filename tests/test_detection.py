@@ -4,6 +4,7 @@ setting as printed, and the vibration model's spectrum (docs/detection.md)."""
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -263,7 +264,12 @@ def test_pipeline_default_is_robust_and_the_setting_is_validated():
     p = params_from_dict(data)
     assert Pipeline(p).identification.detector.__class__.__name__ == "ThesisDetector"
     data["identification"]["detector"] = "fancy"
-    with pytest.raises(PipelineParamError, match="detector = 'fancy': allowed thesis, robust"):
+    with pytest.raises(
+        PipelineParamError,
+        match=re.escape(
+            "'identification.detector' got 'fancy', expected one of 'thesis', 'robust'"
+        ),
+    ):
         params_from_dict(data)
     data["identification"]["detector"] = "robust"
     data["identification"]["noise_prior"] = [[1.0, 2.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]

@@ -4,6 +4,7 @@ Re-orientation (§5.4), pairing, the bus and the parameters."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from crp_onboard.params import (
     PipelineParamError,
     load_params,
 )
+from crp_onboard.paramspec import ParamError
 from crp_onboard.pipeline import Pipeline
 from crp_onboard.reorientation import reference_acceleration
 
@@ -179,13 +181,25 @@ def test_pipeline_parameters_are_validated(tmp_path):
     bad = tmp_path / "bad.toml"
     text = DEFAULT_FILE.read_text().replace("threshold_g = 1.0", "threshold_g = -2.0")
     bad.write_text(text)
-    with pytest.raises(PipelineParamError, match=r"threshold_g = -2.0: allowed \[0.1, 20.0\]"):
+    expected = "'identification.threshold_g' got -2.0, expected a number in [0.1, 20] g"
+    with pytest.raises(PipelineParamError, match=re.escape(expected)):
         load_params(bad)
     bad.write_text(text.replace("threshold_g = -2.0", "treshold_g = 1.0"))
-    with pytest.raises(PipelineParamError, match="unknown key 'treshold_g'"):
+    with pytest.raises(
+        PipelineParamError, match=re.escape("unknown key 'identification.treshold_g'")
+    ):
         load_params(bad)
     with pytest.raises(PipelineParamError, match="no such pipeline parameter file"):
         load_params(tmp_path / "missing.toml")
+    # one validator for every TOML file of crp: all problems at once, as the simulator's files
+    bad.write_text(text.replace("threshold_g = -2.0", "threshold_g = -2.0\nbogus = 1")
+                   .replace("law = \"release\"", "law = \"fancy\""))  # fmt: skip
+    with pytest.raises(ParamError) as err:
+        load_params(bad)
+    lines = str(err.value).splitlines()
+    assert len(lines) == 3 and isinstance(err.value, PipelineParamError)
+    assert any("'reorientation.law' got 'fancy'" in line for line in lines)
+    assert any("unknown key 'identification.bogus'" in line for line in lines)
 
 
 def test_rotate_round_trip():
