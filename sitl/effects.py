@@ -1,10 +1,12 @@
 """Plug-in effects: what the thesis model leaves out, added without editing the core.
 
-An effect is an object with any of seven hooks; the base class's defaults change nothing, so a
-subclass overrides only what it needs. Each sampled hook gets a read-only :class:`Snapshot` of
-the vehicle. The simulator samples the hooks at the start of every ``Simulator.step`` (200 Hz in a
-closed-loop run) and holds their outputs until the next sample, like any discrete-time plug-in;
-an effect that needs finer sampling sets ``rate`` (Hz) and the step is split to match.
+An effect is an object with the seven hooks of :class:`EffectHooks` (a ``typing.Protocol``: any
+object that has them plugs in); the base class :class:`Effect` gives defaults that change
+nothing, so a subclass overrides only what it needs. Each sampled hook gets a read-only
+:class:`Snapshot` of the vehicle. The simulator samples the hooks at the start of every
+``Simulator.step`` (200 Hz in a closed-loop run) and holds their outputs until the next sample,
+like any discrete-time plug-in; an effect that needs finer sampling sets ``rate`` (Hz) and the
+step is split to match.
 
 =================== ============================================================= ==========
 hook                returns                                                       frame/unit
@@ -47,8 +49,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+HOOKS = ("wrench", "thrust_gain", "motor_command", "imu", "estimate", "contact_law", "plant")
 
 
 @dataclass(frozen=True)
@@ -70,6 +75,32 @@ class Snapshot:
     # at t with the inputs held over the previous step (Simulator.acceleration)
     acceleration: np.ndarray | None = None
     angular_acceleration: np.ndarray | None = None
+
+
+@runtime_checkable
+class EffectHooks(Protocol):
+    """What the simulator calls on an effect (the table in the module docstring)."""
+
+    rate: float | None  # Hz at which the hooks are sampled; None: once per Simulator.step
+
+    def wrench(self, snap: Snapshot): ...
+    def thrust_gain(self, snap: Snapshot): ...
+    def motor_command(self, snap: Snapshot, cmd: np.ndarray) -> np.ndarray: ...
+    def imu(self, snap: Snapshot, sample, rng: np.random.Generator): ...
+    def estimate(self, snap: Snapshot, q: np.ndarray, rates: np.ndarray): ...
+    def contact_law(self, snap: Snapshot): ...
+    def plant(self, model): ...
+
+
+def check_effects(effects) -> list[EffectHooks]:
+    """The effects as a list, each checked to have every hook (a clear error if not)."""
+    out = list(effects)
+    for eff in out:
+        if not isinstance(eff, EffectHooks):
+            missing = [h for h in ("rate", *HOOKS) if not hasattr(eff, h)]
+            raise TypeError(f"effect {type(eff).__name__} lacks {', '.join(missing)}: derive it "
+                            "from sitl.effects.Effect, whose defaults change nothing")  # fmt: skip
+    return out
 
 
 class Effect:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sitl.effects import Effect, Snapshot
+from sitl.effects import EffectHooks, Snapshot, check_effects
 from sitl.physics.contact import WALL_COLUMNS
 from sitl.physics.dynamics import contact_outputs_packed, derivatives_packed
 from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance_packed
@@ -111,10 +111,11 @@ class Simulator:
 
     vehicle: Vehicle
     walls: list[Wall] = field(default_factory=lambda: [Wall.thesis()])
-    effects: list[Effect] = field(default_factory=list)
+    effects: list[EffectHooks] = field(default_factory=list)
     settings: IntegratorSettings = field(default_factory=IntegratorSettings)
 
     def __post_init__(self) -> None:
+        self.effects = check_effects(self.effects)
         model = self.vehicle.model_arrays()
         for eff in self.effects:  # the plant the physics flies (the autopilot keeps vehicle)
             model = eff.plant(model)

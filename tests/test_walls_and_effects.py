@@ -70,6 +70,50 @@ def test_wrench_effect_adds_its_force(navi):
     np.testing.assert_allclose(a, [2.0 / navi.mass, 0.0, 9.80665], atol=1e-9)
 
 
+class _PushNoBase:
+    """The same push as a plain object with every hook (the EffectHooks protocol)."""
+
+    rate = None
+
+    def wrench(self, snap):
+        return quat_rotate_inv(snap.quaternion, [2.0, 0.0, 0.0]), np.zeros(3)
+
+    def thrust_gain(self, snap):
+        return None
+
+    def motor_command(self, snap, cmd):
+        return cmd
+
+    def imu(self, snap, sample, rng):
+        return sample
+
+    def estimate(self, snap, q, rates):
+        return q, rates
+
+    def contact_law(self, snap):
+        return None
+
+    def plant(self, model):
+        return model
+
+
+def test_any_object_with_the_hooks_is_an_effect_and_one_without_is_refused(navi):
+    sims = [Simulator(navi, walls=[], effects=[e]) for e in (_Push(), _PushNoBase())]
+    for sim in sims:
+        sim.reset(quaternion=quat_from_euler(0.0, 0.0, 0.7), rotor_speeds=np.zeros(4))
+        sim.step(0.01, np.zeros(4))
+    np.testing.assert_array_equal(sims[0].y, sims[1].y)
+
+    class Partial:
+        rate = None
+
+        def wrench(self, snap):
+            return None
+
+    with pytest.raises(TypeError, match="effect Partial lacks thrust_gain, motor_command"):
+        Simulator(navi, walls=[], effects=[Partial()])
+
+
 class _HalfThrust(Effect):
     def thrust_gain(self, snap):
         return np.full(4, 0.5)
