@@ -82,6 +82,27 @@ def _layout(dialect) -> dict:
     return _layouts[key]
 
 
+_frame_tables: dict[int, dict] = {}
+_crc16s: dict[int, object] = {}
+
+
+def _crc16_of(dialect):
+    """CRC-16/MCRF4XX ``crc16(data, crc)``: fastcrc's (as pymavlink uses it) or the dialect's."""
+    key = id(dialect)
+    if key not in _crc16s:
+        _crc16s[key] = getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
+    return _crc16s[key]
+
+
+def _frame_table(dialect) -> dict:
+    """msg id → (name, CRC_EXTRA as one byte), per dialect."""
+    key = id(dialect)
+    if key not in _frame_tables:
+        _frame_tables[key] = {i: (cls.msgname, bytes((cls.crc_extra,)))
+                              for i, cls in dialect.mavlink_map.items()}  # fmt: skip
+    return _frame_tables[key]
+
+
 def _decode_hot(frame: bytes, start: int, length: int, cls, fields, system, component):
     payload = frame[start : start + length]
     size = cls.unpacker.size
@@ -119,9 +140,10 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
     the link's pymavlink parser (robust parsing on), ``dialect`` its generated module."""
     if parser.signing.secret_key is not None or parser.buf_len() > 0:
         return parser.parse_buffer(data) or []
-    mavlink_map, hot = dialect.mavlink_map, _layout(dialect)
-    crc16 = getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
+    frames, hot = _frame_table(dialect), _layout(dialect)
+    crc16 = _crc16_of(dialect)
     out: list = []
+    append = out.append
     i, n = 0, len(data)
     while i < n:
         magic = data[i]
@@ -143,20 +165,20 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
             break
         if end > n:
             break
-        frame = data[i:end]
-        cls = mavlink_map.get(msg_id)
-        if cls is None:
+        known = frames.get(msg_id)
+        if known is None:
             break  # an id this dialect does not have: the robust parser reports it
-        crc = crc16(bytes((cls.crc_extra,)), crc16(data[i + 1 : crc_at], 0xFFFF))
+        name, extra = known
+        crc = crc16(extra, crc16(data[i + 1 : crc_at], 0xFFFF))
         if crc != data[crc_at] | data[crc_at + 1] << 8:
             break
         if msg_id not in wanted:
-            out.append(Frame(frame, cls.msgname, msg_id, system, component))
+            append(Frame(data[i:end], name, msg_id, system, component))
         elif msg_id in hot:
-            out.append(_decode_hot(frame, start, length, *hot[msg_id], system, component))
+            append(_decode_hot(data[i:end], start, length, *hot[msg_id], system, component))
         else:
             try:
-                out.append(parser.decode(bytearray(frame)))
+                append(parser.decode(bytearray(data[i:end])))
             except Exception:  # pymavlink's MAVError and struct errors
                 break  # let the robust parser say what is wrong with it
         i = end
@@ -206,14 +228,14 @@ def _sender(mav) -> tuple:
         import sys
 
         dialect = sys.modules[cls.__module__]
-        crc16 = getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
-        _senders[cls] = (float(dialect.WIRE_PROTOCOL_VERSION) == 2.0, crc16)
+        _senders[cls] = (float(dialect.WIRE_PROTOCOL_VERSION) == 2.0, _crc16_of(dialect),
+                         dialect.MAVLink_header)  # fmt: skip
     return _senders[cls]
 
 
 def encode(msg, mav) -> bytes:
     """``msg`` framed as ``mav`` sends it (see module docstring); ``mav.seq`` advances."""
-    v2, crc16 = _sender(mav)
+    v2, crc16, header_cls = _sender(mav)
     if mav.signing.sign_outgoing or not v2:
         buf = msg.pack(mav)
     else:
@@ -224,7 +246,11 @@ def encode(msg, mav) -> bytes:
         body = header[1:] + payload
         crc = crc16(extra, crc16(body, 0xFFFF))
         buf = header[:1] + body + bytes((crc & 0xFF, crc >> 8))
-        msg._msgbuf = buf
+        # what pymavlink's pack leaves on the message: its header (source ids, sequence),
+        # payload, CRC and frame, so that it reads as a received one would
+        msg._header = header_cls(msg.id, 0, 0, len(payload), mav.seq, mav.srcSystem,
+                                 mav.srcComponent)  # fmt: skip
+        msg._payload, msg._crc, msg._msgbuf = payload, crc, buf
     mav.seq = (mav.seq + 1) % 256
     mav.total_packets_sent += 1
     mav.total_bytes_sent += len(buf)

@@ -101,8 +101,7 @@ def from_rotation_matrix(r: np.ndarray) -> np.ndarray:
     else:
         s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
         q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
+    q = np.array(q) / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return q if q[0] >= 0.0 else -q
 
 
@@ -111,7 +110,7 @@ def attitude_with_thrust_along(direction, yaw: float) -> np.ndarray:
     heading is as close to ``yaw`` (rad) as that allows: b3 = −direction, b1 in the plane of
     b3 and the heading, as a position controller builds its attitude setpoint."""
     d = np.asarray(direction, dtype=float)
-    b3 = -d / np.linalg.norm(d)
+    b3 = -d / math.hypot(*d)
     heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     b2 = cross(b3, heading)
     n = math.hypot(*b2)

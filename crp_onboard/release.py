@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from crp_onboard.frames import rotate
+from crp_onboard.frames import cross, rotate
 
 ARREST, RELEASE = "arrest", "release"
 
@@ -49,7 +49,7 @@ def into_wall_rate(q, gyro, e_n) -> float:
     axis turns toward the wall. ḃ = ω_NED × b for the thrust axis b."""
     b = thrust_axis(q)
     w = rotate(q, gyro)
-    return float(np.cross(w, b) @ -np.asarray(e_n, dtype=float))
+    return float(cross(w, b) @ -np.asarray(e_n, dtype=float))
 
 
 def state(q, gyro, e_n, pinned_angle: float, arrest_rate: float) -> str | None:

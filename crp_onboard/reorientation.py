@@ -167,12 +167,12 @@ class ReorientationControl:
                 return
         if self.phase == Phase.REORIENT_THRUST:
             f = self.f_stage1
-            error = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ f) / np.linalg.norm(f))))
+            error = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ f) / math.hypot(*f))))
             if error < self.p.stage1_tolerance:
                 self._enter(t, Phase.REORIENT_UPRIGHT, "CRP: stage 2, upright")
             else:
                 q_d = attitude_with_thrust_along(f, self.yaw)
-                thrust = min(self.p.max_thrust, self.p.hover_thrust * float(np.linalg.norm(f)) / G)
+                thrust = min(self.p.max_thrust, self.p.hover_thrust * math.hypot(*f) / G)
                 self._publish(s, q_d, self._unpin(s, thrust))
                 return
         # stage 2: upright
@@ -200,7 +200,7 @@ class ReorientationControl:
         """The recovery setpoint toward attitude ``q_d``, as an attitude or as body rates."""
         if self.p.setpoint_kind == "rates":
             rates = self.p.rate_gain * attitude_error(s.q, q_d)
-            n = float(np.linalg.norm(rates))
+            n = math.hypot(*rates)
             if n > self.p.max_rate:
                 rates *= self.p.max_rate / n
             sp = AttitudeSetpoint(s.time_usec, None, rates, thrust, recovery=True)

@@ -95,7 +95,13 @@ def test_encode_frames_as_pymavlink_sends_and_numbers_every_frame(tmp_path):
     for m in messages:
         before = len(sender.file.data)
         sender.send(m)  # pymavlink's own framing and sequence numbering
-        assert encode(m, ours) == bytes(sender.file.data[before:]), m.get_type()
+        copy = type(m).__new__(type(m))
+        copy.__dict__.update(m.__dict__)
+        assert encode(copy, ours) == bytes(sender.file.data[before:]), m.get_type()
+        # and the message knows what it was sent as, as pymavlink's pack leaves it
+        assert (copy.get_srcSystem(), copy.get_srcComponent(), copy.get_seq()) == (
+            m.get_srcSystem(), m.get_srcComponent(), m.get_seq())  # fmt: skip
+        assert copy.get_msgbuf() == m.get_msgbuf() and copy.get_crc() == m.get_crc()
     assert ours.seq == sender.seq == len(messages) % 256
 
 
