@@ -140,6 +140,46 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
     the link's pymavlink parser (robust parsing on), ``dialect`` its generated module."""
     if parser.signing.secret_key is not None or parser.buf_len() > 0:
         return parser.parse_buffer(data) or []
+    out, i, _incomplete = _walk(parser, dialect, data, wanted)
+    if i < len(data):
+        out += parser.parse_buffer(data[i:]) or []
+    return out
+
+
+class FrameStream:
+    """:func:`read_frames` for a byte stream (a serial port), where reads end anywhere: a frame
+    split between two reads waits here for its end, so that every whole frame takes the fast
+    way. After bad bytes pymavlink's robust parser resynchronizes, as on a datagram; the
+    partial frame it is left holding is taken back, so the stream returns to the fast way at
+    the next frame."""
+
+    def __init__(self, parser, dialect):
+        self.parser = parser
+        self.dialect = dialect
+        self.carry = b""
+
+    def read(self, data: bytes, wanted: Container[int]) -> list:
+        parser = self.parser
+        if self.carry:
+            data, self.carry = self.carry + data, b""
+        if parser.signing.secret_key is not None or parser.buf_len() > 0:
+            return parser.parse_buffer(data) or []
+        out, i, incomplete = _walk(parser, self.dialect, data, wanted)
+        if incomplete:
+            self.carry = data[i:]
+        elif i < len(data):
+            out += parser.parse_buffer(data[i:]) or []
+            held = parser.buf[parser.buf_index :]
+            if held and held[0] in (V1, V2):
+                self.carry = bytes(held)
+                parser.buf, parser.buf_index = bytearray(), 0
+                parser.expected_length = self.dialect.HEADER_LEN_V1 + 2
+        return out
+
+
+def _walk(parser, dialect, data: bytes, wanted: Container[int]) -> tuple[list, int, bool]:
+    """The whole frames from the start of ``data``: (messages, where it stopped, whether it
+    stopped at a frame that ``data`` holds only the start of)."""
     frames, hot = _frame_table(dialect), _layout(dialect)
     crc16 = _crc16_of(dialect)
     out: list = []
@@ -147,7 +187,9 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
     i, n = 0, len(data)
     while i < n:
         magic = data[i]
-        if magic == V2 and n - i >= 12:
+        if magic == V2:
+            if n - i < 12:
+                return out, i, True
             flags = data[i + 2]
             if flags & ~SIGNED:
                 break
@@ -156,7 +198,9 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
             msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
             system, component = data[i + 5], data[i + 6]
             crc_at, start = i + 10 + length, 10
-        elif magic == V1 and n - i >= 8:
+        elif magic == V1:
+            if n - i < 8:
+                return out, i, True
             length = data[i + 1]
             end = i + 8 + length
             msg_id, system, component = data[i + 5], data[i + 3], data[i + 4]
@@ -164,7 +208,7 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
         else:
             break
         if end > n:
-            break
+            return out, i, True
         known = frames.get(msg_id)
         if known is None:
             break  # an id this dialect does not have: the robust parser reports it
@@ -182,9 +226,7 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
             except Exception:  # pymavlink's MAVError and struct errors
                 break  # let the robust parser say what is wrong with it
         i = end
-    if i < n:
-        out += parser.parse_buffer(data[i:]) or []
-    return out
+    return out, i, False
 
 
 # ----- sending --------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ from typing import Protocol
 
 os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
 
-from bridge.framing import encode, read_frames
+from bridge.framing import FrameStream, encode, read_frames
 
 LOOPBACK = ("127.", "localhost", "[::1]", "::1")
 
@@ -93,13 +93,14 @@ class Link:
         self.parser = dialect.MAVLink(None, srcSystem=system, srcComponent=component)
         self.parser.robust_parsing = True
         self.dialect = dialect
-        # message ids to decode (None: all); on a datagram link the others come as
-        # bridge.framing.Frame, CRC-checked but not decoded
+        # message ids to decode (None: all); the others come as bridge.framing.Frame,
+        # CRC-checked but not decoded
         self.wanted: set[int] | None = None
         # A UDP datagram holds whole frames: what is left of a broken one at its end must not
         # swallow the start of the next datagram (a serial stream has no such boundary).
         self.datagrams = url.split(":", 1)[0] in ("udpin", "udpout", "udp", "udpbcast")
         self._empty_length = dialect.HEADER_LEN_V1 + 2  # the parser's state with nothing held
+        self._stream = None if self.datagrams else FrameStream(self.parser, dialect)
         # A listening UDP link answers every address that ever sent it a datagram (pymavlink's
         # udpin); once :meth:`pin` has named the autopilot's address, only that one.
         self._udp_server = bool(getattr(self.conn, "udp_server", False))
@@ -166,7 +167,9 @@ class Link:
                 return
             self.reads += 1
             try:
-                if self.datagrams and self.wanted is not None:
+                if self.wanted is not None and self._stream is not None:
+                    msgs = self._stream.read(data, self.wanted)  # a serial port's bytes
+                elif self.wanted is not None:
                     msgs = read_frames(self.parser, self.dialect, data, self.wanted)
                 else:
                     msgs = self.parser.parse_buffer(data) or []

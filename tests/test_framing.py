@@ -8,7 +8,7 @@ import os
 import numpy as np
 
 from bridge.dialect import load as load_dialect
-from bridge.framing import Frame, encode, read_frames
+from bridge.framing import Frame, FrameStream, encode, read_frames
 from bridge.tlog import read_tlog
 from sitl.studies.flight import fly
 
@@ -121,3 +121,50 @@ def test_the_sitl_and_the_companion_number_their_frames_as_a_client_counts_them(
         count += 1
     assert count > 500
     assert conn.mav_loss == 0
+
+
+def test_a_serial_stream_read_in_pieces_reads_as_pymavlink_reads_it(tmp_path):
+    """A serial port's reads end anywhere: frames split between reads, and bad bytes."""
+    tlog = tmp_path / "f.tlog"
+    fly("fig3-5", 0.3, companion="inprocess", tlog=str(tlog))
+    data = b"".join(bytes(m.get_msgbuf()) for _, m in read_tlog(tlog, DIALECT))
+    cut = len(data) // 2
+    damaged = data[:cut] + b"\x00\xfd\x09garbage" + data[cut:]  # noise, and a false magic
+    rng = np.random.default_rng(3)
+    for stream in (data, damaged):
+        whole = DIALECT.MAVLink(None)
+        whole.robust_parsing = True
+        reference = [m for m in whole.parse_buffer(stream) or [] if m.get_type() != "BAD_DATA"]
+        parser = DIALECT.MAVLink(None)
+        parser.robust_parsing = True
+        reader = FrameStream(parser, DIALECT)
+        wanted = {DIALECT.MAVLINK_MSG_ID_HIGHRES_IMU, DIALECT.MAVLINK_MSG_ID_HEARTBEAT}
+        got, i = [], 0
+        while i < len(stream):
+            n = int(rng.integers(1, 200))
+            got += [m for m in reader.read(stream[i : i + n], wanted) if m.get_type() != "BAD_DATA"]
+            i += n
+        assert [bytes(m.get_msgbuf()) for m in got] == [bytes(m.get_msgbuf()) for m in reference]
+        imu = [(m, r) for m, r in zip(got, reference, strict=True) if r.get_type() == "HIGHRES_IMU"]
+        assert imu and all(m.xacc == r.xacc and m.time_usec == r.time_usec for m, r in imu)
+        # after the damage the stream is back on the fast way: the last frames undecoded
+        assert type(got[-1]) is Frame or got[-1].get_type() in ("HIGHRES_IMU", "HEARTBEAT")
+        assert sum(type(m) is Frame for m in got[-50:]) > 20
+
+
+def test_after_bad_bytes_the_stream_takes_its_partial_frame_back():
+    mav = DIALECT.MAVLink(None, srcSystem=1, srcComponent=1)
+    frames = [encode(mav.highres_imu_encode(t, 0.0, 0.0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0),
+                     mav) for t in (1, 2, 3)]  # fmt: skip
+    parser = DIALECT.MAVLink(None)
+    parser.robust_parsing = True
+    reader = FrameStream(parser, DIALECT)
+    wanted = {DIALECT.MAVLINK_MSG_ID_HIGHRES_IMU}
+    # bad bytes, a whole frame, and the start of the next: pymavlink resynchronizes and holds
+    # the start; the reader takes it back, so the next read is walked here again
+    got = reader.read(b"\x00garbage" + frames[0] + frames[1][:7], wanted)
+    assert [m.get_type() for m in got if m.get_type() != "BAD_DATA"] == ["HIGHRES_IMU"]
+    assert parser.buf_len() == 0 and reader.carry == frames[1][:7]
+    got = reader.read(frames[1][7:] + frames[2], wanted)
+    assert [m.time_usec for m in got] == [2, 3] and all(type(m) is not Frame for m in got)
+    assert all(m.__class__.__name__ == "Decoded" for m in got)  # decoded here, not by pymavlink
