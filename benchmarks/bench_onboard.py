@@ -17,7 +17,7 @@ sent), the 200 Hz inputs the pipeline reads, everything the SITL streams, and wh
 sends (on average, and in the busiest second: the recovery), against a 921600-baud TELEM2 port
 (8N1: 92 160 B/s) and PX4's MAV_1_RATE = 0 default (half the port's theoretical maximum).
 
-Usage: python benchmarks/bench_onboard.py [--repeat 3]
+Usage: python benchmarks/bench_onboard.py [--repeat 3] [--link udp|serial]
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 
 from bridge.companion import OnboardCore, OnboardOptions
 from bridge.dialect import load as load_dialect
-from bridge.framing import encode, read_frames
+from bridge.framing import FrameStream, encode, read_frames
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
 from sitl.studies.flight import fly
@@ -55,17 +55,38 @@ def sample_groups(path: Path, dialect) -> list[bytes]:
     return [bytes(g) for g in groups]
 
 
-def time_path(groups: list[bytes], dialect, replies: list | None = None):
-    """Wall and thread-CPU µs per sample; ``replies`` collects (sample, bytes sent) if given."""
+def serial_reads(groups: list[bytes], seed: int = 0) -> list[list[bytes]]:
+    """Each sample's bytes as a serial port's reads deliver them: cut at random points into
+    reads of 16 to 128 bytes (a read ends anywhere in a frame)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for data in groups:
+        cuts, i = [], 0
+        while i < len(data):
+            n = int(rng.integers(16, 129))
+            cuts.append(data[i : i + n])
+            i += n
+        out.append(cuts)
+    return out
+
+
+def time_path(groups: list, dialect, replies: list | None = None, link: str = "udp"):
+    """Wall and thread-CPU µs per sample; ``replies`` collects (sample, bytes sent) if given.
+    ``link`` "udp": each sample one datagram; "serial": its reads (:func:`serial_reads`)."""
     core = OnboardCore(load_params(), OnboardOptions(quiet=True), dialect)
     parser = dialect.MAVLink(None)
     parser.robust_parsing = True
+    stream = FrameStream(parser, dialect)
     wall, cpu = np.empty(len(groups)), np.empty(len(groups))
     for i, frames in enumerate(groups):
         t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
         sent = 0
-        # as crp onboard's UDP link reads a datagram (bridge.links.Link.receive)
-        for msg in read_frames(parser, dialect, frames, core.wanted_ids):
+        # as crp onboard's link reads a datagram or a serial port (bridge.links.Link.receive)
+        if link == "udp":
+            msgs = read_frames(parser, dialect, frames, core.wanted_ids)
+        else:
+            msgs = [m for chunk in frames for m in stream.read(chunk, core.wanted_ids)]
+        for msg in msgs:
             for reply in core.handle(msg):
                 sent += len(encode(reply, core.mav))
         wall[i], cpu[i] = time.perf_counter_ns() - t0, time.thread_time_ns() - c0
@@ -113,6 +134,9 @@ def link_budget(path: Path, dialect, replies: list[int]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="passes over the flight [3]")
+    ap.add_argument("--link", choices=("udp", "serial"), default="udp",
+                    help="how the frames arrive: a datagram per sample, or a serial port's "
+                         "reads of 16-128 bytes [udp]")  # fmt: skip
     args = ap.parse_args()
     dialect = load_dialect()
     replies: list[int] = []
@@ -121,8 +145,10 @@ def main() -> None:
         record_flight(path)
         groups = sample_groups(path, dialect)
         time_path(groups, dialect, replies)  # a warm-up pass, which also counts the replies
+        if args.link == "serial":
+            groups = serial_reads(groups)
         load = os.getloadavg()
-        runs = [time_path(groups, dialect) for _ in range(args.repeat)]
+        runs = [time_path(groups, dialect, link=args.link) for _ in range(args.repeat)]
         load_after = os.getloadavg()
         wall = np.concatenate([w for w, _ in runs])
         cpu = np.concatenate([c for _, c in runs])
@@ -131,7 +157,8 @@ def main() -> None:
               f"{load_after[0]:.1f} after")  # fmt: skip
         print(
             f"onboard process path (parse + nodes + publish), {len(groups)} samples x "
-            f"{args.repeat} passes of the §4.2.2 flight (hover, 2 m/s wall hit, recovery):"
+            f"{args.repeat} passes of the §4.2.2 flight (hover, 2 m/s wall hit, recovery), "
+            f"{args.link} link:"
         )
         for label, t in (("wall", wall), ("thread CPU", cpu)):
             p50, p99, worst = np.percentile(t, 50), np.percentile(t, 99), t.max()
