@@ -22,23 +22,40 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.server import telemetry
-from sitl.server.navigator import DO_COMMANDS, NAV_COMMANDS, NavItem
+from sitl.server.navigator import (
+    DO_COMMANDS,
+    NAV_COMMANDS,
+    NAV_LAND,
+    NAV_LOITER_TIME,
+    NAV_RTL,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    NavItem,
+)
 
 RETRY = 0.25  # s of wall time before an unanswered MISSION_REQUEST_INT is repeated
 RETRIES = 8
 MAX_ITEMS = 500
 
 # MAV_MISSION_RESULT
-ACCEPTED, ERROR, UNSUPPORTED_FRAME, UNSUPPORTED, NO_SPACE, INVALID, INVALID_SEQUENCE = (
-    0, 1, 2, 3, 4, 5, 13,
-)  # fmt: skip
-DENIED = 14
+ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
+ERROR = mavlink.MAV_MISSION_ERROR
+UNSUPPORTED_FRAME = mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+UNSUPPORTED = mavlink.MAV_MISSION_UNSUPPORTED
+NO_SPACE = mavlink.MAV_MISSION_NO_SPACE
+INVALID = mavlink.MAV_MISSION_INVALID
+INVALID_SEQUENCE = mavlink.MAV_MISSION_INVALID_SEQUENCE
+DENIED = mavlink.MAV_MISSION_DENIED
 # MAV_FRAME
-GLOBAL, LOCAL_NED, MISSION, GLOBAL_RELATIVE_ALT, GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT = (
-    0, 1, 2, 3, 5, 6,
-)  # fmt: skip
+GLOBAL = mavlink.MAV_FRAME_GLOBAL
+LOCAL_NED = mavlink.MAV_FRAME_LOCAL_NED
+MISSION = mavlink.MAV_FRAME_MISSION
+GLOBAL_RELATIVE_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+GLOBAL_INT = mavlink.MAV_FRAME_GLOBAL_INT
+GLOBAL_RELATIVE_ALT_INT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 POSITION_FRAMES = frozenset({GLOBAL, LOCAL_NED, GLOBAL_RELATIVE_ALT, GLOBAL_INT,
                              GLOBAL_RELATIVE_ALT_INT})  # fmt: skip
 
@@ -78,9 +95,9 @@ class Item:
     def to_local(self, home_ned: np.ndarray) -> NavItem:
         """The navigator's item: position in m NED (None where the item means "here")."""
         p = (self.param1, self.param2, self.param3, self.param4)
-        here = self.x == 0 and self.y == 0 and self.command in (21, 22)  # land/take-off in place
+        here = self.x == 0 and self.y == 0 and self.command in (NAV_LAND, NAV_TAKEOFF)  # in place
         pos = None
-        if self.command in NAV_COMMANDS and self.command != 20:
+        if self.command in NAV_COMMANDS and self.command != NAV_RTL:
             if self.frame == LOCAL_NED:
                 pos = np.array([self.x * 1e-4, self.y * 1e-4, self.z])
             elif not here:
@@ -94,8 +111,9 @@ class Item:
                 pos = np.array([math.nan, math.nan, down])
             elif self.frame != LOCAL_NED:
                 pos[2] = down
-        radius = self.param2 if self.command == 16 and self.param2 > 0 else math.nan
-        hold = self.param1 if self.command in (16, 19) and math.isfinite(self.param1) else 0.0
+        radius = self.param2 if self.command == NAV_WAYPOINT and self.param2 > 0 else math.nan
+        holds = self.command in (NAV_WAYPOINT, NAV_LOITER_TIME) and math.isfinite(self.param1)
+        hold = self.param1 if holds else 0.0
         return NavItem(self.seq, self.command, pos, max(hold, 0.0), radius, p)
 
 

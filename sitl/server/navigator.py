@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 
 @dataclass
@@ -76,16 +77,15 @@ class NavItem:
     params: tuple[float, ...] = field(default_factory=tuple)  # params 1–4 as sent
 
 
-# MAV_CMD numbers the navigator flies or applies
-NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = (
-    16,
-    17,
-    19,
-    20,
-    21,
-    22,
-)
-DO_CHANGE_SPEED, DO_LAND_START = 178, 189
+# the MAV_CMDs the navigator flies or applies
+NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+NAV_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
+NAV_LOITER_TIME = mavlink.MAV_CMD_NAV_LOITER_TIME
+NAV_RTL = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+NAV_LAND = mavlink.MAV_CMD_NAV_LAND
+NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+DO_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+DO_LAND_START = mavlink.MAV_CMD_DO_LAND_START
 NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RTL, NAV_LAND,
                           NAV_TAKEOFF})  # fmt: skip
 DO_COMMANDS = frozenset({DO_CHANGE_SPEED, DO_LAND_START})

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.rotations import euler_from_quat, quat_rotate_inv
 
@@ -134,11 +135,11 @@ def build(mav, name: str, s) -> object | None:
     if name == "HEARTBEAT":
         base_mode, custom_mode = s.personality.heartbeat(s.cmd.mode, s.cmd.armed)
         return mav.heartbeat_encode(
-            type=2,  # MAV_TYPE_QUADROTOR
+            type=mavlink.MAV_TYPE_QUADROTOR,
             autopilot=s.personality.autopilot,  # MAV_AUTOPILOT_PX4 or _ARDUPILOTMEGA
             base_mode=base_mode,
             custom_mode=custom_mode,
-            system_status=4 if s.cmd.armed else 3,  # MAV_STATE_ACTIVE / STANDBY
+            system_status=mavlink.MAV_STATE_ACTIVE if s.cmd.armed else mavlink.MAV_STATE_STANDBY,
         )
     if name == "HIGHRES_IMU":
         imu = s.imu_sample
