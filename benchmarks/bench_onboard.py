@@ -9,8 +9,12 @@ pack every reply (CRP_STATUS, NAMED_VALUE_FLOAT, setpoints, STATUSTEXT, commands
 timed. Target: p99 under 150 µs per sample, so that an ODROID-class board (several times slower
 than this machine) stays far inside the 5 ms sample period. Beside the wall time of the path,
 its thread CPU time (``time.thread_time_ns``: the same path without the time the process was
-descheduled, which on a shared, loaded machine is most of a wall-clock p99) and the load
-average are printed; the fuzzy evaluation alone is reported too.
+descheduled) and the load average are printed, and the figures again over the samples during
+which the thread kept the core (``getrusage``: no context switch). On a shared, loaded machine
+the scheduler hands the core to another process every few milliseconds, and the sample under
+way then pays for it, in CPU time too (the caches are cold after the switch): that, not the
+code, is most of a loaded machine's p99 (a companion computer runs this process alone). The
+fuzzy evaluation alone is reported too.
 
 The link budget of the same flight follows: bytes per second each way (MAVLink 2 frames as
 sent), the 200 Hz inputs the pipeline reads, everything the SITL streams, and what the companion
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -78,7 +83,9 @@ def time_path(groups: list, dialect, replies: list | None = None, link: str = "u
     parser.robust_parsing = True
     stream = FrameStream(parser, dialect)
     wall, cpu = np.empty(len(groups)), np.empty(len(groups))
+    switched = np.zeros(len(groups), dtype=bool)
     for i, frames in enumerate(groups):
+        switches = _context_switches()
         t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
         sent = 0
         # as crp onboard's link reads a datagram or a serial port (bridge.links.Link.receive)
@@ -90,9 +97,16 @@ def time_path(groups: list, dialect, replies: list | None = None, link: str = "u
             for reply in core.handle(msg):
                 sent += len(encode(reply, core.mav))
         wall[i], cpu[i] = time.perf_counter_ns() - t0, time.thread_time_ns() - c0
+        switched[i] = _context_switches() != switches
         if replies is not None:
             replies.append(sent)
-    return wall * 1e-3, cpu * 1e-3  # µs
+    return wall * 1e-3, cpu * 1e-3, switched  # µs, µs, whether the thread lost the core
+
+
+def _context_switches() -> int:
+    """This thread's context switches so far (voluntary and involuntary; Linux)."""
+    r = resource.getrusage(resource.RUSAGE_THREAD)
+    return r.ru_nvcsw + r.ru_nivcsw
 
 
 PORT_BPS = 921600 / 10  # B/s: 8N1, 10 bits a byte
@@ -150,8 +164,9 @@ def main() -> None:
         load = os.getloadavg()
         runs = [time_path(groups, dialect, link=args.link) for _ in range(args.repeat)]
         load_after = os.getloadavg()
-        wall = np.concatenate([w for w, _ in runs])
-        cpu = np.concatenate([c for _, c in runs])
+        wall = np.concatenate([w for w, _, _ in runs])
+        cpu = np.concatenate([c for _, c, _ in runs])
+        switched = np.concatenate([s for _, _, s in runs])
         print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
               f"{platform.python_version()}; load average {load[0]:.1f} before, "
               f"{load_after[0]:.1f} after")  # fmt: skip
@@ -160,18 +175,18 @@ def main() -> None:
             f"{args.repeat} passes of the §4.2.2 flight (hover, 2 m/s wall hit, recovery), "
             f"{args.link} link:"
         )
-        for label, t in (("wall", wall), ("thread CPU", cpu)):
+        kept = ~switched
+        for label, t in (("wall", wall), ("thread CPU", cpu), ("wall, kept", wall[kept])):
             p50, p99, worst = np.percentile(t, 50), np.percentile(t, 99), t.max()
             print(f"  per sample, {label:<10}: p50 {p50:6.1f} µs, p99 {p99:6.1f} µs "
                   f"(target < 150), max {worst:7.1f} µs")  # fmt: skip
-        # each sample's median over the passes: what the code costs, with the moments another
-        # process had the core (a few samples of each pass, different ones) filtered out
-        typical = np.median(np.array([w for w, _ in runs]), axis=0)
-        p50, p99 = np.percentile(typical, 50), np.percentile(typical, 99)
-        print(f"  per sample, median of the {args.repeat} passes: p50 {p50:6.1f} µs, "
-              f"p99 {p99:6.1f} µs (target < 150)")  # fmt: skip
-        per_pass = [f"{np.percentile(w, 50):.0f}/{np.percentile(w, 99):.0f}" for w, _ in runs]
-        print(f"  wall p50/p99 per pass (µs): {', '.join(per_pass)}")
+        print(f"  kept: the {kept.sum()} samples of {kept.size} during which the process kept the "
+              f"core (no context switch: {switched.sum()} had one, the scheduler giving the "
+              "core to another process, and the caches cold after it)")  # fmt: skip
+        per_pass = []
+        for w, _, s in runs:
+            per_pass.append(f"{np.percentile(w, 99):.0f}/{np.percentile(w[~s], 99):.0f}")
+        print(f"  p99 per pass, all/kept (µs): {', '.join(per_pass)}")
         link_budget(path, dialect, replies)
     from crp_onboard.fuzzy import from_dict
 
