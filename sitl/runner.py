@@ -8,7 +8,8 @@ them as they finish.
 
 Dask is the usual way to spread Python work over machines (``pip install 'crp[cluster]'``); a
 scheduler is started with ``dask scheduler`` and workers with ``dask worker tcp://HOST:8786``,
-each worker needing crp installed with the ``sim`` extra.
+each worker needing crp installed with the ``sim`` extra. How long to wait for an unreachable
+scheduler is Dask's ``distributed.comm.timeouts.connect``.
 """
 
 from __future__ import annotations
@@ -112,7 +113,9 @@ class Runner:
                 self._client = scheduler
             else:
                 try:
-                    self._client = Client(scheduler, timeout="20s")
+                    # the connect time-out is Dask's own setting (distributed.comm.timeouts
+                    # .connect, 30 s unless configured; DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT)
+                    self._client = Client(scheduler)
                 except (OSError, TimeoutError, ValueError) as exc:
                     raise ValueError(
                         f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc})"

@@ -130,9 +130,12 @@ def test_onboard_only_install_names_the_missing_extra(argv, package, extra, tmp_
 
 def test_dask_scheduler_that_cannot_be_reached(capsys):
     pytest.importorskip("distributed")
+    import dask
+
     from bridge.links import free_udp_port
 
     url = f"tcp://127.0.0.1:{free_udp_port()}"
-    code = main(["reconstruct", "--vehicle", "spiri", "--scheduler", url, "--quiet"])
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):  # Dask's own setting
+        code = main(["reconstruct", "--vehicle", "spiri", "--scheduler", url, "--quiet"])
     assert code == 2
     _one_line_error(capsys, "--scheduler", url)

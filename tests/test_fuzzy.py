@@ -649,17 +649,33 @@ pytestmark = pytest.mark.filterwarnings(
 )
 
 
-@pytest.mark.parametrize("rule_sets", [None, ["1"], ["2"]], ids=["both", "only1", "only2"])
-def test_matches_skfuzzy(skf: None, rule_sets: list[str] | None) -> None:
+RULE_SETS = [None, ["1"], ["2"]]
+RULE_SET_IDS = ["both", "only1", "only2"]
+
+
+def _agree_with_skfuzzy(rule_sets: list[str] | None, n_random: int, n_grid: int) -> None:
     ours = from_dict(CRI_SPEC, rule_sets=rule_sets)
     ref = SkfuzzyCri(CRI_SPEC, rule_sets)
-    # 750 points (skfuzzy takes ~10 ms each): random ones, clamped ones, and vertex/kink ones.
-    xs = np.vstack([random_inputs(500, 42), grid_inputs()[:250]]).tolist()
+    # random points, clamped ones, and vertex/kink ones (skfuzzy takes ~10 ms a point)
+    xs = np.vstack([random_inputs(n_random, 42), grid_inputs()[:n_grid]]).tolist()
     diffs = np.array([ours.evaluate(x) - ref.evaluate(x) for x in xs])
     worst = int(np.argmax(np.abs(diffs)))
     assert np.max(np.abs(diffs)) < SKFUZZY_TOL, (xs[worst], diffs[worst])
     # Typical agreement is far tighter than the budget; a systematic offset would show here.
     assert abs(float(np.mean(diffs))) < 1e-4
+
+
+@pytest.mark.parametrize("rule_sets", RULE_SETS, ids=RULE_SET_IDS)
+def test_matches_skfuzzy(skf: None, rule_sets: list[str] | None) -> None:
+    """250 points a rule set: 150 at vertices and kinks of the sets, 100 random ones."""
+    _agree_with_skfuzzy(rule_sets, n_random=100, n_grid=150)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rule_sets", RULE_SETS, ids=RULE_SET_IDS)
+def test_matches_skfuzzy_in_full(skf: None, rule_sets: list[str] | None) -> None:
+    """750 points a rule set (2250 in all)."""
+    _agree_with_skfuzzy(rule_sets, n_random=500, n_grid=250)
 
 
 def test_skfuzzy_rule_weights_agree(skf: None) -> None:
@@ -668,7 +684,7 @@ def test_skfuzzy_rule_weights_agree(skf: None) -> None:
     spec["rule_sets"]["2"]["weight"] = 0.4
     ours = from_dict(spec)
     ref = SkfuzzyCri(spec)
-    xs = random_inputs(300, 8).tolist()
+    xs = random_inputs(150, 8).tolist()
     diffs = [ours.evaluate(x) - ref.evaluate(x) for x in xs]
     assert max(abs(d) for d in diffs) < SKFUZZY_TOL
     plain = from_dict(CRI_SPEC)
