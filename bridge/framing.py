@@ -6,17 +6,26 @@ that is a third of the onboard process's per-sample cost, for telemetry it mostl
 A UDP datagram holds whole frames, so :func:`read_frames` walks its headers directly
 (MAVLink 2: magic 0xFD, payload length, incompatibility flags, …, 24-bit id, payload, CRC,
 13-byte signature if signed; MAVLink 1: 0xFE, length, sequence, system, component, 8-bit id),
-checks every frame's CRC (with its CRC_EXTRA), decodes the 200 Hz inputs (HIGHRES_IMU,
-ATTITUDE_QUATERNION, ATTITUDE: numbers only) itself with the dialect's own struct layout, hands
+checks every frame's CRC (with its CRC_EXTRA), decodes the messages of :data:`HOT` (the 200 Hz
+inputs and the vehicle state: numbers only) itself with the dialect's own struct layout, hands
 the other ``wanted`` ids to pymavlink's ``decode``, and returns the rest as :class:`Frame`
 undecoded, so that a flight recorder still gets every valid frame byte for byte. Anything
 unusual (no magic where a frame should start, a frame running past the datagram, a bad CRC, an
 unknown id or incompatibility flag, signing on) goes to pymavlink's robust parser from there on,
 which reports it as it always has.
+
+Sending, :func:`encode` frames a message as ``MAVLink.send`` does, without the write: the
+sender's sequence number advances with every frame (receivers count lost frames from its gaps;
+``msg.pack`` alone leaves it where it was). Unsigned MAVLink 2 frames are built here from the
+dialect's struct layout, byte for byte what pymavlink builds (trailing zero bytes of the
+payload dropped, CRC-16/MCRF4XX with CRC_EXTRA); signed or MAVLink 1 frames are left to
+pymavlink.
 """
 
 from __future__ import annotations
 
+import operator
+import struct
 from collections.abc import Container
 
 V1, V2 = 0xFE, 0xFD
@@ -54,8 +63,10 @@ class Decoded(Frame):
     __slots__ = ("__dict__",)
 
 
-# the 200 Hz inputs: fixed layouts of numbers (an array field becomes a list)
-HOT = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE")
+# fixed layouts of numbers (an array field becomes a list): the 200 Hz inputs, and the
+# vehicle-state messages that arrive in the same datagrams at 1 to 5 Hz
+HOT = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE", "HEARTBEAT", "EXTENDED_SYS_STATE",
+       "SYS_STATUS", "COMMAND_ACK")  # fmt: skip
 _layouts: dict[int, dict] = {}
 
 
@@ -69,6 +80,27 @@ def _layout(dialect) -> dict:
             table[cls.id] = (cls, list(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)))
         _layouts[key] = table
     return _layouts[key]
+
+
+_frame_tables: dict[int, dict] = {}
+_crc16s: dict[int, object] = {}
+
+
+def _crc16_of(dialect):
+    """CRC-16/MCRF4XX ``crc16(data, crc)``: fastcrc's (as pymavlink uses it) or the dialect's."""
+    key = id(dialect)
+    if key not in _crc16s:
+        _crc16s[key] = getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
+    return _crc16s[key]
+
+
+def _frame_table(dialect) -> dict:
+    """msg id → (name, CRC_EXTRA as one byte), per dialect."""
+    key = id(dialect)
+    if key not in _frame_tables:
+        _frame_tables[key] = {i: (cls.msgname, bytes((cls.crc_extra,)))
+                              for i, cls in dialect.mavlink_map.items()}  # fmt: skip
+    return _frame_tables[key]
 
 
 def _decode_hot(frame: bytes, start: int, length: int, cls, fields, system, component):
@@ -108,13 +140,56 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
     the link's pymavlink parser (robust parsing on), ``dialect`` its generated module."""
     if parser.signing.secret_key is not None or parser.buf_len() > 0:
         return parser.parse_buffer(data) or []
-    mavlink_map, hot = dialect.mavlink_map, _layout(dialect)
-    crc16 = getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
+    out, i, _incomplete = _walk(parser, dialect, data, wanted)
+    if i < len(data):
+        out += parser.parse_buffer(data[i:]) or []
+    return out
+
+
+class FrameStream:
+    """:func:`read_frames` for a byte stream (a serial port), where reads end anywhere: a frame
+    split between two reads waits here for its end, so that every whole frame takes the fast
+    way. After bad bytes pymavlink's robust parser resynchronizes, as on a datagram; the
+    partial frame it is left holding is taken back, so the stream returns to the fast way at
+    the next frame."""
+
+    def __init__(self, parser, dialect):
+        self.parser = parser
+        self.dialect = dialect
+        self.carry = b""
+
+    def read(self, data: bytes, wanted: Container[int]) -> list:
+        parser = self.parser
+        if self.carry:
+            data, self.carry = self.carry + data, b""
+        if parser.signing.secret_key is not None or parser.buf_len() > 0:
+            return parser.parse_buffer(data) or []
+        out, i, incomplete = _walk(parser, self.dialect, data, wanted)
+        if incomplete:
+            self.carry = data[i:]
+        elif i < len(data):
+            out += parser.parse_buffer(data[i:]) or []
+            held = parser.buf[parser.buf_index :]
+            if held and held[0] in (V1, V2):
+                self.carry = bytes(held)
+                parser.buf, parser.buf_index = bytearray(), 0
+                parser.expected_length = self.dialect.HEADER_LEN_V1 + 2
+        return out
+
+
+def _walk(parser, dialect, data: bytes, wanted: Container[int]) -> tuple[list, int, bool]:
+    """The whole frames from the start of ``data``: (messages, where it stopped, whether it
+    stopped at a frame that ``data`` holds only the start of)."""
+    frames, hot = _frame_table(dialect), _layout(dialect)
+    crc16 = _crc16_of(dialect)
     out: list = []
+    append = out.append
     i, n = 0, len(data)
     while i < n:
         magic = data[i]
-        if magic == V2 and n - i >= 12:
+        if magic == V2:
+            if n - i < 12:
+                return out, i, True
             flags = data[i + 2]
             if flags & ~SIGNED:
                 break
@@ -123,7 +198,9 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
             msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
             system, component = data[i + 5], data[i + 6]
             crc_at, start = i + 10 + length, 10
-        elif magic == V1 and n - i >= 8:
+        elif magic == V1:
+            if n - i < 8:
+                return out, i, True
             length = data[i + 1]
             end = i + 8 + length
             msg_id, system, component = data[i + 5], data[i + 3], data[i + 4]
@@ -131,24 +208,92 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
         else:
             break
         if end > n:
-            break
-        frame = data[i:end]
-        cls = mavlink_map.get(msg_id)
-        if cls is None:
+            return out, i, True
+        known = frames.get(msg_id)
+        if known is None:
             break  # an id this dialect does not have: the robust parser reports it
-        crc = crc16(bytes((cls.crc_extra,)), crc16(data[i + 1 : crc_at], 0xFFFF))
+        name, extra = known
+        crc = crc16(extra, crc16(data[i + 1 : crc_at], 0xFFFF))
         if crc != data[crc_at] | data[crc_at + 1] << 8:
             break
         if msg_id not in wanted:
-            out.append(Frame(frame, cls.msgname, msg_id, system, component))
+            append(Frame(data[i:end], name, msg_id, system, component))
         elif msg_id in hot:
-            out.append(_decode_hot(frame, start, length, *hot[msg_id], system, component))
+            append(_decode_hot(data[i:end], start, length, *hot[msg_id], system, component))
         else:
             try:
-                out.append(parser.decode(bytearray(frame)))
+                append(parser.decode(bytearray(data[i:end])))
             except Exception:  # pymavlink's MAVError and struct errors
                 break  # let the robust parser say what is wrong with it
         i = end
-    if i < n:
-        out += parser.parse_buffer(data[i:]) or []
-    return out
+    return out, i, False
+
+
+# ----- sending --------------------------------------------------------------------------------
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
+_encoders: dict[type, tuple] = {}
+_senders: dict[type, tuple] = {}
+
+
+def _encoder(cls) -> tuple:
+    """(payload packer, field values, CRC_EXTRA byte, id low 16 bits, id high 8 bits)."""
+    if cls not in _encoders:
+        names = cls.ordered_fieldnames
+        get = operator.attrgetter(*names) if len(names) > 1 else None
+        # number arrays are spread over the struct; a char array is one "Ns" field of bytes
+        codes = bytes(cls.native_format)[1:]
+        arrays = [i for i, (n, c) in enumerate(zip(cls.array_lengths, codes, strict=True))
+                  if n and c != ord("c")]  # fmt: skip
+        chars = [i for i, c in enumerate(codes) if c == ord("c")]
+
+        def values(msg) -> tuple | list:
+            v = get(msg) if get is not None else (getattr(msg, names[0]),)
+            if not arrays and not chars:
+                return v
+            out: list = []
+            for i, x in enumerate(v):
+                if i in arrays:
+                    out.extend(x)
+                else:
+                    out.append(x.encode() if isinstance(x, str) else x)
+            return out
+
+        _encoders[cls] = (cls.unpacker, values, bytes((cls.crc_extra,)), cls.id & 0xFFFF,
+                          cls.id >> 16)  # fmt: skip
+    return _encoders[cls]
+
+
+def _sender(mav) -> tuple:
+    """(MAVLink 2, CRC-16) of the dialect ``mav`` belongs to."""
+    cls = type(mav)
+    if cls not in _senders:
+        import sys
+
+        dialect = sys.modules[cls.__module__]
+        _senders[cls] = (float(dialect.WIRE_PROTOCOL_VERSION) == 2.0, _crc16_of(dialect),
+                         dialect.MAVLink_header)  # fmt: skip
+    return _senders[cls]
+
+
+def encode(msg, mav) -> bytes:
+    """``msg`` framed as ``mav`` sends it (see module docstring); ``mav.seq`` advances."""
+    v2, crc16, header_cls = _sender(mav)
+    if mav.signing.sign_outgoing or not v2:
+        buf = msg.pack(mav)
+    else:
+        packer, values, extra, id_low, id_high = _encoder(type(msg))
+        payload = packer.pack(*values(msg)).rstrip(b"\0") or b"\0"
+        header = _HEADER_V2.pack(V2, len(payload), 0, 0, mav.seq, mav.srcSystem,
+                                 mav.srcComponent, id_low, id_high)  # fmt: skip
+        body = header[1:] + payload
+        crc = crc16(extra, crc16(body, 0xFFFF))
+        buf = header[:1] + body + bytes((crc & 0xFF, crc >> 8))
+        # what pymavlink's pack leaves on the message: its header (source ids, sequence),
+        # payload, CRC and frame, so that it reads as a received one would
+        msg._header = header_cls(msg.id, 0, 0, len(payload), mav.seq, mav.srcSystem,
+                                 mav.srcComponent)  # fmt: skip
+        msg._payload, msg._crc, msg._msgbuf = payload, crc, buf
+    mav.seq = (mav.seq + 1) % 256
+    mav.total_packets_sent += 1
+    mav.total_bytes_sent += len(buf)
+    return buf
