@@ -126,6 +126,10 @@ def test_landed_armed_vehicle_never_arms_detection_and_take_off_waits_arm_delay(
     assert "CRP: detection armed" in texts(late)
     assert collided(late)
     assert [(c.param2, c.param3) for c in mode_commands(late)][:1] == [(6, 0)]  # Offboard
+    # the timeline's t_D is the sample whose status first says collision (the detection itself,
+    # though the robust detector publishes its ê_N a sample later)
+    first = next(s.time_usec for s in kinds(late, "CRP_STATUS") if s.collision)
+    assert core.timeline.detect_usec == first
 
 
 def test_disarm_mid_recovery_aborts_and_hands_back():

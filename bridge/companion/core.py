@@ -259,8 +259,8 @@ class OnboardCore:
         tl = self.timeline
         tl.samples += 1
         out = self.publisher.heartbeat(t)
-        if o.detected is not None:
-            tl.detect_usec = t
+        if o.detected is not None:  # published with its ê_N, a sample after t_D (robust)
+            tl.detect_usec = o.detected.time_usec
         if o.characterized is not None:
             tl.cri = o.characterized.cri
         for ph in o.phases:
