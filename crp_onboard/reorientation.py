@@ -157,7 +157,8 @@ class ReorientationControl:
         """The recovery setpoint of one sample (or the end of a stage)."""
         t = s.time_usec
         self.v_z.update(s)
-        self.away.update(s)
+        if self.p.away_distance > 0.0:  # the away stage's estimate, only when it is on
+            self.away.update(s)
         if (t - self.t_detect) * 1e-6 > self.p.timeout:
             self._finish(t, Phase.ABORTED, f"CRP: aborted, not upright {self.p.timeout:g} s after "
                          "detection", severity=2)  # fmt: skip

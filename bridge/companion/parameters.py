@@ -41,6 +41,10 @@ class ParameterReader:
 
     def retry(self, t_usec: int) -> list:
         """The requests again, once a second (from the first sample on)."""
+        if self.hover_thrust is not None and (
+            self.guided_thrust is not None or self.vehicle.autopilot is not Autopilot.ARDUPILOT
+        ):
+            return []  # all answered: nothing to ask again
         if self._asked_usec is None:
             self._asked_usec = t_usec
         elif t_usec - self._asked_usec >= PARAM_RETRY_US:
