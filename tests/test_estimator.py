@@ -94,3 +94,27 @@ def test_estimator_status_reports_the_estimators_own_innovations():
             assert 0.0 < np.max(ratios) < 1.0 and 0.0 < m.pos_horiz_accuracy < 0.005
         else:  # perfect estimation: nothing to report
             assert np.max(ratios) == 0.0 and m.pos_horiz_accuracy == 0.0
+
+
+def test_a_reset_in_flight_starts_the_filter_settled():
+    """A scenario starting in flight (crp gap's trials, 0.25 s before a collision): the reset
+    state is the estimate at that sample, and the filter starts from its steady covariance, so
+    the first position fixes' noise and the first prediction do not throw the velocity off."""
+    from sitl.sensors.estimator import Estimator
+
+    dt, g = 0.005, 9.80665
+    est = Estimator(load_estimator_params(), g, dt, seed=3)
+    v = np.array([2.25, -0.67, 0.06])  # m/s NED, level flight at 2.25 m/s
+    p0 = np.array([0.64, 0.0, -2.0])
+    est.reset(p0, v, (1.0, 0.0, 0.0, 0.0))
+    specific_force = np.array([0.0, 0.0, -g])  # FRD, level unaccelerated flight
+    errors = []
+    for k in range(40):  # 0.2 s
+        est.update(np.zeros(3), specific_force, p0 + v * k * dt, 0.0)
+        errors.append(np.linalg.norm(est.velocity - v))
+    assert errors[0] == 0.0  # the reset's own sample: nothing to predict yet
+    # the steady-state velocity σ is ~2.4 cm/s per axis: never the metres per second that a
+    # boot-time (1 m/s)² uncertainty lets 2 mm position noise cause
+    assert max(errors) < 0.15
+    cov = est._steady_covariance()
+    assert 0.005 < np.sqrt(cov[1, 1]) < 0.1 and np.sqrt(cov[0, 0]) < 0.002

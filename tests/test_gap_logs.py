@@ -228,6 +228,9 @@ def test_no_effect_needs_no_effect(logs_root):
 
     ev = rep["evidence"]
     assert within_noise(rep["where"]["gap"], ev["combined_z"]) and not ev["subset"]
+    # the logs and the noise replicas fly on the autopilot's noisy estimate: noise changes the
+    # trajectories, so the null case is a measurement (it could fail), not 0.00 σ by construction
+    assert rep["where"]["gap"] > 0.0 and np.ptp(ev["trial_z"]) > 0.0
 
 
 class FrameRinging(Effect):

@@ -179,6 +179,7 @@ def _fly(task) -> dict:
         companion="inprocess",
         seed=t.seed,
         noise=noise,
+        estimate=noise,  # a real autopilot flies on its noisy estimate, not the truth
         tlog=str(Path(out) / f"{t.name}.tlog"),
         vehicle=change.vehicle,
         effects=effects,

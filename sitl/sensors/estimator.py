@@ -85,6 +85,7 @@ class Estimator:
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
         self._cov = np.array([[self.p.position_std**2 + 1e-6, 0.0], [0.0, 1.0]])  # per axis
+        self._fresh = False  # True between reset() and the first update()
         # innovation test ratios as EKF2 reports them (innovation² / (gate² · its variance),
         # gate 5σ; under 1 passes), for ESTIMATOR_STATUS
         self.pos_horiz_ratio = 0.0
@@ -92,15 +93,46 @@ class Estimator:
         self.yaw_ratio = 0.0
 
     def reset(self, position, velocity, q) -> None:
-        """Start from a known state (the vehicle at rest where it boots, or a scenario's)."""
+        """Start from a known state (the vehicle at rest where it boots, or a scenario's),
+        given at the sample whose measurements the next :meth:`update` brings.
+
+        The filter starts as if it had been running: its position/velocity covariance is the
+        steady state of its own recursion, not the boot-time (1 m/s)² velocity uncertainty
+        that would let the first position fixes' noise, and the first sample's prediction,
+        pull the velocity by metres per second (a scenario starting in flight, 0.25 s before a
+        collision, would otherwise fly its approach on a transient)."""
         self.position = np.array(position, dtype=float)
         self.velocity = np.array(velocity, dtype=float)
         self.q = np.array(q, dtype=float) / np.linalg.norm(q)
         self.bias = np.zeros(3)
+        self._cov = self._steady_covariance()
+        self._fresh = True
+
+    def _steady_covariance(self) -> np.ndarray:
+        """The (p, v) covariance the per-axis Kalman filter converges to (its Riccati
+        recursion iterated to a fixed point), m² and (m/s)²."""
+        dt, p = self.dt, self.p
+        f = np.array([[1.0, dt], [0.0, 1.0]])
+        gq = np.array([0.5 * dt * dt, dt])
+        r = max(p.position_std, 1e-6) ** 2
+        cov = np.array([[r + 1e-6, 0.0], [0.0, 1.0]])
+        for _ in range(20000):
+            pred = f @ cov @ f.T + np.outer(gq, gq) * p.accel_std**2
+            gain = pred[:, 0] / (pred[0, 0] + r)
+            new = pred - np.outer(gain, pred[0, :])
+            if np.allclose(new, cov, rtol=1e-9, atol=0.0):
+                return new
+            cov = new
+        return cov
 
     def update(self, gyro, accel, true_position, true_yaw: float) -> None:
         """One sample: IMU reading (rad/s, m/s² FRD) and the pose motion capture would see."""
         p, dt = self.p, self.dt
+        if self._fresh:
+            # the sample :meth:`reset` gave the state at: nothing to predict or correct yet
+            self._fresh = False
+            self.rates = np.asarray(gyro, dtype=float) - self.bias
+            return
         # ----- attitude
         e_tilt = np.zeros(3)
         norm = float(np.linalg.norm(accel))

@@ -79,7 +79,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
         until=None, faults: dict | None = None, signing=None, vehicle=None,
         effects: list | None = None, messages: list | None = None,
-        autopilot: str = "px4", controllers=None) -> Flight:  # fmt: skip
+        autopilot: str = "px4", controllers=None, estimate: bool = False) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -90,14 +90,16 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     ``sitl.effects.Effect`` plug-ins added to the simulator. ``messages``, if given, receives
     every message sent and received, in order, as a tlog would hold them (crp gap's logs).
     ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml.
-    ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter)."""
+    ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter).
+    ``estimate``: the controllers fly on the estimator's output from the noisy sensors (as PX4
+    flies on EKF2's), not on the true state (``ServerOptions.estimate``)."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
     if companion not in (None, "inprocess"):
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
-                         tlog=tlog, ground=ground, signing=signing,
+                         tlog=tlog, ground=ground, signing=signing, estimate=estimate,
                          personality=personality(autopilot))  # fmt: skip
     server = SitlServer(vehicle or load_vehicle(sc.vehicle), controllers or load_controllers(),
                         sc, opts,
