@@ -17,12 +17,13 @@ named, pairs yielding the pair or "low confidence", and every fit that ended on 
 strength each) to the matrix.
 
     python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--jobs N]
-        [--current] [--only NAME,...]
+        [--current] [--only NAME,...] [--out results.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import tempfile
@@ -327,6 +328,77 @@ def outcome(kind: str, families: tuple[str, ...], rep: dict) -> tuple[str, bool]
     return (f"{status}: {verdict}", verdict == families[0])
 
 
+def _answer(rep: dict) -> str:
+    """What the diagnosis said, as a confusion-matrix column: the named family (or the pair
+    forward selection accepted), else the status."""
+    if rep["verdict"] is None:
+        return rep["status"]
+    return "+".join(_selected(rep)) or rep["verdict"]
+
+
+def confusion(title: str, rows: list) -> str:
+    """Rows: the true family (a pair's two, "none" for noise only, "out: …" outside the
+    library); columns: what was named (or the status when nothing was); counts."""
+    truth = [
+        "+".join(fam) if kind == "pair" else fam[0] if fam else ("none" if kind == "none" else
+                                                                  f"out: {label}")
+        for label, kind, fam, *_ in rows
+    ]  # fmt: skip
+    answers = [_answer(r[3]) for r in rows]
+    cols = sorted(set(answers), key=lambda c: (c in STATUSES, c))
+    lines = [f"\nconfusion matrix, {title}: rows the true family, columns the verdict"]
+    width = max(len(t) for t in truth) + 1
+    lines.append(" " * width + " | " + " | ".join(cols))
+    for t in dict.fromkeys(truth):
+        counts = [sum(1 for tt, a in zip(truth, answers, strict=True) if tt == t and a == c)
+                  for c in cols]  # fmt: skip
+        lines.append(
+            f"{t:{width}s} | "
+            + " | ".join(f"{n if n else '.':>{len(c)}}" for n, c in zip(counts, cols, strict=True))
+        )
+    return "\n".join(lines)
+
+
+def dump(path: str, trials: int, seed: int, rows: list) -> None:
+    """Every case so far, as JSON (written after each case: a long run can be stopped)."""
+    Path(path).write_text(json.dumps(
+        {
+            "trials": trials,
+            "seed": seed,
+            "cases": [
+                {
+                    "label": label,
+                    "kind": kind,
+                    "families": list(families),
+                    "outcome": what,
+                    "ok": ok,
+                    "gap": rep["where"]["gap"],
+                    "combined_z": rep["evidence"]["combined_z"],
+                    "subset": rep["evidence"]["subset"],
+                    "trial_z": rep["evidence"]["trial_z"],
+                    "verdict": rep["verdict"],
+                    "status": rep["status"],
+                    "selected": _selected(rep),
+                    "ranking": [
+                        {k: r[k] for k in ("effect", "shrink", "p", "heldout_gap_before",
+                                           "heldout_gap_after")}
+                        | {"params": {n: v["value"] for n, v in r["params"].items()}}
+                        for r in rep["ranking"][:5]
+                    ],
+                    "warnings": rep["warnings"],
+                    "simulations": rep["simulations"],
+                    "explanation": rep["explanation"],
+                }
+                for label, kind, families, rep, what, ok in rows
+            ],
+        },
+        indent=1,
+    ))  # fmt: skip
+
+
+STATUSES = ("low confidence", "unexplained", "no effect needed")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=10)
@@ -334,6 +406,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--current", action="store_true", help="add the library's own forms")
     ap.add_argument("--only", help="comma-separated case labels (substrings)")
+    ap.add_argument("--out", help="write every case's outcome and ranking there (JSON)")
     args = ap.parse_args()
     cases = [(label, kind, fam, facs, None) for label, kind, fam, facs in CASES]
     if args.current:
@@ -372,42 +445,44 @@ def main() -> None:
             )
             for w in rep["warnings"]:
                 print(f"      bound: {w}", flush=True)
+            if args.out:
+                dump(args.out, args.trials, args.seed, rows)
     elapsed = time.perf_counter() - start
 
-    fams = sorted({f for _, kind, fam, *_ in rows for f in fam})
-    cols = [*fams, "(none)"]
-    print(
-        "\nconfusion matrix: rows the withheld family (single in-library cases), "
-        "columns the verdict"
-    )
-    print(" " * 22 + " ".join(f"{c[:7]:>7s}" for c in cols))
-    for fam in fams:
-        counts = [0] * len(cols)
-        for _, kind, families, rep, *_ in rows:
-            if kind == "in" and families[0] == fam:
-                v = rep["verdict"]
-                counts[cols.index(v) if v in cols else len(cols) - 1] += 1
-        if any(counts):
-            print(f"{fam:21s} " + " ".join(f"{c:7d}" for c in counts))
+    for title, subset in (
+        ("independent forms", [r for r in rows if not r[0].startswith("library form")]),
+        ("library forms (--current)", [r for r in rows if r[0].startswith("library form")]),
+    ):
+        if subset:
+            print(confusion(title, subset))
+    in_rows = [r for r in rows if r[1] == "in"]
+    for title, subset in (
+        ("independent forms", [r for r in in_rows if not r[0].startswith("library form")]),
+        ("library forms", [r for r in in_rows if r[0].startswith("library form")]),
+    ):
+        if not subset:
+            continue
+        named = sum(
+            1
+            for _, _, fam, rep, _, _ in subset
+            if rep["verdict"] == fam[0]
+            and rep["ranking"][0]["shrink"] >= 0.5
+            and rep["ranking"][0]["p"] <= 0.05
+        )
+        wrong = sum(1 for _, _, fam, rep, _, _ in subset if rep["verdict"] not in (None, fam[0]))
+        print(
+            f"\nin-library, {title}: withheld family named (shrink ≥ 50 %, p ≤ 0.05) "
+            f"{named}/{len(subset)} ({100 * named / len(subset):.0f} %), another family named "
+            f"{wrong}"
+        )
 
     def score(kind):
         sel = [ok for _, k, *_, ok in rows if k == kind]
         return f"{sum(sel)}/{len(sel)}"
 
-    in_rows = [r for r in rows if r[1] == "in"]
-    named = sum(
-        1
-        for _, _, fam, rep, _, _ in in_rows
-        if rep["verdict"] == fam[0]
-        and rep["ranking"][0]["shrink"] >= 0.5
-        and rep["ranking"][0]["p"] <= 0.05
-    )
-    wrong = sum(1 for _, _, fam, rep, _, _ in in_rows if rep["verdict"] not in (None, fam[0]))
     bounds = sum(len(r[3]["warnings"]) for r in rows)
     print(
-        f"\nin-library: withheld family named (shrink ≥ 50 %, p ≤ 0.05) {named}/{len(in_rows)}"
-        f" ({100 * named / max(len(in_rows), 1):.0f} %), another family named {wrong}"
-        f"\nnoise only, 'no effect needed': {score('none')}"
+        f"noise only, 'no effect needed': {score('none')}"
         f"\nout of library, nothing named: {score('out')}"
         f"\npairs, the pair or 'low confidence'/'unexplained': {score('pair')}"
         f"\nfits reported on a bound: {bounds}"
