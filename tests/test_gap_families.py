@@ -19,7 +19,12 @@ from sitl.sensors.imu import Imu, ImuSample
 from sitl.simulator import Simulator, Wall
 from sitl.unmodelled.delay import FractionalDelay
 from sitl.unmodelled.mass import MassProperties
-from sitl.unmodelled.propulsion import ActuatorLatency, ContactThrustLoss, RotorThrustSpread
+from sitl.unmodelled.propulsion import (
+    ActuatorLatency,
+    ContactThrustLoss,
+    PerRotorMotorLag,
+    RotorThrustSpread,
+)
 from sitl.unmodelled.sensing import ImuLatency, SensorError
 from sitl.vehicle import load_vehicle
 
@@ -85,6 +90,28 @@ def test_rotor_spread_keeps_the_total_thrust():
     g = eff.thrust_gain(snap())
     assert g.sum() == pytest.approx(4.0)
     assert g[0] + g[1] - g[2] - g[3] == pytest.approx(4 * 0.05)  # starboard stronger
+
+
+def test_each_motor_follows_its_own_time_constant():
+    # any four time constants are a mean and three spreads (rotors SF, SR, PR, PF)
+    eff = PerRotorMotorLag(0.045, roll=-0.005, pitch=0.0, diagonal=-0.010)
+    assert eff.taus == pytest.approx([0.03, 0.05, 0.04, 0.06])
+    s = snap(rotor_speeds=np.full(4, 400.0))
+    out = [eff.motor_command(s, np.full(4, 500.0)) for _ in range(8)]  # a step at 200 Hz
+    t = 0.005 * np.arange(1, 9)
+    expected = 400.0 + 100.0 * (1.0 - np.exp(-t[:, None] / eff.taus[None, :]))
+    assert np.array(out) == pytest.approx(expected, rel=1e-9)  # the exact first-order step
+    model = SimpleNamespace(_replace=lambda **kw: kw)
+    assert eff.plant(model) == {"motor_tau": 0.0}  # the physics flies ideal motors under it
+    navi = load_vehicle("navi")
+    fam = LIBRARY["motor-dynamics"]
+    nominal = {p.name: p.nominal_value(navi) for p in fam.parameters}
+    same = apply(Context(navi, ()), [("motor-dynamics", {**nominal, "time_constant": 0.04})])
+    assert same.vehicle.motor_tau == 0.04 and same.effects == []  # no spread: the kernel's lag
+    spread = {**nominal, "time_constant": 0.045, "tau_roll": -5.0, "tau_diagonal": -10.0}
+    lags = [e for e in apply(Context(navi, ()), [("motor-dynamics", spread)]).effects
+            if isinstance(e, PerRotorMotorLag)]  # fmt: skip
+    assert len(lags) == 1 and lags[0].taus == pytest.approx([0.03, 0.05, 0.04, 0.06])
 
 
 def test_sensor_scale_and_bias_per_axis():

@@ -41,6 +41,7 @@ from sitl.unmodelled.mass import MassProperties
 from sitl.unmodelled.propulsion import (
     ActuatorLatency,
     ContactThrustLoss,
+    PerRotorMotorLag,
     RotorThrustSpread,
     WallEffect,
 )
@@ -273,9 +274,14 @@ def _friction(v, ctx):
 
 
 def _motor(v, ctx):
-    veh = replace(ctx.vehicle, motor_tau=v["time_constant"])
     latency = v["latency"] * 1e-3
-    return Change(veh, [ActuatorLatency(latency)] if latency > 0 else [])
+    effects = [ActuatorLatency(latency)] if latency > 0 else []
+    spread = [v.get(k, 0.0) * 1e-3 for k in ("tau_roll", "tau_pitch", "tau_diagonal")]
+    if any(spread):
+        # one time constant per rotor: the effect's lag, the physics on ideal motors
+        lag = PerRotorMotorLag(v["time_constant"], *spread)
+        return Change(replace(ctx.vehicle, motor_tau=v["time_constant"]), [*effects, lag])
+    return Change(replace(ctx.vehicle, motor_tau=v["time_constant"]), effects)
 
 
 def _imu_position(v, ctx):
@@ -517,7 +523,7 @@ for _c in (
     Candidate(
         "motor-dynamics",
         "control and latency",
-        "first-order motor time constant and actuator latency",
+        "first-order motor time constant, its rotor-to-rotor spread, and actuator latency",
         (
             Parameter(
                 "time_constant",
@@ -525,8 +531,15 @@ for _c in (
                 (0.02, 0.05, 0.1),
                 nominal_of=lambda v: v.motor_tau,
                 bounds=(0.0, 0.2),
+                centre=0.04,  # the star's spreads are tried about a typical 40 ms motor
             ),
             Parameter("latency", "ms", (10.0, 20.0, 40.0), nominal=0.0, bounds=(0.0, 100.0)),
+            # rotor-to-rotor spread of the time constant, rotor-spread's patterns: starboard
+            # slower (roll), front slower (pitch), one diagonal slower
+            *(
+                Parameter(f"tau_{axis}", "ms", (-10.0, 10.0), nominal=0.0, bounds=(-50.0, 50.0))
+                for axis in ("roll", "pitch", "diagonal")
+            ),
         ),
         _motor,
         design="star",

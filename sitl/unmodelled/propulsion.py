@@ -120,6 +120,35 @@ class WallEffect(Effect):
         return 1.0 + self.coefficient * (self.radius / d) ** 2
 
 
+class PerRotorMotorLag(Effect):
+    """Each motor follows its command with its own first-order time constant (ESCs and motors
+    not matched): τ_j = τ + roll s_roll,j + pitch s_pitch,j + diagonal s_diag,j (s), with
+    :class:`RotorThrustSpread`'s sign patterns (four rotors, four numbers: any set of four
+    time constants), floored at 0 (an ideal motor).
+
+    The lag is this effect's, per rotor, on the simulator's step (200 Hz in a SITL flight):
+    the exact zero-order-hold discretisation Ω_{k+1} = Ω_k + (1 − e^(−Δt/τ_j)) (Ω_cmd − Ω_k);
+    the physics flies ideal motors under it (``plant``), the autopilot keeps its vehicle file.
+    """
+
+    def __init__(self, tau: float, roll: float = 0.0, pitch: float = 0.0, diagonal: float = 0.0,
+                 step: float = 0.005):  # fmt: skip
+        taus = tau + np.array([roll, pitch, diagonal], dtype=float) @ RotorThrustSpread.PATTERNS
+        self.taus = np.maximum(taus, 0.0)  # (4,) s
+        with np.errstate(divide="ignore"):
+            self.a = np.where(self.taus > 0.0, -np.expm1(-step / self.taus), 1.0)
+        self.omega: np.ndarray | None = None
+
+    def plant(self, model):
+        return model._replace(motor_tau=0.0)
+
+    def motor_command(self, snap: Snapshot, cmd: np.ndarray) -> np.ndarray:
+        if self.omega is None:  # the motors spun at their current speed before the record
+            self.omega = np.array(snap.rotor_speeds, dtype=float)
+        self.omega = self.omega + self.a * (np.asarray(cmd, dtype=float) - self.omega)
+        return self.omega.copy()
+
+
 class ActuatorLatency(Effect):
     """Rotor commands reach the motors ``latency`` seconds late (ESC protocol, PWM period).
 
