@@ -346,6 +346,7 @@ def _add_study(sub) -> None:
     s.add_argument("--trials", type=positive_int, default=8, help="trials [8]")
     s.add_argument("--seed", type=int, default=1, help="seed of the draws and the noise [1]")
     s.add_argument("--no-noise", action="store_true", help="perfect sensing")
+    add_workers(s)
 
 
 def register(sub) -> None:

@@ -136,3 +136,13 @@ def test_dask_scheduler_that_cannot_be_reached(capsys):
     code = main(["reconstruct", "--vehicle", "spiri", "--scheduler", url, "--quiet"])
     assert code == 2
     _one_line_error(capsys, "--scheduler", url)
+
+
+def test_synthetic_logs_runs_on_the_workers_it_is_given(tmp_path, capsys):
+    # the command takes the studies' --jobs/--scheduler (it once failed on a missing args.jobs)
+    out = tmp_path / "logs"
+    assert main(["study", "synthetic-logs", str(out), "--trials", "3", "--jobs", "1"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "manifest.toml", "t01.tlog", "t02.tlog", "t03.tlog"
+    ]  # fmt: skip
+    assert "wrote 3 trials" in capsys.readouterr().out
