@@ -405,7 +405,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--current", action="store_true", help="add the library's own forms")
-    ap.add_argument("--only", help="comma-separated case labels (substrings)")
+    ap.add_argument("--only", help="comma-separated case labels (substrings), run in that order")
     ap.add_argument("--out", help="write every case's outcome and ranking there (JSON)")
     args = ap.parse_args()
     cases = [(label, kind, fam, facs, None) for label, kind, fam, facs in CASES]
@@ -416,7 +416,9 @@ def main() -> None:
         ]
     if args.only:
         keys = [k.strip() for k in args.only.split(",")]
-        cases = [c for c in cases if any(k in c[0] for k in keys)]
+        # in the order given (a long run does the cases that matter most first)
+        picked = [c for k in keys for c in cases if k in c[0]]
+        cases = [c for i, c in enumerate(picked) if c not in picked[:i]]
     cache = Cache()
     rows = []
     start = time.perf_counter()

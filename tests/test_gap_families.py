@@ -183,6 +183,23 @@ def _quadratic_fit(optimum: float, limits=(0.0, 10.0)):
     return union, search, calls
 
 
+def test_a_star_family_also_tries_its_axes_optima_combined():
+    # one weak rotor is a roll, a pitch and a diagonal spread at once: near no point of the
+    # star, which tries each alone; the axes' parabola vertices, combined, are that point
+    from sitl.gap.diagnose import _star_combination
+
+    navi = load_vehicle("navi")
+    fam = LIBRARY["rotor-spread"]
+    grid = fam.grid(navi)
+    truth = {"roll": 2.25, "pitch": 2.25, "diagonal": -2.25}
+    loss = [1.0 + sum((g[k] - truth[k]) ** 2 for k in truth) for g in grid]
+    gaps = np.array([[x] * 5 for x in loss])
+    point = _star_combination(fam, navi, grid, gaps, grid.index(fam.nominal(navi)))
+    assert point == pytest.approx(truth)
+    flat = np.ones((len(grid), 5))  # nothing to gain along any axis: the centre, no new point
+    assert _star_combination(fam, navi, grid, flat, 0) is None
+
+
 def test_a_fit_beyond_the_grid_widens_the_search_and_lands_inside_the_bounds():
     union, search, calls = _quadratic_fit(3.3)
     assert search.widened == ["x"] and search.box["x"][1] > 2.0
@@ -211,6 +228,47 @@ def test_an_effect_in_a_few_trials_is_fitted_on_them():
     gaps[[5, 7]] = 0.0
     ev = _per_trial_evidence(trials, gaps, 0.0)
     assert not ev["subset"] and ev["standing_out"] == ["t2"] and len(ev["fitted_on"]) == 10
+
+
+def test_an_effect_one_sensor_sees_stands_out_in_that_sensors_signals(monkeypatch):
+    """A lever arm lives in the accelerometer's three signals: per sensor it stands out there
+    alone, and the gap over those signals is five times the gap over all fifteen (in real
+    flights the correlated position and velocity residuals also widen the all-signal spread);
+    noise alone stands out in no sensor (``diagnose._group_evidence``, ``_restrict``)."""
+    from sitl.gap import diagnose as dg
+    from sitl.gap import residuals
+
+    monkeypatch.setattr(dg, "_aligned", lambda t, sim: (sim, 0.0))  # sims are signal arrays
+    rng = np.random.default_rng(11)
+    n, bins = 200, np.repeat(np.arange(40), 5)
+
+    def trials(offset):
+        out = []
+        for _ in range(8):
+            al = residuals.Aligned(tau=np.arange(n) * 0.005, real=None, bins=bins, n_bins=40,
+                                   t_c=0.0, measurement_var=np.zeros(15))  # fmt: skip
+            devs = [rng.standard_normal((n, 15)) for _ in range(6)]  # replicas − nominal
+            real = rng.standard_normal((n, 15))
+            real[:, :3] += offset  # the accelerometer reads off
+            noise, expected = residuals.bin_noise(al, devs)
+            t = dg.Trial("t", None, None, 0.0, 0.0, None, None, al,
+                         residuals.bin_means(al, real), {}, None, noise, expected)  # fmt: skip
+            t.deviations = devs
+            out.append(t)
+        return out
+
+    nominal = [np.zeros((n, 15))] * 8
+    quiet = dg._group_evidence(trials(0.0), nominal)
+    assert max(quiet.values()) < dg.GROUP_Z
+    seen = trials(0.4)
+    groups = dg._group_evidence(seen, nominal)
+    assert groups["accelerometer"] >= dg.GROUP_Z
+    assert max(v for k, v in groups.items() if k != "accelerometer") < dg.GROUP_Z
+    whole = [dg._gap(t, s) for t, s in zip(seen, nominal, strict=True)]
+    dg._restrict(seen, residuals.GROUPS["accelerometer"])
+    alone = [dg._gap(t, s) for t, s in zip(seen, nominal, strict=True)]
+    assert seen[0].columns == [0, 1, 2]
+    assert np.median(alone) > 3 * np.median(whole) > 0  # five times less diluted
 
 
 # ----- the contact law per contact ------------------------------------------------------------

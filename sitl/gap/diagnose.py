@@ -30,6 +30,10 @@ REFINE_TOP = 3  # candidates fitted continuously beyond their grid
 SUBSET_Z = 4.0  # a trial stands out from noise at this many replica σ ...
 SUBSET_MIN = 3  # ... and this many such trials are an effect acting in a subset
 Z_CLIP = 3.0  # a trial's z counts at most this much in the trials' combined z
+# one sensor's signals stand out when their combined z reaches this, with all signals within
+# noise: five sensors are looked at, and each trial's z has only its six replicas' spread for
+# a scale (heavy-tailed); on noise alone (10 trials) the largest of the five was 3.9
+GROUP_Z = 5.0
 
 
 @dataclass
@@ -52,6 +56,9 @@ class Trial:
     # aligned replica signals minus the noise-free simulation's, (N, 15) each
     deviations: list = field(default_factory=list)
     null_spread: float = math.inf  # standard deviation of the replicas' own gaps
+    # the signals the gap is taken over (all; or one sensor's, residuals.GROUPS, when only it
+    # stands out from noise)
+    columns: list[int] | slice = field(default_factory=lambda: slice(None))
 
 
 def _resim_task(task) -> TrialLog:
@@ -146,8 +153,12 @@ def _aligned(trial: Trial, sim: TrialLog) -> tuple[np.ndarray, float]:
 
 def _gap(trial: Trial, sim: TrialLog) -> float:
     s, _ = _aligned(trial, sim)
+    c = trial.columns
     return residuals.trial_gap(
-        residuals.bin_means(trial.al, s), trial.real_binned, trial.noise, trial.expected
+        residuals.bin_means(trial.al, s)[:, c],
+        trial.real_binned[:, c],
+        trial.noise[:, c],
+        trial.expected,
     )
 
 
@@ -195,6 +206,29 @@ def diagnose(
         before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
         baseline = residuals.systematic(before)
         evidence = _per_trial_evidence(trials, before, baseline)
+        groups = _group_evidence(trials, nominal)
+        evidence["group_z"] = groups
+        evidence["signals"] = "all"
+        loudest = max(groups, key=groups.get)
+        if (
+            fit.within_noise(baseline, evidence["combined_z"])
+            and not evidence["subset"]
+            and groups[loudest] >= GROUP_Z
+        ):
+            # all signals together are within noise, but one sensor's stand out: the effect is
+            # seen by that sensor alone; the gap (fits, shrink, verdict) is taken over its signals
+            _restrict(trials, residuals.GROUPS[loudest])
+            before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
+            baseline = residuals.systematic(before)
+            evidence = _per_trial_evidence(trials, before, baseline) | {
+                "group_z": groups,
+                "signals": loudest,
+            }
+            note = (
+                f"all signals together are within noise, but the {loudest}'s stand out "
+                f"(combined z {groups[loudest]:.1f} ≥ {GROUP_Z:g}): the gap is taken over them"
+            )
+            evidence["explanation"] = "; ".join(x for x in (note, evidence["explanation"]) if x)
         # the fits run on the trials the effect acts in: all, or the subset that stands out
         fit_trials = [trials[i] for i in evidence["fitted_on"]]
         fit_baseline = residuals.systematic(before[evidence["fitted_on"]])
@@ -278,7 +312,44 @@ def _fit_candidate(
     gaps = np.array(
         [[_gap(t, logs[g * n + j]) for j, t in enumerate(trials)] for g in range(len(grid))]
     )
+    if cand.design == "star":
+        # the star tries each parameter alone; an effect that is a combination of them (one
+        # weak rotor is a roll, a pitch and a diagonal spread at once) is near none of its
+        # points: the axes' own optima, combined, are one more point
+        point = _star_combination(cand, vehicle, grid, gaps, nominal)
+        if point is not None and point not in grid:
+            extra = runner.run([(t.setup, [*chosen, (name, point)], None) for t in trials], name)
+            grid = [*grid, point]
+            gaps = np.vstack([gaps, [_gap(t, log) for t, log in zip(trials, extra, strict=True)]])
     return fit.leave_one_out(name, grid, gaps, nominal)
+
+
+def _star_combination(cand, vehicle, grid: list[dict], gaps: np.ndarray, nominal: int):
+    """Each parameter's optimum along its axis of the star (the vertex of the parabola through
+    the best axis point and its neighbours, kept between them), all at once; None when that
+    is the centre."""
+    loss = fit._relative(gaps, nominal).sum(axis=1)
+    centre = {p.name: p.centre_value(vehicle) for p in cand.parameters}
+    point = dict(centre)
+    for p in cand.parameters:
+        axis = sorted(
+            (g[p.name], float(loss[i]))
+            for i, g in enumerate(grid)
+            if all(g[q.name] == centre[q.name] for q in cand.parameters if q is not p)
+        )
+        if len(axis) < 2 or not all(math.isfinite(v) for _, v in axis):
+            continue
+        # ties go to the centre: a parameter moves only where its axis does better
+        k = min(range(len(axis)), key=lambda i: (axis[i][1], abs(axis[i][0] - centre[p.name])))
+        x = axis[k][0]
+        if 0 < k < len(axis) - 1:
+            (x0, y0), (x1, y1), (x2, y2) = axis[k - 1 : k + 2]
+            den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
+            if den != 0.0:
+                num = (x1 - x0) ** 2 * (y1 - y2) - (x1 - x2) ** 2 * (y1 - y0)
+                x = float(np.clip(x1 - 0.5 * num / den, x0, x2))
+        point[p.name] = x
+    return None if point == centre else point
 
 
 # evaluations per search box of the continuous fit: a few per parameter
@@ -376,6 +447,39 @@ def _warnings(ranked: list[dict], effect: str | None) -> list[str]:
                 "the data may want a value the bounds exclude, or another effect"
             )
     return out
+
+
+def _group_evidence(trials: list[Trial], nominal: list[TrialLog]) -> dict[str, float]:
+    """Per sensor (residuals.GROUPS): the trials' combined z (Stouffer, each trial's gap over
+    its signals against its own replicas' spread, clipped at ±Z_CLIP)."""
+    z: dict[str, list[float]] = {name: [] for name in residuals.GROUPS}
+    for t, sim in zip(trials, nominal, strict=True):
+        if len(t.deviations) < 2:
+            continue
+        reps = [residuals.bin_means(t.al, r) ** 2 / t.noise for r in t.deviations]
+        s, _ = _aligned(t, sim)
+        data = (t.real_binned - residuals.bin_means(t.al, s)) ** 2 / t.noise
+        for name, cols in residuals.GROUPS.items():
+            c = list(cols)
+            levels = [float(np.nanmean(r[:, c])) for r in reps]
+            g = float(np.nanmean(data[:, c])) - float(np.median(levels))
+            spread = float(np.std(levels, ddof=1))
+            z[name].append(g / max(spread, 1e-9) if math.isfinite(g) else 0.0)
+    out = {}
+    for name, zs in z.items():
+        zc = np.clip(zs, -Z_CLIP, Z_CLIP)
+        out[name] = float(np.sum(zc) / math.sqrt(len(zc))) if len(zc) else 0.0
+    return out
+
+
+def _restrict(trials: list[Trial], cols: tuple[int, ...]) -> None:
+    """Take every trial's gap over ``cols`` only: its E₀ and null spread from its replicas on
+    those signals."""
+    for t in trials:
+        levels = residuals.replica_levels(t.al, t.deviations, t.noise, list(cols))
+        t.columns = list(cols)
+        t.expected = float(np.median(levels))
+        t.null_spread = float(np.std(levels, ddof=1)) if len(levels) > 1 else math.inf
 
 
 def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) -> dict:

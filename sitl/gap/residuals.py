@@ -111,6 +111,25 @@ def bin_noise(al: Aligned, deviations: list[np.ndarray]) -> tuple[np.ndarray, fl
     return noise, float(np.median(levels)) if levels else 1.0
 
 
+# The signals by sensor: an effect seen by one sensor alone (an accelerometer lever arm) is
+# diluted in the mean over all 15 signals, whose spread the trajectory-level (strongly
+# correlated) position and velocity residuals dominate; per group it stands out.
+GROUPS: dict[str, tuple[int, ...]] = {
+    "accelerometer": (0, 1, 2),
+    "gyroscope": (3, 4, 5),
+    "attitude": (6, 7, 8),
+    "position": (9, 10, 11),
+    "velocity": (12, 13, 14),
+}
+
+
+def replica_levels(al: Aligned, deviations: list[np.ndarray], noise: np.ndarray,
+                   columns=slice(None)) -> list[float]:  # fmt: skip
+    """Each noise replica's mean z² over the bins and ``columns`` (its gap before E₀)."""
+    return [float(np.nanmean(bin_means(al, r)[:, columns] ** 2 / noise[:, columns]))
+            for r in deviations]  # fmt: skip
+
+
 def null_spread(al: Aligned, deviations: list[np.ndarray], noise: np.ndarray) -> float:
     """Standard deviation of the replicas' own gaps (``bin_noise``'s levels): how far a trial's
     gap strays from 0 through noise alone. Infinite with fewer than two replicas."""
