@@ -9,15 +9,19 @@ pack every reply (CRP_STATUS, NAMED_VALUE_FLOAT, setpoints, STATUSTEXT, commands
 timed. Target: p99 under 150 µs per sample, so that an ODROID-class board (several times slower
 than this machine) stays far inside the 5 ms sample period. Beside the wall time of the path,
 its thread CPU time (``time.thread_time_ns``: the same path without the time the process was
-descheduled, which on a shared, loaded machine is most of a wall-clock p99) and the load
-average are printed; the fuzzy evaluation alone is reported too.
+descheduled) and the load average are printed, and the figures again over the samples during
+which the thread kept the core (``getrusage``: no context switch). On a shared, loaded machine
+the scheduler hands the core to another process every few milliseconds, and the sample under
+way then pays for it, in CPU time too (the caches are cold after the switch): that, not the
+code, is most of a loaded machine's p99 (a companion computer runs this process alone). The
+fuzzy evaluation alone is reported too.
 
 The link budget of the same flight follows: bytes per second each way (MAVLink 2 frames as
 sent), the 200 Hz inputs the pipeline reads, everything the SITL streams, and what the companion
 sends (on average, and in the busiest second: the recovery), against a 921600-baud TELEM2 port
 (8N1: 92 160 B/s) and PX4's MAV_1_RATE = 0 default (half the port's theoretical maximum).
 
-Usage: python benchmarks/bench_onboard.py [--repeat 3]
+Usage: python benchmarks/bench_onboard.py [--repeat 3] [--link udp|serial]
 """
 
 from __future__ import annotations
@@ -25,15 +29,16 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from bridge.companion import OnboardCore, OnboardOptions
 from bridge.dialect import load as load_dialect
-from bridge.framing import read_frames
-from bridge.onboard import OnboardCore, OnboardOptions
+from bridge.framing import FrameStream, encode, read_frames
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
 from sitl.studies.flight import fly
@@ -55,23 +60,53 @@ def sample_groups(path: Path, dialect) -> list[bytes]:
     return [bytes(g) for g in groups]
 
 
-def time_path(groups: list[bytes], dialect, replies: list | None = None):
-    """Wall and thread-CPU µs per sample; ``replies`` collects (sample, bytes sent) if given."""
+def serial_reads(groups: list[bytes], seed: int = 0) -> list[list[bytes]]:
+    """Each sample's bytes as a serial port's reads deliver them: cut at random points into
+    reads of 16 to 128 bytes (a read ends anywhere in a frame)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for data in groups:
+        cuts, i = [], 0
+        while i < len(data):
+            n = int(rng.integers(16, 129))
+            cuts.append(data[i : i + n])
+            i += n
+        out.append(cuts)
+    return out
+
+
+def time_path(groups: list, dialect, replies: list | None = None, link: str = "udp"):
+    """Wall and thread-CPU µs per sample; ``replies`` collects (sample, bytes sent) if given.
+    ``link`` "udp": each sample one datagram; "serial": its reads (:func:`serial_reads`)."""
     core = OnboardCore(load_params(), OnboardOptions(quiet=True), dialect)
     parser = dialect.MAVLink(None)
     parser.robust_parsing = True
+    stream = FrameStream(parser, dialect)
     wall, cpu = np.empty(len(groups)), np.empty(len(groups))
+    switched = np.zeros(len(groups), dtype=bool)
     for i, frames in enumerate(groups):
+        switches = _context_switches()
         t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
         sent = 0
-        # as crp onboard's UDP link reads a datagram (bridge.links.Link.receive)
-        for msg in read_frames(parser, dialect, frames, core.wanted_ids):
+        # as crp onboard's link reads a datagram or a serial port (bridge.links.Link.receive)
+        if link == "udp":
+            msgs = read_frames(parser, dialect, frames, core.wanted_ids)
+        else:
+            msgs = [m for chunk in frames for m in stream.read(chunk, core.wanted_ids)]
+        for msg in msgs:
             for reply in core.handle(msg):
-                sent += len(reply.pack(core.mav))
+                sent += len(encode(reply, core.mav))
         wall[i], cpu[i] = time.perf_counter_ns() - t0, time.thread_time_ns() - c0
+        switched[i] = _context_switches() != switches
         if replies is not None:
             replies.append(sent)
-    return wall * 1e-3, cpu * 1e-3  # µs
+    return wall * 1e-3, cpu * 1e-3, switched  # µs, µs, whether the thread lost the core
+
+
+def _context_switches() -> int:
+    """This thread's context switches so far (voluntary and involuntary; Linux)."""
+    r = resource.getrusage(resource.RUSAGE_THREAD)
+    return r.ru_nvcsw + r.ru_nivcsw
 
 
 PORT_BPS = 921600 / 10  # B/s: 8N1, 10 bits a byte
@@ -113,6 +148,9 @@ def link_budget(path: Path, dialect, replies: list[int]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="passes over the flight [3]")
+    ap.add_argument("--link", choices=("udp", "serial"), default="udp",
+                    help="how the frames arrive: a datagram per sample, or a serial port's "
+                         "reads of 16-128 bytes [udp]")  # fmt: skip
     args = ap.parse_args()
     dialect = load_dialect()
     replies: list[int] = []
@@ -121,30 +159,34 @@ def main() -> None:
         record_flight(path)
         groups = sample_groups(path, dialect)
         time_path(groups, dialect, replies)  # a warm-up pass, which also counts the replies
+        if args.link == "serial":
+            groups = serial_reads(groups)
         load = os.getloadavg()
-        runs = [time_path(groups, dialect) for _ in range(args.repeat)]
+        runs = [time_path(groups, dialect, link=args.link) for _ in range(args.repeat)]
         load_after = os.getloadavg()
-        wall = np.concatenate([w for w, _ in runs])
-        cpu = np.concatenate([c for _, c in runs])
+        wall = np.concatenate([w for w, _, _ in runs])
+        cpu = np.concatenate([c for _, c, _ in runs])
+        switched = np.concatenate([s for _, _, s in runs])
         print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
               f"{platform.python_version()}; load average {load[0]:.1f} before, "
               f"{load_after[0]:.1f} after")  # fmt: skip
         print(
             f"onboard process path (parse + nodes + publish), {len(groups)} samples x "
-            f"{args.repeat} passes of the §4.2.2 flight (hover, 2 m/s wall hit, recovery):"
+            f"{args.repeat} passes of the §4.2.2 flight (hover, 2 m/s wall hit, recovery), "
+            f"{args.link} link:"
         )
-        for label, t in (("wall", wall), ("thread CPU", cpu)):
+        kept = ~switched
+        for label, t in (("wall", wall), ("thread CPU", cpu), ("wall, kept", wall[kept])):
             p50, p99, worst = np.percentile(t, 50), np.percentile(t, 99), t.max()
             print(f"  per sample, {label:<10}: p50 {p50:6.1f} µs, p99 {p99:6.1f} µs "
                   f"(target < 150), max {worst:7.1f} µs")  # fmt: skip
-        # each sample's median over the passes: what the code costs, with the moments another
-        # process had the core (a few samples of each pass, different ones) filtered out
-        typical = np.median(np.array([w for w, _ in runs]), axis=0)
-        p50, p99 = np.percentile(typical, 50), np.percentile(typical, 99)
-        print(f"  per sample, median of the {args.repeat} passes: p50 {p50:6.1f} µs, "
-              f"p99 {p99:6.1f} µs (target < 150)")  # fmt: skip
-        per_pass = [f"{np.percentile(w, 50):.0f}/{np.percentile(w, 99):.0f}" for w, _ in runs]
-        print(f"  wall p50/p99 per pass (µs): {', '.join(per_pass)}")
+        print(f"  kept: the {kept.sum()} samples of {kept.size} during which the process kept the "
+              f"core (no context switch: {switched.sum()} had one, the scheduler giving the "
+              "core to another process, and the caches cold after it)")  # fmt: skip
+        per_pass = []
+        for w, _, s in runs:
+            per_pass.append(f"{np.percentile(w, 99):.0f}/{np.percentile(w[~s], 99):.0f}")
+        print(f"  p99 per pass, all/kept (µs): {', '.join(per_pass)}")
         link_budget(path, dialect, replies)
     from crp_onboard.fuzzy import from_dict
 
