@@ -84,6 +84,12 @@ class ReorientationParams:
     law: str = "release"  # "release" (ours), "thesis" (§5.4 as printed), "pinned_thrust"
     arrest_rate: float = 3.0  # 1/s: pinned and still turning into the wall this fast: arrest
     contact_free_g: float = 1.0  # g: recovered also needs the horizontal â below this
+    away_distance: float = 0.0  # m off the wall (IMU lower bound, crp_onboard.away): recovered
+    # also needs it ("release" law; 0: off)
+    away_tilt: float = 0.25  # rad: the tilt toward ê_N while short of away_distance
+    away_contact_g: float = 0.5  # g: body x-y CM specific force above it is a wall contact
+    away_rebound: float = 0.0  # share of the velocity gained after the contact's peak taken as
+    # the velocity leaving the wall (0: none, a strict lower bound)
 
 
 @dataclass
@@ -163,6 +169,10 @@ SPEC: dict[str, Field] = {
     "law": _one_of("release", "thesis", "pinned_thrust"),
     "arrest_rate": _num(0.0, 20.0, "1/s"),
     "contact_free_g": _num(0.1, 20.0, "g"),
+    "away_distance": _num(0.0, 2.0, "m"),
+    "away_tilt": _num(0.0, 0.8, "rad"),
+    "away_contact_g": _num(0.05, 5.0, "g"),
+    "away_rebound": _num(0.0, 1.0),
     "require_armed": Field("bool"),
     "require_in_air": Field("bool"),
     "arm_delay": _num(0.0, 30.0, "s"),
