@@ -92,7 +92,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         noise: bool = True, tlog: str | None = None, params=None, ground: bool = True,
         until=None, faults: dict | None = None, signing=None, vehicle=None,
         effects: list | None = None, messages: list | None = None,
-        autopilot: str = "px4", controllers=None, warmup: float = 0.0) -> Flight:  # fmt: skip
+        autopilot: str = "px4", controllers=None, warmup: float = 0.0,
+        estimate: bool = False) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -108,14 +109,16 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     observes that long of the starting state's 200 Hz IMU samples (each with its own noise draw
     of the SITL's IMU model) and attitude estimate, through ``CollisionIdentification.observe``
     (learning, unable to flag): a vehicle's detector has run for its whole flight before a
-    scenario's start, so it meets the first sample with its recent mean and noise settled."""
+    scenario's start, so it meets the first sample with its recent mean and noise settled.
+    ``estimate``: the controllers fly on the estimator's output from the noisy sensors (as PX4
+    flies on EKF2's), not on the true state (``ServerOptions.estimate``)."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
     if companion not in (None, "inprocess"):
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
-                         tlog=tlog, ground=ground, signing=signing,
+                         tlog=tlog, ground=ground, signing=signing, estimate=estimate,
                          personality=personality(autopilot))  # fmt: skip
     server = SitlServer(vehicle or load_vehicle(sc.vehicle), controllers or load_controllers(),
                         sc, opts,
