@@ -31,7 +31,12 @@ def timeline(flight: Flight, plain: Flight) -> str:
     speed = float(np.linalg.norm(np.array(flight.state)[k, 3:6]))
     lines = [f"  t = {t_c:6.3f} s   first contact at {speed:.2f} m/s   (t_C)"]
     last_phase = 0
+    flagged = False
     for m in flight.status:
+        if m.collision and not flagged:  # t_D: the flag rises (the robust detector gives ê_N
+            flagged = True  # a sample later, with the phase "identified")
+            dt = (m.time_usec * 1e-6 - t_c) * 1e3
+            lines.append(f"  t_C {dt:+7.1f} ms   detected (collision flag, t_D)")
         if m.phase != last_phase and m.phase in PHASES:
             dt = (m.time_usec * 1e-6 - t_c) * 1e3
             extra = f"   CRI {m.cri:+.2f}" if m.phase in (2, 3, 4) and last_phase < 2 else ""
