@@ -126,7 +126,9 @@ def test_onboard_process_survives_100k_bad_frames_and_answers_the_next_sample():
                         answered = m
             assert answered is not None, "crp onboard no longer answers"
             assert answered.collision == 0 and answered.phase == 0  # bad input did not trip it
-        proc.send_signal(signal.SIGINT)
+        # SIGTERM, systemd's stop (crp onboard stops on it as on Ctrl-C): a SIGINT is ignored by
+        # a process that a non-interactive shell started in the background, as CI may
+        proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=20)
     assert proc.returncode == 0
     assert "dropped or repeated input" in err and "bad CRC" in err and "non-finite" in err
