@@ -77,6 +77,11 @@ def euler_from_quat(q) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def yaw_from_quat(q) -> float:
+    """Heading (rad) of a body→NED quaternion (the Z-Y-X yaw of :func:`euler_from_quat`)."""
+    return math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+
+
 def rotation_matrix(q) -> np.ndarray:
     """The 3×3 matrix R with v_NED = R v_FRD."""
     w, x, y, z = q

@@ -13,10 +13,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sitl.rotations import quat_from_euler, quat_rotate_inv
+from sitl.rotations import quat_from_euler, quat_rotate_inv, yaw_from_quat
 from sitl.sensors.imu import Imu, ImuSample
 from sitl.server.commander import Commander
-from sitl.server.setpoint_input import yaw_of
 from sitl.simulator import Simulator
 
 IMPACT_SPEED = 2.0  # m/s: a touch-down faster than this is said (STATUSTEXT CRITICAL)
@@ -58,7 +57,7 @@ class Ground:
             speed = float(np.linalg.norm(sim.velocity))
             if speed > IMPACT_SPEED:
                 self.statustext(2, f"ground impact at {speed:.1f} m/s")
-            level = quat_from_euler(0.0, 0.0, yaw_of(sim.y[6:10]))
+            level = quat_from_euler(0.0, 0.0, yaw_from_quat(sim.y[6:10]))
             sim.reset(position=(sim.y[0], sim.y[1], 0.0), quaternion=level,
                       rotor_speeds=sim.y[13:17], t=sim.t)  # fmt: skip
             self.on_ground = True

@@ -32,6 +32,7 @@ from bridge.links import MavlinkLink, open_link
 from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
 from sitl.control.gains import ControllerParams
+from sitl.rotations import yaw_from_quat
 from sitl.sensors.estimator import Estimator, load_estimator_params
 from sitl.sensors.imu import Imu, ImuSample
 from sitl.server import telemetry
@@ -43,7 +44,7 @@ from sitl.server.param_protocol import ParameterProtocol
 from sitl.server.parameters import build_params
 from sitl.server.px4 import PX4
 from sitl.server.routing import Router
-from sitl.server.setpoint_input import SetpointInput, yaw_of
+from sitl.server.setpoint_input import SetpointInput
 from sitl.server.sitl_scenario import SitlScenario
 from sitl.simulator import Simulator, Wall
 from sitl.vehicle import Vehicle
@@ -337,7 +338,7 @@ class SitlServer:
         if est is None:
             return
         y = self.sim.y
-        est.update(self.imu_sample.gyro, self.imu_sample.accel, y[0:3], yaw_of(y[6:10]))
+        est.update(self.imu_sample.gyro, self.imu_sample.accel, y[0:3], yaw_from_quat(y[6:10]))
         self.cmd.estimated = (est.position, est.velocity, est.q, est.rates)
 
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.rotations import yaw_from_quat
 from sitl.server.commander import Commander, OffboardSetpoint
 
 _ATT_IGNORE_RATES = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
@@ -28,11 +29,6 @@ _VEL_IGNORE = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE,
                mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)  # fmt: skip
 _YAW_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 _YAW_RATE_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-
-
-def yaw_of(q) -> float:
-    """Heading (rad) of the attitude q (w, x, y, z), FRD → NED."""
-    return math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
 
 
 class SetpointInput:
@@ -75,7 +71,7 @@ class SetpointInput:
         if frame == mavlink.MAV_FRAME_BODY_NED and np.all(np.isnan(pos)):
             # MAVSDK's set_velocity_body: forward-right-down turned by the heading only, as PX4
             # reads it
-            yaw = yaw_of(self.cmd.state()[2])
+            yaw = yaw_from_quat(self.cmd.state()[2])
             c, s_ = math.cos(yaw), math.sin(yaw)
             vel = np.array([c * vel[0] - s_ * vel[1], s_ * vel[0] + c * vel[1], vel[2]])
         elif frame != mavlink.MAV_FRAME_LOCAL_NED:
