@@ -93,10 +93,9 @@ class OnboardCore:
         self.stream = StreamHealth(vp.min_rate)
         self.timeline = Timeline()
         # the message ids this core reads (a link may leave the others undecoded,
-        # bridge.framing); ATTITUDE leaves once ATTITUDE_QUATERNION has been seen
-        self.wanted_ids: set[int] = {
-            getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in self._handlers()
-        }
+        # bridge.framing), filled from the dispatch table below; ATTITUDE leaves once
+        # ATTITUDE_QUATERNION has been seen
+        self.wanted_ids: set[int] = set()
         self.intake = SampleIntake(self.stream, vp.max_attitude_age, self.wanted_ids)
         self.parameters = ParameterReader(self.mav, self.vehicle)
         self.modes = ModeHandshake(self.mav, self.vehicle, self.timeline.counts)
@@ -104,19 +103,17 @@ class OnboardCore:
         self.texts = StatusTextSender(self.mav)  # long texts in MAVLink 2 chunks, whole
         self.detection_off: str | None = "no autopilot HEARTBEAT yet"
         self._new_pipeline()
-        self._dispatch = self._handlers()
-
-    def _handlers(self) -> dict:
-        return {
+        self._dispatch = {
             "HEARTBEAT": self._heartbeat,
             "HIGHRES_IMU": self.intake_imu,
             "ATTITUDE_QUATERNION": self.intake_attitude_quaternion,
             "ATTITUDE": self.intake_attitude,
             "EXTENDED_SYS_STATE": lambda m: self.vehicle.extended_sys_state(m.landed_state),
             "SYS_STATUS": self._sys_status,
-            "COMMAND_ACK": self.modes_ack,
+            "COMMAND_ACK": self.modes.ack,
             "PARAM_VALUE": self._param_value,
         }
+        self.wanted_ids.update(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in self._dispatch)
 
     def _new_pipeline(self) -> None:
         self.pipeline = Pipeline(self.params)
@@ -181,9 +178,6 @@ class OnboardCore:
         self.vehicle.sys_status(m.onboard_control_sensors_present,
                                 m.onboard_control_sensors_enabled,
                                 m.onboard_control_sensors_health)  # fmt: skip
-
-    def modes_ack(self, msg) -> None:
-        self.modes.ack(msg)
 
     def _samples(self, samples: list[Sample]) -> list:
         out: list = []

@@ -29,22 +29,23 @@ class ParameterReader:
         self.guided_thrust: bool | None = None  # ArduCopter GUID_OPTIONS bit 3, once read
         self._asked_usec: int | None = None
 
-    def requests(self) -> list:
-        """PARAM_REQUEST_READ for every parameter not yet answered."""
-        sysid, comp = self.vehicle.target
+    def unanswered(self) -> list[str]:
+        """The names still to be read from this autopilot."""
         names = []
         if self.vehicle.autopilot in HOVER_PARAM and self.hover_thrust is None:
             names.append(HOVER_PARAM[self.vehicle.autopilot])
         if self.vehicle.autopilot is Autopilot.ARDUPILOT and self.guided_thrust is None:
             names.append("GUID_OPTIONS")
-        return [self.mav.param_request_read_encode(sysid, comp, n.encode(), -1) for n in names]
+        return names
+
+    def requests(self) -> list:
+        """PARAM_REQUEST_READ for every parameter not yet answered."""
+        sysid, comp = self.vehicle.target
+        return [self.mav.param_request_read_encode(sysid, comp, n.encode(), -1)
+                for n in self.unanswered()]  # fmt: skip
 
     def retry(self, t_usec: int) -> list:
-        """The requests again, once a second (from the first sample on)."""
-        if self.hover_thrust is not None and (
-            self.guided_thrust is not None or self.vehicle.autopilot is not Autopilot.ARDUPILOT
-        ):
-            return []  # all answered: nothing to ask again
+        """The requests again, once a second (from the first sample on) while any is unanswered."""
         if self._asked_usec is None:
             self._asked_usec = t_usec
         elif t_usec - self._asked_usec >= PARAM_RETRY_US:
