@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import threading
 from contextlib import contextmanager
 
@@ -55,3 +56,14 @@ def onboard_process(url: str, *args: str, timeout: float = 60.0):
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+async def first(stream, cond=lambda _: True, timeout=10.0):
+    """The first item of a MAVSDK telemetry stream that satisfies ``cond``."""
+
+    async def scan():
+        async for item in stream:
+            if cond(item):
+                return item
+
+    return await asyncio.wait_for(scan(), timeout)

@@ -14,20 +14,9 @@ from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync  # noqa: E40
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
-from tests.sitl_harness import running_sitl  # noqa: E402
+from tests.sitl_harness import first, running_sitl  # noqa: E402
 
 MAVSDK_PX4, MAVSDK_MULTICOPTER = 1, 3  # mavsdk.Autopilot.PX4, mavsdk.Vehicle.MULTICOPTER
-
-
-async def first(stream, cond=lambda _: True, timeout=10.0):
-    """The first item of a MAVSDK telemetry stream that satisfies ``cond``."""
-
-    async def scan():
-        async for item in stream:
-            if cond(item):
-                return item
-
-    return await asyncio.wait_for(scan(), timeout)
 
 
 @pytest.mark.asyncio

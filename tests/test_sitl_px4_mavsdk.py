@@ -30,18 +30,14 @@ from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
 from sitl.server import telemetry as tm  # noqa: E402
+from tests.sitl_harness import first as harness_first  # noqa: E402
 from tests.sitl_harness import running_sitl  # noqa: E402
 
 
-async def first(stream, cond=lambda _: True, timeout=30.0):
-    """The first item of a MAVSDK telemetry stream that satisfies ``cond``."""
-
-    async def scan():
-        async for item in stream:
-            if cond(item):
-                return item
-
-    return await asyncio.wait_for(scan(), timeout)
+def first(stream, cond=lambda _: True, timeout=30.0):
+    """The harness's :func:`tests.sitl_harness.first`, waiting longer: these flights are PX4's
+    own take-off and landing speeds."""
+    return harness_first(stream, cond, timeout)
 
 
 async def connect(sdk, url):
