@@ -16,16 +16,11 @@ which reports it as it always has.
 
 Sending, :func:`encode` frames a message as ``MAVLink.send`` does, without the write: the
 sender's sequence number advances with every frame (receivers count lost frames from its gaps;
-``msg.pack`` alone leaves it where it was). Unsigned MAVLink 2 frames are built here from the
-dialect's struct layout, byte for byte what pymavlink builds (trailing zero bytes of the
-payload dropped, CRC-16/MCRF4XX with CRC_EXTRA); signed or MAVLink 1 frames are left to
-pymavlink.
+``msg.pack`` alone leaves it where it was).
 """
 
 from __future__ import annotations
 
-import operator
-import struct
 from collections.abc import Container
 
 V1, V2 = 0xFE, 0xFD
@@ -230,69 +225,10 @@ def _walk(parser, dialect, data: bytes, wanted: Container[int]) -> tuple[list, i
 
 
 # ----- sending --------------------------------------------------------------------------------
-_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
-_encoders: dict[type, tuple] = {}
-_senders: dict[type, tuple] = {}
-
-
-def _encoder(cls) -> tuple:
-    """(payload packer, field values, CRC_EXTRA byte, id low 16 bits, id high 8 bits)."""
-    if cls not in _encoders:
-        names = cls.ordered_fieldnames
-        get = operator.attrgetter(*names) if len(names) > 1 else None
-        # number arrays are spread over the struct; a char array is one "Ns" field of bytes
-        codes = bytes(cls.native_format)[1:]
-        arrays = [i for i, (n, c) in enumerate(zip(cls.array_lengths, codes, strict=True))
-                  if n and c != ord("c")]  # fmt: skip
-        chars = [i for i, c in enumerate(codes) if c == ord("c")]
-
-        def values(msg) -> tuple | list:
-            v = get(msg) if get is not None else (getattr(msg, names[0]),)
-            if not arrays and not chars:
-                return v
-            out: list = []
-            for i, x in enumerate(v):
-                if i in arrays:
-                    out.extend(x)
-                else:
-                    out.append(x.encode() if isinstance(x, str) else x)
-            return out
-
-        _encoders[cls] = (cls.unpacker, values, bytes((cls.crc_extra,)), cls.id & 0xFFFF,
-                          cls.id >> 16)  # fmt: skip
-    return _encoders[cls]
-
-
-def _sender(mav) -> tuple:
-    """(MAVLink 2, CRC-16) of the dialect ``mav`` belongs to."""
-    cls = type(mav)
-    if cls not in _senders:
-        import sys
-
-        dialect = sys.modules[cls.__module__]
-        _senders[cls] = (float(dialect.WIRE_PROTOCOL_VERSION) == 2.0, _crc16_of(dialect),
-                         dialect.MAVLink_header)  # fmt: skip
-    return _senders[cls]
-
-
 def encode(msg, mav) -> bytes:
-    """``msg`` framed as ``mav`` sends it (see module docstring); ``mav.seq`` advances."""
-    v2, crc16, header_cls = _sender(mav)
-    if mav.signing.sign_outgoing or not v2:
-        buf = msg.pack(mav)
-    else:
-        packer, values, extra, id_low, id_high = _encoder(type(msg))
-        payload = packer.pack(*values(msg)).rstrip(b"\0") or b"\0"
-        header = _HEADER_V2.pack(V2, len(payload), 0, 0, mav.seq, mav.srcSystem,
-                                 mav.srcComponent, id_low, id_high)  # fmt: skip
-        body = header[1:] + payload
-        crc = crc16(extra, crc16(body, 0xFFFF))
-        buf = header[:1] + body + bytes((crc & 0xFF, crc >> 8))
-        # what pymavlink's pack leaves on the message: its header (source ids, sequence),
-        # payload, CRC and frame, so that it reads as a received one would
-        msg._header = header_cls(msg.id, 0, 0, len(payload), mav.seq, mav.srcSystem,
-                                 mav.srcComponent)  # fmt: skip
-        msg._payload, msg._crc, msg._msgbuf = payload, crc, buf
+    """``msg`` framed as ``mav`` sends it (``MAVLink.send`` without the write): ``mav.seq`` and
+    its counters advance with every frame."""
+    buf = msg.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     mav.total_packets_sent += 1
     mav.total_bytes_sent += len(buf)
