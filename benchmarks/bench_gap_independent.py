@@ -17,15 +17,24 @@ named, pairs yielding the pair or "low confidence", and every fit that ended on 
 strength each) to the matrix.
 
     python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--jobs N]
-        [--current] [--only NAME,...] [--out results.json]
+        [--current] [--only NAME,...] [--out results.json] [--store DIR]
+
+``--store DIR`` keeps each case's logs and every re-simulation on disk (re-simulations by the
+hash of their inputs, as ``sitl.gap.resim.Cache`` keys them): a second run on the same tree
+re-simulates only what the diagnosis asks for anew. The keys do not cover the simulator's
+code: a store is valid for one tree's physics, autopilot and onboard code only (clear it when
+they change; the diagnosis's own logic may change freely).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
+import pickle
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -41,6 +50,41 @@ from sitl.sensors.imu import ImuSample
 from sitl.vehicle import load_vehicle
 
 NAVI = load_vehicle("navi")
+
+
+class DiskCache(Cache):
+    """:class:`Cache` that also keeps every re-simulated log in ``folder`` (one pickle per key):
+    valid for one tree's simulator code (the key is the re-simulation's inputs only)."""
+
+    def __init__(self, folder: Path) -> None:
+        super().__init__()
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def get(self, key: str):
+        log = self._logs.get(key)
+        if log is None:
+            path = self.folder / f"{key}.pkl"
+            if path.exists():
+                log = pickle.loads(path.read_bytes())
+                self._logs[key] = log
+        if log is None:
+            self.misses += 1
+        else:
+            self.hits += 1
+        return log
+
+    def put(self, key: str, log) -> None:
+        super().put(key, log)
+        tmp = self.folder / f"{key}.tmp{os.getpid()}"
+        tmp.write_bytes(pickle.dumps(log, protocol=pickle.HIGHEST_PROTOCOL))
+        tmp.replace(self.folder / f"{key}.pkl")
+
+
+def _case_folder(root: Path, label: str, trials: int, seed: int) -> Path:
+    slug = re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
+    tag = hashlib.sha1(f"{label}|{trials}|{seed}".encode()).hexdigest()[:8]
+    return root / f"{slug}-{tag}"
 
 
 # ----- effects written for this benchmark ----------------------------------------------------
@@ -407,6 +451,10 @@ def main() -> None:
     ap.add_argument("--current", action="store_true", help="add the library's own forms")
     ap.add_argument("--only", help="comma-separated case labels (substrings), run in that order")
     ap.add_argument("--out", help="write every case's outcome and ranking there (JSON)")
+    ap.add_argument(
+        "--store",
+        help="keep logs and re-simulations in this folder and reuse them (one tree's simulator)",
+    )
     args = ap.parse_args()
     cases = [(label, kind, fam, facs, None) for label, kind, fam, facs in CASES]
     if args.current:
@@ -419,20 +467,23 @@ def main() -> None:
         # in the order given (a long run does the cases that matter most first)
         picked = [c for k in keys for c in cases if k in c[0]]
         cases = [c for i, c in enumerate(picked) if c not in picked[:i]]
-    cache = Cache()
+    cache = DiskCache(Path(args.store) / "resim") if args.store else Cache()
     rows = []
     start = time.perf_counter()
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (label, kind, families, factories, library_effect) in enumerate(cases):
-            folder = generate(
-                Path(tmp) / f"case{i:02d}",
-                library_effect,
-                n=args.trials,
-                seed=args.seed,
-                effects=factories or None,
-                jobs=args.jobs,
-            )
+        root = Path(args.store) / "logs" if args.store else Path(tmp)
+        for label, kind, families, factories, library_effect in cases:
+            folder = _case_folder(root, label, args.trials, args.seed)
+            if not (folder / "manifest.toml").exists():
+                generate(
+                    folder,
+                    library_effect,
+                    n=args.trials,
+                    seed=args.seed,
+                    effects=factories or None,
+                    jobs=args.jobs,
+                )
             t0 = time.perf_counter()
             rep, _ = diagnose(folder, jobs=args.jobs, cache=cache, progress=False)
             what, ok = outcome(kind, families, rep)
