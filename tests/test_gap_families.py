@@ -220,7 +220,8 @@ def test_a_fit_wanting_more_than_the_bound_says_so():
 
 # ----- per-trial evidence -----------------------------------------------------------------------
 def test_an_effect_in_a_few_trials_is_fitted_on_them():
-    trials = [SimpleNamespace(name=f"t{i}", null_spread=0.01) for i in range(10)]
+    levels = [0.99, 1.0, 1.01, 0.985, 1.015, 1.0]  # the replicas' own mean z², spread 0.01
+    trials = [SimpleNamespace(name=f"t{i}", null_levels=levels, expected=1.0) for i in range(10)]
     gaps = np.zeros(10)
     gaps[[2, 5, 7]] = [0.8, 1.2, 0.5]  # three trials far outside their noise replicas
     ev = _per_trial_evidence(trials, gaps, fit_baseline := 0.0)

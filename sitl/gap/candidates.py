@@ -48,6 +48,7 @@ from sitl.unmodelled.propulsion import (
 from sitl.unmodelled.sensing import (
     AttitudeEstimateError,
     ImuLatency,
+    ImuLowPass,
     ImuMisalignment,
     SensorError,
 )
@@ -298,8 +299,12 @@ def _misalignment(v, ctx):
 
 
 def _imu_latency(v, ctx):
-    latency = v["latency"] * 1e-3
-    return Change(ctx.vehicle, [ImuLatency(latency)] if latency > 0 else [])
+    latency, tau = v["latency"] * 1e-3, v.get("filter", 0.0) * 1e-3
+    # the filter acts on the sensor's output, the latency on its way to the autopilot
+    effects = ([ImuLowPass(tau)] if tau > 0 else []) + (
+        [ImuLatency(latency)] if latency > 0 else []
+    )
+    return Change(ctx.vehicle, effects)
 
 
 def _estimate_initial(state: dict, v: dict[str, float]) -> dict:
@@ -576,7 +581,9 @@ for _c in (
     Candidate(
         "imu-latency",
         "sensing and estimation",
-        "IMU samples arrive late, stamped as current (any latency: a fractional delay)",
+        "IMU samples arrive late, stamped as current (any latency: a fractional delay), after "
+        "a first-order low-pass filter of time constant `filter` (an IMU filter the file does "
+        "not know: it delays and smooths)",
         (
             Parameter(
                 "latency",
@@ -585,8 +592,10 @@ for _c in (
                 nominal=0.0,
                 bounds=(0.0, 100.0),
             ),
+            Parameter("filter", "ms", (4.0, 8.0, 16.0), nominal=0.0, bounds=(0.0, 60.0)),
         ),
         _imu_latency,
+        design="star",
     ),
     *(
         Candidate(

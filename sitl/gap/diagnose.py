@@ -27,13 +27,15 @@ from sitl.runner import Runner, Workers
 
 REPLICAS = 6  # sensor-noise re-simulations per trial for the noise band
 REFINE_TOP = 3  # candidates fitted continuously beyond their grid
-SUBSET_Z = 4.0  # a trial stands out from noise at this many replica σ ...
-SUBSET_MIN = 3  # ... and this many such trials are an effect acting in a subset
+# A trial's z is its level against its own noise replicas' as a standard normal deviate
+# (residuals.predictive_z, the replicas leave-one-out): about N(0, 1) on noise alone.
+SUBSET_Z = 3.0  # a trial stands out from noise at this z (p ≈ 0.001 each) ...
+SUBSET_MIN = 3  # ... and this many such trials (by chance ≈ C(n, 3)·0.001³) are an effect
 Z_CLIP = 3.0  # a trial's z counts at most this much in the trials' combined z
 # one sensor's signals stand out when their combined z reaches this, with all signals within
-# noise: five sensors are looked at, and each trial's z has only its six replicas' spread for
-# a scale (heavy-tailed); on noise alone (10 trials) the largest of the five was 3.9
-GROUP_Z = 5.0
+# noise: five sensors are looked at (a one-sided 4 σ for one, ≈ 2·10⁻⁴ for the largest of
+# five); on noise-only logs of five seeds (10 trials each) the largest of the 25 was 2.2
+GROUP_Z = 4.0
 
 
 @dataclass
@@ -56,6 +58,10 @@ class Trial:
     # aligned replica signals minus the noise-free simulation's, (N, 15) each
     deviations: list = field(default_factory=list)
     null_spread: float = math.inf  # standard deviation of the replicas' own gaps
+    # each replica's (bins, 15) z² against the other replicas' noise (residuals.replica_z2),
+    # and their mean z² over ``columns``: the noise-alone distribution of this trial's level
+    null_z2: list = field(default_factory=list)
+    null_levels: list = field(default_factory=list)
     # the signals the gap is taken over (all; or one sensor's, residuals.GROUPS, when only it
     # stands out from noise)
     columns: list[int] | slice = field(default_factory=lambda: slice(None))
@@ -202,7 +208,9 @@ def diagnose(
             t.nominal = _aligned(t, nominal[i])[0]
             t.deviations = [_aligned(t, r)[0] - t.nominal for r in reps]
             t.noise, t.expected = residuals.bin_noise(t.al, t.deviations)
-            t.null_spread = residuals.null_spread(t.al, t.deviations, t.noise)
+            t.null_z2 = residuals.replica_z2(t.al, t.deviations)
+            t.null_levels = residuals.replica_levels(t.null_z2)
+            t.null_spread = residuals.null_spread(t.null_levels)
         before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
         baseline = residuals.systematic(before)
         evidence = _per_trial_evidence(trials, before, baseline)
@@ -244,10 +252,32 @@ def diagnose(
         ranking = sorted(fits.values(), key=lambda f: f.heldout_after)
         ranked = [_ranked(f, vehicle, searches.get(f.effect)) for f in ranking]
 
-        selection, selected = _forward(runner, fit_trials, vehicle, ranking, fit_baseline, forward)
+        selection, selected, chosen = _forward(
+            runner, fit_trials, vehicle, ranking, fit_baseline, forward
+        )
+        remainder = None
+        if forward and chosen and evidence["signals"] == "all":
+            remainder = _sensor_remainder(runner, fit_trials, vehicle, chosen, names)
+            if remainder is not None:
+                selection.append(remainder["step"])
+                if remainder["step"]["accepted"]:
+                    selected = [*selected, remainder["step"]["effects"][-1]]
         effect, status, explanation = fit.verdict(
             fit_baseline, ranked, selected, evidence["combined_z"]
         )
+        if remainder is not None:
+            evidence["remainder_group_z"] = remainder["group_z"]
+            if effect is not None and not remainder["step"]["accepted"]:
+                # one effect accounts for the gap over all signals, but one sensor's remainder
+                # still stands out and no candidate explains it: a second effect is there, and
+                # naming the first alone would be a confident half-answer
+                status = "low confidence"
+                explanation = (
+                    f"{explanation}; but after it the {remainder['signals']}'s remainder stands "
+                    f"out from noise (combined z {remainder['group_z'][remainder['signals']]:.1f}"
+                    f" ≥ {GROUP_Z:g}) and no candidate explains it: another effect acts too"
+                )
+                effect = None
         if evidence["subset"]:
             explanation = f"{evidence['explanation']}; {explanation}"
         elif evidence["explanation"]:
@@ -456,15 +486,14 @@ def _group_evidence(trials: list[Trial], nominal: list[TrialLog]) -> dict[str, f
     for t, sim in zip(trials, nominal, strict=True):
         if len(t.deviations) < 2:
             continue
-        reps = [residuals.bin_means(t.al, r) ** 2 / t.noise for r in t.deviations]
+        if not t.null_z2:
+            t.null_z2 = residuals.replica_z2(t.al, t.deviations)
         s, _ = _aligned(t, sim)
         data = (t.real_binned - residuals.bin_means(t.al, s)) ** 2 / t.noise
         for name, cols in residuals.GROUPS.items():
             c = list(cols)
-            levels = [float(np.nanmean(r[:, c])) for r in reps]
-            g = float(np.nanmean(data[:, c])) - float(np.median(levels))
-            spread = float(np.std(levels, ddof=1))
-            z[name].append(g / max(spread, 1e-9) if math.isfinite(g) else 0.0)
+            levels = residuals.replica_levels(t.null_z2, c)
+            z[name].append(residuals.predictive_z(float(np.nanmean(data[:, c])), levels))
     out = {}
     for name, zs in z.items():
         zc = np.clip(zs, -Z_CLIP, Z_CLIP)
@@ -476,20 +505,24 @@ def _restrict(trials: list[Trial], cols: tuple[int, ...]) -> None:
     """Take every trial's gap over ``cols`` only: its E₀ and null spread from its replicas on
     those signals."""
     for t in trials:
-        levels = residuals.replica_levels(t.al, t.deviations, t.noise, list(cols))
+        if not t.null_z2:
+            t.null_z2 = residuals.replica_z2(t.al, t.deviations)
+        levels = residuals.replica_levels(t.null_z2, list(cols))
         t.columns = list(cols)
+        t.null_levels = levels
         t.expected = float(np.median(levels))
-        t.null_spread = float(np.std(levels, ddof=1)) if len(levels) > 1 else math.inf
+        t.null_spread = residuals.null_spread(levels)
 
 
 def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) -> dict:
-    """Which trials stand out from noise, each against its own noise replicas: a trial's gap
-    over the spread of its replicas' gaps (their standard deviation). When the median trial
+    """Which trials stand out from noise, each against its own noise replicas: a trial's mean z²
+    against its replicas' own (``residuals.predictive_z``: a standard normal deviate on noise
+    alone). When the median trial
     is within noise but at least SUBSET_MIN trials stand out by SUBSET_Z, the effect acts in a
     subset of the trials: the fits run on those."""
     z = np.array(
         [
-            g / max(t.null_spread, 1e-9) if math.isfinite(g) else 0.0
+            residuals.predictive_z(g + t.expected, t.null_levels) if math.isfinite(g) else 0.0
             for t, g in zip(trials, gaps, strict=True)
         ]
     )
@@ -509,15 +542,17 @@ def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) 
     if subset:
         explanation = (
             f"the median trial is within noise, but {len(standing)} of {len(trials)} trials "
-            f"({', '.join(standing)}) stand out by ≥ {SUBSET_Z:g} replica σ: an effect acting "
-            "in these trials, fitted on them alone"
+            f"({', '.join(standing)}) stand out from their noise replicas (z ≥ {SUBSET_Z:g}): "
+            "an effect acting in these trials, fitted on them alone"
         )
     elif standing and quiet:
         explanation = (
             f"{', '.join(standing)} stand{'s' if len(standing) == 1 else ''} out by ≥ "
-            f"{SUBSET_Z:g} replica σ; fewer than {SUBSET_MIN} trials, too few to fit an effect on"
+            f"{SUBSET_Z:g} against noise; fewer than {SUBSET_MIN} trials, too few to fit an "
+            "effect on"
         )
     return {
+        "baseline": baseline,
         "trial_z": z.tolist(),
         "combined_z": combined,
         "standing_out": standing,
@@ -535,7 +570,7 @@ def _forward(
     until the gap is within noise or MAX_EFFECTS are in. Effects already chosen stay at their
     all-trial fit."""
     if not ranking or fit.confidence(ranking[0]) == "none":
-        return [], []
+        return [], [], []
     first = ranking[0]
     chosen = [(first.effect, first.best_values)]
     selected = [first.effect]
@@ -571,7 +606,51 @@ def _forward(
         selected.append(best.effect)
         current = best.heldout_after
         pool.remove(best.effect)
-    return steps, selected
+    return steps, selected, chosen
+
+
+REMAINDER_TRY = 3  # candidates fitted on a sensor's remainder (the best there on their own)
+
+
+def _sensor_remainder(
+    runner: Resimulations, trials: list[Trial], vehicle, chosen: list, names: list[str]
+) -> dict | None:
+    """After forward selection, the per-sensor rule again, on what is left: when the selected
+    effects leave all signals together within noise but one sensor's remainder stands out
+    (combined z ≥ GROUP_Z), a second effect that sensor alone sees is there (a lever arm under a
+    thrust loss). The REMAINDER_TRY candidates best on that sensor's signals by themselves are
+    fitted on top of the selection over those signals; the best is added when it earns its
+    place there (shrinks the sensor's held-out remainder by ADD_SHRINK with p ≤ NAME_P).
+    None when no sensor stands out."""
+    logs = runner.run([(t.setup, chosen, None) for t in trials], "selected")
+    gaps = np.array([_gap(t, s) for t, s in zip(trials, logs, strict=True)])
+    left = _per_trial_evidence(trials, gaps, residuals.systematic(gaps))
+    groups = _group_evidence(trials, logs)
+    loudest = max(groups, key=groups.get)
+    if not (fit.within_noise(left["baseline"], left["combined_z"]) and groups[loudest] >= GROUP_Z):
+        return None
+    saved = [(t.columns, t.expected, t.null_spread, t.null_levels) for t in trials]
+    try:
+        _restrict(trials, residuals.GROUPS[loudest])
+        done = {n for n, _ in chosen}
+        alone = [_fit_candidate(runner, trials, vehicle, n, []) for n in names if n not in done]
+        tries = sorted(alone, key=lambda f: f.heldout_after)[:REMAINDER_TRY]
+        on_top = [_fit_candidate(runner, trials, vehicle, f.effect, chosen) for f in tries]
+        best = min(on_top, key=lambda f: f.heldout_after)
+        best, _ = _optimize(runner, trials, vehicle, best, chosen)
+    finally:
+        for t, (c, e, ns, nl) in zip(trials, saved, strict=True):
+            t.columns, t.expected, t.null_spread, t.null_levels = c, e, ns, nl
+    ok = best.shrink >= fit.ADD_SHRINK and best.p <= fit.NAME_P
+    step = {
+        "effects": [*(n for n, _ in chosen), best.effect],
+        "signals": loudest,
+        "heldout_gap": best.heldout_after,
+        "gain_over_previous": best.shrink,
+        "p": best.p,
+        "accepted": ok,
+    }
+    return {"step": step, "signals": loudest, "group_z": groups}
 
 
 # ----- where -----------------------------------------------------------------------------------

@@ -295,11 +295,24 @@ def within_noise(baseline_gap: float, noise_z: float = math.inf) -> bool:
     return not baseline_gap > NOISE_GAP or not noise_z >= NULL_Z
 
 
+def quiet_name_p(n_candidates: int) -> float:
+    """The held-out p a candidate needs to be named when the gap is within noise by its size:
+    NAME_P shared by the candidates tried (Bonferroni), so that over the whole library noise
+    alone names one with probability at most NAME_P."""
+    return NAME_P / max(n_candidates, 1)
+
+
 def verdict(
     baseline_gap: float, ranking: list[dict], selected: list[str], noise_z: float = math.inf
 ) -> tuple[str | None, str, str]:
     """(effect or None, status, explanation) from the baseline gap, the trials' combined z
-    against their noise replicas, and the ranking."""
+    against their noise replicas, and the ranking.
+
+    A gap within noise by its size (``within_noise``) is not yet "no effect needed": an effect
+    small against the noise in every 25 ms bin (a constant accelerometer offset) can still be
+    the same on every trial, and a candidate that removes it from held-out trials shows that.
+    Within noise, the best candidate is named only when its held-out shrink is ≥ NAME_SHRINK
+    and its p clears NAME_P divided among all the candidates tried (``quiet_name_p``)."""
     if within_noise(baseline_gap, noise_z):
         why = (
             f"the systematic gap is {baseline_gap:.2f} noise σ (below {NOISE_GAP})"
@@ -310,6 +323,20 @@ def verdict(
                 f"{NULL_Z:g})"
             )
         )
+        best = ranking[0] if ranking else None
+        need = quiet_name_p(len(ranking))
+        if best is not None and best["shrink"] >= NAME_SHRINK and best["p"] <= need:
+            return (
+                best["effect"],
+                "named",
+                (
+                    f"{why}, but {best['effect']} ({best['subsystem']}) removes "
+                    f"{100 * best['shrink']:.0f}% of it from held-out trials (improves "
+                    f"{best['improved_trials']}/{best['n']}, Wilcoxon p = {best['p']:.3g} ≤ "
+                    f"{need:.2g}, {NAME_P:g} shared by the {len(ranking)} candidates tried): "
+                    "small against the noise, but the same on every trial"
+                ),
+            )
         return (
             None,
             "no effect needed",

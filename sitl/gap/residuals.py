@@ -85,17 +85,11 @@ def bin_means(al: Aligned, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def bin_noise(al: Aligned, deviations: list[np.ndarray]) -> tuple[np.ndarray, float]:
-    """(noise, expected): the (n_bins, 15) variance of a bin-mean residual (see module
-    docstring), and E₀, the mean z² over bins and signals that the median replica gives
-    against it: what noise alone gives. The median, because noise changes the closed loop's
-    discrete decisions now and then, and a replica that diverged must not set the level for
-    a flight that did not. ``deviations``: each replica's signals minus the noise-free
-    simulation's, (N, 15) each."""
+def _noise_from(al: Aligned, means: np.ndarray) -> np.ndarray:
+    """(n_bins, 15) variance of a bin-mean residual from replica bin means (K, bins, 15)."""
     counts = np.bincount(al.bins, minlength=al.n_bins).astype(float)
     meas = al.measurement_var[None, :] / np.maximum(counts[:, None], 1.0)
-    if deviations:
-        means = np.array([bin_means(al, r) for r in deviations])  # (K, bins, 15)
+    if len(means):
         rep = np.nanmean(means**2, axis=0)
         pooled = np.array(
             [
@@ -104,11 +98,45 @@ def bin_noise(al: Aligned, deviations: list[np.ndarray]) -> tuple[np.ndarray, fl
             ]
         )
     else:
-        means = np.zeros((0, al.n_bins, meas.shape[1]))
         pooled = np.zeros_like(meas)
-    noise = np.fmax(pooled, meas) + _FLOOR[None, :] ** 2
-    levels = [float(np.nanmean(m**2 / noise)) for m in means]
+    return np.fmax(pooled, meas) + _FLOOR[None, :] ** 2
+
+
+def bin_noise(al: Aligned, deviations: list[np.ndarray]) -> tuple[np.ndarray, float]:
+    """(noise, expected): the (n_bins, 15) variance of a bin-mean residual (see module
+    docstring), and E₀, the mean z² over bins and signals that the median replica gives
+    against it (``replica_z2``): what noise alone gives. The median, because noise changes the
+    closed loop's discrete decisions now and then, and a replica that diverged must not set the
+    level for a flight that did not. ``deviations``: each replica's signals minus the
+    noise-free simulation's, (N, 15) each."""
+    means = np.array([bin_means(al, r) for r in deviations]) if deviations else np.zeros((0,))
+    if len(means) < 2:
+        noise = _noise_from(al, means)
+    else:
+        # a log is divided by the noise of every leave-one-out replica set in turn, and its z²
+        # averaged (the harmonic mean of those variances): it then stands to the noise
+        # estimate exactly as each replica does in ``replica_z2``, so noise alone gives it the
+        # replicas' level, E₀, in expectation
+        inverse = [1.0 / _noise_from(al, np.delete(means, k, axis=0)) for k in range(len(means))]
+        noise = 1.0 / np.mean(inverse, axis=0)
+    levels = [float(np.nanmean(z2)) for z2 in replica_z2(al, deviations)]
     return noise, float(np.median(levels)) if levels else 1.0
+
+
+def replica_z2(al: Aligned, deviations: list[np.ndarray]) -> list[np.ndarray]:
+    """Each replica's (n_bins, 15) z² against the noise the *other* replicas give.
+
+    Leave-one-out, so that a replica stands to the noise estimate as a real log does: a
+    replica's own deviation inside the variance it is divided by pulls its z² down (over K
+    replicas pooled over 2·POOL_BINS + 1 bins, its mean z² is 1 in expectation, an independent
+    flight's ν/(ν − 2) with ν the pooled degrees of freedom), which makes noise alone look like a
+    gap of a few tenths of σ. With fewer than two replicas, against all of them."""
+    if not deviations:
+        return []
+    means = np.array([bin_means(al, r) for r in deviations])
+    if len(means) < 2:
+        return [means[0] ** 2 / _noise_from(al, means)]
+    return [means[k] ** 2 / _noise_from(al, np.delete(means, k, axis=0)) for k in range(len(means))]
 
 
 # The signals by sensor: an effect seen by one sensor alone (an accelerometer lever arm) is
@@ -123,20 +151,40 @@ GROUPS: dict[str, tuple[int, ...]] = {
 }
 
 
-def replica_levels(al: Aligned, deviations: list[np.ndarray], noise: np.ndarray,
-                   columns=slice(None)) -> list[float]:  # fmt: skip
-    """Each noise replica's mean z² over the bins and ``columns`` (its gap before E₀)."""
-    return [float(np.nanmean(bin_means(al, r)[:, columns] ** 2 / noise[:, columns]))
-            for r in deviations]  # fmt: skip
+def replica_levels(z2: list[np.ndarray], columns=slice(None)) -> list[float]:
+    """Each noise replica's mean z² over the bins and ``columns`` (``replica_z2``: its gap
+    before E₀)."""
+    return [float(np.nanmean(z[:, columns])) for z in z2]
 
 
-def null_spread(al: Aligned, deviations: list[np.ndarray], noise: np.ndarray) -> float:
-    """Standard deviation of the replicas' own gaps (``bin_noise``'s levels): how far a trial's
+def null_spread(levels: list[float]) -> float:
+    """Standard deviation of the replicas' own levels (``replica_levels``): how far a trial's
     gap strays from 0 through noise alone. Infinite with fewer than two replicas."""
-    if len(deviations) < 2:
-        return math.inf
-    levels = [float(np.nanmean(bin_means(al, r) ** 2 / noise)) for r in deviations]
-    return float(np.std(levels, ddof=1))
+    return float(np.std(levels, ddof=1)) if len(levels) > 1 else math.inf
+
+
+def predictive_z(level: float, levels: list[float]) -> float:
+    """A log's mean z² (``level``) against its K noise replicas' (``levels``), as a standard
+    normal deviate: the prediction statistic t = (level − mean) / (s √(1 + 1/K)) is Student's t
+    with K − 1 degrees of freedom when the log is one more noisy flight of the model (the
+    replicas' levels roughly normal), and is mapped through that distribution onto N(0, 1), so
+    that six replicas' uncertain spread does not give noise alone heavy tails. 0 with fewer
+    than two replicas or a non-finite level."""
+    from scipy import stats
+
+    k = len(levels)
+    if k < 2 or not math.isfinite(level):
+        return 0.0
+    m, s = float(np.mean(levels)), float(np.std(levels, ddof=1))
+    t = (level - m) / max(s * math.sqrt(1.0 + 1.0 / k), 1e-12)
+    if t > 0:
+        z = float(stats.norm.isf(stats.t.sf(t, k - 1)))
+    else:
+        z = float(stats.norm.ppf(stats.t.cdf(t, k - 1)))
+    return float(np.clip(z, -Z_CAP, Z_CAP))
+
+
+Z_CAP = 30.0  # beyond this a deviate is "certainly not noise" (and the tails underflow)
 
 
 def trial_gap(

@@ -45,6 +45,28 @@ class ImuLatency(Effect):
         return ImuSample(sample.t, out[:3], out[3:])
 
 
+class ImuLowPass(Effect):
+    """The IMU's samples pass a first-order low-pass filter of time constant ``tau`` (s) on
+    every axis: an anti-aliasing or digital low-pass filter the file does not know about
+    (PX4's IMU_GYRO_CUTOFF and IMU_ACCEL_CUTOFF, a MEMS part's DLPF). Exact for a signal held
+    over each step: y += (1 − exp(−step/τ)) (x − y). It delays slow signals by about τ and
+    also smooths: the IMU's noise and its impact spike come out lower, which a pure delay does
+    not do. The cut-off is 1/(2π τ) Hz."""
+
+    def __init__(self, tau: float, step: float = 0.005):
+        if not 0.0 <= tau <= 0.1:
+            raise ValueError(f"filter time constant must be within [0, 0.1] s, got {tau}")
+        self.tau = float(tau)
+        self.a = 1.0 - math.exp(-step / tau) if tau > 0 else 1.0
+        self._y: np.ndarray | None = None
+
+    def imu(self, snap: Snapshot, sample, rng):
+        x = np.concatenate([sample.accel, sample.gyro])
+        # before the first sample the signal was steady (as the delay line assumes)
+        self._y = x if self._y is None else self._y + self.a * (x - self._y)
+        return ImuSample(sample.t, self._y[:3].copy(), self._y[3:].copy())
+
+
 class SensorError(Effect):
     """Scale-factor and bias errors of the IMU, per axis (FRD): the gyroscope reads
     ``(1 + gyro_scale) ω + gyro_bias`` and the accelerometer ``(1 + accel_scale) f +
