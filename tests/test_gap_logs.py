@@ -230,7 +230,10 @@ def test_no_effect_needs_no_effect(logs_root):
     assert within_noise(rep["where"]["gap"], ev["combined_z"]) and not ev["subset"]
     # the logs and the noise replicas fly on the autopilot's noisy estimate: noise changes the
     # trajectories, so the null case is a measurement (it could fail), not 0.00 σ by construction
-    assert rep["where"]["gap"] > 0.0 and np.ptp(ev["trial_z"]) > 0.0
+    # (the set's gap is the median trial's above E₀, clipped at 0: noise alone puts about half
+    # the trials below E₀, each trial's own gap is what shows the measurement)
+    gaps = [t["heldout_gap_nominal"] for t in rep["trials"]]
+    assert np.ptp(gaps) > 0.0 and np.ptp(ev["trial_z"]) > 0.0
 
 
 class FrameRinging(Effect):
