@@ -10,7 +10,7 @@ library's own forms; bench_gap_independent.py is the benchmark with other forms.
 time to diagnose 10 trials against the whole library from a cold cache (the issue's < 10 min
 on this 2-core machine).
 
-    python benchmarks/bench_gap.py [--trials 8] [--seed 1] [--jobs N] [--quick]
+    python benchmarks/bench_gap.py [--trials 8] [--seed 1] [--jobs N] [--quick] [--store DIR]
 
 ``--quick``: one strength per effect. The data sets share one re-simulation cache (the same
 trials, so each candidate grid point is simulated once); the timing run does not.
@@ -25,7 +25,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from bench_gap_independent import FrameRinging  # benchmarks/ is the script's own folder
+from bench_gap_independent import (  # benchmarks/ is the script's own folder
+    DiskCache,
+    FrameRinging,
+)
 
 from sitl.gap.diagnose import diagnose
 from sitl.gap.resim import Cache
@@ -37,8 +40,12 @@ STRENGTHS = WITHHELD  # the first strength of each is the test suite's
 def run(
     effect, trials: int, seed: int, jobs: int | None, cache: Cache, root: Path, extra=None
 ) -> dict:
-    tag = "none" if effect is None else f"{effect[0]}-{len(list(root.iterdir()))}"
-    folder = generate(root / tag, effect, n=trials, seed=seed, effects=extra, jobs=jobs)
+    tag = "ringing" if extra else "none"
+    if effect is not None:
+        tag = f"{effect[0]}-" + "-".join(f"{k}{v:g}" for k, v in sorted(effect[1].items()))
+    folder = root / f"{tag}-n{trials}-s{seed}"
+    if not (folder / "manifest.toml").exists():
+        generate(folder, effect, n=trials, seed=seed, effects=extra, jobs=jobs)
     rep, _ = diagnose(folder, jobs=jobs, cache=cache, progress=False)
     return rep
 
@@ -50,11 +57,17 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--quick", action="store_true", help="one strength per effect")
     ap.add_argument("--no-timing", action="store_true", help="skip the 10-trial timing run")
+    ap.add_argument(
+        "--store",
+        help="keep logs and re-simulations in this folder and reuse them (one tree's simulator: "
+        "see bench_gap_independent.py)",
+    )
     args = ap.parse_args()
-    cache = Cache()
+    cache = DiskCache(Path(args.store) / "resim") if args.store else Cache()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp)
+        root = Path(args.store) / "logs" if args.store else Path(tmp)
+        root.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         for name, strengths in STRENGTHS.items():
             for values in strengths[:1] if args.quick else strengths:
@@ -115,7 +128,7 @@ def main() -> None:
         )
         if not args.no_timing:
             folder = generate(
-                root / "timing",
+                Path(tmp) / "timing",
                 ("rotor-drag", {"coefficient": 0.05}),
                 n=10,
                 seed=args.seed + 100,
