@@ -162,3 +162,29 @@ def test_a_second_effect_one_sensor_sees_is_found_under_the_first(monkeypatch):
     assert step["accepted"] and step["effects"] == ["rotor-drag", "accel-bias"]
     assert step["gain_over_previous"] >= fit.ADD_SHRINK and step["p"] <= fit.NAME_P
     assert dg._sensor_remainder(Runner(), trials(0.0), navi, chosen, names) is None
+
+
+def _fit(name: str, after: np.ndarray) -> fit.Fit:
+    """A candidate of two grid points: nominal (gap 4 in every trial) and one fitted point."""
+    gaps = np.vstack([np.full(len(after), 4.0), after])
+    return fit.leave_one_out(name, [{"x": 0.0}, {"x": 1.0}], gaps, 0)
+
+
+def test_two_families_the_held_out_trials_cannot_tell_apart_name_neither():
+    """A centre-of-mass shift and a rotor thrust spread both trim the attitude loop: when both
+    explain the gap and the leader is not better trial by trial, nothing is named."""
+    rng = np.random.default_rng(8)
+    leader = _fit("rotor-spread", 0.5 + 0.2 * rng.standard_normal(10))
+    close = _fit("mass-properties", leader.after + 0.1 * rng.standard_normal(10))
+    worse = _fit("wall-effect", leader.after + 0.5 + 0.05 * rng.random(10))
+    weak = _fit("gyro-bias", np.full(10, 3.5))  # explains little: no rival
+    for f in (leader, close, worse):
+        assert fit.confidence(f) == "high"
+    ranking = [leader, close, worse, weak]
+    found = fit.rivals(ranking, ["rotor-spread"])
+    assert [r["effect"] for r in found] == ["mass-properties"]
+    assert fit.rivals(ranking, ["rotor-spread", "mass-properties"]) == []  # a pair, not rivals
+    ranked = [_ranked(f.shrink, f.p) | {"effect": f.effect} for f in ranking]
+    effect, status, why = fit.verdict(2.0, ranked, ["rotor-spread"], 9.0, found)
+    assert (effect, status) == (None, "low confidence") and "mass-properties" in why
+    assert fit.verdict(2.0, ranked, ["rotor-spread"], 9.0, [])[:2] == ("rotor-spread", "named")

@@ -262,8 +262,9 @@ def diagnose(
                 selection.append(remainder["step"])
                 if remainder["step"]["accepted"]:
                     selected = [*selected, remainder["step"]["effects"][-1]]
+        rival = fit.rivals(ranking, selected)
         effect, status, explanation = fit.verdict(
-            fit_baseline, ranked, selected, evidence["combined_z"]
+            fit_baseline, ranked, selected, evidence["combined_z"], rival
         )
         if remainder is not None:
             evidence["remainder_group_z"] = remainder["group_z"]
@@ -323,6 +324,7 @@ def diagnose(
         "ranking": ranked,
         "warnings": warnings,
         "selection": selection,
+        "rivals": rival,
         "verdict": effect,
         "status": status,
         "explanation": explanation,

@@ -302,8 +302,32 @@ def quiet_name_p(n_candidates: int) -> float:
     return NAME_P / max(n_candidates, 1)
 
 
+def rivals(ranking: list[Fit], selected: list[str]) -> list[dict]:
+    """The other families that also explain the gap (confidence "high") and that the leader
+    does not beat on the held-out trials: the one-sided Wilcoxon signed-rank test that the
+    leader's held-out gaps are the smaller, trial by trial (relative to each trial's nominal
+    gap), gives p > NAME_P. Effects forward selection added on top of the leader are not
+    rivals (they explain something else)."""
+    if not ranking:
+        return []
+    best = ranking[0]
+    scale = np.maximum(np.abs(best.before), 1.0)
+    out = []
+    for f in ranking[1:]:
+        if f.effect in selected or confidence(f) != "high":
+            continue
+        p = wilcoxon_greater((f.after - best.after) / scale)
+        if p > NAME_P:
+            out.append({"effect": f.effect, "shrink": f.shrink, "p": f.p, "leader_better_p": p})
+    return out
+
+
 def verdict(
-    baseline_gap: float, ranking: list[dict], selected: list[str], noise_z: float = math.inf
+    baseline_gap: float,
+    ranking: list[dict],
+    selected: list[str],
+    noise_z: float = math.inf,
+    rival: list[dict] | None = None,
 ) -> tuple[str | None, str, str]:
     """(effect or None, status, explanation) from the baseline gap, the trials' combined z
     against their noise replicas, and the ranking.
@@ -312,7 +336,10 @@ def verdict(
     small against the noise in every 25 ms bin (a constant accelerometer offset) can still be
     the same on every trial, and a candidate that removes it from held-out trials shows that.
     Within noise, the best candidate is named only when its held-out shrink is ≥ NAME_SHRINK
-    and its p clears NAME_P divided among all the candidates tried (``quiet_name_p``)."""
+    and its p clears NAME_P divided among all the candidates tried (``quiet_name_p``).
+
+    ``rival``: other families that explain the gap as well (``rivals``): then the logs do not
+    tell the leader from them, and nothing is named ("low confidence")."""
     if within_noise(baseline_gap, noise_z):
         why = (
             f"the systematic gap is {baseline_gap:.2f} noise σ (below {NOISE_GAP})"
@@ -346,6 +373,21 @@ def verdict(
         return None, "unexplained", "no candidate could be evaluated"
     best = ranking[0]
     shrink = 100.0 * best["shrink"]
+    if best["confidence"] == "high" and rival:
+        others = ", ".join(
+            f"{r['effect']} ({100 * r['shrink']:.0f}%, p = {r['p']:.3g}; the leader better on "
+            f"held-out trials with p = {r['leader_better_p']:.2g})"
+            for r in rival
+        )
+        return (
+            None,
+            "low confidence",
+            (
+                f"{best['effect']} shrinks the held-out gap by {shrink:.0f}% "
+                f"(p = {best['p']:.3g}), but {others} explains it too: these logs do not tell "
+                "them apart"
+            ),
+        )
     if best["confidence"] == "high":
         also = f"; forward selection adds {', '.join(selected[1:])}" if len(selected) > 1 else ""
         return (
