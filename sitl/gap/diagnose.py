@@ -569,7 +569,8 @@ def _forward(
 ) -> tuple[list[dict], list[str]]:
     """Forward selection: add the best effect while it earns its place on held-out data (its
     fold fits shrink the remaining held-out gap by ADD_SHRINK, improving trials consistently),
-    until the gap is within noise or MAX_EFFECTS are in. Effects already chosen stay at their
+    until the gap is within noise (its size, or the trials' combined z against their noise
+    replicas, as for the nominal model) or MAX_EFFECTS are in. Effects already chosen stay at their
     all-trial fit."""
     if not ranking or fit.confidence(ranking[0]) == "none":
         return [], [], []
@@ -587,6 +588,8 @@ def _forward(
     current = first.heldout_after
     pool = [f.effect for f in ranking[1:] if f.shrink >= fit.TENTATIVE_SHRINK][:4]
     while enabled and pool and len(selected) < fit.MAX_EFFECTS and current > fit.NOISE_GAP:
+        if _remainder_within_noise(runner, trials, chosen):
+            break  # what is left is what the model's own noise gives: nothing to add
         tries = [_fit_candidate(runner, trials, vehicle, name, chosen) for name in pool]
         best = min(tries, key=lambda f: f.heldout_after)
         best, _ = _optimize(runner, trials, vehicle, best, chosen)
@@ -609,6 +612,16 @@ def _forward(
         current = best.heldout_after
         pool.remove(best.effect)
     return steps, selected, chosen
+
+
+def _remainder_within_noise(runner: Resimulations, trials: list[Trial], chosen: list) -> bool:
+    """The selected effects (all-trial fits) leave the trials within noise, by the same test as
+    the nominal model's (``fit.within_noise``: the systematic gap, or the trials' combined z
+    against their noise replicas)."""
+    logs = runner.run([(t.setup, chosen, None) for t in trials], "selected")
+    gaps = np.array([_gap(t, s) for t, s in zip(trials, logs, strict=True)])
+    left = _per_trial_evidence(trials, gaps, residuals.systematic(gaps))
+    return fit.within_noise(left["baseline"], left["combined_z"])
 
 
 REMAINDER_TRY = 3  # candidates fitted on a sensor's remainder (the best there on their own)
