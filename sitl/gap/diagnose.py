@@ -269,16 +269,14 @@ def diagnose(
         if remainder is not None:
             evidence["remainder_group_z"] = remainder["group_z"]
             if effect is not None and not remainder["step"]["accepted"]:
-                # one effect accounts for the gap over all signals, but one sensor's remainder
-                # still stands out and no candidate explains it: a second effect is there, and
-                # naming the first alone would be a confident half-answer
-                status = "low confidence"
+                # said, not acted on: a single effect fitted a little off leaves such a
+                # remainder too (the library's own rotor drag: the gyroscope's, z 4.9)
                 explanation = (
-                    f"{explanation}; but after it the {remainder['signals']}'s remainder stands "
+                    f"{explanation}; after it the {remainder['signals']}'s remainder still stands "
                     f"out from noise (combined z {remainder['group_z'][remainder['signals']]:.1f}"
-                    f" ≥ {GROUP_Z:g}) and no candidate explains it: another effect acts too"
+                    f" ≥ {GROUP_Z:g}) and no candidate explains it: the fit is a little off, or "
+                    "another effect acts too"
                 )
-                effect = None
         if evidence["subset"]:
             explanation = f"{evidence['explanation']}; {explanation}"
         elif evidence["explanation"]:
