@@ -93,7 +93,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         until=None, faults: dict | None = None, signing=None, vehicle=None,
         effects: list | None = None, messages: list | None = None,
         autopilot: str = "px4", controllers=None, warmup: float = 0.0,
-        estimate: bool = False) -> Flight:  # fmt: skip
+        estimate: bool = False, companion_hook=None) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -111,7 +111,9 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     (learning, unable to flag): a vehicle's detector has run for its whole flight before a
     scenario's start, so it meets the first sample with its recent mean and noise settled.
     ``estimate``: the controllers fly on the estimator's output from the noisy sensors (as PX4
-    flies on EKF2's), not on the true state (``ServerOptions.estimate``)."""
+    flies on EKF2's), not on the true state (``ServerOptions.estimate``). ``companion_hook``
+    (in-process only), if given, is called as ``companion_hook(core, server)`` once both exist:
+    studies use it to swap a node of the onboard pipeline (e.g. sitl.studies.away_study)."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
@@ -144,6 +146,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         server.attach(link)
         if warmup > 0.0:
             _warm_up(core.pipeline.identification, server, warmup)
+        if companion_hook is not None:
+            companion_hook(core, server)
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
                     server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)

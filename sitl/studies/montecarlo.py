@@ -175,9 +175,10 @@ def run_phase_trial(t: Trial) -> dict:
     return row
 
 
-def run_full_trial(t: Trial, params=None, controllers=None) -> dict:
+def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None) -> dict:
     """§5.6.2: the SITL with the onboard pipeline, no ground; success within 3 s of contact.
-    ``params`` (crp_onboard PipelineParams) and ``controllers`` replace the files' (studies)."""
+    ``params`` (crp_onboard PipelineParams) and ``controllers`` replace the files', and
+    ``companion_hook`` goes to :func:`sitl.studies.flight.fly` (studies)."""
     from crp_onboard.params import load_params
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.studies.flight import fly
@@ -203,7 +204,7 @@ def run_full_trial(t: Trial, params=None, controllers=None) -> dict:
 
     f = fly(sitl_sc, RECOVERY_LIMIT + 1.5, companion="inprocess", seed=t.noise_seed,
             noise=t.noise, params=params, ground=False, until=done,
-            controllers=controllers, warmup=WARMUP)  # fmt: skip
+            controllers=controllers, warmup=WARMUP, companion_hook=companion_hook)  # fmt: skip
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": not math.isnan(f.first_contact)}
     if not row["collided"]:
         return row
