@@ -92,6 +92,7 @@ class ReorientationControl:
         self._samples = 0
         self._last: Sample | None = None  # the sample being processed
         self._upright_since: int | None = None  # µs: since when the stage-2 criteria hold
+        self._righted = False  # upright and steady once since t_D: the away tilt may start
         self.v_z = VerticalVelocity(imu_position)  # fall since t_D, for vertical damping
         # how far surely off the wall since t_D (crp_onboard.away)
         self.away = AwayFromWall(imu_position, params.away_contact_g, params.away_rebound)
@@ -108,6 +109,7 @@ class ReorientationControl:
         if self.phase in RECOVERING:
             return
         self._upright_since = None
+        self._righted = False
         self.v_z.reset(self._last)
         self.away.reset(self._last, d.wall_normal)
         self.t_detect, self.e_n = d.time_usec, d.wall_normal
@@ -192,7 +194,9 @@ class ReorientationControl:
         free = math.hypot(a_hat[0], a_hat[1]) < self.p.contact_free_g * G
         # and, with the release law, surely off the wall by away_distance (crp_onboard.away)
         off = self._away_needed() is None
-        if not (tilt < self.p.upright_tolerance and steady and free and off):
+        upright = tilt < self.p.upright_tolerance and steady and free
+        self._righted = self._righted or upright
+        if not (upright and off):
             self._upright_since = None
         elif self._upright_since is None:
             self._upright_since = t
@@ -202,7 +206,7 @@ class ReorientationControl:
             recovery_ms = (t - self.t_detect) / 1000.0
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
-        away = self._away_needed()
+        away = self._away_needed() if self._righted else None
         if away is None:
             q_d = from_euler(0.0, 0.0, self.yaw)
         else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall

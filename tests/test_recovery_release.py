@@ -142,3 +142,60 @@ def test_away_from_wall_is_zero_in_contact_and_restarts_at_a_new_contact():
     assert xs[78] == pytest.approx(0.5 * G * math.tan(tilt) * t * t, rel=0.05)
     assert xs[80] == 0.0 and xs[81] == 0.0  # back at the wall: from its surface again
     assert 0.0 < xs[-1] < xs[78]
+
+
+def test_away_tilt_waits_until_the_vehicle_has_been_upright_and_steady():
+    """With away_distance on, the setpoint is plain upright while the vehicle is still righting
+    itself (tilted 0.5 rad, rolling at 2 rad/s), and tilts away_tilt toward ê_N from the first
+    sample it is upright and steady, until the distance is reached (docs/recovery.md §7)."""
+    from crp_onboard.frames import rotate
+    from crp_onboard.messages import Sample
+    from crp_onboard.pipeline import Pipeline
+
+    p = _with_away()
+    p.characterization.enabled = False
+    p.reorientation.away_rebound = 0.0
+    pipe = Pipeline(p)
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    tilted = quat_from_euler(0.5, 0.0, 0.0)
+    hover = np.array([0.0, 0.0, -G])
+
+    def thrust_tilt_toward_wall_normal(sp) -> float:
+        """The setpoint's tilt (rad) toward the pipeline's ê_N; 0 for any tilt across it."""
+        axis = rotate(sp.q, (0.0, 0.0, -1.0))  # the setpoint's thrust axis, NED
+        e_n = pipe.reorientation.e_n
+        tilt = math.acos(max(-1.0, min(1.0, -float(axis[2]))))
+        return tilt if float(axis @ e_n) > 0.999 * math.sin(tilt) else -tilt
+
+    tilts = []
+    for k in range(40):
+        if 5 <= k < 9:  # the wall spike along +X
+            s = Sample(k * 5000, np.array([-3.0 * G, 0.0, -G]), np.zeros(3), level)
+        elif k < 20:  # still righting: tilted and rolling
+            s = Sample(k * 5000, hover, np.array([2.0, 0.0, 0.0]), tilted)
+        else:  # upright and steady, hovering where it touched
+            s = Sample(k * 5000, hover, np.zeros(3), level)
+        out = pipe.step(s)
+        if out.setpoint is not None and out.setpoint.recovery:
+            tilts.append((k, thrust_tilt_toward_wall_normal(out.setpoint)))
+    righting = [a for k, a in tilts if k < 20]
+    after = [a for k, a in tilts if k >= 20]
+    assert righting and max(abs(a) for a in righting) < 1e-6  # upright target only
+    assert after and after[0] == pytest.approx(p.reorientation.away_tilt, abs=1e-6)
+    assert all(a == pytest.approx(p.reorientation.away_tilt, abs=1e-6) for a in after)
+
+
+def test_away_study_truth_ends_the_recovery_at_the_true_distance():
+    """sitl.studies.away_study's oracle: a mild collision (ζ 5°, 1 m/s) is upright and off the
+    wall 2 mm from where it touched 61 ms after contact; told the simulator's displacement
+    along the wall normal, the away stage holds completion back until the campaign's own
+    measure reaches away_distance (and no longer than the tilt toward ê_N needs)."""
+    from sitl.studies.away_study import Task, run_task
+
+    trial = Trial(0, 0.0, -5.0, 0.0, 1.0, "full")
+    off = run_task(Task(trial, 0.0, 0.25, 0.0, True))
+    on = run_task(Task(trial, 0.10, 0.25, 0.0, True))
+    assert off["success"] and on["success"]
+    assert off["drift_away_from_wall"] < 0.01
+    assert 0.10 <= on["drift_away_from_wall"] < 0.12
+    assert on["recovery_time"] > off["recovery_time"] + 0.05
