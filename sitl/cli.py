@@ -226,6 +226,9 @@ def _add_montecarlo(sub) -> None:
     p.add_argument("--start", choices=("approach", "contact"), default="approach",
                    help="approach: 5 cm out at the drawn speed, as flown; contact: 1 mm out, "
                    "the speed corrected to meet the wall at it (§3.1.3) [approach]")  # fmt: skip
+    p.add_argument("--airmode", type=int, choices=(0, 1),
+                   help="the SITL autopilot's MC_AIRMODE [params/controllers.toml: 1]; PX4's "
+                   "default 0 is the thesis pipeline's reading (docs/recovery.md §8)")  # fmt: skip
     add_workers(p)
     p.add_argument(
         "--out", default="out/montecarlo", type=out_dir, help="output folder [out/montecarlo]"

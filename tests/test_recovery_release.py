@@ -199,3 +199,21 @@ def test_away_study_truth_ends_the_recovery_at_the_true_distance():
     assert off["drift_away_from_wall"] < 0.01
     assert 0.10 <= on["drift_away_from_wall"] < 0.12
     assert on["recovery_time"] > off["recovery_time"] + 0.05
+
+
+def test_thesis_law_frees_the_35_degree_collision_on_px4s_default_airmode():
+    """The thesis pipeline's reading (docs/recovery.md §8): on PX4's default MC_AIRMODE = 0 the
+    allocation only ever lowers the collective, so the thesis law no longer presses the pinned
+    vehicle harder while its attitude loop saturates, and the ζ = 35° collision it leaves on
+    the wall with airmode (above) is freed and upright within the 3 s."""
+    t = Trial(0, 0.0, -35.0, 0.0, 1.5, "full", law="thesis", detector="thesis", airmode=0)
+    row = run_full_trial(t)
+    assert row["collided"] and row["success"]
+    assert 0.5 < row["recovery_time"] < 3.0  # slow: gravity rights it off the wall
+
+
+def test_airmode_outside_0_and_1_is_refused():
+    from sitl.studies.montecarlo import draw_trials
+
+    with pytest.raises(ValueError, match="airmode 2: allowed 0 or 1"):
+        draw_trials(3, 1, "full", airmode=2)

@@ -63,14 +63,18 @@ class Trial:
     start: str = "approach"  # "approach" (START_GAP out, real flight) or "contact" (1 mm, §3.1.3)
     law: str = ""  # recovery law (crp_onboard reorientation.law); "": pipeline.toml's
     detector: str = ""  # collision detector (identification.detector); "": pipeline.toml's
+    airmode: int = -1  # the SITL's MC_AIRMODE (0 or 1); -1: params/controllers.toml's
 
 
 def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
                 characterization: bool = True, noise: bool = False, law: str = "",
-                start: str = "approach", detector: str = "") -> list[Trial]:  # fmt: skip
+                start: str = "approach", detector: str = "",
+                airmode: int = -1) -> list[Trial]:  # fmt: skip
     """``n`` trials of Table 5–2 from ``seed``."""
     if kind not in KINDS:
         raise ValueError(f"campaign kind {kind!r}: allowed {', '.join(KINDS)}")
+    if airmode not in (-1, 0, 1):
+        raise ValueError(f"--airmode {airmode}: allowed 0 or 1")
     if not 1 <= n <= 1_000_000:
         raise ValueError(f"--trials {n}: allowed 1 to 1000000")
     rng = np.random.default_rng(seed)
@@ -92,6 +96,7 @@ def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
             start,
             law,
             detector,
+            airmode,
         )
         for i in range(n)
     ]
@@ -193,6 +198,10 @@ def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None)
         params.identification.detector = t.detector
     params.characterization.enabled = t.characterization
     params.reorientation.timeout = RECOVERY_LIMIT
+    if t.airmode >= 0 and controllers is None:
+        from sitl.control.gains import load_controllers
+
+        controllers = replace(load_controllers(), airmode=bool(t.airmode))
 
     def done(f) -> bool:
         if math.isnan(f.first_contact):

@@ -200,6 +200,11 @@ img{{max-width:100%}}</style></head><body><h1>crp Monte Carlo campaigns (thesis 
 
 
 # ----- command -------------------------------------------------------------------------------
+def _airmode(args) -> int:
+    a = getattr(args, "airmode", None)
+    return -1 if a is None else int(a)
+
+
 def run(args) -> int:
     """``crp montecarlo`` from parsed arguments."""
     out = Path(args.out)
@@ -214,7 +219,8 @@ def run(args) -> int:
         trials = draw_trials(args.trials, args.seed, kind, args.vehicle, characterization,
                              args.noise, law=getattr(args, "law", None) or "",
                              start=getattr(args, "start", "approach"),
-                             detector=getattr(args, "detector", None) or "")  # fmt: skip
+                             detector=getattr(args, "detector", None) or "",
+                             airmode=_airmode(args))  # fmt: skip
         t0 = time.perf_counter()
         rows = run_campaign(trials, jobs=args.jobs, scheduler=args.scheduler,
                             progress=not args.quiet)  # fmt: skip
@@ -237,7 +243,8 @@ def run(args) -> int:
         + (" --noise" if args.noise else "")
         + (f" --law {args.law}" if getattr(args, "law", None) else "")
         + (f" --detector {args.detector}" if getattr(args, "detector", None) else "")
-        + f" --start {getattr(args, 'start', 'approach')}",
+        + f" --start {getattr(args, 'start', 'approach')}"
+        + (f" --airmode {_airmode(args)}" if _airmode(args) >= 0 else ""),
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
     }
     (out / "summary.json").write_text(
