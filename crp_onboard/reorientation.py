@@ -209,7 +209,9 @@ class ReorientationControl:
         away = self._away_needed() if self._righted else None
         if away is None:
             q_d = from_euler(0.0, 0.0, self.yaw)
-        else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall
+        else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall.
+            # Only once righted: tilting the target from detection slows the righting itself
+            # (docs/recovery.md §7, with the true distance: 0.316 → 0.308 s, 0.223 → 0.207 m)
             q_d = attitude_with_thrust_along(away, self.yaw)
         self._publish(s, q_d, self._unpin(s, self.upright_thrust(tilt)))
 
