@@ -27,6 +27,7 @@ Usage: python benchmarks/bench_onboard.py [--repeat 3] [--link udp|serial]
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import platform
 import resource
@@ -39,6 +40,7 @@ import numpy as np
 from bridge.companion import OnboardCore, OnboardOptions
 from bridge.dialect import load as load_dialect
 from bridge.framing import FrameStream, encode, read_frames
+from bridge.onboard import settle_heap
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
 from sitl.studies.flight import fly
@@ -79,6 +81,7 @@ def time_path(groups: list, dialect, replies: list | None = None, link: str = "u
     """Wall and thread-CPU µs per sample; ``replies`` collects (sample, bytes sent) if given.
     ``link`` "udp": each sample one datagram; "serial": its reads (:func:`serial_reads`)."""
     core = OnboardCore(load_params(), OnboardOptions(quiet=True), dialect)
+    settle_heap()  # as crp onboard does before its loop
     parser = dialect.MAVLink(None)
     parser.robust_parsing = True
     stream = FrameStream(parser, dialect)
@@ -101,6 +104,21 @@ def time_path(groups: list, dialect, replies: list | None = None, link: str = "u
         if replies is not None:
             replies.append(sent)
     return wall * 1e-3, cpu * 1e-3, switched  # µs, µs, whether the thread lost the core
+
+
+def _full_gc_pass_ms(dialect) -> tuple[float, float]:
+    """A full cyclic-GC pass (ms) with the onboard core built, before and after
+    :func:`bridge.onboard.settle_heap`."""
+    core = OnboardCore(load_params(), OnboardOptions(quiet=True), dialect)
+    out = []
+    for freeze in (False, True):
+        if freeze:
+            settle_heap()
+        t0 = time.perf_counter()
+        gc.collect()
+        out.append((time.perf_counter() - t0) * 1e3)
+    del core
+    return out[0], out[1]
 
 
 def _context_switches() -> int:
@@ -154,6 +172,7 @@ def main() -> None:
     args = ap.parse_args()
     dialect = load_dialect()
     replies: list[int] = []
+    full_pass_ms = _full_gc_pass_ms(dialect)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "flight.tlog"
         record_flight(path)
@@ -187,6 +206,9 @@ def main() -> None:
         for w, _, s in runs:
             per_pass.append(f"{np.percentile(w, 99):.0f}/{np.percentile(w[~s], 99):.0f}")
         print(f"  p99 per pass, all/kept (µs): {', '.join(per_pass)}")
+        before, after = full_pass_ms
+        print(f"  cyclic GC, a full pass in the process: {before:.1f} ms as started, "
+              f"{after:.3f} ms with start-up frozen (bridge.onboard.settle_heap)")  # fmt: skip
         link_budget(path, dialect, replies)
     from crp_onboard.fuzzy import from_dict
 

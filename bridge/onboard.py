@@ -6,6 +6,7 @@ What the process reads and sends, and whom it serves, is in ``bridge.companion``
 
 from __future__ import annotations
 
+import gc
 import math
 import select
 import sys
@@ -34,6 +35,17 @@ def describe(timeline: Timeline) -> str:
     return "\n".join(lines)
 
 
+def settle_heap() -> None:
+    """Take what start-up built (modules, the dialect, the pipeline: ~40 000 objects that live as
+    long as the process) out of the cyclic garbage collector's passes. A full pass over them
+    takes ~14 ms, three 200 Hz samples, and Python starts one on its own now and then; frozen,
+    a pass sees only the loop's young objects and takes microseconds
+    (``benchmarks/bench_onboard.py`` prints both). The loop's own garbage is freed by reference
+    counting as before."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_live(url: str, params: PipelineParams, options: OnboardOptions,
              tlog: str | None = None, duration: float | None = None) -> Timeline:  # fmt: skip
     """Serve the pipeline on ``url`` until interrupted (or ``duration`` s of wall time)."""
@@ -48,6 +60,7 @@ def run_live(url: str, params: PipelineParams, options: OnboardOptions,
         signed = ", MAVLink 2 signing on" if options.signing is not None else ""
         print(f"crp onboard: listening on {url}{signed}", file=sys.stderr, flush=True)
     writer = TlogWriter(_tlog_path(tlog)) if tlog else None
+    settle_heap()
     dropped: Counter = Counter()
     end = math.inf if duration is None else time.monotonic() + duration
     printed = 0

@@ -35,6 +35,25 @@ def rotate(q, v) -> np.ndarray:
                      c + w * tz + x * ty - y * tx))  # fmt: skip
 
 
+def rotation_matrix(q) -> tuple:
+    """R(q̂) as nested float tuples (FRD → NED), for the per-sample arithmetic in plain floats
+    (:attr:`crp_onboard.messages.Sample.rotation` keeps it, computed once per sample)."""
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else (float(c) for c in q)
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+def apply(r, v) -> tuple[float, float, float]:
+    """R v for a :func:`rotation_matrix` ``r`` and a 3-vector ``v``, as three floats."""
+    a, b, c = v.tolist() if isinstance(v, np.ndarray) else v
+    r0, r1, r2 = r
+    return (r0[0] * a + r0[1] * b + r0[2] * c, r1[0] * a + r1[1] * b + r1[2] * c,
+            r2[0] * a + r2[1] * b + r2[2] * c)  # fmt: skip
+
+
 def rotate_inv(q, v) -> np.ndarray:
     """q⁻¹ ⊙ v: NED components of ``v`` to FRD body components."""
     return rotate((q[0], -q[1], -q[2], -q[3]), v)

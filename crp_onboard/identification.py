@@ -79,7 +79,7 @@ import numpy as np
 
 from crp_onboard import topics
 from crp_onboard.bus import Bus
-from crp_onboard.frames import GRAVITY_NED, G, cross, rotate
+from crp_onboard.frames import G, apply, rotation_matrix
 from crp_onboard.messages import CollisionDetected, DetectionFlag, Sample
 from crp_onboard.params import IdentificationParams
 
@@ -89,27 +89,27 @@ _QUIET_SIGMAS2 = 9.0  # (3 σ)²: within it a sample may update the starting est
 
 
 def inertial_acceleration(s: Sample) -> np.ndarray:
-    """â by (5.1), NED m/s²."""
-    return rotate(s.q, s.accel) + GRAVITY_NED
+    """â by (5.1), NED m/s² (the sample's own, computed once: ``Sample.accel_ned``)."""
+    return s.accel_ned
 
 
-def cm_acceleration(s: Sample, a_hat: np.ndarray, gyro_before, dt: float, imu_position):
+def cm_acceleration(s: Sample, a_hat, gyro_before, dt: float, imu_position) -> np.ndarray:
     """â' by (5.4), NED m/s²: the CM acceleration from the IMU's â (5.1), with ω̂̇ by
-    differencing the gyro over the ``dt`` s since ``gyro_before`` (rad/s, FRD)."""
-    omega = rotate(s.q, s.gyro)  # Ω̂
-    omega_dot = rotate(s.q, (s.gyro - gyro_before) / dt)  # Ω̂̇ (q̂ ⊙ ω̂̇)
-    r = rotate(s.q, -np.asarray(imu_position))  # q̂ ⊙ (−r_S)
-    return a_hat + cross(omega_dot, r) + cross(omega, cross(omega, r))
-
-
-def rotation_matrix(q) -> tuple:
-    """R(q̂) as nested tuples (FRD → NED), for the per-sample arithmetic in plain floats."""
-    w, x, y, z = (float(c) for c in q)
-    return (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-    )
+    differencing the gyro over the ``dt`` s since ``gyro_before`` (rad/s, FRD):
+    â' = â + Ω̂̇ × r + Ω̂ × (Ω̂ × r), with Ω̂ = q̂ ⊙ ω̂, Ω̂̇ = q̂ ⊙ ω̂̇ and r = q̂ ⊙ (−r_S)."""
+    rot = s.rotation
+    g0, g1, g2 = s.gyro.tolist() if isinstance(s.gyro, np.ndarray) else s.gyro
+    b0, b1, b2 = gyro_before.tolist() if isinstance(gyro_before, np.ndarray) else gyro_before
+    x, y, z = imu_position
+    w0, w1, w2 = apply(rot, (g0, g1, g2))  # Ω̂
+    d0, d1, d2 = apply(rot, ((g0 - b0) / dt, (g1 - b1) / dt, (g2 - b2) / dt))  # Ω̂̇
+    r0, r1, r2 = apply(rot, (-x, -y, -z))  # q̂ ⊙ (−r_S)
+    c0, c1, c2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # Ω̂ × r
+    return np.array((
+        a_hat[0] + (d1 * r2 - d2 * r1) + (w1 * c2 - w2 * c1),
+        a_hat[1] + (d2 * r0 - d0 * r2) + (w2 * c0 - w0 * c2),
+        a_hat[2] + (d0 * r1 - d1 * r0) + (w0 * c1 - w1 * c0),
+    ))  # fmt: skip
 
 
 class ThesisDetector:
@@ -118,7 +118,7 @@ class ThesisDetector:
     def __init__(self, p: IdentificationParams):
         self.threshold = p.threshold_g * G
 
-    def spike(self, time_usec: int, a_hat, q) -> bool:
+    def spike(self, time_usec: int, a_hat, q, rotation=None) -> bool:
         return math.hypot(a_hat[0], a_hat[1]) > self.threshold
 
     def wall_vector(self, a_hat, a_cm, lever_arm: bool):
@@ -145,7 +145,8 @@ class RobustDetector:
         self.distance2 = 0.0  # d_hᵀ C_h⁻¹ d_h of the last sample
         self.change = (0.0, 0.0, 0.0)  # d of the last sample, NED m/s²
 
-    def spike(self, time_usec: int, a_hat, q) -> bool:
+    def spike(self, time_usec: int, a_hat, q, rotation=None) -> bool:
+        """Whether this sample is a spike; ``rotation``: R(q̂) if already known."""
         p = self.p
         a = (float(a_hat[0]), float(a_hat[1]), float(a_hat[2]))
         dt = 0.0 if self.last_time is None else (time_usec - self.last_time) * 1e-6
@@ -156,7 +157,7 @@ class RobustDetector:
         d = (a[0] - m[0], a[1] - m[1], a[2] - m[2])
         self.change = d
         h2 = d[0] * d[0] + d[1] * d[1]
-        r = rotation_matrix(q)
+        r = rotation_matrix(q) if rotation is None else rotation
         c = self.cov
         # C_h = P R Q Rᵀ Pᵀ + σ_f² I: rows X, Y of R times Q times their transpose
         rq0 = [r[0][0] * c[0][j] + r[0][1] * c[1][j] + r[0][2] * c[2][j] for j in range(3)]
@@ -275,7 +276,7 @@ class CollisionIdentification:
         the ground, the robust detector meets take-off with its estimates settled. The spike
         latch is left open: a collision under way when detection re-arms (after a stream gap,
         say) is flagged on its first armed sample."""
-        self.detector.spike(s.time_usec, self.inertial_acceleration(s), s.q)
+        self.detector.spike(s.time_usec, s.accel_ned, s.q, s.rotation)
         self.in_spike = False
         self._last_gyro, self._last_time = s.gyro, s.time_usec
 
@@ -283,7 +284,7 @@ class CollisionIdentification:
         a_hat = self.inertial_acceleration(s)
         horizontal = math.hypot(a_hat[0], a_hat[1])
         pending = self._pending
-        spike = self.detector.spike(s.time_usec, a_hat, s.q)
+        spike = self.detector.spike(s.time_usec, a_hat, s.q, s.rotation)
         if pending is not None:  # the robust detector's ê_N, from the sample after t_D
             self._pending = None
             t_d, a_hat_d, a_wall_d = pending

@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
+from functools import cached_property
 
 import numpy as np
+
+from crp_onboard.frames import G, apply, rotation_matrix
 
 
 class Phase(IntEnum):
@@ -40,6 +43,25 @@ class Sample:
     accel: np.ndarray  # ã_acc, specific force at the IMU, m/s², FRD
     gyro: np.ndarray  # ω̂, rad/s, FRD
     q: np.ndarray  # q̂, (w, x, y, z) FRD → NED
+
+    # Derived once per sample, on first use, for every node that needs them (several do, each
+    # sample: on 3-vectors a rotation costs more in calls than in arithmetic).
+    @cached_property
+    def rotation(self) -> tuple:
+        """R(q̂), FRD → NED, as nested float tuples (``crp_onboard.frames.rotation_matrix``)."""
+        return rotation_matrix(self.q)
+
+    @cached_property
+    def accel_ned(self) -> np.ndarray:
+        """â = q̂ ⊙ ã_acc + g by (5.1), NED m/s² (shared by every node: never modified)."""
+        x, y, z = apply(self.rotation, self.accel)
+        return np.array((x, y, z + G))
+
+    @cached_property
+    def thrust_axis(self) -> np.ndarray:
+        """The direction of thrust, body −z, in NED (shared: never modified)."""
+        r0, r1, r2 = self.rotation
+        return np.array((-r0[2], -r1[2], -r2[2]))
 
 
 @dataclass(frozen=True)

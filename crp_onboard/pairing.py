@@ -49,20 +49,23 @@ class Pairer:
 
     def attitude_quaternion(self, time_boot_ms: int, q) -> list[Sample]:
         self.quaternion_seen = True
-        return self._attitude(time_boot_ms * 1000, np.asarray(q, dtype=float))
+        return self._attitude(time_boot_ms * 1000, q)
 
     def attitude_euler(self, time_boot_ms: int, roll: float, pitch: float, yaw: float):
         if self.quaternion_seen:
             return []
         return self._attitude(time_boot_ms * 1000, from_euler(roll, pitch, yaw))
 
-    def _attitude(self, time_usec: int, q: np.ndarray) -> list[Sample]:
-        n = math.sqrt(float(q @ q))
+    def _attitude(self, time_usec: int, q) -> list[Sample]:
+        w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else (float(c) for c in q)
+        n = math.sqrt(w * w + x * x + y * y + z * z)
         if not (math.isfinite(n) and n > 0.5):
             return []  # not an attitude: never let it reach the nodes
-        self._att_time, self._q = time_usec, q / n
-        ready = sum(1 for t, _, _ in self._pending if t <= time_usec + self.tolerance_us)
-        return self._release(ready)
+        self._att_time, self._q = time_usec, np.array((w / n, x / n, y / n, z / n))
+        pending, newest = self._pending, time_usec + self.tolerance_us
+        if len(pending) == 1:  # the usual case: one IMU sample waiting for its attitude
+            return self._release(1 if pending[0][0] <= newest else 0)
+        return self._release(sum(1 for t, _, _ in pending if t <= newest))
 
     def _release(self, n: int) -> list[Sample]:
         if self._q is None or n == 0:

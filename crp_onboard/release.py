@@ -29,31 +29,42 @@ import math
 
 import numpy as np
 
-from crp_onboard.frames import cross, rotate
+from crp_onboard.frames import apply, rotation_matrix
 
 ARREST, RELEASE = "arrest", "release"
 
 
 def thrust_axis(q) -> np.ndarray:
     """Body −z (the thrust direction) in NED."""
-    return rotate(q, (0.0, 0.0, -1.0))
+    r0, r1, r2 = rotation_matrix(q)
+    return np.array((-r0[2], -r1[2], -r2[2]))
 
 
-def into_wall(q, e_n) -> float:
-    """cos of the angle between the thrust axis and −ê_N (1: thrust straight into the wall)."""
-    return float(thrust_axis(q) @ -np.asarray(e_n, dtype=float))
+def into_wall(q, e_n, rotation=None) -> float:
+    """cos of the angle between the thrust axis and −ê_N (1: thrust straight into the wall);
+    ``rotation``: R(q̂) if already known (``Sample.rotation``)."""
+    r0, r1, r2 = rotation_matrix(q) if rotation is None else rotation
+    e0, e1, e2 = e_n
+    return float(r0[2] * e0 + r1[2] * e1 + r2[2] * e2)  # (−b) · ê_N, b = −R e_z
 
 
-def into_wall_rate(q, gyro, e_n) -> float:
+def into_wall_rate(q, gyro, e_n, rotation=None) -> float:
     """d/dt of :func:`into_wall` (1/s) from the body rates (FRD, rad/s): > 0 while the thrust
     axis turns toward the wall. ḃ = ω_NED × b for the thrust axis b."""
-    b = thrust_axis(q)
-    w = rotate(q, gyro)
-    return float(cross(w, b) @ -np.asarray(e_n, dtype=float))
+    rot = rotation_matrix(q) if rotation is None else rotation
+    b0, b1, b2 = -rot[0][2], -rot[1][2], -rot[2][2]
+    w0, w1, w2 = apply(rot, gyro)
+    e0, e1, e2 = e_n
+    return -float((w1 * b2 - w2 * b1) * e0 + (w2 * b0 - w0 * b2) * e1 + (w0 * b1 - w1 * b0) * e2)
 
 
-def state(q, gyro, e_n, pinned_angle: float, arrest_rate: float) -> str | None:
-    """``None`` (not pinned: the normal law), ``"arrest"`` or ``"release"`` (see module doc)."""
-    if not np.all(np.isfinite(e_n)) or into_wall(q, e_n) <= math.cos(pinned_angle):
+def state(q, gyro, e_n, pinned_angle: float, arrest_rate: float, rotation=None) -> str | None:
+    """``None`` (not pinned: the normal law), ``"arrest"`` or ``"release"`` (see module doc);
+    ``rotation``: R(q̂) if already known."""
+    e = e_n.tolist() if isinstance(e_n, np.ndarray) else e_n
+    if not all(map(math.isfinite, e)):
         return None
-    return ARREST if into_wall_rate(q, gyro, e_n) > arrest_rate else RELEASE
+    rot = rotation_matrix(q) if rotation is None else rotation
+    if into_wall(q, e, rot) <= math.cos(pinned_angle):
+        return None
+    return ARREST if into_wall_rate(q, gyro, e, rot) > arrest_rate else RELEASE

@@ -36,15 +36,12 @@ from crp_onboard.away import AwayFromWall
 from crp_onboard.bus import Bus
 from crp_onboard.frames import (
     GRAVITY_NED,
-    UP,
     G,
     attitude_error,
     attitude_with_thrust_along,
     from_euler,
-    rotate,
     yaw_of,
 )
-from crp_onboard.identification import inertial_acceleration
 from crp_onboard.messages import (
     FINISHED,
     RECOVERING,
@@ -67,11 +64,6 @@ def reference_acceleration(cri: float, e_n, gain: float = 0.75) -> np.ndarray:
     if cri >= 0.0:
         return gain * G * cri * np.asarray(e_n, dtype=float)
     return np.zeros(3)
-
-
-def thrust_axis(q) -> np.ndarray:
-    """The direction of thrust (body −z) in NED."""
-    return rotate(q, (0.0, 0.0, -1.0))
 
 
 class ReorientationControl:
@@ -164,7 +156,8 @@ class ReorientationControl:
                          "detection", severity=2)  # fmt: skip
             return
         if self.p.law == "release":
-            pinned = pinned_state(s.q, s.gyro, self.e_n, self.p.pinned_angle, self.p.arrest_rate)
+            pinned = pinned_state(s.q, s.gyro, self.e_n, self.p.pinned_angle, self.p.arrest_rate,
+                                  s.rotation)  # fmt: skip
             if pinned == RELEASE:
                 # let go (crp_onboard.release): no thrust, and no moment asked of the rate loop
                 self._upright_since = None
@@ -173,7 +166,7 @@ class ReorientationControl:
                 return
         if self.phase == Phase.REORIENT_THRUST:
             f = self.f_stage1
-            error = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ f) / math.hypot(*f))))
+            error = math.acos(max(-1.0, min(1.0, float(s.thrust_axis @ f) / math.hypot(*f))))
             if error < self.p.stage1_tolerance:
                 self._enter(t, Phase.REORIENT_UPRIGHT, "CRP: stage 2, upright")
             else:
@@ -182,13 +175,13 @@ class ReorientationControl:
                 self._publish(s, q_d, self._unpin(s, thrust))
                 return
         # stage 2: upright
-        tilt = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ UP))))
+        tilt = math.acos(max(-1.0, min(1.0, s.rotation[2][2])))  # R_zz = thrust axis · up
         # roll and pitch rates only: a yaw spin left by the impact does not stop a vehicle that
         # is upright from flying (and PX4's yaw loop, the weakest, takes longest to end it)
         steady = max(abs(float(s.gyro[0])), abs(float(s.gyro[1]))) < self.p.rate_tolerance
         # and off the wall: the horizontal acceleration (5.1) back below (5.2)'s threshold, so a
         # vehicle still upright and slow at the instant of impact is not taken as recovered
-        a_hat = inertial_acceleration(s)
+        a_hat = s.accel_ned  # (5.1)
         free = math.hypot(a_hat[0], a_hat[1]) < self.p.contact_free_g * G
         # and, with the release law, surely off the wall by away_distance (crp_onboard.away)
         off = self._away_needed() is None
@@ -258,7 +251,7 @@ class ReorientationControl:
         from ê_N's opposite... i.e. within it of −ê_N): pressed flat against the wall, thrust
         only adds normal force and friction, and the attitude loop cannot turn the vehicle
         (the thesis's "stuck" cases of Figure 5–13, ζ > 28°)."""
-        into_wall = float(thrust_axis(s.q) @ -self.e_n)
+        into_wall = float(s.thrust_axis @ -self.e_n)
         if into_wall > math.cos(self.p.pinned_angle):
             return self.p.pinned_thrust * self.p.hover_thrust
         return self._damped(thrust)

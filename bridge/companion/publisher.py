@@ -3,9 +3,12 @@ mirrors and SET_ATTITUDE_TARGET, as MAVLink messages addressed to the autopilot.
 
 * HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER once a second of the autopilot's IMU time;
 * CRP_STATUS (crp dialect) every sample: what the SITL's lockstep waits for;
-* NAMED_VALUE_FLOAT ``crp_flag``, ``crp_cri``, ``crp_phase`` for ground stations without the
-  dialect, at 10 Hz and at once when the flag or the phase changes (at 200 Hz the three would
-  take 16 kB/s of the link, more than CRP_STATUS and the setpoints);
+* NAMED_VALUE_FLOAT ``crp_flag``, ``crp_phase``, ``crp_cri`` for ground stations without the
+  dialect, each at 10 Hz, and a round at once when the flag or the phase changes (at 200 Hz the
+  three would take 16 kB/s of the link, more than CRP_STATUS and the setpoints). A round sends
+  one mirror a sample, in that order, each with the value of the sample it goes with: the three
+  together would make one sample in twenty three messages heavier, and the change of flag or
+  phase comes with a detection or a phase change, the heaviest samples already;
 * SET_ATTITUDE_TARGET: the attitude quaternion (FRD → NED, as MAVLink's ``q``) and normalized
   thrust, or body rates (rad/s, FRD) when the setpoint has no attitude.
 """
@@ -34,7 +37,8 @@ class Publisher:
         self.mav = mav
         self.named_value_float = named_value_float
         self._next_heartbeat_usec = 0
-        self._mirrored: tuple | None = None  # (time µs, flag, phase) of the last mirrors sent
+        self._mirrored: tuple | None = None  # (time µs, flag, phase) of the last round started
+        self._round: list[bytes] = []  # the mirrors of the round under way still to send
         self.last_status = None  # the CRP_STATUS of the newest sample, to answer repeats
 
     def heartbeat(self, t_usec: int) -> list:
@@ -59,11 +63,13 @@ class Publisher:
             if (last is None or t - last[0] >= MIRROR_INTERVAL_US
                     or (st.collision, st.phase) != last[1:]):  # fmt: skip
                 self._mirrored = (t, st.collision, st.phase)
-                ms = (t // 1000) & 0xFFFFFFFF
-                nvf = self.mav.named_value_float_encode
-                out.append(nvf(ms, b"crp_flag", float(st.collision)))
-                out.append(nvf(ms, b"crp_cri", float(st.cri)))
-                out.append(nvf(ms, b"crp_phase", float(st.phase)))
+                self._round = [b"crp_cri", b"crp_phase", b"crp_flag"]  # popped from the end
+            if self._round:
+                name = self._round.pop()
+                value = st.collision if name == b"crp_flag" else (
+                    st.phase if name == b"crp_phase" else st.cri)  # fmt: skip
+                out.append(self.mav.named_value_float_encode((t // 1000) & 0xFFFFFFFF, name,
+                                                              float(value)))  # fmt: skip
         return out
 
     def setpoint(self, sp: AttitudeSetpoint, t_usec: int, target: tuple[int, int]):
