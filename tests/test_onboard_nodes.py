@@ -39,6 +39,31 @@ def _accel_for(a_ned, q=LEVEL) -> np.ndarray:
     return rotate_inv(q, np.asarray(a_ned) - np.array([0.0, 0.0, G]))
 
 
+def test_what_a_sample_derives_from_its_attitude_matches_scipys_rotation():
+    """Sample.rotation, accel_ned (5.1) and thrust_axis, and (5.4)'s lever-arm correction, in the
+    plain floats the nodes use, against scipy's rotations and numpy's cross products."""
+    from scipy.spatial.transform import Rotation
+
+    from crp_onboard.identification import cm_acceleration
+
+    rng = np.random.default_rng(7)
+    r_s = np.array([0.03, -0.02, 0.05])
+    for _ in range(50):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        accel, gyro, gyro_before = rng.normal(0.0, 5.0, size=(3, 3))
+        s = Sample(5000, accel, gyro, q)
+        rot = Rotation.from_quat([q[1], q[2], q[3], q[0]])  # scipy: scalar last
+        np.testing.assert_allclose(np.array(s.rotation), rot.as_matrix(), atol=1e-12)
+        gravity = np.array([0.0, 0.0, G])
+        np.testing.assert_allclose(s.accel_ned, rot.apply(accel) + gravity, atol=1e-12)
+        np.testing.assert_allclose(s.thrust_axis, rot.apply([0.0, 0.0, -1.0]), atol=1e-12)
+        w, w_dot, r = rot.apply(gyro), rot.apply((gyro - gyro_before) / 0.005), rot.apply(-r_s)
+        expected = s.accel_ned + np.cross(w_dot, r) + np.cross(w, np.cross(w, r))
+        got = cm_acceleration(s, s.accel_ned, gyro_before, 0.005, r_s)
+        np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
 def test_detection_latches_once_per_spike_and_clears_on_recovery():
     bus = Bus()
     node = CollisionIdentification(bus, IdentificationParams())
