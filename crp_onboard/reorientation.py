@@ -36,15 +36,12 @@ from crp_onboard.away import AwayFromWall
 from crp_onboard.bus import Bus
 from crp_onboard.frames import (
     GRAVITY_NED,
-    UP,
     G,
     attitude_error,
     attitude_with_thrust_along,
     from_euler,
-    rotate,
     yaw_of,
 )
-from crp_onboard.identification import inertial_acceleration
 from crp_onboard.messages import (
     FINISHED,
     RECOVERING,
@@ -69,11 +66,6 @@ def reference_acceleration(cri: float, e_n, gain: float = 0.75) -> np.ndarray:
     return np.zeros(3)
 
 
-def thrust_axis(q) -> np.ndarray:
-    """The direction of thrust (body −z) in NED."""
-    return rotate(q, (0.0, 0.0, -1.0))
-
-
 class ReorientationControl:
     """Subscribes to ``sample``, ``collision_detected`` and ``characterized``; publishes
     ``setpoint`` every sample (the benign stream while idle), ``phase`` changes, ``mode``
@@ -92,6 +84,7 @@ class ReorientationControl:
         self._samples = 0
         self._last: Sample | None = None  # the sample being processed
         self._upright_since: int | None = None  # µs: since when the stage-2 criteria hold
+        self._righted = False  # upright and steady once since t_D: the away tilt may start
         self.v_z = VerticalVelocity(imu_position)  # fall since t_D, for vertical damping
         # how far surely off the wall since t_D (crp_onboard.away)
         self.away = AwayFromWall(imu_position, params.away_contact_g, params.away_rebound)
@@ -108,6 +101,7 @@ class ReorientationControl:
         if self.phase in RECOVERING:
             return
         self._upright_since = None
+        self._righted = False
         self.v_z.reset(self._last)
         self.away.reset(self._last, d.wall_normal)
         self.t_detect, self.e_n = d.time_usec, d.wall_normal
@@ -164,7 +158,8 @@ class ReorientationControl:
                          "detection", severity=2)  # fmt: skip
             return
         if self.p.law == "release":
-            pinned = pinned_state(s.q, s.gyro, self.e_n, self.p.pinned_angle, self.p.arrest_rate)
+            pinned = pinned_state(s.q, s.gyro, self.e_n, self.p.pinned_angle, self.p.arrest_rate,
+                                  s.rotation)  # fmt: skip
             if pinned == RELEASE:
                 # let go (crp_onboard.release): no thrust, and no moment asked of the rate loop
                 self._upright_since = None
@@ -173,7 +168,7 @@ class ReorientationControl:
                 return
         if self.phase == Phase.REORIENT_THRUST:
             f = self.f_stage1
-            error = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ f) / math.hypot(*f))))
+            error = math.acos(max(-1.0, min(1.0, float(s.thrust_axis @ f) / math.hypot(*f))))
             if error < self.p.stage1_tolerance:
                 self._enter(t, Phase.REORIENT_UPRIGHT, "CRP: stage 2, upright")
             else:
@@ -182,17 +177,19 @@ class ReorientationControl:
                 self._publish(s, q_d, self._unpin(s, thrust))
                 return
         # stage 2: upright
-        tilt = math.acos(max(-1.0, min(1.0, float(thrust_axis(s.q) @ UP))))
+        tilt = math.acos(max(-1.0, min(1.0, s.rotation[2][2])))  # R_zz = thrust axis · up
         # roll and pitch rates only: a yaw spin left by the impact does not stop a vehicle that
         # is upright from flying (and PX4's yaw loop, the weakest, takes longest to end it)
         steady = max(abs(float(s.gyro[0])), abs(float(s.gyro[1]))) < self.p.rate_tolerance
         # and off the wall: the horizontal acceleration (5.1) back below (5.2)'s threshold, so a
         # vehicle still upright and slow at the instant of impact is not taken as recovered
-        a_hat = inertial_acceleration(s)
+        a_hat = s.accel_ned  # (5.1)
         free = math.hypot(a_hat[0], a_hat[1]) < self.p.contact_free_g * G
         # and, with the release law, surely off the wall by away_distance (crp_onboard.away)
         off = self._away_needed() is None
-        if not (tilt < self.p.upright_tolerance and steady and free and off):
+        upright = tilt < self.p.upright_tolerance and steady and free
+        self._righted = self._righted or upright
+        if not (upright and off):
             self._upright_since = None
         elif self._upright_since is None:
             self._upright_since = t
@@ -202,10 +199,12 @@ class ReorientationControl:
             recovery_ms = (t - self.t_detect) / 1000.0
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
-        away = self._away_needed()
+        away = self._away_needed() if self._righted else None
         if away is None:
             q_d = from_euler(0.0, 0.0, self.yaw)
-        else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall
+        else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall.
+            # Only once righted: tilting the target from detection slows the righting itself
+            # (docs/recovery.md §7, with the true distance: 0.316 → 0.308 s, 0.223 → 0.207 m)
             q_d = attitude_with_thrust_along(away, self.yaw)
         self._publish(s, q_d, self._unpin(s, self.upright_thrust(tilt)))
 
@@ -258,7 +257,7 @@ class ReorientationControl:
         from ê_N's opposite... i.e. within it of −ê_N): pressed flat against the wall, thrust
         only adds normal force and friction, and the attitude loop cannot turn the vehicle
         (the thesis's "stuck" cases of Figure 5–13, ζ > 28°)."""
-        into_wall = float(thrust_axis(s.q) @ -self.e_n)
+        into_wall = float(s.thrust_axis @ -self.e_n)
         if into_wall > math.cos(self.p.pinned_angle):
             return self.p.pinned_thrust * self.p.hover_thrust
         return self._damped(thrust)
