@@ -24,6 +24,7 @@ not decide the verdict for the others.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,17 +86,21 @@ def bin_means(al: Aligned, x: np.ndarray) -> np.ndarray:
     return out
 
 
+def _nanmean(x, axis: int = 0) -> np.ndarray:
+    """``np.nanmean`` without its warning on an all-NaN slice: a bin or window that no replica
+    reaches stays NaN, and the callers' ``fmax`` takes the measurement noise there instead."""
+    with warnings.catch_warnings(action="ignore", category=RuntimeWarning):
+        return np.nanmean(x, axis=axis)
+
+
 def _noise_from(al: Aligned, means: np.ndarray) -> np.ndarray:
     """(n_bins, 15) variance of a bin-mean residual from replica bin means (K, bins, 15)."""
     counts = np.bincount(al.bins, minlength=al.n_bins).astype(float)
     meas = al.measurement_var[None, :] / np.maximum(counts[:, None], 1.0)
     if len(means):
-        rep = np.nanmean(means**2, axis=0)
+        rep = _nanmean(means**2)
         pooled = np.array(
-            [
-                np.nanmean(rep[max(0, b - POOL_BINS) : b + POOL_BINS + 1], axis=0)
-                for b in range(al.n_bins)
-            ]
+            [_nanmean(rep[max(0, b - POOL_BINS) : b + POOL_BINS + 1]) for b in range(al.n_bins)]
         )
     else:
         pooled = np.zeros_like(meas)
@@ -226,7 +231,7 @@ def window_noise(al: Aligned, mask: np.ndarray, deviations: list[np.ndarray]) ->
     n = max(int(mask.sum()), 1)
     meas = al.measurement_var / n
     if deviations and mask.any():
-        rep = np.nanmean([np.nanmean(r[mask], axis=0) ** 2 for r in deviations], axis=0)
+        rep = _nanmean([_nanmean(r[mask]) ** 2 for r in deviations])
     else:
         rep = np.zeros_like(meas)
     return np.fmax(rep, meas) + _FLOOR**2
@@ -237,7 +242,7 @@ def sample_band(deviations: list[np.ndarray], al: Aligned) -> np.ndarray:
     samples) or measurement noise, for the report's plots."""
     meas = np.broadcast_to(al.measurement_var, al.real.shape)
     if deviations:
-        var = np.nanmean(np.array(deviations) ** 2, axis=0)
+        var = _nanmean(np.array(deviations) ** 2)
         kernel = np.ones(5) / 5.0
         var = np.array([np.convolve(var[:, i], kernel, mode="same") for i in range(var.shape[1])]).T
     else:
