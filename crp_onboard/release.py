@@ -34,12 +34,6 @@ from crp_onboard.frames import apply, rotation_matrix
 ARREST, RELEASE = "arrest", "release"
 
 
-def thrust_axis(q) -> np.ndarray:
-    """Body −z (the thrust direction) in NED."""
-    r0, r1, r2 = rotation_matrix(q)
-    return np.array((-r0[2], -r1[2], -r2[2]))
-
-
 def into_wall(q, e_n, rotation=None) -> float:
     """cos of the angle between the thrust axis and −ê_N (1: thrust straight into the wall);
     ``rotation``: R(q̂) if already known (``Sample.rotation``)."""
