@@ -54,7 +54,7 @@ from crp_onboard.messages import (
     Sample,
 )
 from crp_onboard.params import ReorientationParams
-from crp_onboard.release import RELEASE
+from crp_onboard.release import RELEASE, into_wall
 from crp_onboard.release import state as pinned_state
 from crp_onboard.vertical import VerticalVelocity
 
@@ -186,10 +186,10 @@ class ReorientationControl:
         a_hat = s.accel_ned  # (5.1)
         free = math.hypot(a_hat[0], a_hat[1]) < self.p.contact_free_g * G
         # and, with the release law, surely off the wall by away_distance (crp_onboard.away)
-        off = self._away_needed() is None
+        away = self._away_needed()
         upright = tilt < self.p.upright_tolerance and steady and free
         self._righted = self._righted or upright
-        if not (upright and off):
+        if not (upright and away is None):
             self._upright_since = None
         elif self._upright_since is None:
             self._upright_since = t
@@ -199,8 +199,7 @@ class ReorientationControl:
             recovery_ms = (t - self.t_detect) / 1000.0
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
-        away = self._away_needed() if self._righted else None
-        if away is None:
+        if away is None or not self._righted:
             q_d = from_euler(0.0, 0.0, self.yaw)
         else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall.
             # Only once righted: tilting the target from detection slows the righting itself
@@ -257,8 +256,7 @@ class ReorientationControl:
         from ê_N's opposite... i.e. within it of −ê_N): pressed flat against the wall, thrust
         only adds normal force and friction, and the attitude loop cannot turn the vehicle
         (the thesis's "stuck" cases of Figure 5–13, ζ > 28°)."""
-        into_wall = float(s.thrust_axis @ -self.e_n)
-        if into_wall > math.cos(self.p.pinned_angle):
+        if into_wall(s.q, self.e_n, s.rotation) > math.cos(self.p.pinned_angle):
             return self.p.pinned_thrust * self.p.hover_thrust
         return self._damped(thrust)
 
