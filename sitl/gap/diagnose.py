@@ -168,6 +168,14 @@ def _gap(trial: Trial, sim: TrialLog) -> float:
     )
 
 
+def replica_seeds(seed: int, trial: int, replicas: int) -> list[int]:
+    """The noise seeds of trial number ``trial``'s ``replicas`` replicas: each replica of each
+    trial its own (sensor noise and start draw), so that the trials' evidence against their
+    replicas is independent from trial to trial (Stouffer's sum assumes it), and none is a
+    small integer a log's own noise may have been drawn from."""
+    return [int(x) for x in np.random.SeedSequence([seed, trial]).generate_state(replicas)]
+
+
 # ----- the diagnosis ---------------------------------------------------------------------------
 def diagnose(
     folder: str | Path,
@@ -182,9 +190,9 @@ def diagnose(
 ) -> tuple[dict, dict]:
     """The report (``report.json``'s content) and the plotted series of a trial folder.
 
-    ``effects``: library names to try [all]; ``seed``: the noise replicas' seeds are
-    ``1000·seed + 1 … + replicas``; ``cache`` may be shared between calls; the re-simulations
-    run on ``jobs`` local processes or the Dask cluster at ``scheduler``.
+    ``effects``: library names to try [all]; ``seed``: the noise replicas' seeds come from it
+    (:func:`replica_seeds`, recorded per trial in the report); ``cache`` may be shared between
+    calls; the re-simulations run on ``jobs`` local processes or the Dask cluster at ``scheduler``.
     """
     start = time.perf_counter()
     m = load_manifest(folder)
@@ -193,14 +201,14 @@ def diagnose(
     if unknown:
         raise ValueError(f"unknown effect(s) {', '.join(unknown)} (crp gap effects lists them)")
     trials = load_trials(m)
-    replica_seeds = [1000 * seed + 1 + k for k in range(replicas)]
+    seeds = {t.name: replica_seeds(seed, i, replicas) for i, t in enumerate(trials)}
     from sitl.vehicle import load_vehicle
 
     vehicle = load_vehicle(m.vehicle)
     with Resimulations(Workers(jobs, scheduler), cache, progress) as runner:
         # nominal model, noise-free, and its sensor-noise replicas
         tasks = [(t.setup, (), None) for t in trials]
-        tasks += [(t.setup, (), s) for t in trials for s in replica_seeds]
+        tasks += [(t.setup, (), s) for t in trials for s in seeds[t.name]]
         logs = runner.run(tasks, "nominal + noise replicas")
         nominal = logs[: len(trials)]
         for i, t in enumerate(trials):
@@ -299,7 +307,7 @@ def diagnose(
         "n_trials": len(trials),
         "folds": "leave-one-out",
         "seeds": {
-            "noise_replicas": replica_seeds,
+            "noise_replicas": seeds,
             "trial_logs": {t.name: e.seed for t, e in zip(trials, m.trials, strict=False)},
         },
         "elapsed_s": time.perf_counter() - start,

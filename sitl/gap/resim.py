@@ -117,8 +117,15 @@ def resimulate(
         "rates": setup.rates,
         "altitude": setup.altitude,
     }
+    error = None
     if noise_seed is not None:
-        state = _start_uncertainty(state, noise_seed)
+        # the logged state is an estimate: a noise replica's truth is a draw within the
+        # estimate's accuracy of it, and its estimator starts on the logged state, as the
+        # log's own was (a real vehicle's, or a synthetic log's: see sitl.gap.synthetic)
+        error = start_error(noise_seed)
+        state = dict(state)
+        state["position"] = tuple(np.subtract(state["position"], error[0]))
+        state["velocity"] = tuple(np.subtract(state["velocity"], error[1]))
     for name, values in chosen:
         initial = LIBRARY[name].initial
         if initial is not None:
@@ -140,9 +147,11 @@ def resimulate(
         companion="inprocess" if setup.companion else None,
         seed=noise_seed or 0,
         noise=noise_seed is not None,
-        # with sensor noise the autopilot flies on its estimate, as a real one does, so that
-        # noise changes the trajectory (and the noise band is the closed loop's)
-        estimate=noise_seed is not None,
+        # the autopilot flies on its estimate, as a real one does: with sensor noise, so that
+        # noise changes the trajectory (the noise band is the closed loop's), and without, so
+        # that an effect on the IMU (a latency, a filter, a scale factor) reaches the loop
+        estimate=True,
+        estimate_error=error,
         params=params,
         vehicle=change.vehicle,
         effects=change.effects,
@@ -153,35 +162,22 @@ def resimulate(
     return _shifted(log, setup.t0)
 
 
-_START_STD: tuple[float, float] | None = None
+_ESTIMATOR: list = []
 
 
-def start_std() -> tuple[float, float]:
-    """(m, m/s): the standard deviation of the autopilot's position and velocity estimate per
-    axis, the steady state of ``sitl.sensors.estimator``'s filter: how well the logged state a
-    re-simulation starts from is known."""
-    global _START_STD
-    if _START_STD is None:
+def start_error(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(m, m/s NED): an estimate's error (estimate − truth) in position and velocity at a
+    flight's start, a draw of ``sitl.sensors.estimator``'s settled error (σ ≈ 0.8 mm and
+    2.4 cm/s per axis) from its own stream of ``seed``. Without it, the replicas would all
+    share the logged start, and every log's own estimate error at the start (a few cm/s,
+    metres of flight later a few cm) would read as a systematic gap."""
+    if not _ESTIMATOR:
         from sitl.sensors.estimator import Estimator, load_estimator_params
         from sitl.server.server import DT
 
-        cov = Estimator(load_estimator_params(), 9.80665, DT)._steady_covariance()
-        _START_STD = (math.sqrt(cov[0, 0]), math.sqrt(cov[1, 1]))
-    return _START_STD
-
-
-def _start_uncertainty(state: dict, noise_seed: int) -> dict:
-    """A noise replica's starting state: the logged one is an estimate, so each replica starts
-    from a draw within the estimate's accuracy (``start_std``; from its own stream of
-    ``noise_seed``). Without it, the replicas would all share the logged start, and every log's
-    own estimate error at the start (a few cm/s, metres of drift-free flight later a few cm)
-    would read as a systematic gap."""
-    sp, sv = start_std()
-    rng = np.random.default_rng(np.random.SeedSequence(noise_seed).spawn(2)[1])
-    out = dict(state)
-    out["position"] = tuple(np.asarray(state["position"], float) + sp * rng.standard_normal(3))
-    out["velocity"] = tuple(np.asarray(state["velocity"], float) + sv * rng.standard_normal(3))
-    return out
+        _ESTIMATOR.append(Estimator(load_estimator_params(), 9.80665, DT))
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
+    return _ESTIMATOR[0].steady_error(rng)
 
 
 def _shifted(log: TrialLog, dt: float) -> TrialLog:

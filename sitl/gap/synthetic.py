@@ -148,6 +148,7 @@ def generate(
 def _fly(task) -> dict:
     from sitl.control.gains import load_controllers
     from sitl.gap.candidates import Context, apply
+    from sitl.gap.resim import start_error
     from sitl.scenario import CollisionScenario
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.simulator import Wall
@@ -173,13 +174,20 @@ def _fly(task) -> dict:
     vehicle = load_vehicle(vehicle_name)
     change = apply(Context(vehicle, (Wall.thesis(WALL_DISTANCE),)), [effect] if effect else [])
     effects = change.effects + [make() for make in factories or ()]
+    # the vehicle has flown before the scenario's start: with noisy sensing its estimate is off
+    # the truth by the filter's settled error there (drawn from the trial's seed), as a real
+    # log's is wherever its re-simulation starts; with exact sensing it is not
+    error = start_error(t.seed) if noise else None
     fly(
         sitl_sc,
         APPROACH_TIME + AFTER_CONTACT,
         companion="inprocess",
         seed=t.seed,
         noise=noise,
-        estimate=noise,  # a real autopilot flies on its noisy estimate, not the truth
+        # a real autopilot flies on its estimate, not the truth: from noisy sensors, or (noise
+        # off) from exact ones, through which an effect on the IMU still reaches the loop
+        estimate=True,
+        estimate_error=error,
         tlog=str(Path(out) / f"{t.name}.tlog"),
         vehicle=change.vehicle,
         effects=effects,

@@ -73,8 +73,18 @@ def _quat_mul(a, b) -> np.ndarray:
 class Estimator:
     """Attitude, position and velocity from one IMU sample and one position fix per sample."""
 
-    def __init__(self, params: EstimatorParams, gravity: float, dt: float, seed: int | None = 0):
+    def __init__(
+        self,
+        params: EstimatorParams,
+        gravity: float,
+        dt: float,
+        seed: int | None = 0,
+        noise: bool = True,
+    ):
         self.p = params
+        # False: motion capture measures the pose exactly (the SITL's perfect sensing: the
+        # filter then runs on the IMU's deterministic errors alone, such as an effect's latency)
+        self.noise = noise
         self.g = gravity
         self.dt = dt
         # a stream of its own: the IMU's draws are unchanged whether the estimator runs or not
@@ -86,6 +96,7 @@ class Estimator:
         self.velocity = np.zeros(3)
         self._cov = np.array([[self.p.position_std**2 + 1e-6, 0.0], [0.0, 1.0]])  # per axis
         self._fresh = False  # True between reset() and the first update()
+        self._steady_chol: np.ndarray | None = None  # Cholesky factor of the steady covariance
         # innovation test ratios as EKF2 reports them (innovation² / (gate² · its variance),
         # gate 5σ; under 1 passes), for ESTIMATOR_STATUS
         self.pos_horiz_ratio = 0.0
@@ -125,6 +136,15 @@ class Estimator:
             cov = new
         return cov
 
+    def steady_error(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """A draw of the filter's settled position and velocity error (m, m/s NED, estimate −
+        truth), per axis from its steady (p, v) covariance (the two are correlated): what the
+        estimate of a vehicle that has flown a while is off by."""
+        if self._steady_chol is None:
+            self._steady_chol = np.linalg.cholesky(self._steady_covariance())
+        e = self._steady_chol @ rng.standard_normal((2, 3))
+        return e[0], e[1]
+
     def update(self, gyro, accel, true_position, true_yaw: float) -> None:
         """One sample: IMU reading (rad/s, m/s² FRD) and the pose motion capture would see."""
         p, dt = self.p, self.dt
@@ -140,7 +160,7 @@ class Estimator:
             measured_down = -np.asarray(accel) / norm
             predicted_down = quat_rotate_inv(self.q, (0.0, 0.0, 1.0))
             e_tilt = np.cross(measured_down, predicted_down)
-        yaw_m = true_yaw + p.yaw_std * self.rng.standard_normal()
+        yaw_m = true_yaw + (p.yaw_std * self.rng.standard_normal() if self.noise else 0.0)
         d_yaw = (yaw_m - euler_from_quat(self.q)[2] + math.pi) % (2.0 * math.pi) - math.pi
         e_yaw = quat_rotate_inv(self.q, (0.0, 0.0, d_yaw))
         self.yaw_ratio = d_yaw**2 / (GATE**2 * max(p.yaw_std, 1e-6) ** 2)
@@ -162,7 +182,9 @@ class Estimator:
         cov = f @ self._cov @ f.T + np.outer(gq, gq) * p.accel_std**2
         r = max(p.position_std, 1e-6) ** 2
         gain = cov[:, 0] / (cov[0, 0] + r)
-        measured = np.asarray(true_position) + p.position_std * self.rng.standard_normal(3)
+        measured = np.asarray(true_position, dtype=float)
+        if self.noise:
+            measured = measured + p.position_std * self.rng.standard_normal(3)
         innovation = measured - self.position
         ratio = innovation**2 / (GATE**2 * (cov[0, 0] + r))
         self.pos_horiz_ratio, self.pos_vert_ratio = float(max(ratio[0], ratio[1])), float(ratio[2])

@@ -85,6 +85,10 @@ class ServerOptions:
     # (sitl.sensors.estimator, from the noisy IMU and motion-capture pose); False: on the true
     # state, the thesis's perfect estimation (its simulations and the Monte Carlo campaigns)
     estimate: bool = False
+    # (m, m/s NED): the estimate's error at the start (estimate − truth), position and
+    # velocity; None: the estimator starts on the true state. A flight that starts in the air
+    # has flown on its estimate before, which is off by the filter's settled error.
+    estimate_error: tuple | None = None
     tlog: str | None = None
     system_id: int = 1
     component_id: int = 1  # MAV_COMP_ID_AUTOPILOT1
@@ -187,10 +191,20 @@ class SitlServer:
         self.estimator: Estimator | None = None
         if options.estimate:
             self.estimator = Estimator(load_estimator_params(), self.sim.model.gravity, DT,
-                                       seed=options.seed)  # fmt: skip
-            self.estimator.reset(self.sim.y[0:3], self.sim.velocity, self.sim.y[6:10])
+                                       seed=options.seed, noise=options.noise)  # fmt: skip
+            p, v = self.sim.y[0:3], self.sim.velocity
+            if options.estimate_error is not None:
+                p, v = p + np.asarray(options.estimate_error[0]), v + options.estimate_error[1]
+            self.estimator.reset(p, v, self.sim.y[6:10])
         self.imu_sample = self._sample_imu()
-        self._update_estimator()
+        est = self.estimator
+        if est is not None:
+            # The first step() reads the IMU again at this same time and is the sample the reset
+            # state is given at: filtered here as well, this one would be predicted a sample
+            # ahead of a fix of now, and every flight would start on that glitch (1 cm and
+            # 4 cm/s at 2.4 m/s, half a second before a collision). Only its rates are shown.
+            est.rates = np.asarray(self.imu_sample.gyro, dtype=float) - est.bias
+            self.cmd.estimated = (est.position, est.velocity, est.q, est.rates)
         self.estimate = self._estimate()
 
     # ----- output ------------------------------------------------------------------------

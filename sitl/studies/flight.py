@@ -93,7 +93,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         until=None, faults: dict | None = None, signing=None, vehicle=None,
         effects: list | None = None, messages: list | None = None,
         autopilot: str = "px4", controllers=None, warmup: float = 0.0,
-        estimate: bool = False, companion_hook=None) -> Flight:  # fmt: skip
+        estimate: bool = False, companion_hook=None,
+        estimate_error: tuple | None = None) -> Flight:  # fmt: skip
     """Fly ``scenario`` (a params/sitl or params/scenarios preset or file, or a SitlScenario)
     for ``duration`` simulated seconds. ``companion``: a UDP port number as a string (lockstep
     with a process listening there), ``"inprocess"`` (the onboard core in this process, with
@@ -111,9 +112,11 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     (learning, unable to flag): a vehicle's detector has run for its whole flight before a
     scenario's start, so it meets the first sample with its recent mean and noise settled.
     ``estimate``: the controllers fly on the estimator's output from the noisy sensors (as PX4
-    flies on EKF2's), not on the true state (``ServerOptions.estimate``). ``companion_hook``
-    (in-process only), if given, is called as ``companion_hook(core, server)`` once both exist:
-    studies use it to swap a node of the onboard pipeline (e.g. sitl.studies.away_study)."""
+    flies on EKF2's), not on the true state (``ServerOptions.estimate``), starting
+    ``estimate_error`` (position m, velocity m/s NED) off the true state if given.
+    ``companion_hook`` (in-process only), if given, is called as ``companion_hook(core,
+    server)`` once both exist: studies use it to swap a node of the onboard pipeline (e.g.
+    sitl.studies.away_study)."""
     sc = load_sitl_scenario(scenario) if isinstance(scenario, str) else scenario
     endpoints: tuple[str, ...] = ()
     clock = "free"
@@ -121,6 +124,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
         endpoints, clock = (f"udpout:127.0.0.1:{int(companion)}",), "lockstep"
     opts = ServerOptions(endpoints=endpoints, clock=clock, quiet=True, seed=seed, noise=noise,
                          tlog=tlog, ground=ground, signing=signing, estimate=estimate,
+                         estimate_error=estimate_error,
                          personality=personality(autopilot))  # fmt: skip
     server = SitlServer(vehicle or load_vehicle(sc.vehicle), controllers or load_controllers(),
                         sc, opts,
