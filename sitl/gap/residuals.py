@@ -81,8 +81,7 @@ def bin_means(al: Aligned, x: np.ndarray) -> np.ndarray:
     for b in range(al.n_bins):
         sel = al.bins == b
         if sel.any():
-            with np.errstate(invalid="ignore"):
-                out[b] = np.nanmean(x[sel], axis=0) if np.isfinite(x[sel]).any() else np.nan
+            out[b] = _nanmean(x[sel])  # a signal with no finite sample in the bin stays NaN
     return out
 
 
