@@ -3,10 +3,12 @@
 Each trial flies the SITL with the onboard process's core into the thesis wall in altitude mode
 holding an attitude (§3.1.2), from a quarter of a second away, with Navi's sensor noise (Q_acc
 of §5.2), one library effect (or a user's ``sitl.effects.Effect``) switched on, and records a
-tlog as a real vehicle's companion would. Speeds, inclinations ζ and headings ψ are drawn from
-``seed``; trial i's IMU noise seed is ``seed + 1 + i``; both are written into the manifest,
-which is all (with the tlogs) that the diagnosis is given. ``crp study synthetic-logs``
-writes a folder to try ``crp gap`` on.
+tlog as a real vehicle's companion would. The autopilot flies on its estimate, which starts off
+the true state by a draw of the estimator's settled error (``sitl.gap.resim.start_error`` of
+the trial's seed), as a vehicle's that has flown before the log's start is. Speeds,
+inclinations ζ and headings ψ are drawn from ``seed``; trial i's IMU noise seed is
+``seed + 1 + i``; both are written into the manifest, which is all (with the tlogs) that the
+diagnosis is given. ``crp study synthetic-logs`` writes a folder to try ``crp gap`` on.
 """
 
 from __future__ import annotations
