@@ -21,6 +21,8 @@ sender's sequence number advances with every frame (receivers count lost frames 
 
 from __future__ import annotations
 
+import struct
+import sys
 from collections.abc import Container
 
 V1, V2 = 0xFE, 0xFD
@@ -66,13 +68,18 @@ _layouts: dict[int, dict] = {}
 
 
 def _layout(dialect) -> dict:
-    """msg id → (class, [(name, count)] in wire order) for :data:`HOT`, per dialect."""
+    """msg id → (class, the names of the leading scalar fields, [(name, count)] of the fields
+    from the first array on) in wire order, for :data:`HOT`, per dialect."""
     key = id(dialect)
     if key not in _layouts:
         table = {}
         for name in HOT:
             cls = dialect.mavlink_map[getattr(dialect, f"MAVLINK_MSG_ID_{name}")]
-            table[cls.id] = (cls, list(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)))
+            fields = list(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+            lead = 0
+            while lead < len(fields) and not fields[lead][1]:
+                lead += 1
+            table[cls.id] = (cls, tuple(f for f, _ in fields[:lead]), fields[lead:])
         _layouts[key] = table
     return _layouts[key]
 
@@ -98,7 +105,7 @@ def _frame_table(dialect) -> dict:
     return _frame_tables[key]
 
 
-def _decode_hot(frame: bytes, start: int, length: int, cls, fields, system, component):
+def _decode_hot(frame: bytes, start: int, length: int, cls, lead, rest, system, component):
     payload = frame[start : start + length]
     size = cls.unpacker.size
     if len(payload) < size:  # MAVLink 2 drops trailing zero bytes of the payload
@@ -106,8 +113,9 @@ def _decode_hot(frame: bytes, start: int, length: int, cls, fields, system, comp
     values = cls.unpacker.unpack(payload[:size])
     m = Decoded(frame, cls.msgname, cls.id, system, component)
     d = m.__dict__
-    i = 0
-    for name, count in fields:
+    d.update(zip(lead, values, strict=False))  # the leading scalars at once
+    i = len(lead)
+    for name, count in rest:
         if count:
             d[name] = list(values[i : i + count])
             i += count
@@ -225,11 +233,72 @@ def _walk(parser, dialect, data: bytes, wanted: Container[int]) -> tuple[list, i
 
 
 # ----- sending --------------------------------------------------------------------------------
+_V2_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
+_CRC = struct.Struct("<H")
+_v2_classes: dict[type, bool] = {}
+
+
 def encode(msg, mav) -> bytes:
     """``msg`` framed as ``mav`` sends it (``MAVLink.send`` without the write): ``mav.seq`` and
-    its counters advance with every frame."""
-    buf = msg.pack(mav)
+    its counters advance with every frame.
+
+    An unsigned MAVLink 2 frame is built here from the payload the message's own generated
+    ``pack`` produces: pymavlink's ``_pack`` spends most of its time building a header object
+    and a bytearray a byte at a time, which at 200 Hz is a tenth of the companion's per-sample
+    cost. The frame, and what the message keeps of it (``get_msgbuf``, ``get_header``, its CRC),
+    are pymavlink's byte for byte (``tests/test_framing.py``). Signing, and a MAVLink 1
+    dialect, take pymavlink's way."""
+    cls = type(msg)
+    v2 = _v2_classes.get(cls)
+    if v2 is None:
+        v2 = _v2_classes[cls] = getattr(sys.modules[cls.__module__], "WIRE_PROTOCOL_VERSION",
+                                        None) == "2.0"  # fmt: skip
+    buf = _pack_v2(msg, mav) if v2 and not mav.signing.sign_outgoing else msg.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     mav.total_packets_sent += 1
     mav.total_bytes_sent += len(buf)
     return buf
+
+
+def _payload_only(mav, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+    return payload
+
+
+def _pack_v2(msg, mav) -> bytes:
+    """An unsigned MAVLink 2 frame of ``msg`` as pymavlink's ``MAVLink_message._pack`` builds
+    it, with the same state left on the message."""
+    # The generated pack() serializes the fields and hands the payload to self._pack: shadowed
+    # for this one call, it returns the payload instead of framing it.
+    msg._pack = _payload_only
+    try:
+        payload = msg.pack(mav)
+    finally:
+        del msg._pack
+    # MAVLink 2 drops the payload's trailing zero bytes, keeping at least one
+    payload = payload.rstrip(b"\0") or payload[:1]
+    h = msg._header
+    h.mlen, h.seq, h.srcSystem, h.srcComponent = (
+        len(payload),
+        mav.seq,
+        mav.srcSystem,
+        mav.srcComponent,
+    )
+    h.incompat_flags = h.compat_flags = 0
+    head = _V2_HEADER.pack(V2, h.mlen, 0, 0, h.seq, h.srcSystem, h.srcComponent,
+                           h.msgId & 0xFFFF, h.msgId >> 16)  # fmt: skip
+    crc16 = _crc16_of_module(msg)
+    crc = crc16(bytes((msg.crc_extra,)), crc16(head[1:] + payload, 0xFFFF))
+    frame = head + payload + _CRC.pack(crc)
+    msg._payload, msg._crc, msg._msgbuf = payload, crc, bytearray(frame)
+    return frame
+
+
+_module_crc16s: dict[str, object] = {}
+
+
+def _crc16_of_module(msg):
+    name = type(msg).__module__
+    crc = _module_crc16s.get(name)
+    if crc is None:
+        crc = _module_crc16s[name] = _crc16_of(sys.modules[name])
+    return crc

@@ -148,32 +148,37 @@ class RobustDetector:
     def spike(self, time_usec: int, a_hat, q, rotation=None) -> bool:
         """Whether this sample is a spike; ``rotation``: R(q̂) if already known."""
         p = self.p
-        a = (float(a_hat[0]), float(a_hat[1]), float(a_hat[2]))
+        a0, a1, a2 = a_hat.tolist() if type(a_hat) is np.ndarray else map(float, a_hat)
         dt = 0.0 if self.last_time is None else (time_usec - self.last_time) * 1e-6
         self.last_time = time_usec
         if self.mean is None or dt > p.restart_after:
-            self.mean, self.samples = list(a), 0
+            self.mean, self.samples = [a0, a1, a2], 0
         m = self.mean
-        d = (a[0] - m[0], a[1] - m[1], a[2] - m[2])
-        self.change = d
-        h2 = d[0] * d[0] + d[1] * d[1]
+        d0, d1, d2 = a0 - m[0], a1 - m[1], a2 - m[2]
+        d = self.change = (d0, d1, d2)
+        h2 = d0 * d0 + d1 * d1
         r = rotation_matrix(q) if rotation is None else rotation
-        c = self.cov
+        (r00, r01, r02), (r10, r11, r12), (_, _, r22) = r
+        (c00_, c01_, c02_), (c10_, c11_, c12_), (c20_, c21_, c22_) = self.cov
         # C_h = P R Q Rᵀ Pᵀ + σ_f² I: rows X, Y of R times Q times their transpose
-        rq0 = [r[0][0] * c[0][j] + r[0][1] * c[1][j] + r[0][2] * c[2][j] for j in range(3)]
-        rq1 = [r[1][0] * c[0][j] + r[1][1] * c[1][j] + r[1][2] * c[2][j] for j in range(3)]
-        c00 = rq0[0] * r[0][0] + rq0[1] * r[0][1] + rq0[2] * r[0][2] + self.noise_floor2
-        c01 = rq0[0] * r[1][0] + rq0[1] * r[1][1] + rq0[2] * r[1][2]
-        c11 = rq1[0] * r[1][0] + rq1[1] * r[1][1] + rq1[2] * r[1][2] + self.noise_floor2
+        q0 = r00 * c00_ + r01 * c10_ + r02 * c20_
+        q1 = r00 * c01_ + r01 * c11_ + r02 * c21_
+        q2 = r00 * c02_ + r01 * c12_ + r02 * c22_
+        c00 = q0 * r00 + q1 * r01 + q2 * r02 + self.noise_floor2
+        c01 = q0 * r10 + q1 * r11 + q2 * r12
+        q0 = r10 * c00_ + r11 * c10_ + r12 * c20_
+        q1 = r10 * c01_ + r11 * c11_ + r12 * c21_
+        q2 = r10 * c02_ + r11 * c12_ + r12 * c22_
+        c11 = q0 * r10 + q1 * r11 + q2 * r12 + self.noise_floor2
         det = c00 * c11 - c01 * c01
-        dist2 = (c11 * d[0] * d[0] - 2.0 * c01 * d[0] * d[1] + c00 * d[1] * d[1]) / det
+        dist2 = (c11 * d0 * d0 - 2.0 * c01 * d0 * d1 + c00 * d1 * d1) / det
         self.distance2 = dist2
         spike = (
             self.samples > 0
             and h2 > self.floor2
             and dist2 > self.sigmas2
-            and abs(d[2]) <= p.vertical_ratio * math.sqrt(h2)
-            and r[2][2] >= self.cos_max_tilt  # R_zz = cos(tilt)
+            and abs(d2) <= p.vertical_ratio * math.sqrt(h2)
+            and r22 >= self.cos_max_tilt  # R_zz = cos(tilt)
         )
         if not spike:
             self._learn(d, dist2, r, dt)
@@ -223,12 +228,20 @@ class RobustDetector:
     def _learn_noise(self, d, dist2: float, r, a_q: float) -> None:
         """Q̂ ← Q̂ + a_q (c² e eᵀ − Q̂), e = R̂ᵀ d, with d clipped to 4 σ."""
         k = 1.0 if dist2 <= _CLIP_SIGMAS2 else math.sqrt(_CLIP_SIGMAS2 / dist2)
-        e = [k * (r[0][i] * d[0] + r[1][i] * d[1] + r[2][i] * d[2]) for i in range(3)]  # FRD
-        c = self.cov
-        for i in range(3):
-            for j in range(i, 3):
-                c[i][j] += a_q * (e[i] * e[j] - c[i][j])
-                c[j][i] = c[i][j]
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+        d0, d1, d2 = d
+        e0 = k * (r00 * d0 + r10 * d1 + r20 * d2)  # FRD
+        e1 = k * (r01 * d0 + r11 * d1 + r21 * d2)
+        e2 = k * (r02 * d0 + r12 * d1 + r22 * d2)
+        c0, c1, c2 = self.cov
+        # the upper triangle, mirrored (Q̂ stays exactly symmetric)
+        c0[0] += a_q * (e0 * e0 - c0[0])
+        c0[1] += a_q * (e0 * e1 - c0[1])
+        c0[2] += a_q * (e0 * e2 - c0[2])
+        c1[1] += a_q * (e1 * e1 - c1[1])
+        c1[2] += a_q * (e1 * e2 - c1[2])
+        c2[2] += a_q * (e2 * e2 - c2[2])
+        c1[0], c2[0], c2[1] = c0[1], c0[2], c1[2]
 
     def noise_std(self) -> np.ndarray:
         """σ of the running noise estimate per body axis, m/s² (for status and tests)."""
@@ -281,7 +294,7 @@ class CollisionIdentification:
         self._last_gyro, self._last_time = s.gyro, s.time_usec
 
     def on_sample(self, s: Sample) -> None:
-        a_hat = self.inertial_acceleration(s)
+        a_hat = s.accel_ned  # (5.1)
         horizontal = math.hypot(a_hat[0], a_hat[1])
         pending = self._pending
         spike = self.detector.spike(s.time_usec, a_hat, s.q, s.rotation)

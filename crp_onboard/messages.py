@@ -9,11 +9,30 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
-from functools import cached_property
 
 import numpy as np
 
 from crp_onboard.frames import G, apply, rotation_matrix
+
+
+class _Once:
+    """A value derived from a frozen message on first use and kept in its ``__dict__`` (a
+    non-data descriptor: later reads find the attribute and never come here). functools'
+    cached_property does the same under a lock on Python 3.11, which costs as much as the
+    arithmetic it saves on a 3-vector."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.__doc__ = fn.__doc__
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value
 
 
 class Phase(IntEnum):
@@ -46,18 +65,18 @@ class Sample:
 
     # Derived once per sample, on first use, for every node that needs them (several do, each
     # sample: on 3-vectors a rotation costs more in calls than in arithmetic).
-    @cached_property
+    @_Once
     def rotation(self) -> tuple:
         """R(q̂), FRD → NED, as nested float tuples (``crp_onboard.frames.rotation_matrix``)."""
         return rotation_matrix(self.q)
 
-    @cached_property
+    @_Once
     def accel_ned(self) -> np.ndarray:
         """â = q̂ ⊙ ã_acc + g by (5.1), NED m/s² (shared by every node: never modified)."""
         x, y, z = apply(self.rotation, self.accel)
         return np.array((x, y, z + G))
 
-    @cached_property
+    @_Once
     def thrust_axis(self) -> np.ndarray:
         """The direction of thrust, body −z, in NED (shared: never modified)."""
         r0, r1, r2 = self.rotation

@@ -57,7 +57,7 @@ class Pairer:
         return self._attitude(time_boot_ms * 1000, from_euler(roll, pitch, yaw))
 
     def _attitude(self, time_usec: int, q) -> list[Sample]:
-        w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else (float(c) for c in q)
+        w, x, y, z = q.tolist() if type(q) is np.ndarray else map(float, q)
         n = math.sqrt(w * w + x * x + y * y + z * z)
         if not (math.isfinite(n) and n > 0.5):
             return []  # not an attitude: never let it reach the nodes
@@ -72,7 +72,8 @@ class Pairer:
             return []
         done, self._pending = self._pending[:n], self._pending[n:]
         q, att, age = self._q, self._att_time, self.max_age_us
-        if age is not None and any(t - att > age for t, _, _ in done):
+        if age is not None and (done[0][0] - att > age if n == 1 else
+                                any(t - att > age for t, _, _ in done)):  # fmt: skip
             kept = [d for d in done if d[0] - att <= age]
             self.stale += len(done) - len(kept)
             done = kept

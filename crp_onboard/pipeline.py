@@ -40,7 +40,7 @@ from crp_onboard.params import PipelineParams, load_params, range_of
 from crp_onboard.reorientation import ReorientationControl
 
 
-@dataclass
+@dataclass(slots=True)
 class StepOutput:
     """Everything one sample produced."""
 

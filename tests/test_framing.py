@@ -105,6 +105,32 @@ def test_encode_frames_as_pymavlink_sends_and_numbers_every_frame(tmp_path):
     assert ours.seq == sender.seq == len(messages) % 256
 
 
+def test_encode_keeps_pymavlinks_frame_at_the_edges_and_signs_as_pymavlink_does():
+    ours = DIALECT.MAVLink(None, srcSystem=2, srcComponent=191)
+    ref = DIALECT.MAVLink(_Capture(), srcSystem=2, srcComponent=191)
+    # an all-zero payload keeps one byte; a message is packed again, as pymavlink packs it
+    for make in (lambda m: m.crp_status_encode(0, 0.0, [0.0, 0.0, 0.0], 0, 0),
+                 lambda m: m.named_value_float_encode(0, b"crp_flag", 0.0),
+                 lambda m: m.heartbeat_encode(18, 8, 0, 0, 4)):  # fmt: skip
+        mine, theirs = make(ours), make(ref)
+        before = len(ref.file.data)
+        ref.send(theirs)
+        assert encode(mine, ours) == bytes(ref.file.data[before:])
+        assert bytes(mine.get_msgbuf())[0] == 0xFD and mine.get_payload() == theirs.get_payload()
+        assert mine.pack(ours) == theirs.pack(ref)  # the payload-only hook is gone again
+    assert len(ours.crp_status_encode(0, 0.0, [0.0] * 3, 0, 0).pack(ours)) == 12 + 1
+    # signed: pymavlink's own framing, signature and timestamp
+    key = bytes(range(32))
+    for m in (ours, ref):
+        m.signing.secret_key, m.signing.sign_outgoing, m.signing.link_id = key, True, 1
+        m.signing.timestamp = 1_000_000
+    before = len(ref.file.data)
+    ref.send(ref.crp_status_encode(5, 0.5, [1.0, 0.0, 0.0], 1, 2))
+    signed = encode(ours.crp_status_encode(5, 0.5, [1.0, 0.0, 0.0], 1, 2), ours)
+    assert signed == bytes(ref.file.data[before:]) and signed[2] & 0x01  # MAVLINK_IFLAG_SIGNED
+    assert ours.signing.timestamp == ref.signing.timestamp
+
+
 def test_the_sitl_and_the_companion_number_their_frames_as_a_client_counts_them(tmp_path):
     """pymavlink's loss accounting (what MAVProxy's link stats show) over a recorded flight:
     every sender's sequence numbers run on with no gap."""

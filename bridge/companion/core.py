@@ -263,7 +263,13 @@ class OnboardCore:
         commanding = self.commanding
         px4 = self.vehicle.autopilot is Autopilot.PX4
         sp = o.setpoint
-        if sp is None and q_now is not None and px4 and any(m.mode == "offboard" for m in o.modes):
+        if (
+            o.modes
+            and sp is None
+            and q_now is not None
+            and px4
+            and any(m.mode == "offboard" for m in o.modes)
+        ):
             # PX4 enters Offboard only with a live setpoint stream, and the benign stream may
             # not have started yet (the autopilot became known after the first samples): the
             # benign setpoint of this sample, the attitude it has at hover thrust, goes first

@@ -53,10 +53,9 @@ class Publisher:
     def status(self, st: Status) -> list:
         """CRP_STATUS, and the mirrors when due."""
         t = st.time_usec
-        n = st.wall_normal
         self.last_status = self.mav.crp_status_encode(
-            t, float(st.cri), [float(n[0]), float(n[1]), float(n[2])], int(st.collision),
-            int(st.phase))  # fmt: skip
+            t, float(st.cri), st.wall_normal.tolist(), int(st.collision), int(st.phase)
+        )
         out = [self.last_status]
         if self.named_value_float:
             last = self._mirrored
