@@ -105,13 +105,16 @@ def _frame_table(dialect) -> dict:
     return _frame_tables[key]
 
 
-def _decode_hot(frame: bytes, start: int, length: int, cls, lead, rest, system, component):
-    payload = frame[start : start + length]
-    size = cls.unpacker.size
-    if len(payload) < size:  # MAVLink 2 drops trailing zero bytes of the payload
-        payload = payload + bytes(size - len(payload))
-    values = cls.unpacker.unpack(payload[:size])
-    m = Decoded(frame, cls.msgname, cls.id, system, component)
+def _decode_hot(data: bytes, i: int, end: int, start: int, length: int, cls, lead, rest,
+                system, component):  # fmt: skip
+    """The frame ``data[i:end]``, payload at ``start`` from the frame's start, decoded."""
+    unpacker = cls.unpacker
+    if length >= unpacker.size:
+        values = unpacker.unpack_from(data, i + start)
+    else:  # MAVLink 2 drops trailing zero bytes of the payload
+        payload = data[i + start : i + start + length]
+        values = unpacker.unpack(payload + bytes(unpacker.size - length))
+    m = Decoded(data[i:end], cls.msgname, cls.id, system, component)
     d = m.__dict__
     d.update(zip(lead, values, strict=False))  # the leading scalars at once
     i = len(lead)
@@ -222,7 +225,7 @@ def _walk(parser, dialect, data: bytes, wanted: Container[int]) -> tuple[list, i
         if msg_id not in wanted:
             append(Frame(data[i:end], name, msg_id, system, component))
         elif msg_id in hot:
-            append(_decode_hot(data[i:end], start, length, *hot[msg_id], system, component))
+            append(_decode_hot(data, i, end, start, length, *hot[msg_id], system, component))
         else:
             try:
                 append(parser.decode(bytearray(data[i:end])))

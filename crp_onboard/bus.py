@@ -51,19 +51,20 @@ class Bus:
                                 f"{old.message.__name__} vs {new.message.__name__}")  # fmt: skip
         return RemappedBus(self, remap)
 
-    def spin(self) -> list[tuple[Topic, Any]]:
-        """Deliver everything queued; returns the (topic, message) pairs delivered, in order."""
-        delivered = []
-        while self._queue:
-            if len(delivered) >= self.max_per_spin:
+    def spin(self) -> int:
+        """Deliver everything queued; returns how many messages were delivered."""
+        queue, subscribers, log = self._queue, self._subscribers, self.log
+        n = 0
+        while queue:
+            if n >= self.max_per_spin:
                 raise RuntimeError(f"bus: more than {self.max_per_spin} messages in one spin")
-            topic, message = self._queue.popleft()
-            delivered.append((topic, message))
-            for callback in self._subscribers.get(topic, ()):
+            topic, message = queue.popleft()
+            n += 1
+            if log is not None:
+                log.append((topic, message))
+            for callback in subscribers.get(topic, ()):
                 callback(message)
-        if self.log is not None:
-            self.log.extend(delivered)
-        return delivered
+        return n
 
 
 class RemappedBus:

@@ -78,7 +78,8 @@ class ReorientationControl:
         self.characterization = characterization
         self.phase = Phase.IDLE
         self.t_detect = 0
-        self.yaw = 0.0
+        self._heading_q: np.ndarray | None = None  # q̂ of the last sample before a collision
+        self._yaw: float | None = None
         self.e_n = np.full(3, np.nan)
         self.f_stage1 = -GRAVITY_NED
         self._samples = 0
@@ -91,6 +92,14 @@ class ReorientationControl:
         bus.subscribe(topics.COLLISION_DETECTED, self.on_detected)
         bus.subscribe(topics.CHARACTERIZED, self.on_characterized)
         bus.subscribe(topics.SAMPLE, self.on_sample)
+
+    @property
+    def yaw(self) -> float:
+        """The heading to keep (rad): that of the last sample before a collision, taken from
+        its q̂ only when asked (every idle sample would otherwise pay for it)."""
+        if self._yaw is None:
+            self._yaw = yaw_of(self._heading_q) if self._heading_q is not None else 0.0
+        return self._yaw
 
     # ----- events -------------------------------------------------------------------------
     def _enter(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
@@ -135,7 +144,7 @@ class ReorientationControl:
                          severity=2)  # fmt: skip
             return
         if self.phase not in RECOVERING:
-            self.yaw = yaw_of(s.q)  # the heading to keep: the last one before a collision
+            self._heading_q, self._yaw = s.q, None  # the heading to keep (:attr:`yaw`)
         if self.phase in FINISHED or self.phase in (Phase.IDLE, Phase.IDENTIFIED):
             # The benign stream: PX4 enters offboard only with live setpoints, so they flow
             # before any collision (from the first sample on); they hold the current attitude

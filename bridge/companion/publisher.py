@@ -15,6 +15,7 @@ mirrors and SET_ATTITUDE_TARGET, as MAVLink messages addressed to the autopilot.
 
 from __future__ import annotations
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from crp_onboard.messages import AttitudeSetpoint, Status
@@ -78,5 +79,6 @@ class Publisher:
         mask = IGNORE_RATES if sp.q is not None else IGNORE_ATTITUDE
         return self.mav.set_attitude_target_encode(
             (t_usec // 1000) & 0xFFFFFFFF, target[0], target[1], mask,
-            [float(q[0]), float(q[1]), float(q[2]), float(q[3])],
-            float(rates[0]), float(rates[1]), float(rates[2]), float(sp.thrust))  # fmt: skip
+            q.tolist() if type(q) is np.ndarray else [float(c) for c in q],
+            *(rates.tolist() if type(rates) is np.ndarray else map(float, rates)),
+            float(sp.thrust))  # fmt: skip
