@@ -14,7 +14,9 @@ which the thread kept the core (``getrusage``: no context switch). On a shared, 
 the scheduler hands the core to another process every few milliseconds, and the sample under
 way then pays for it, in CPU time too (the caches are cold after the switch): that, not the
 code, is most of a loaded machine's p99 (a companion computer runs this process alone). The
-fuzzy evaluation alone is reported too.
+fuzzy evaluation alone is reported too, and how often the machine itself takes the core away
+for a moment (:func:`machine_interruptions`: on a VM, timer ticks and the hypervisor's exits,
+hundreds a second of 10–100 µs each, which hit a sample in proportion to its length).
 
 The link budget of the same flight follows: bytes per second each way (MAVLink 2 frames as
 sent), the 200 Hz inputs the pipeline reads, everything the SITL streams, and what the companion
@@ -121,6 +123,29 @@ def _full_gc_pass_ms(dialect) -> tuple[float, float]:
     return out[0], out[1]
 
 
+def machine_interruptions(
+    seconds: float = 1.0, threshold_ns: int = 5000
+) -> tuple[float, float, float]:
+    """How often the machine takes this thread's core away for a moment, and for how long:
+    a loop that only reads the clock for ``seconds`` counts the steps longer than
+    ``threshold_ns`` (timer ticks, the hypervisor's exits and steal). A sample path of T µs is
+    hit with probability about rate × T: the tail the code itself cannot remove. Returns
+    (per second, median µs, p90 µs)."""
+    clock = time.perf_counter_ns
+    gaps = []
+    last = start = clock()
+    end = start + int(seconds * 1e9)
+    while last < end:
+        now = clock()
+        if now - last > threshold_ns:
+            gaps.append(now - last)
+        last = now
+    if not gaps:
+        return 0.0, 0.0, 0.0
+    g = np.array(gaps) * 1e-3
+    return len(g) / seconds, float(np.median(g)), float(np.percentile(g, 90))
+
+
 def _context_switches() -> int:
     """This thread's context switches so far (voluntary and involuntary; Linux)."""
     r = resource.getrusage(resource.RUSAGE_THREAD)
@@ -206,6 +231,10 @@ def main() -> None:
         for w, _, s in runs:
             per_pass.append(f"{np.percentile(w, 99):.0f}/{np.percentile(w[~s], 99):.0f}")
         print(f"  p99 per pass, all/kept (µs): {', '.join(per_pass)}")
+        rate, median, p90 = machine_interruptions()
+        print(f"  the machine: a clock-reading loop lost the core {rate:.0f} times a second "
+              f"(median {median:.0f} µs, p90 {p90:.0f} µs): a {np.percentile(wall, 50):.0f} µs "
+              f"sample is hit {rate * np.percentile(wall, 50) * 1e-6:.1%} of the time")  # fmt: skip
         before, after = full_pass_ms
         print(f"  cyclic GC, a full pass in the process: {before:.1f} ms as started, "
               f"{after:.3f} ms with start-up frozen (bridge.onboard.settle_heap)")  # fmt: skip
