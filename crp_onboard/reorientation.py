@@ -80,6 +80,7 @@ class ReorientationControl:
         self.t_detect = 0
         self._heading_q: np.ndarray | None = None  # q̂ of the last sample before a collision
         self._yaw: float | None = None
+        self._level: np.ndarray | None = None  # the upright attitude at :attr:`yaw`
         self.e_n = np.full(3, np.nan)
         self.f_stage1 = -GRAVITY_NED
         self._samples = 0
@@ -144,7 +145,8 @@ class ReorientationControl:
                          severity=2)  # fmt: skip
             return
         if self.phase not in RECOVERING:
-            self._heading_q, self._yaw = s.q, None  # the heading to keep (:attr:`yaw`)
+            # the heading to keep (:attr:`yaw`)
+            self._heading_q, self._yaw, self._level = s.q, None, None
         if self.phase in FINISHED or self.phase in (Phase.IDLE, Phase.IDENTIFIED):
             # The benign stream: PX4 enters offboard only with live setpoints, so they flow
             # before any collision (from the first sample on); they hold the current attitude
@@ -189,7 +191,8 @@ class ReorientationControl:
         tilt = math.acos(max(-1.0, min(1.0, s.rotation[2][2])))  # R_zz = thrust axis · up
         # roll and pitch rates only: a yaw spin left by the impact does not stop a vehicle that
         # is upright from flying (and PX4's yaw loop, the weakest, takes longest to end it)
-        steady = max(abs(float(s.gyro[0])), abs(float(s.gyro[1]))) < self.p.rate_tolerance
+        p_rate, q_rate, _ = s.gyro.tolist() if isinstance(s.gyro, np.ndarray) else s.gyro
+        steady = max(abs(p_rate), abs(q_rate)) < self.p.rate_tolerance
         # and off the wall: the horizontal acceleration (5.1) back below (5.2)'s threshold, so a
         # vehicle still upright and slow at the instant of impact is not taken as recovered
         a_hat = s.accel_ned  # (5.1)
@@ -209,12 +212,20 @@ class ReorientationControl:
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
         if away is None or not self._righted:
-            q_d = from_euler(0.0, 0.0, self.yaw)
+            q_d = self._upright_attitude()
         else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall.
             # Only once righted: tilting the target from detection slows the righting itself
             # (docs/recovery.md §7, with the true distance: 0.316 → 0.308 s, 0.223 → 0.207 m)
             q_d = attitude_with_thrust_along(away, self.yaw)
         self._publish(s, q_d, self._unpin(s, self.upright_thrust(tilt)))
+
+    def _upright_attitude(self) -> np.ndarray:
+        """Level at the kept heading: the same every sample of a recovery, so made once (and
+        read-only: every setpoint of the recovery carries this one array)."""
+        if self._level is None:
+            self._level = from_euler(0.0, 0.0, self.yaw)
+            self._level.flags.writeable = False
+        return self._level
 
     def _away_needed(self) -> np.ndarray | None:
         """The thrust direction (NED, along a − g) that moves the vehicle off the wall, while it
