@@ -14,7 +14,8 @@ unusual (no magic where a frame should start, a frame running past the datagram,
 unknown id or incompatibility flag, signing on) goes to pymavlink's robust parser from there on,
 which reports it as it always has.
 
-Sending, :func:`encode` frames a message as ``MAVLink.send`` does, without the write: the
+Sending, :func:`encode` frames a message as ``MAVLink.send`` does, without the write, and builds
+an unsigned MAVLink 2 frame itself from the payload the generated ``pack`` serializes: the
 sender's sequence number advances with every frame (receivers count lost frames from its gaps;
 ``msg.pack`` alone leaves it where it was).
 """
