@@ -147,7 +147,7 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
     the link's pymavlink parser (robust parsing on), ``dialect`` its generated module."""
     if parser.signing.secret_key is not None or parser.buf_len() > 0:
         return parser.parse_buffer(data) or []
-    out, i, _incomplete = _walk(parser, dialect, data, wanted)
+    out, i, _incomplete = _walk(parser, _tables(dialect), data, wanted)
     if i < len(data):
         out += parser.parse_buffer(data[i:]) or []
     return out
@@ -163,6 +163,7 @@ class FrameStream:
     def __init__(self, parser, dialect):
         self.parser = parser
         self.dialect = dialect
+        self._tables = _tables(dialect)
         self.carry = b""
 
     def read(self, data: bytes, wanted: Container[int]) -> list:
@@ -171,7 +172,7 @@ class FrameStream:
             data, self.carry = self.carry + data, b""
         if parser.signing.secret_key is not None or parser.buf_len() > 0:
             return parser.parse_buffer(data) or []
-        out, i, incomplete = _walk(parser, self.dialect, data, wanted)
+        out, i, incomplete = _walk(parser, self._tables, data, wanted)
         if incomplete:
             self.carry = data[i:]
         elif i < len(data):
@@ -184,11 +185,21 @@ class FrameStream:
         return out
 
 
-def _walk(parser, dialect, data: bytes, wanted: Container[int]) -> tuple[list, int, bool]:
+_all_tables: dict[int, tuple] = {}
+
+
+def _tables(dialect) -> tuple:
+    """(:func:`_frame_table`, :func:`_layout`, :func:`_crc16_of`) of a dialect, looked up once."""
+    key = id(dialect)
+    if key not in _all_tables:
+        _all_tables[key] = (_frame_table(dialect), _layout(dialect), _crc16_of(dialect))
+    return _all_tables[key]
+
+
+def _walk(parser, tables: tuple, data: bytes, wanted: Container[int]) -> tuple[list, int, bool]:
     """The whole frames from the start of ``data``: (messages, where it stopped, whether it
-    stopped at a frame that ``data`` holds only the start of)."""
-    frames, hot = _frame_table(dialect), _layout(dialect)
-    crc16 = _crc16_of(dialect)
+    stopped at a frame that ``data`` holds only the start of); ``tables``: :func:`_tables`."""
+    frames, hot, crc16 = tables
     out: list = []
     append = out.append
     i, n = 0, len(data)
