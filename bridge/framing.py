@@ -65,45 +65,30 @@ class Decoded(Frame):
 # vehicle-state messages that arrive in the same datagrams at 1 to 5 Hz
 HOT = ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE", "HEARTBEAT", "EXTENDED_SYS_STATE",
        "SYS_STATUS", "COMMAND_ACK")  # fmt: skip
-_layouts: dict[int, dict] = {}
 
 
 def _layout(dialect) -> dict:
     """msg id → (class, the names of the leading scalar fields, [(name, count)] of the fields
-    from the first array on) in wire order, for :data:`HOT`, per dialect."""
-    key = id(dialect)
-    if key not in _layouts:
-        table = {}
-        for name in HOT:
-            cls = dialect.mavlink_map[getattr(dialect, f"MAVLINK_MSG_ID_{name}")]
-            fields = list(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
-            lead = 0
-            while lead < len(fields) and not fields[lead][1]:
-                lead += 1
-            table[cls.id] = (cls, tuple(f for f, _ in fields[:lead]), fields[lead:])
-        _layouts[key] = table
-    return _layouts[key]
-
-
-_frame_tables: dict[int, dict] = {}
-_crc16s: dict[int, object] = {}
+    from the first array on) in wire order, for :data:`HOT`."""
+    table = {}
+    for name in HOT:
+        cls = dialect.mavlink_map[getattr(dialect, f"MAVLINK_MSG_ID_{name}")]
+        fields = list(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        lead = 0
+        while lead < len(fields) and not fields[lead][1]:
+            lead += 1
+        table[cls.id] = (cls, tuple(f for f, _ in fields[:lead]), fields[lead:])
+    return table
 
 
 def _crc16_of(dialect):
     """CRC-16/MCRF4XX ``crc16(data, crc)``: fastcrc's (as pymavlink uses it) or the dialect's."""
-    key = id(dialect)
-    if key not in _crc16s:
-        _crc16s[key] = getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
-    return _crc16s[key]
+    return getattr(dialect, "mcrf4xx", None) or _crc16_python(dialect)
 
 
 def _frame_table(dialect) -> dict:
-    """msg id → (name, CRC_EXTRA as one byte), per dialect."""
-    key = id(dialect)
-    if key not in _frame_tables:
-        _frame_tables[key] = {i: (cls.msgname, bytes((cls.crc_extra,)))
-                              for i, cls in dialect.mavlink_map.items()}  # fmt: skip
-    return _frame_tables[key]
+    """msg id → (name, CRC_EXTRA as one byte)."""
+    return {i: (cls.msgname, bytes((cls.crc_extra,))) for i, cls in dialect.mavlink_map.items()}
 
 
 def _decode_hot(data: bytes, i: int, end: int, start: int, length: int, cls, lead, rest,
@@ -189,7 +174,7 @@ _all_tables: dict[int, tuple] = {}
 
 
 def _tables(dialect) -> tuple:
-    """(:func:`_frame_table`, :func:`_layout`, :func:`_crc16_of`) of a dialect, looked up once."""
+    """(:func:`_frame_table`, :func:`_layout`, :func:`_crc16_of`) of a dialect, built once."""
     key = id(dialect)
     if key not in _all_tables:
         _all_tables[key] = (_frame_table(dialect), _layout(dialect), _crc16_of(dialect))
@@ -250,7 +235,7 @@ def _walk(parser, tables: tuple, data: bytes, wanted: Container[int]) -> tuple[l
 # ----- sending --------------------------------------------------------------------------------
 _V2_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
 _CRC = struct.Struct("<H")
-_v2_classes: dict[type, bool] = {}
+_v2_crc16s: dict[type, object] = {}  # message class → its dialect's CRC, None if not MAVLink 2
 
 
 def encode(msg, mav) -> bytes:
@@ -264,11 +249,15 @@ def encode(msg, mav) -> bytes:
     are pymavlink's byte for byte (``tests/test_framing.py``). Signing, and a MAVLink 1
     dialect, take pymavlink's way."""
     cls = type(msg)
-    v2 = _v2_classes.get(cls)
-    if v2 is None:
-        v2 = _v2_classes[cls] = getattr(sys.modules[cls.__module__], "WIRE_PROTOCOL_VERSION",
-                                        None) == "2.0"  # fmt: skip
-    buf = _pack_v2(msg, mav) if v2 and not mav.signing.sign_outgoing else msg.pack(mav)
+    if cls not in _v2_crc16s:
+        dialect = sys.modules[cls.__module__]
+        v2 = getattr(dialect, "WIRE_PROTOCOL_VERSION", None) == "2.0"
+        _v2_crc16s[cls] = _tables(dialect)[2] if v2 else None
+    crc16 = _v2_crc16s[cls]
+    if crc16 is not None and not mav.signing.sign_outgoing:
+        buf = _pack_v2(msg, mav, crc16)
+    else:
+        buf = msg.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     mav.total_packets_sent += 1
     mav.total_bytes_sent += len(buf)
@@ -279,9 +268,9 @@ def _payload_only(mav, crc_extra: int, payload: bytes, force_mavlink1: bool = Fa
     return payload
 
 
-def _pack_v2(msg, mav) -> bytes:
+def _pack_v2(msg, mav, crc16) -> bytes:
     """An unsigned MAVLink 2 frame of ``msg`` as pymavlink's ``MAVLink_message._pack`` builds
-    it, with the same state left on the message."""
+    it, with the same state left on the message; ``crc16``: its dialect's (:func:`_crc16_of`)."""
     # The generated pack() serializes the fields and hands the payload to self._pack: shadowed
     # for this one call, it returns the payload instead of framing it.
     msg._pack = _payload_only
@@ -301,19 +290,7 @@ def _pack_v2(msg, mav) -> bytes:
     h.incompat_flags = h.compat_flags = 0
     head = _V2_HEADER.pack(V2, h.mlen, 0, 0, h.seq, h.srcSystem, h.srcComponent,
                            h.msgId & 0xFFFF, h.msgId >> 16)  # fmt: skip
-    crc16 = _crc16_of_module(msg)
     crc = crc16(bytes((msg.crc_extra,)), crc16(head[1:] + payload, 0xFFFF))
     frame = head + payload + _CRC.pack(crc)
     msg._payload, msg._crc, msg._msgbuf = payload, crc, bytearray(frame)
     return frame
-
-
-_module_crc16s: dict[str, object] = {}
-
-
-def _crc16_of_module(msg):
-    name = type(msg).__module__
-    crc = _module_crc16s.get(name)
-    if crc is None:
-        crc = _module_crc16s[name] = _crc16_of(sys.modules[name])
-    return crc
