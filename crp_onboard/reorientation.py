@@ -78,9 +78,8 @@ class ReorientationControl:
         self.characterization = characterization
         self.phase = Phase.IDLE
         self.t_detect = 0
-        self._heading_q: np.ndarray | None = None  # q̂ of the last sample before a collision
-        self._yaw: float | None = None
-        self._level: np.ndarray | None = None  # the upright attitude at :attr:`yaw`
+        self.yaw = 0.0  # rad: the heading to keep, the last one before the collision
+        self._level = from_euler(0.0, 0.0, 0.0)  # the upright attitude at that heading
         self.e_n = np.full(3, np.nan)
         self.f_stage1 = -GRAVITY_NED
         self._samples = 0
@@ -94,14 +93,6 @@ class ReorientationControl:
         bus.subscribe(topics.CHARACTERIZED, self.on_characterized)
         bus.subscribe(topics.SAMPLE, self.on_sample)
 
-    @property
-    def yaw(self) -> float:
-        """The heading to keep (rad): that of the last sample before a collision, taken from
-        its q̂ only when asked (every idle sample would otherwise pay for it)."""
-        if self._yaw is None:
-            self._yaw = yaw_of(self._heading_q) if self._heading_q is not None else 0.0
-        return self._yaw
-
     # ----- events -------------------------------------------------------------------------
     def _enter(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
         self.phase = phase
@@ -114,6 +105,12 @@ class ReorientationControl:
         self._righted = False
         self.v_z.reset(self._last)
         self.away.reset(self._last, d.wall_normal)
+        # the heading to keep: the sample's under way, the last before the collision (taken
+        # here, once, rather than from every idle sample); level at it, the same array for
+        # every setpoint of the recovery (read-only)
+        self.yaw = yaw_of(self._last.q) if self._last is not None else 0.0
+        self._level = from_euler(0.0, 0.0, self.yaw)
+        self._level.flags.writeable = False
         self.t_detect, self.e_n = d.time_usec, d.wall_normal
         self._enter(d.time_usec, Phase.IDENTIFIED,
                     f"CRP: collision, e_N {d.wall_normal[0]:+.2f} {d.wall_normal[1]:+.2f}",
@@ -144,9 +141,6 @@ class ReorientationControl:
             self._finish(t, Phase.ABORTED, f"CRP: aborted, no IMU for {gap / 1000:.0f} ms",
                          severity=2)  # fmt: skip
             return
-        if self.phase not in RECOVERING:
-            # the heading to keep (:attr:`yaw`)
-            self._heading_q, self._yaw, self._level = s.q, None, None
         if self.phase in FINISHED or self.phase in (Phase.IDLE, Phase.IDENTIFIED):
             # The benign stream: PX4 enters offboard only with live setpoints, so they flow
             # before any collision (from the first sample on); they hold the current attitude
@@ -212,20 +206,12 @@ class ReorientationControl:
             self._finish(t, Phase.RECOVERED, f"CRP: recovered {recovery_ms:.0f} ms after detection")
             return
         if away is None or not self._righted:
-            q_d = self._upright_attitude()
+            q_d = self._level
         else:  # upright plus away_tilt toward ê_N: the horizontal thrust takes it off the wall.
             # Only once righted: tilting the target from detection slows the righting itself
             # (docs/recovery.md §7, with the true distance: 0.316 → 0.308 s, 0.223 → 0.207 m)
             q_d = attitude_with_thrust_along(away, self.yaw)
         self._publish(s, q_d, self._unpin(s, self.upright_thrust(tilt)))
-
-    def _upright_attitude(self) -> np.ndarray:
-        """Level at the kept heading: the same every sample of a recovery, so made once (and
-        read-only: every setpoint of the recovery carries this one array)."""
-        if self._level is None:
-            self._level = from_euler(0.0, 0.0, self.yaw)
-            self._level.flags.writeable = False
-        return self._level
 
     def _away_needed(self) -> np.ndarray | None:
         """The thrust direction (NED, along a − g) that moves the vehicle off the wall, while it
