@@ -148,7 +148,7 @@ class RobustDetector:
     def spike(self, time_usec: int, a_hat, q, rotation=None) -> bool:
         """Whether this sample is a spike; ``rotation``: R(q̂) if already known."""
         p = self.p
-        a0, a1, a2 = a_hat.tolist() if type(a_hat) is np.ndarray else map(float, a_hat)
+        a0, a1, a2 = a_hat.tolist() if isinstance(a_hat, np.ndarray) else map(float, a_hat)
         dt = 0.0 if self.last_time is None else (time_usec - self.last_time) * 1e-6
         self.last_time = time_usec
         if self.mean is None or dt > p.restart_after:

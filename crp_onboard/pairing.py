@@ -57,7 +57,7 @@ class Pairer:
         return self._attitude(time_boot_ms * 1000, from_euler(roll, pitch, yaw))
 
     def _attitude(self, time_usec: int, q) -> list[Sample]:
-        w, x, y, z = q.tolist() if type(q) is np.ndarray else map(float, q)
+        w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else map(float, q)
         n = math.sqrt(w * w + x * x + y * y + z * z)
         if not (math.isfinite(n) and n > 0.5):
             return []  # not an attitude: never let it reach the nodes

@@ -79,6 +79,6 @@ class Publisher:
         mask = IGNORE_RATES if sp.q is not None else IGNORE_ATTITUDE
         return self.mav.set_attitude_target_encode(
             (t_usec // 1000) & 0xFFFFFFFF, target[0], target[1], mask,
-            q.tolist() if type(q) is np.ndarray else [float(c) for c in q],
-            *(rates.tolist() if type(rates) is np.ndarray else map(float, rates)),
+            q.tolist() if isinstance(q, np.ndarray) else [float(c) for c in q],
+            *(rates.tolist() if isinstance(rates, np.ndarray) else map(float, rates)),
             float(sp.thrust))  # fmt: skip
