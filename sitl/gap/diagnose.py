@@ -624,10 +624,16 @@ def _remainder_within_noise(runner: Resimulations, trials: list[Trial], chosen: 
     """The selected effects (all-trial fits) leave the trials within noise, by the same test as
     the nominal model's (``fit.within_noise``: the systematic gap, or the trials' combined z
     against their noise replicas)."""
+    _, left = _left_by(runner, trials, chosen)
+    return fit.within_noise(left["baseline"], left["combined_z"])
+
+
+def _left_by(runner: Resimulations, trials: list[Trial], chosen: list) -> tuple[list, dict]:
+    """The re-simulations with the ``chosen`` effects, and the per-trial evidence of what they
+    leave (:func:`_per_trial_evidence`)."""
     logs = runner.run([(t.setup, chosen, None) for t in trials], "selected")
     gaps = np.array([_gap(t, s) for t, s in zip(trials, logs, strict=True)])
-    left = _per_trial_evidence(trials, gaps, residuals.systematic(gaps))
-    return fit.within_noise(left["baseline"], left["combined_z"])
+    return logs, _per_trial_evidence(trials, gaps, residuals.systematic(gaps))
 
 
 REMAINDER_TRY = 3  # candidates fitted on a sensor's remainder (the best there on their own)
@@ -643,9 +649,7 @@ def _sensor_remainder(
     fitted on top of the selection over those signals; the best is added when it earns its
     place there (shrinks the sensor's held-out remainder by ADD_SHRINK with p ≤ NAME_P).
     None when no sensor stands out."""
-    logs = runner.run([(t.setup, chosen, None) for t in trials], "selected")
-    gaps = np.array([_gap(t, s) for t, s in zip(trials, logs, strict=True)])
-    left = _per_trial_evidence(trials, gaps, residuals.systematic(gaps))
+    logs, left = _left_by(runner, trials, chosen)
     groups = _group_evidence(trials, logs)
     loudest = max(groups, key=groups.get)
     if not (fit.within_noise(left["baseline"], left["combined_z"]) and groups[loudest] >= GROUP_Z):

@@ -10,6 +10,7 @@ can be compared sample by sample. Results are memoized by their inputs (:class:`
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import pickle
@@ -162,7 +163,13 @@ def resimulate(
     return _shifted(log, setup.t0)
 
 
-_ESTIMATOR: list = []
+@functools.cache
+def _settled_estimator():
+    """The autopilot's estimator as the SITL builds it, for its settled error (built once)."""
+    from sitl.sensors.estimator import Estimator, load_estimator_params
+    from sitl.server.server import DT
+
+    return Estimator(load_estimator_params(), 9.80665, DT)
 
 
 def start_error(seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -171,13 +178,8 @@ def start_error(seed: int) -> tuple[np.ndarray, np.ndarray]:
     2.4 cm/s per axis) from its own stream of ``seed``. Without it, the replicas would all
     share the logged start, and every log's own estimate error at the start (a few cm/s,
     metres of flight later a few cm) would read as a systematic gap."""
-    if not _ESTIMATOR:
-        from sitl.sensors.estimator import Estimator, load_estimator_params
-        from sitl.server.server import DT
-
-        _ESTIMATOR.append(Estimator(load_estimator_params(), 9.80665, DT))
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[1])
-    return _ESTIMATOR[0].steady_error(rng)
+    return _settled_estimator().steady_error(rng)
 
 
 def _shifted(log: TrialLog, dt: float) -> TrialLog:
