@@ -36,6 +36,12 @@ Z_CLIP = 3.0  # a trial's z counts at most this much in the trials' combined z
 # noise: five sensors are looked at (a one-sided 4 σ for one, ≈ 2·10⁻⁴ for the largest of
 # five); on noise-only logs of five seeds (10 trials each) the largest of the 25 was 2.2
 GROUP_Z = 4.0
+# one signal's approach-window mean stands out (a steady offset) at this combined |z|, with all
+# signals and every sensor within noise: 15 two-sided tests, Bonferroni at a family-wise 10⁻³,
+# 2 · 15 · Φ(−4.0) = 9.5·10⁻⁴. On noise-only logs (10 trials, seed 7) the largest of the 15 was
+# 2.5 (yaw; gyro y −1.8), on seeds 21–23 see docs/gap.md; an accelerometer offset of
+# (0.35, −0.25, 0) m/s² reads 4.96 on x
+STEADY_Z = 4.0
 
 
 @dataclass
@@ -245,6 +251,15 @@ def diagnose(
                 f"(combined z {groups[loudest]:.1f} ≥ {GROUP_Z:g}): the gap is taken over them"
             )
             evidence["explanation"] = "; ".join(x for x in (note, evidence["explanation"]) if x)
+        full = None
+        if (
+            evidence["signals"] == "all"
+            and fit.within_noise(baseline, evidence["combined_z"])
+            and not evidence["subset"]
+        ):
+            steady = _steady_evidence(trials)
+            evidence["steady_z"] = steady
+            full, before, baseline, evidence = _steady_rule(trials, nominal, steady, evidence)
         # the fits run on the trials the effect acts in: all, or the subset that stands out
         fit_trials = [trials[i] for i in evidence["fitted_on"]]
         fit_baseline = residuals.systematic(before[evidence["fitted_on"]])
@@ -289,6 +304,8 @@ def diagnose(
             explanation = f"{evidence['explanation']}; {explanation}"
         elif evidence["explanation"]:
             explanation = f"{explanation} ({evidence['explanation']})"
+        if full is not None:
+            _restore(trials, full)  # the report's windows and plots are the whole flight's
         warnings = _warnings(ranked[:REFINE_TOP], effect)
         after_effect = effect or (ranked[0]["effect"] if ranked else None)
         after_logs = None
@@ -520,6 +537,71 @@ def _restrict(trials: list[Trial], cols: tuple[int, ...]) -> None:
         t.null_levels = levels
         t.expected = float(np.median(levels))
         t.null_spread = residuals.null_spread(levels)
+
+
+def _steady_evidence(trials: list[Trial]) -> dict[str, float]:
+    """Per signal: the trials' combined z of the approach-window mean residual
+    (``residuals.steady_z`` per trial, clipped at ±Z_CLIP, Stouffer), signed."""
+    zs = np.array([residuals.steady_z(t.al, t.nominal, t.deviations) for t in trials])
+    combined = np.clip(zs, -Z_CLIP, Z_CLIP).sum(axis=0) / math.sqrt(len(trials))
+    return {name: float(z) for name, z in zip(SIGNAL_NAMES, combined, strict=True)}
+
+
+_VIEW = ("al", "real_binned", "nominal", "deviations", "noise", "expected", "null_z2")
+_GAP = ("columns", "null_levels", "null_spread")
+
+
+def _steady_rule(
+    trials: list[Trial], nominal: list[TrialLog], steady: dict[str, float], evidence: dict
+) -> tuple[list | None, np.ndarray, float, dict]:
+    """When one signal's approach-window mean stands out (|combined z| ≥ STEADY_Z) while the
+    bins, the trials and every sensor are within noise, a steady offset: the gap is taken over
+    the approach window as one bin (``residuals.approach_view``) and that signal's sensor
+    (``residuals.GROUPS``), so that the fits, the selection and the verdict judge what explains
+    the offset. Returns the trials' whole-flight state (for :func:`_restore`; None when nothing
+    stands out), the nominal gaps, the baseline and the evidence to go on with."""
+    loudest = max(steady, key=lambda k: abs(steady[k]))
+    before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
+    if abs(steady[loudest]) < STEADY_Z:
+        return None, before, residuals.systematic(before), evidence
+    group = next(g for g, cols in residuals.GROUPS.items() if SIGNAL_NAMES.index(loudest) in cols)
+    full = [{a: getattr(t, a) for a in _VIEW + _GAP} for t in trials]
+    for t in trials:
+        _approach_only(t)
+    _restrict(trials, residuals.GROUPS[group])
+    before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
+    baseline = residuals.systematic(before)
+    out = _per_trial_evidence(trials, before, baseline) | {
+        "group_z": evidence["group_z"],
+        "steady_z": steady,
+        "signals": f"{group} (approach mean)",
+    }
+    note = (
+        f"the bins, the trials and every sensor are within noise, but the approach-window mean "
+        f"of {loudest} stands out (combined z {steady[loudest]:+.1f}, |z| ≥ {STEADY_Z:g}): a "
+        f"steady offset; the gap is taken over the {group}'s approach means"
+    )
+    out["explanation"] = "; ".join(x for x in (note, out["explanation"]) if x)
+    return full, before, baseline, out
+
+
+def _approach_only(t: Trial) -> None:
+    """Swap the trial's alignment, real and nominal signals and replica deviations for their
+    approach samples as one bin (``residuals.approach_view``), with the noise, E₀ and the
+    replicas' z² re-derived there: ``_gap`` then scores a simulation's approach means."""
+    mask = residuals.approach_mask(t.al)
+    t.al = residuals.approach_view(t.al)
+    t.real_binned = residuals.bin_means(t.al, t.al.real)
+    t.nominal = t.nominal[mask]
+    t.deviations = [d[mask] for d in t.deviations]
+    t.noise, t.expected = residuals.bin_noise(t.al, t.deviations)
+    t.null_z2 = residuals.replica_z2(t.al, t.deviations)
+
+
+def _restore(trials: list[Trial], full: list[dict]) -> None:
+    for t, state in zip(trials, full, strict=True):
+        for a, v in state.items():
+            setattr(t, a, v)
 
 
 def _per_trial_evidence(trials: list[Trial], gaps: np.ndarray, baseline: float) -> dict:

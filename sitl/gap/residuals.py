@@ -174,17 +174,22 @@ def predictive_z(level: float, levels: list[float]) -> float:
     replicas' levels roughly normal), and is mapped through that distribution onto N(0, 1), so
     that six replicas' uncertain spread does not give noise alone heavy tails. 0 with fewer
     than two replicas or a non-finite level."""
-    from scipy import stats
-
     k = len(levels)
     if k < 2 or not math.isfinite(level):
         return 0.0
     m, s = float(np.mean(levels)), float(np.std(levels, ddof=1))
-    t = (level - m) / max(s * math.sqrt(1.0 + 1.0 / k), 1e-12)
+    return t_as_normal((level - m) / max(s * math.sqrt(1.0 + 1.0 / k), 1e-12), k - 1)
+
+
+def t_as_normal(t: float, dof: int) -> float:
+    """Student's t with ``dof`` degrees of freedom mapped onto the standard normal deviate of
+    the same tail probability (each tail on its own side), capped at ±Z_CAP."""
+    from scipy import stats
+
     if t > 0:
-        z = float(stats.norm.isf(stats.t.sf(t, k - 1)))
+        z = float(stats.norm.isf(stats.t.sf(t, dof)))
     else:
-        z = float(stats.norm.ppf(stats.t.cdf(t, k - 1)))
+        z = float(stats.norm.ppf(stats.t.cdf(t, dof)))
     return float(np.clip(z, -Z_CAP, Z_CAP))
 
 
@@ -247,3 +252,57 @@ def sample_band(deviations: list[np.ndarray], al: Aligned) -> np.ndarray:
     else:
         var = np.zeros_like(meas)
     return np.sqrt(np.fmax(var, meas))
+
+
+# ----- steady offsets: the approach window as one bin -------------------------------------------
+# A constant offset (an accelerometer bias) is small against the noise of every 25 ms bin, but it
+# is the same over the whole approach, whose mean has a far smaller noise. Before first contact
+# (τ < 0; t_C is where the spike's rising edge crossed half of 1 g, so no sample of the contact
+# itself is in it) the flight is steady and the window is ~0.24 s long (the manifest's
+# before_contact).
+
+
+def approach_mask(al: Aligned) -> np.ndarray:
+    """The samples before first contact, τ < 0."""
+    return al.tau < 0.0
+
+
+def approach_view(al: Aligned) -> Aligned:
+    """The approach samples of ``al`` as one bin: with it (and the nominal signals and replica
+    deviations restricted to ``approach_mask``) ``bin_means``, ``bin_noise``, ``replica_z2``
+    and ``trial_gap`` give the gap of the approach-window means (one value per signal) against
+    the noise replicas' own approach means, leave-one-out as for the bins."""
+    m = approach_mask(al)
+    return Aligned(
+        tau=al.tau[m],
+        real=al.real[m],
+        bins=np.zeros(int(m.sum()), dtype=int),
+        n_bins=1,
+        t_c=al.t_c,
+        measurement_var=al.measurement_var,
+    )
+
+
+def steady_z(al: Aligned, nominal: np.ndarray, deviations: list[np.ndarray]) -> np.ndarray:
+    """(15,) each signal's approach-window mean residual (real − noise-free simulation) as a
+    signed standard normal deviate against the trial's noise replicas' approach means: the
+    prediction t of ``predictive_z`` (the log is one more draw beside the K replicas, so against
+    all of them it is Student's t with K − 1 degrees of freedom, as a replica is against the
+    other K − 1), mapped onto N(0, 1). The replicas' spread is floored at FLOOR (in quadrature,
+    as ``_noise_from`` does), so that a signal noise leaves untouched (motion capture in a
+    simulated log) does not read a rounding error as an offset. 0 where a signal has no finite
+    approach sample or fewer than two replicas have one."""
+    m = approach_mask(al)
+    if not m.any():
+        return np.zeros(al.real.shape[1])
+    r = _nanmean(al.real[m] - nominal[m])
+    reps = np.array([_nanmean(d[m]) for d in deviations]) if deviations else np.zeros((0, len(r)))
+    out = np.zeros(len(r))
+    for i in range(len(r)):
+        x = reps[:, i][np.isfinite(reps[:, i])] if len(reps) else np.zeros(0)
+        if len(x) < 2 or not math.isfinite(r[i]):
+            continue
+        s = math.sqrt(float(np.var(x, ddof=1)) + _FLOOR[i] ** 2)
+        k = len(x)
+        out[i] = t_as_normal((r[i] - float(np.mean(x))) / (s * math.sqrt(1.0 + 1.0 / k)), k - 1)
+    return out
