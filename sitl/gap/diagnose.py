@@ -71,6 +71,9 @@ class Trial:
     # the signals the gap is taken over (all; or one sensor's, residuals.GROUPS, when only it
     # stands out from noise)
     columns: list[int] | slice = field(default_factory=lambda: slice(None))
+    # the steady-offset rule's view (``_steady_rule``): the whole flight's (alignment, binned
+    # real signals, bin noise), whose mean z² is added to the approach view's in ``_gap``
+    whole: tuple | None = None
 
 
 def _resim_task(task) -> TrialLog:
@@ -164,14 +167,19 @@ def _aligned(trial: Trial, sim: TrialLog) -> tuple[np.ndarray, float]:
 
 
 def _gap(trial: Trial, sim: TrialLog) -> float:
-    s, _ = _aligned(trial, sim)
+    s, t_c = _aligned(trial, sim)
     c = trial.columns
-    return residuals.trial_gap(
+    gap = residuals.trial_gap(
         residuals.bin_means(trial.al, s)[:, c],
         trial.real_binned[:, c],
         trial.noise[:, c],
         trial.expected,
     )
+    if trial.whole is not None:  # the steady rule: the whole flight's bins too (E₀ in expected)
+        al, real_binned, noise = trial.whole
+        whole = residuals.bin_means(al, residuals.sim_on(al, sim, t_c))
+        gap += residuals.trial_gap(whole, real_binned, noise, 0.0)
+    return gap
 
 
 def replica_seeds(seed: int, trial: int, replicas: int) -> list[int]:
@@ -547,7 +555,7 @@ def _steady_evidence(trials: list[Trial]) -> dict[str, float]:
     return {name: float(z) for name, z in zip(SIGNAL_NAMES, combined, strict=True)}
 
 
-_VIEW = ("al", "real_binned", "nominal", "deviations", "noise", "expected", "null_z2")
+_VIEW = ("al", "real_binned", "nominal", "deviations", "noise", "expected", "null_z2", "whole")
 _GAP = ("columns", "null_levels", "null_spread")
 
 
@@ -557,8 +565,13 @@ def _steady_rule(
     """When one signal's approach-window mean stands out (|combined z| ≥ STEADY_Z) while the
     bins, the trials and every sensor are within noise, a steady offset: the gap is taken over
     the approach window as one bin (``residuals.approach_view``) and that signal's sensor
-    (``residuals.GROUPS``), so that the fits, the selection and the verdict judge what explains
-    the offset. Returns the trials' whole-flight state (for :func:`_restore`; None when nothing
+    (``residuals.GROUPS``), plus the whole flight's gap as before (all bins and signals), so
+    that the fits, the selection and the verdict judge what explains the offset without
+    spoiling the rest of the flight. The second term is what tells apart effects the steady
+    approach cannot: an IMU tilted by (φ, θ) reads gravity as an offset (g·θ, −g·φ) just as a
+    bias does, but it also turns the contact's 90 m/s² spike (on the benchmark's offset, the
+    misalignment that removes the approach offset leaves the whole flight at 0.77 σ, the bias
+    at 0.00). Returns the trials' whole-flight state (for :func:`_restore`; None when nothing
     stands out), the nominal gaps, the baseline and the evidence to go on with."""
     loudest = max(steady, key=lambda k: abs(steady[k]))
     before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
@@ -566,9 +579,16 @@ def _steady_rule(
         return None, before, residuals.systematic(before), evidence
     group = next(g for g, cols in residuals.GROUPS.items() if SIGNAL_NAMES.index(loudest) in cols)
     full = [{a: getattr(t, a) for a in _VIEW + _GAP} for t in trials]
+    cols = list(residuals.GROUPS[group])
     for t in trials:
+        whole_levels = residuals.replica_levels(t.null_z2)
+        t.whole = (t.al, t.real_binned, t.noise)
         _approach_only(t)
-    _restrict(trials, residuals.GROUPS[group])
+        # E₀ and the null of the sum: each replica's approach level plus its whole-flight one
+        levels = np.add(residuals.replica_levels(t.null_z2, cols), whole_levels).tolist()
+        t.columns, t.null_levels = cols, levels
+        t.expected = float(np.median(levels))
+        t.null_spread = residuals.null_spread(levels)
     before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
     baseline = residuals.systematic(before)
     out = _per_trial_evidence(trials, before, baseline) | {
@@ -579,7 +599,8 @@ def _steady_rule(
     note = (
         f"the bins, the trials and every sensor are within noise, but the approach-window mean "
         f"of {loudest} stands out (combined z {steady[loudest]:+.1f}, |z| ≥ {STEADY_Z:g}): a "
-        f"steady offset; the gap is taken over the {group}'s approach means"
+        f"steady offset; the gap is taken over the {group}'s approach means and the whole "
+        "flight"
     )
     out["explanation"] = "; ".join(x for x in (note, out["explanation"]) if x)
     return full, before, baseline, out
@@ -588,7 +609,8 @@ def _steady_rule(
 def _approach_only(t: Trial) -> None:
     """Swap the trial's alignment, real and nominal signals and replica deviations for their
     approach samples as one bin (``residuals.approach_view``), with the noise, E₀ and the
-    replicas' z² re-derived there: ``_gap`` then scores a simulation's approach means."""
+    replicas' z² re-derived there: ``_gap`` then scores a simulation's approach means (and,
+    with ``t.whole`` set, the whole flight's bins besides)."""
     mask = residuals.approach_mask(t.al)
     t.al = residuals.approach_view(t.al)
     t.real_binned = residuals.bin_means(t.al, t.al.real)
