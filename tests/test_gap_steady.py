@@ -1,7 +1,8 @@
 """crp gap's steady-offset rule: an offset the same over the approach stands out in the
 approach-window mean (``residuals.steady_z``, combined by ``diagnose._steady_evidence``) where
 noise alone does not, and the approach as one bin (``diagnose._approach_only``) then gives the
-offset trial a gap against its noise replicas that a noise trial does not have."""
+offset trial a gap against its noise replicas that a noise trial does not have, while the whole
+flight's bins, kept in the view, tell a bias from an IMU tilt."""
 
 from __future__ import annotations
 
@@ -10,13 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from sitl.gap import residuals
-from sitl.gap.diagnose import (
-    REPLICAS,
-    STEADY_Z,
-    _approach_only,
-    _restrict,
-    _steady_evidence,
-)
+from sitl.gap.diagnose import REPLICAS, STEADY_Z, _gap_on, _steady_evidence, _steady_view
 from sitl.gap.flightlog import SIGNAL_NAMES
 
 N_SIG = len(SIGNAL_NAMES)
@@ -92,27 +87,53 @@ def test_a_trial_at_zero_noise_spread_is_floored_not_infinite():
     assert np.all(np.abs(residuals.steady_z(t.al, t.nominal, t.deviations)) < 0.1)
 
 
-def _approach_gap(t, cols) -> float:
-    """What ``diagnose._gap`` gives the nominal simulation in the one-bin view."""
-    c = list(cols)
-    sim = residuals.bin_means(t.al, t.nominal)
-    return residuals.trial_gap(sim[:, c], t.real_binned[:, c], t.noise[:, c], t.expected)
+def _prepared(t):
+    """The trial as ``diagnose`` leaves it before the rules: binned real signals, bin noise,
+    E₀ and the replicas' z² on the whole flight."""
+    t.real_binned = residuals.bin_means(t.al, t.al.real)
+    t.noise, t.expected = residuals.bin_noise(t.al, t.deviations)
+    t.null_z2 = residuals.replica_z2(t.al, t.deviations)
+    t.columns, t.whole = slice(None), None
+    return t
+
+
+def _steady_gap(t, sim: np.ndarray) -> float:
+    """``diagnose._gap`` in the steady view of a simulation ``sim`` at the whole flight's
+    samples."""
+    approach = residuals.approach_mask(t.whole[0])
+    return _gap_on(t, sim[approach], sim)
+
+
+COLS = residuals.GROUPS["accelerometer"]
 
 
 def test_the_approach_as_one_bin_gives_the_offset_a_gap_and_noise_none():
-    cols = residuals.GROUPS["accelerometer"]
-    offset = _trials(6, OFFSET, n=1)[0]
-    quiet = _trials(7, np.zeros(N_SIG), n=8)
+    offset = _prepared(_trials(6, OFFSET, n=1)[0])
+    quiet = [_prepared(t) for t in _trials(7, np.zeros(N_SIG), n=8)]
     for t in (offset, *quiet):
-        t.real_binned = residuals.bin_means(t.al, t.al.real)
         n_approach = int(residuals.approach_mask(t.al).sum())
-        _approach_only(t)
+        nominal = t.nominal
+        _steady_view(t, COLS)
         assert t.al.n_bins == 1 and len(t.al.tau) == n_approach == len(t.nominal)
         assert t.real_binned.shape == (1, N_SIG) and t.noise.shape == (1, N_SIG)
-    _restrict([offset, *quiet], cols)
-    assert _approach_gap(offset, cols) > 5.0  # the offset is many noise σ of the window mean
-    gaps = [_approach_gap(t, cols) for t in quiet]
+        t.whole_nominal = nominal
+    assert _steady_gap(offset, offset.whole_nominal) > 5.0  # many σ of the window mean
+    gaps = [_steady_gap(t, t.whole_nominal) for t in quiet]
     # noise trials: about 0 (E₀ removed), within a few of their replicas' spread
     assert abs(float(np.median(gaps))) < 1.0
     for t, g in zip(quiet, gaps, strict=True):
         assert abs(g) < 4.0 * max(t.null_spread, 0.5)
+
+
+def test_the_steady_view_keeps_the_whole_flight_so_a_tilt_loses_to_a_bias():
+    # an IMU tilt reads gravity as the same approach offset as a bias, but it also turns the
+    # contact spike: the whole flight's bins tell them apart
+    t = _prepared(_trials(8, OFFSET, n=1)[0])
+    nominal = t.nominal.copy()
+    _steady_view(t, COLS)
+    bias = nominal + OFFSET[None, :]
+    tilt = bias.copy()
+    contact = (t.whole[0].tau >= 0.0) & (t.whole[0].tau < 0.05)
+    tilt[contact, 1] += 3.0  # 2° of a 90 m/s² spike onto y
+    assert _steady_gap(t, bias) < 1.0 < _steady_gap(t, tilt) - _steady_gap(t, bias)
+    assert _steady_gap(t, nominal) > 5.0

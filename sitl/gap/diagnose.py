@@ -168,6 +168,14 @@ def _aligned(trial: Trial, sim: TrialLog) -> tuple[np.ndarray, float]:
 
 def _gap(trial: Trial, sim: TrialLog) -> float:
     s, t_c = _aligned(trial, sim)
+    whole = residuals.sim_on(trial.whole[0], sim, t_c) if trial.whole is not None else None
+    return _gap_on(trial, s, whole)
+
+
+def _gap_on(trial: Trial, s: np.ndarray, whole: np.ndarray | None = None) -> float:
+    """The trial's gap of simulated signals ``s`` at its samples (``whole``: at the whole
+    flight's samples, in the steady rule's view, whose gap is added; its E₀ is in
+    ``trial.expected``)."""
     c = trial.columns
     gap = residuals.trial_gap(
         residuals.bin_means(trial.al, s)[:, c],
@@ -175,10 +183,9 @@ def _gap(trial: Trial, sim: TrialLog) -> float:
         trial.noise[:, c],
         trial.expected,
     )
-    if trial.whole is not None:  # the steady rule: the whole flight's bins too (E₀ in expected)
+    if trial.whole is not None:
         al, real_binned, noise = trial.whole
-        whole = residuals.bin_means(al, residuals.sim_on(al, sim, t_c))
-        gap += residuals.trial_gap(whole, real_binned, noise, 0.0)
+        gap += residuals.trial_gap(residuals.bin_means(al, whole), real_binned, noise, 0.0)
     return gap
 
 
@@ -579,16 +586,8 @@ def _steady_rule(
         return None, before, residuals.systematic(before), evidence
     group = next(g for g, cols in residuals.GROUPS.items() if SIGNAL_NAMES.index(loudest) in cols)
     full = [{a: getattr(t, a) for a in _VIEW + _GAP} for t in trials]
-    cols = list(residuals.GROUPS[group])
     for t in trials:
-        whole_levels = residuals.replica_levels(t.null_z2)
-        t.whole = (t.al, t.real_binned, t.noise)
-        _approach_only(t)
-        # E₀ and the null of the sum: each replica's approach level plus its whole-flight one
-        levels = np.add(residuals.replica_levels(t.null_z2, cols), whole_levels).tolist()
-        t.columns, t.null_levels = cols, levels
-        t.expected = float(np.median(levels))
-        t.null_spread = residuals.null_spread(levels)
+        _steady_view(t, residuals.GROUPS[group])
     before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
     baseline = residuals.systematic(before)
     out = _per_trial_evidence(trials, before, baseline) | {
@@ -604,6 +603,21 @@ def _steady_rule(
     )
     out["explanation"] = "; ".join(x for x in (note, out["explanation"]) if x)
     return full, before, baseline, out
+
+
+def _steady_view(t: Trial, cols: tuple[int, ...]) -> None:
+    """The trial seen as the steady rule sees it: the approach as one bin over ``cols``
+    (:func:`_approach_only`) plus the whole flight over every signal (``t.whole``), E₀ and the
+    null spread those of the sum (each replica's approach level plus its whole-flight one)."""
+    if not t.null_z2:
+        t.null_z2 = residuals.replica_z2(t.al, t.deviations)
+    whole_levels = residuals.replica_levels(t.null_z2)
+    t.whole = (t.al, t.real_binned, t.noise)
+    _approach_only(t)
+    levels = np.add(residuals.replica_levels(t.null_z2, list(cols)), whole_levels).tolist()
+    t.columns, t.null_levels = list(cols), levels
+    t.expected = float(np.median(levels))
+    t.null_spread = residuals.null_spread(levels)
 
 
 def _approach_only(t: Trial) -> None:
