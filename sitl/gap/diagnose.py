@@ -39,10 +39,9 @@ GROUP_Z = 4.0
 # one signal's approach-window mean stands out (a steady offset) at this combined |z|, with all
 # signals and every sensor within noise: 15 two-sided tests, Bonferroni at a family-wise 10⁻³,
 # 2 · 15 · Φ(−4.0) = 9.5·10⁻⁴. On noise-only logs of four seeds (10 trials each: 7, 21, 22, 23)
-# the largest of the 15 was 0.87, 0.80, 0.67 and 1.19 in size; the independent benchmark's
-# accelerometer offset (0.35, −0.25, 0) m/s² reads +4.8 on x and −2.5 on y. (Without the
-# replicas' floor, noise alone read up to 2.5 on the gyroscope and attitude, whose replicas'
-# approach means barely differ.)
+# the largest of the 15 was 0.96, 0.94, 0.84 and 1.56 in size (frame ringing, outside the
+# library: 1.86); the independent benchmark's accelerometer offset (0.35, −0.25, 0) m/s² reads
+# +4.95 on x and −2.5 on y, its exponential wall effect +4.7 on gyro y (a pitch-up near the wall).
 STEADY_Z = 4.0
 
 

@@ -288,13 +288,16 @@ def steady_z(al: Aligned, nominal: np.ndarray, deviations: list[np.ndarray]) -> 
     signed standard normal deviate against the trial's noise replicas' approach means: the
     prediction t of ``predictive_z`` (the log is one more draw beside the K replicas, so against
     all of them it is Student's t with K − 1 degrees of freedom, as a replica is against the
-    other K − 1), mapped onto N(0, 1). The replicas' spread is floored at FLOOR (in quadrature,
-    as ``_noise_from`` does), so that a signal noise leaves untouched (motion capture in a
-    simulated log) does not read a rounding error as an offset. 0 where a signal has no finite
-    approach sample or fewer than two replicas have one."""
+    other K − 1), mapped onto N(0, 1). The replicas' spread is floored (in quadrature, as
+    ``_noise_from`` does), so that a signal noise leaves untouched (motion capture in a
+    simulated log) does not read a rounding error as an offset: at FLOOR over the square root
+    of the approach's bins, what the bin gap's floors, one per bin, make of a window mean (an
+    offset there counts as in the bins' mean z², neither less nor more). 0 where a signal has
+    no finite approach sample or fewer than two replicas have one."""
     m = approach_mask(al)
     if not m.any():
         return np.zeros(al.real.shape[1])
+    floor = _FLOOR / math.sqrt(len(np.unique(al.bins[m])))
     r = _nanmean(al.real[m] - nominal[m])
     reps = np.array([_nanmean(d[m]) for d in deviations]) if deviations else np.zeros((0, len(r)))
     out = np.zeros(len(r))
@@ -302,7 +305,7 @@ def steady_z(al: Aligned, nominal: np.ndarray, deviations: list[np.ndarray]) -> 
         x = reps[:, i][np.isfinite(reps[:, i])] if len(reps) else np.zeros(0)
         if len(x) < 2 or not math.isfinite(r[i]):
             continue
-        s = math.sqrt(float(np.var(x, ddof=1)) + _FLOOR[i] ** 2)
+        s = math.sqrt(float(np.var(x, ddof=1)) + floor[i] ** 2)
         k = len(x)
         out[i] = t_as_normal((r[i] - float(np.mean(x))) / (s * math.sqrt(1.0 + 1.0 / k)), k - 1)
     return out
