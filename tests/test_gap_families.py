@@ -90,6 +90,9 @@ def test_rotor_spread_keeps_the_total_thrust():
     g = eff.thrust_gain(snap())
     assert g.sum() == pytest.approx(4.0)
     assert g[0] + g[1] - g[2] - g[3] == pytest.approx(4 * 0.05)  # starboard stronger
+    # with the common part, any four rotors: one 9 % weak rotor (port rear) exactly
+    weak = RotorThrustSpread(roll=0.0225, pitch=0.0225, diagonal=-0.0225, common=-0.0225)
+    assert weak.thrust_gain(snap()) == pytest.approx([1.0, 1.0, 0.91, 1.0])
 
 
 def test_each_motor_follows_its_own_time_constant():
@@ -176,7 +179,8 @@ def _quadratic_fit(optimum: float, limits=(0.0, 10.0)):
 
     def evaluate(values):
         calls.append(values["x"])
-        return gap(values["x"])
+        # each trial's gap is its residual's square, less E₀ = −1
+        return gap(values["x"]), [np.array([values["x"] - optimum])] * n
 
     f = fit.leave_one_out("q", grid, np.array([gap(p["x"]) for p in grid]), nominal=0)
     union, search = fit.optimize(f, evaluate, {"x": limits}, budget=20)
@@ -184,14 +188,14 @@ def _quadratic_fit(optimum: float, limits=(0.0, 10.0)):
 
 
 def test_a_star_family_also_tries_its_axes_optima_combined():
-    # one weak rotor is a roll, a pitch and a diagonal spread at once: near no point of the
-    # star, which tries each alone; the axes' parabola vertices, combined, are that point
+    # one weak rotor is a roll, a pitch, a diagonal and a common change at once: near no point
+    # of the star, which tries each alone; the axes' parabola vertices, combined, are that point
     from sitl.gap.diagnose import _star_combination
 
     navi = load_vehicle("navi")
     fam = LIBRARY["rotor-spread"]
     grid = fam.grid(navi)
-    truth = {"roll": 2.25, "pitch": 2.25, "diagonal": -2.25}
+    truth = {"roll": 2.25, "pitch": 2.25, "diagonal": -2.25, "common": -2.25}
     loss = [1.0 + sum((g[k] - truth[k]) ** 2 for k in truth) for g in grid]
     gaps = np.array([[x] * 5 for x in loss])
     point = _star_combination(fam, navi, grid, gaps, grid.index(fam.nominal(navi)))
@@ -216,6 +220,39 @@ def test_a_fit_wanting_more_than_the_bound_says_so():
     assert union.best_values["x"] == pytest.approx(10.0, abs=0.1)
     assert fit.at_bound(union.best_values["x"], (0.0, 10.0), 0.0) == "upper"
     assert fit.at_bound(0.0, (0.0, 10.0), 0.0) is None  # the nominal end is "no change"
+
+
+def test_a_five_parameter_family_is_fitted_in_a_few_jacobians():
+    """The mass-properties case: five parameters, each trial's residuals moving in their own
+    direction with each (mildly non-linear). From a star grid the least-squares fit reaches the
+    true point within the budget the diagnosis gives five parameters."""
+    from sitl.gap.diagnose import _budget
+
+    rng = np.random.default_rng(5)
+    names = ["a", "b", "c", "d", "e"]
+    truth = np.array([0.6, -0.4, 0.3, 0.8, -0.7])
+    jac = [rng.standard_normal((30, 5)) for _ in range(6)]
+    calls = []
+
+    def z_of(x):
+        d = np.asarray(x) - truth
+        return [j @ d + 0.1 * (j @ d) ** 2 for j in jac]
+
+    def evaluate(values):
+        calls.append(values)
+        z = z_of([values[k] for k in names])
+        return np.array([float(np.mean(zi**2)) for zi in z]), z
+
+    grid = [dict.fromkeys(names, 0.0)]
+    grid += [{**dict.fromkeys(names, 0.0), k: x} for k in names for x in (-1.0, 1.0)]
+    gaps = np.array([evaluate(p)[0] for p in grid])
+    calls.clear()
+    f = fit.leave_one_out("mass", grid, gaps, nominal=0)
+    union, search = fit.optimize(f, evaluate, dict.fromkeys(names, (-2.0, 2.0)), _budget(5))
+    found = np.array([union.best_values[k] for k in names])
+    assert np.abs(found - truth).max() < 0.02
+    # the start is a grid point: evaluated again (a cache hit in the diagnosis), not counted
+    assert search.evaluations == len(calls) - 1 <= _budget(5) and not search.widened
 
 
 # ----- per-trial evidence -----------------------------------------------------------------------

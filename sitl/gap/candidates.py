@@ -344,7 +344,7 @@ def _sensor(kind: str):
 
 
 def _rotor_spread(v, ctx):
-    x = np.array([v["roll"], v["pitch"], v["diagonal"]]) * 0.01  # % → fraction
+    x = np.array([v["roll"], v["pitch"], v["diagonal"], v["common"]]) * 0.01  # % → fraction
     return Change(ctx.vehicle, [RotorThrustSpread(*x)] if x.any() else [])
 
 
@@ -444,12 +444,13 @@ for _c in (
     Candidate(
         "rotor-spread",
         "propulsion",
-        "rotor-to-rotor spread of k_t: starboard vs port (roll), front vs rear (pitch), one "
-        "diagonal vs the other, total thrust unchanged",
+        "per-rotor k_t: starboard vs port (roll), front vs rear (pitch), one diagonal vs the "
+        "other (the three leave the total thrust unchanged), and common to all four",
         (
             Parameter("roll", "%", (-5.0, 5.0), nominal=0.0, bounds=(-25.0, 25.0)),
             Parameter("pitch", "%", (-5.0, 5.0), nominal=0.0, bounds=(-25.0, 25.0)),
             Parameter("diagonal", "%", (-5.0, 5.0), nominal=0.0, bounds=(-25.0, 25.0)),
+            Parameter("common", "%", (-5.0, 5.0), nominal=0.0, bounds=(-25.0, 25.0)),
         ),
         _rotor_spread,
         design="star",

@@ -168,6 +168,16 @@ def _gap(trial: Trial, sim: TrialLog) -> float:
     )
 
 
+def _z(trial: Trial, sim: TrialLog) -> np.ndarray:
+    """The (bins, signals) residuals in noise units that ``_gap`` is the mean square of (less
+    E₀): what the least-squares fit (``fit.optimize``) fits."""
+    s, _ = _aligned(trial, sim)
+    c = trial.columns
+    return (trial.real_binned[:, c] - residuals.bin_means(trial.al, s)[:, c]) / np.sqrt(
+        trial.noise[:, c]
+    )
+
+
 def replica_seeds(seed: int, trial: int, replicas: int) -> list[int]:
     """The noise seeds of trial number ``trial``'s ``replicas`` replicas: each replica of each
     trial its own (sensor noise and start draw), so that the trials' evidence against their
@@ -402,13 +412,17 @@ def _optimize(
     evaluation a re-simulation of every trial."""
     cand = LIBRARY[f.effect]
 
-    def evaluate(values: dict[str, float]) -> np.ndarray:
+    def evaluate(values: dict[str, float]) -> fit.Evaluation:
         logs = runner.run(
             [(t.setup, [*chosen, (f.effect, values)], None) for t in trials], f.effect + " fit"
         )
-        return np.array([_gap(t, log) for t, log in zip(trials, logs, strict=True)])
+        pairs = list(zip(trials, logs, strict=True))
+        return np.array([_gap(t, log) for t, log in pairs]), [_z(t, log) for t, log in pairs]
 
-    return fit.optimize(f, evaluate, cand.limits(vehicle), _budget(len(cand.parameters)))
+    n = len(cand.parameters)
+    return fit.optimize(
+        f, evaluate, cand.limits(vehicle), _budget(n), [t.al.bin_start for t in trials]
+    )
 
 
 def _ranked(f: fit.Fit, vehicle, search: fit.Search | None) -> dict:
@@ -457,7 +471,7 @@ def _ranked(f: fit.Fit, vehicle, search: fit.Search | None) -> dict:
         "refined": f.refined,
         "fit": (
             {
-                "method": "Nelder-Mead (scipy.optimize), bounded, from the best grid point",
+                "method": "least squares (scipy.optimize, trf), bounded, from the best grid point",
                 "evaluations": search.evaluations,
                 "converged": search.converged,
             }

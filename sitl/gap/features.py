@@ -43,7 +43,7 @@ CANDIDATES = {
     "restitution e": (("restitution", "abs", np.linspace(0.1, 0.95, 12), (0.02, 0.99)),),
     "wall friction μ_C": (("mu_c", "abs", np.linspace(0.0, 0.8, 9), (0.0, 1.5)),),
 }
-FIT_BUDGET = 14  # Nelder–Mead evaluations (each every trial) per search box and parameter
+FIT_BUDGET = 14  # least-squares evaluations (each every trial) per search box and parameter
 
 
 def _sim(task) -> tuple[float, float]:
@@ -107,10 +107,14 @@ def _fit(name, spec, vehicle, nominal, scs, obs, scale, before, runner: Runner) 
     limits = {f: (float(lo), float(hi)) for f, _, _, (lo, hi) in spec}
     extra: list[np.ndarray] = []
 
-    def evaluate(values: dict[str, float]) -> np.ndarray:
-        s = simulate([values])[0]
-        extra.append(s)
-        return _trial_loss(s - obs, scale)
+    def evaluate(values: dict[str, float]) -> gapfit.Evaluation:
+        if values in grid:  # the search's start: simulated already
+            s = sims[grid.index(values)]
+        else:
+            s = simulate([values])[0]
+            extra.append(s)
+        z = (s - obs) / scale
+        return _trial_loss(s - obs, scale), list(z)
 
     union, search = gapfit.optimize(start, evaluate, limits, FIT_BUDGET * len(spec))
     all_sims = [sims[i] for i in range(len(grid))] + extra

@@ -9,12 +9,12 @@ simulation cannot pull the fit to where it helps that trial alone. The held-out 
 and after is the systematic RMS over the held-out trials (``residuals.systematic``), and the
 shrink is ``1 − after/before``.
 
-The leading candidates are then fitted continuously (:func:`optimize`: bounded Nelder–Mead
-from the best grid point, the search box widened towards the physical bounds when a fit lands
-on its edge); the folds choose again among every simulated point, so each reported value was
-simulated. Uncertainty is the jackknife spread of the folds' values (:func:`jackknife`); a
-value on a physical bound is flagged (:func:`at_bound`). Nothing is named unless the held-out
-data support it (:func:`verdict`).
+The leading candidates are then fitted continuously (:func:`optimize`: bounded least squares
+on the bins' residuals over growing horizons after first contact, the search box widened
+towards the physical bounds when a fit lands on its edge); the folds choose again among every
+simulated point, so each reported value was simulated. Uncertainty is the jackknife spread of
+the folds' values (:func:`jackknife`); a value on a physical bound is flagged
+(:func:`at_bound`). Nothing is named unless the held-out data support it (:func:`verdict`).
 """
 
 from __future__ import annotations
@@ -160,16 +160,44 @@ class Search:
     converged: bool
 
 
+Evaluation = tuple[np.ndarray, list[np.ndarray]]
+"""What one evaluated point gives: the (n_trials,) gaps and each trial's residuals z they come
+from, (bins, signals) or (bins,), the same shape at every point: gap_i = nanmean(z_i²) − E₀_i
+with E₀_i not depending on the point (NaN where a bin has no sample)."""
+
+FD_STEP = 0.04  # finite-difference step of the Jacobian, as a fraction of the search box
+# the horizons (s after first contact) fitted in turn before all bins: a contact's response
+# diverges with time (a small change of the CM moves the flip, then everything after it), so
+# the loss over the whole trial is a narrow valley while the first tens of ms are a wide bowl
+HORIZONS = (0.05, 0.15)
+
+
+class _SpentError(Exception):
+    """The stage's evaluations are used up."""
+
+
 def optimize(
     f: Fit,
-    evaluate: Callable[[dict[str, float]], np.ndarray],
+    evaluate: Callable[[dict[str, float]], Evaluation],
     limits: dict[str, tuple[float, float]],
     budget: int,
+    bin_tau: list[np.ndarray] | None = None,
 ) -> tuple[Fit, Search]:
-    """Fit the candidate's parameters continuously: Nelder–Mead (scipy.optimize) within a
-    bounded box, on the summed relative gap over all trials, each evaluation a closed-loop
-    re-simulation of every trial (``evaluate(values)`` → (n_trials,) gaps), starting from the
-    best grid point of ``f``.
+    """Fit the candidate's parameters continuously within a bounded box: trust-region least
+    squares (``scipy.optimize.least_squares``, method "trf", Jacobian by forward differences)
+    of the residuals z of every bin and signal of every trial, each trial's weighted by
+    1/√(n_i w_i), w_i the trial's nominal gap floored at 1 (``relative``) and n_i its count of
+    finite residuals, so that the sum of squares is the fits' loss Σ_i gap_i / w_i up to a
+    constant. Each evaluation is a closed-loop re-simulation of every trial
+    (``evaluate(values)`` → :data:`Evaluation`), from the best grid point of ``f``.
+
+    Least squares, not a direct search on the loss: the residuals say in which direction every
+    bin moves with each parameter, so a family of five parameters (the mass properties) is
+    fitted in a few Jacobians, where a simplex search on the one number spends its evaluations
+    learning the shape of the valley. With ``bin_tau`` (each trial's bins' start, s from first
+    contact) the fit first runs on the bins up to each of HORIZONS in turn, half the budget
+    each (the first from two starts, each trial weighted by the nominal model's misfit there;
+    the next by its misfit at the stage's start), and then on all bins.
 
     The box starts as the grid's span; a fit that ends on an edge of the box that is not a
     physical bound (``limits``) widens the box on that side (doubling its span there, up to the
@@ -177,13 +205,14 @@ def optimize(
     grid, and the folds are fitted again on the union (:func:`leave_one_out`): each fold picks
     the simulated point with the least gap on its own trials, so every reported value, fold's
     or all trials', is one that was simulated, and the held-out gap is that simulation's.
-    ``budget``: evaluations per box.
+    ``budget``: evaluations of the final stage per box (a Jacobian costs one per parameter).
     """
-    from scipy.optimize import minimize
+    from scipy.optimize import least_squares
 
     names = list(limits)
     points = [dict(pt) for pt in f.grid]
     gaps = [np.asarray(row, dtype=float) for row in f.gaps]
+    zs: dict[int, list[np.ndarray]] = {}  # residuals of each point evaluated here
     norm = np.maximum(f.gaps[f.nominal], 1.0) if f.relative else np.ones(f.gaps.shape[1])
     box = {a: (min(pt[a] for pt in points), max(pt[a] for pt in points)) for a in names}
     box = {a: (max(lo, limits[a][0]), min(hi, limits[a][1])) for a, (lo, hi) in box.items()}
@@ -196,50 +225,117 @@ def optimize(
         r = np.where(np.isfinite(g), g, np.inf) / norm
         return float(np.sum(r)) if np.all(np.isfinite(r)) else 1e9
 
+    def vector(z: list[np.ndarray], rows: list | None, w: np.ndarray) -> np.ndarray:
+        parts = []
+        for i, (zi, wi) in enumerate(zip(z, w, strict=True)):
+            zi = np.asarray(zi, dtype=float)
+            if rows is not None:
+                zi = zi[rows[i]]
+            zi = zi.ravel()
+            if not np.isfinite(zi).any():
+                parts.append(np.full(zi.size, 1e3))  # a re-simulation that failed
+                continue
+            count = int(np.isfinite(zi).sum())
+            parts.append(np.nan_to_num(zi, nan=0.0) / math.sqrt(count * wi))
+        return np.concatenate(parts)
+
+    def fit_box(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
+        """One least-squares run in the current box from ``start`` on the bins ``rows`` (all:
+        None) with trial weights ``w`` (None: each trial's misfit there at ``start``, floored
+        at 1); the best point it saw, by the same loss."""
+        nonlocal n_eval, converged
+        lo = np.array([box[a][0] for a in free])
+        span = np.array([box[a][1] - box[a][0] for a in free])
+        u0 = (np.array([start[a] for a in free]) - lo) / span
+        spent = 0
+        seen: list[int] = []
+
+        def values_of(u) -> dict[str, float]:
+            v = dict(start)
+            for a, ui, u0i, la, sa in zip(free, u, u0, lo, span, strict=True):
+                # a coordinate at the start's (the solver nudges a start on a bound 1e-10
+                # inside it) keeps the start's exact value: that point was simulated
+                if abs(ui - u0i) > 1e-6:
+                    v[a] = float(np.round(la + float(np.clip(ui, 0.0, 1.0)) * sa, 9))
+            return v
+
+        def point(v: dict) -> int:
+            nonlocal n_eval, spent
+            k = points.index(v) if v in points else None
+            if k is not None and k in zs:
+                return k
+            if k is None and spent >= allowed:
+                raise _SpentError
+            g, z = evaluate(v)  # a grid point's re-simulation is a cache hit
+            if k is None:
+                n_eval += 1
+                spent += 1
+                points.append(v)
+                gaps.append(np.asarray(g, dtype=float))
+                k = len(points) - 1
+            zs[k] = z
+            return k
+
+        weights = [w]
+
+        def residuals(u) -> np.ndarray:
+            k = point(values_of(u))
+            seen.append(k)
+            if weights[0] is None:  # each trial weighed by its misfit at the stage's start
+                z0 = [np.asarray(zi, dtype=float)[r] for zi, r in zip(zs[k], rows, strict=True)]
+                weights[0] = np.array([max(float(np.nanmean(zi**2)), 1.0) for zi in z0])
+            return vector(zs[k], rows, weights[0])
+
+        try:
+            res = least_squares(
+                residuals,
+                u0,
+                bounds=(0.0, 1.0),
+                method="trf",
+                diff_step=FD_STEP,
+                x_scale=1.0,
+                xtol=1e-3,
+                ftol=1e-3,
+                max_nfev=allowed,
+            )
+            converged = bool(res.success)
+        except _SpentError:
+            converged = False
+        stage = [float(np.sum(vector(zs[k], rows, weights[0]) ** 2)) for k in seen]
+        return dict(points[seen[int(np.argmin(stage))]]) if seen else start
+
+    if free and bin_tau is not None:
+        # the first horizon is fitted from two starts, the nominal point and the grid point
+        # best there, and goes on from the better: the point best over the whole trial can sit
+        # in another valley (a star's axes' optima combined, each off by the others' absence),
+        # and on the CM shift so does the grid point best over the first horizon, while the
+        # bowl of the first tens of ms reaches back to "no change"
+        for k, v in enumerate(f.grid):
+            if k not in zs:
+                zs[k] = evaluate(v)[1]  # re-simulated already: cache hits
+        rows = [np.asarray(t) < HORIZONS[0] for t in bin_tau]
+        w0 = np.array(
+            [
+                max(float(np.nanmean(np.asarray(z)[r] ** 2)), 1.0)
+                for z, r in zip(zs[f.nominal], rows, strict=True)
+            ]
+        )
+
+        def first(k: int) -> float:
+            return float(np.sum(vector(zs[k], rows, w0) ** 2))
+
+        best_early = min(range(len(f.grid)), key=first)
+        stage = max(budget // 2, len(free) + 2)
+        ends = [fit_box(rows, w0, stage, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
+        start = min(ends, key=lambda v: first(points.index(v)))
+        for horizon in HORIZONS[1:]:
+            rows = [np.asarray(t) < horizon for t in bin_tau]
+            start = fit_box(rows, None, stage, start)
     for _ in range(MAX_WIDEN + 1):
         if not free:
             break
-        lo = np.array([box[a][0] for a in free])
-        span = np.array([box[a][1] - box[a][0] for a in free])
-
-        base = dict(start)
-
-        def values_of(u, lo=lo, span=span, base=base) -> dict[str, float]:
-            x = lo + np.clip(u, 0.0, 1.0) * span
-            v = dict(base)
-            v.update({a: float(np.round(xi, 9)) for a, xi in zip(free, x, strict=True)})
-            return v
-
-        def objective(u) -> float:
-            nonlocal n_eval
-            v = values_of(u)
-            if v in points:
-                return loss_of(gaps[points.index(v)])
-            g = np.asarray(evaluate(v), dtype=float)
-            n_eval += 1
-            points.append(v)
-            gaps.append(g)
-            return loss_of(g)
-
-        u0 = np.array([(start[a] - box[a][0]) / (box[a][1] - box[a][0]) for a in free])
-        simplex = [u0]
-        for i in range(len(free)):  # a quarter of the box along each axis, towards its middle
-            u = u0.copy()
-            u[i] += 0.25 if u0[i] <= 0.5 else -0.25
-            simplex.append(u)
-        res = minimize(
-            objective,
-            u0,
-            method="Nelder-Mead",
-            bounds=[(0.0, 1.0)] * len(free),
-            options={
-                "maxfev": budget if not widened else max(budget // 2, len(free) + 2),
-                "initial_simplex": np.array(simplex),
-                "xatol": 0.01,
-                "fatol": 5e-3 * len(norm),
-            },
-        )
-        converged = bool(res.success)
+        allowed = budget if not widened else max(budget // 2, len(free) + 2)
+        fit_box(None, norm, allowed, start)
         losses = [loss_of(g) for g in gaps]
         start = dict(points[int(np.argmin(losses))])
         grown = False

@@ -51,6 +51,11 @@ class Aligned:
     t_c: float  # s, real first contact
     measurement_var: np.ndarray  # (15,) per-sample measurement noise variance of the real log
 
+    @property
+    def bin_start(self) -> np.ndarray:
+        """(n_bins,) τ at which each bin starts, s."""
+        return (math.floor(self.tau[0] / BIN) + np.arange(self.n_bins)) * BIN
+
 
 def align(real: TrialLog, t_c: float, t0: float, t_end: float) -> Aligned:
     sel = (real.imu_t >= t0 - 1e-9) & (real.imu_t <= t_end + 1e-9)

@@ -76,20 +76,24 @@ class RotorThrustSpread(Effect):
     identical): rotor j's gain on k_t Ω² is ``1 + roll s_roll,j + pitch s_pitch,j + diagonal
     s_diag,j`` with the sign patterns of the quad-x layout (rotors starboard front, starboard
     rear, port rear, port front): s_roll = (+, +, −, −) (starboard stronger), s_pitch =
-    (+, −, −, +) (front stronger), s_diag = (+, −, +, −) (one diagonal stronger). The three
-    patterns are the spreads that leave the total thrust unchanged; a common scale of k_t is
-    the mass's business (``MassProperties``). Factors are fractions (0.05: ±5 %).
+    (+, −, −, +) (front stronger), s_diag = (+, −, +, −) (one diagonal stronger), plus
+    ``common``, the same on every rotor. The three patterns are the spreads that leave the
+    total thrust unchanged; with ``common`` the four numbers set each rotor's k_t on its own
+    (one weak rotor, rotor 2 at −9 %, is roll = pitch = +2.25 %, diagonal = common = −2.25 %).
+    Factors are fractions (0.05: ±5 %).
     """
 
     PATTERNS = np.array(
         [[1.0, 1.0, -1.0, -1.0], [1.0, -1.0, -1.0, 1.0], [1.0, -1.0, 1.0, -1.0]]
     )  # roll, pitch, diagonal
 
-    def __init__(self, roll: float = 0.0, pitch: float = 0.0, diagonal: float = 0.0):
-        spread = np.array([roll, pitch, diagonal], dtype=float)
+    def __init__(
+        self, roll: float = 0.0, pitch: float = 0.0, diagonal: float = 0.0, common: float = 0.0
+    ):
+        spread = np.array([roll, pitch, diagonal, common], dtype=float)
         if not np.all(np.abs(spread) <= 0.3):
             raise ValueError(f"spread factors must be within ±0.3, got {spread.tolist()}")
-        self.gain = 1.0 + spread @ self.PATTERNS
+        self.gain = 1.0 + common + spread[:3] @ self.PATTERNS
 
     def thrust_gain(self, snap: Snapshot):
         return self.gain
