@@ -145,13 +145,18 @@ class Estimator:
         e = self._steady_chol @ rng.standard_normal((2, 3))
         return e[0], e[1]
 
+    def show_rates(self, gyro) -> None:
+        """The rates (rad/s FRD) of a gyro reading, less the bias, without filtering it: what
+        the estimate reports at the sample :meth:`reset` gave the state at."""
+        self.rates = np.asarray(gyro, dtype=float) - self.bias
+
     def update(self, gyro, accel, true_position, true_yaw: float) -> None:
         """One sample: IMU reading (rad/s, m/s² FRD) and the pose motion capture would see."""
         p, dt = self.p, self.dt
         if self._fresh:
             # the sample :meth:`reset` gave the state at: nothing to predict or correct yet
             self._fresh = False
-            self.rates = np.asarray(gyro, dtype=float) - self.bias
+            self.show_rates(gyro)
             return
         # ----- attitude
         e_tilt = np.zeros(3)

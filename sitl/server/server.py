@@ -203,7 +203,7 @@ class SitlServer:
             # state is given at: filtered here as well, this one would be predicted a sample
             # ahead of a fix of now, and every flight would start on that glitch (1 cm and
             # 4 cm/s at 2.4 m/s, half a second before a collision). Only its rates are shown.
-            est.rates = np.asarray(self.imu_sample.gyro, dtype=float) - est.bias
+            est.show_rates(self.imu_sample.gyro)
             self.cmd.estimated = (est.position, est.velocity, est.q, est.rates)
         self.estimate = self._estimate()
 
