@@ -623,7 +623,10 @@ def _steady_rule(
 def _steady_view(t: Trial, cols: tuple[int, ...]) -> None:
     """The trial seen as the steady rule sees it: the approach as one bin over ``cols``
     (:func:`_approach_only`) plus the whole flight over every signal (``t.whole``), E₀ and the
-    null spread those of the sum (each replica's approach level plus its whole-flight one)."""
+    null spread those of the sum (each replica's approach level plus its whole-flight one).
+    The continuous fit's least squares (``_z``) then sees the approach means alone, the
+    residuals an offset's parameters are read from; the whole flight enters through the gaps
+    that its best point and the folds are chosen by."""
     if not t.null_z2:
         t.null_z2 = residuals.replica_z2(t.al, t.deviations)
     whole_levels = residuals.replica_levels(t.null_z2)
