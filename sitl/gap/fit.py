@@ -184,7 +184,8 @@ def optimize(
     bin_tau: list[np.ndarray] | None = None,
 ) -> tuple[Fit, Search]:
     """Fit the candidate's parameters continuously within a bounded box: trust-region least
-    squares (``scipy.optimize.least_squares``, method "trf", Jacobian by forward differences)
+    squares (``scipy.optimize.least_squares``, method "trf", Jacobian by forward differences
+    of FD_STEP of the box)
     of the residuals z of every bin and signal of every trial, each trial's weighted by
     1/√(n_i w_i), w_i the trial's nominal gap floored at 1 (``relative``) and n_i its count of
     finite residuals, so that the sum of squares is the fits' loss Σ_i gap_i / w_i up to a
@@ -201,10 +202,11 @@ def optimize(
 
     The box starts as the grid's span; a fit that ends on an edge of the box that is not a
     physical bound (``limits``) widens the box on that side (doubling its span there, up to the
-    bound) and fits again from there, at most MAX_WIDEN times. Every evaluated point joins the
-    grid, and the folds are fitted again on the union (:func:`leave_one_out`): each fold picks
-    the simulated point with the least gap on its own trials, so every reported value, fold's
-    or all trials', is one that was simulated, and the held-out gap is that simulation's.
+    bound) and fits again from there with the same budget, at most MAX_WIDEN times a stage.
+    Every evaluated point joins the grid, and the folds are fitted again on the union
+    (:func:`leave_one_out`): each fold picks the simulated point with the least gap on its own
+    trials, so every reported value, fold's or all trials', is one that was simulated, and the
+    held-out gap is that simulation's.
     ``budget``: evaluations of the final stage per box (a Jacobian costs one per parameter).
     """
     from scipy.optimize import least_squares
@@ -286,13 +288,25 @@ def optimize(
                 weights[0] = np.array([max(float(np.nanmean(zi**2)), 1.0) for zi in z0])
             return vector(zs[k], rows, weights[0])
 
+        def jacobian(u) -> np.ndarray:
+            # forward differences of a fixed FD_STEP of the box, backwards near its top edge
+            # (scipy's own steps are relative to |u|: nothing at all from a start at u = 0)
+            r0 = residuals(u)
+            cols = []
+            for i in range(len(u)):
+                h = FD_STEP if u[i] + FD_STEP <= 1.0 else -FD_STEP
+                step = np.array(u, dtype=float)
+                step[i] += h
+                cols.append((residuals(step) - r0) / h)
+            return np.column_stack(cols)
+
         try:
             res = least_squares(
                 residuals,
                 u0,
+                jac=jacobian,
                 bounds=(0.0, 1.0),
                 method="trf",
-                diff_step=FD_STEP,
                 x_scale=1.0,
                 xtol=1e-3,
                 ftol=1e-3,
@@ -303,6 +317,35 @@ def optimize(
             converged = False
         stage = [float(np.sum(vector(zs[k], rows, weights[0]) ** 2)) for k in seen]
         return dict(points[seen[int(np.argmin(stage))]]) if seen else start
+
+    def widen(at: dict) -> bool:
+        """Grow the box on each side ``at`` sits on that is not a physical bound."""
+        grown = False
+        for a in free:
+            lo_a, hi_a = box[a]
+            edge = EDGE * (hi_a - lo_a)
+            if at[a] >= hi_a - edge and hi_a < limits[a][1]:
+                box[a] = (lo_a, min(limits[a][1], hi_a + (hi_a - lo_a)))
+            elif at[a] <= lo_a + edge and lo_a > limits[a][0]:
+                box[a] = (max(limits[a][0], lo_a - (hi_a - lo_a)), hi_a)
+            else:
+                continue
+            grown = True
+            widened.append(a)
+        return grown
+
+    def stage(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
+        """Least squares from ``start``, again from where it ended in a widened box while it
+        ends on the box's edge (at most MAX_WIDEN times); on all bins (``rows`` None), where
+        it ended is the best point simulated so far by the fits' loss."""
+        for _ in range(MAX_WIDEN + 1):
+            end = fit_box(rows, w, allowed, start)
+            if rows is None:
+                end = dict(points[int(np.argmin([loss_of(g) for g in gaps]))])
+            if not widen(end):
+                break
+            start = end
+        return end
 
     if free and bin_tau is not None:
         # the first horizon is fitted from two starts, the nominal point and the grid point
@@ -325,33 +368,13 @@ def optimize(
             return float(np.sum(vector(zs[k], rows, w0) ** 2))
 
         best_early = min(range(len(f.grid)), key=first)
-        stage = max(budget // 2, len(free) + 2)
-        ends = [fit_box(rows, w0, stage, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
+        half = max(budget // 2, len(free) + 2)
+        ends = [stage(rows, w0, half, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
         start = min(ends, key=lambda v: first(points.index(v)))
         for horizon in HORIZONS[1:]:
-            rows = [np.asarray(t) < horizon for t in bin_tau]
-            start = fit_box(rows, None, stage, start)
-    for _ in range(MAX_WIDEN + 1):
-        if not free:
-            break
-        allowed = budget if not widened else max(budget // 2, len(free) + 2)
-        fit_box(None, norm, allowed, start)
-        losses = [loss_of(g) for g in gaps]
-        start = dict(points[int(np.argmin(losses))])
-        grown = False
-        for a in free:
-            lo_a, hi_a = box[a]
-            edge = EDGE * (hi_a - lo_a)
-            if start[a] >= hi_a - edge and hi_a < limits[a][1]:
-                box[a] = (lo_a, min(limits[a][1], hi_a + (hi_a - lo_a)))
-                grown = True
-                widened.append(a)
-            elif start[a] <= lo_a + edge and lo_a > limits[a][0]:
-                box[a] = (max(limits[a][0], lo_a - (hi_a - lo_a)), hi_a)
-                grown = True
-                widened.append(a)
-        if not grown:
-            break
+            start = stage([np.asarray(t) < horizon for t in bin_tau], None, half, start)
+    if free:
+        stage(None, norm, budget, start)
     union = leave_one_out(f.effect, points, np.array(gaps), f.nominal, f.relative)
     union.refined = True
     return union, Search(box, dict(limits), sorted(set(widened)), n_eval, converged)
