@@ -203,7 +203,7 @@ def optimize(
     The box starts as the grid's span; a fit that ends on an edge of the box that is not a
     physical bound (``limits``) widens the box on that side (doubling its span there, up to the
     bound) and fits again from there with the same budget, at most MAX_WIDEN times a stage.
-    Every evaluated point joins the grid, and the folds are fitted again on the union
+    The point each run ends on joins the grid, and the folds are fitted again on the union
     (:func:`leave_one_out`): each fold picks the simulated point with the least gap on its own
     trials, so every reported value, fold's or all trials', is one that was simulated, and the
     held-out gap is that simulation's.
@@ -215,6 +215,7 @@ def optimize(
     points = [dict(pt) for pt in f.grid]
     gaps = [np.asarray(row, dtype=float) for row in f.gaps]
     zs: dict[int, list[np.ndarray]] = {}  # residuals of each point evaluated here
+    ends: set[int] = set()  # the points each least-squares run ended on
     norm = np.maximum(f.gaps[f.nominal], 1.0) if f.relative else np.ones(f.gaps.shape[1])
     box = {a: (min(pt[a] for pt in points), max(pt[a] for pt in points)) for a in names}
     box = {a: (max(lo, limits[a][0]), min(hi, limits[a][1])) for a, (lo, hi) in box.items()}
@@ -316,7 +317,11 @@ def optimize(
         except _SpentError:
             converged = False
         stage = [float(np.sum(vector(zs[k], rows, weights[0]) ** 2)) for k in seen]
-        return dict(points[seen[int(np.argmin(stage))]]) if seen else start
+        if not seen:
+            return start
+        k = seen[int(np.argmin(stage))]
+        ends.add(k)
+        return dict(points[k])
 
     def widen(at: dict) -> bool:
         """Grow the box on each side ``at`` sits on that is not a physical bound."""
@@ -341,7 +346,9 @@ def optimize(
         for _ in range(MAX_WIDEN + 1):
             end = fit_box(rows, w, allowed, start)
             if rows is None:
-                end = dict(points[int(np.argmin([loss_of(g) for g in gaps]))])
+                k = int(np.argmin([loss_of(g) for g in gaps]))
+                ends.add(k)
+                end = dict(points[k])
             if not widen(end):
                 break
             start = end
@@ -369,13 +376,25 @@ def optimize(
 
         best_early = min(range(len(f.grid)), key=first)
         half = max(budget // 2, len(free) + 2)
-        ends = [stage(rows, w0, half, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
-        start = min(ends, key=lambda v: first(points.index(v)))
+        tried = [stage(rows, w0, half, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
+        start = min(tried, key=lambda v: first(points.index(v)))
         for horizon in HORIZONS[1:]:
             start = stage([np.asarray(t) < horizon for t in bin_tau], None, half, start)
     if free:
         stage(None, norm, budget, start)
-    union = leave_one_out(f.effect, points, np.array(gaps), f.nominal, f.relative)
+    # the folds choose among the grid and where each run ended, not among the Jacobians'
+    # probes: on a narrow valley a held-out trial's gap jumps between points a probe's step
+    # apart, and a fold free to pick the probe that suits its own trials best would score the
+    # held-out trial on that luck (mass-properties on the CM shift: 79 % with the ends, 72 % with
+    # every probe)
+    kept = sorted(set(range(len(f.grid))) | ends)
+    union = leave_one_out(
+        f.effect,
+        [points[k] for k in kept],
+        np.array([gaps[k] for k in kept]),
+        f.nominal,
+        f.relative,
+    )
     union.refined = True
     return union, Search(box, dict(limits), sorted(set(widened)), n_eval, converged)
 
