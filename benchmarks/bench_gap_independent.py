@@ -18,12 +18,14 @@ strength each) to the matrix.
 
     python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--jobs N]
         [--current] [--only NAME,...] [--out results.json] [--store DIR]
+    python benchmarks/bench_gap_independent.py --merge part1.json part2.json ...
 
 ``--store DIR`` keeps each case's logs and every re-simulation on disk (re-simulations by the
 hash of their inputs, as ``sitl.gap.resim.Cache`` keys them): a second run on the same tree
-re-simulates only what the diagnosis asks for anew. The keys do not cover the simulator's
-code: a store is valid for one tree's physics, autopilot and onboard code only (clear it when
-they change; the diagnosis's own logic may change freely).
+re-simulates only what the diagnosis asks for anew (runs in parts, on several cores or machines
+sharing it, each with its own ``--out``, are printed as one by ``--merge``). The keys do not
+cover the simulator's code: a store is valid for one tree's physics, autopilot and onboard code
+only (clear it when they change; the diagnosis's own logic may change freely).
 """
 
 from __future__ import annotations
@@ -431,6 +433,7 @@ def dump(path: str, trials: int, seed: int, rows: list) -> None:
                     ],
                     "warnings": rep["warnings"],
                     "simulations": rep["simulations"],
+                    "seconds": rep["elapsed_s"],
                     "explanation": rep["explanation"],
                 }
                 for label, kind, families, rep, what, ok in rows
@@ -455,7 +458,16 @@ def main() -> None:
         "--store",
         help="keep logs and re-simulations in this folder and reuse them (one tree's simulator)",
     )
+    ap.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="JSON",
+        help="print the summary of cases saved by earlier runs' --out (a run split in parts)",
+    )
     args = ap.parse_args()
+    if args.merge:
+        merge(args.merge)
+        return
     cases = [(label, kind, fam, facs, None) for label, kind, fam, facs in CASES]
     if args.current:
         cases += [
@@ -487,27 +499,40 @@ def main() -> None:
             t0 = time.perf_counter()
             rep, _ = diagnose(folder, jobs=args.jobs, cache=cache, progress=False)
             what, ok = outcome(kind, families, rep)
-            top = rep["ranking"][0]
             rows.append((label, kind, families, rep, what, ok))
-            print(
-                f"{'ok ' if ok else 'NO '} {label:42s} [{kind:4s}] gap {rep['where']['gap']:6.2f}"
-                f" → {what:38s} top {top['effect']:20s} shrink {100 * top['shrink']:5.1f}% "
-                f"p {top['p']:.3g}  sel {'+'.join(_selected(rep)) or '-'}  "
-                f"({time.perf_counter() - t0:.0f} s, {rep['simulations']} sims)",
-                flush=True,
-            )
-            for w in rep["warnings"]:
-                print(f"      bound: {w}", flush=True)
+            print(_line(label, kind, rep, what, ok, time.perf_counter() - t0), flush=True)
             if args.out:
                 dump(args.out, args.trials, args.seed, rows)
     elapsed = time.perf_counter() - start
+    print(summarize(rows))
+    print(
+        f"{len(rows)} cases × {args.trials} trials in {elapsed:.0f} s, {cache.misses} "
+        f"re-simulations ({cache.hits} from the cache), {os.cpu_count()} cores, load average "
+        f"{load0[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
+    )
 
+
+def _line(label: str, kind: str, rep: dict, what: str, ok: bool, seconds: float) -> str:
+    top = rep["ranking"][0]
+    out = (
+        f"{'ok ' if ok else 'NO '} {label:42s} [{kind:4s}] gap {rep['where']['gap']:6.2f}"
+        f" → {what:38s} top {top['effect']:20s} shrink {100 * top['shrink']:5.1f}% "
+        f"p {top['p']:.3g}  sel {'+'.join(_selected(rep)) or '-'}  "
+        f"({seconds:.0f} s, {rep['simulations']} sims)"
+    )
+    return "\n".join([out, *(f"      bound: {w}" for w in rep["warnings"])])
+
+
+def summarize(rows: list) -> str:
+    """The confusion matrices and the issue's scores over ``rows`` (label, kind, families,
+    report, outcome, ok)."""
+    lines = []
     for title, subset in (
         ("independent forms", [r for r in rows if not r[0].startswith("library form")]),
         ("library forms (--current)", [r for r in rows if r[0].startswith("library form")]),
     ):
         if subset:
-            print(confusion(title, subset))
+            lines.append(confusion(title, subset))
     in_rows = [r for r in rows if r[1] == "in"]
     for title, subset in (
         ("independent forms", [r for r in in_rows if not r[0].startswith("library form")]),
@@ -523,7 +548,7 @@ def main() -> None:
             and rep["ranking"][0]["p"] <= 0.05
         )
         wrong = sum(1 for _, _, fam, rep, _, _ in subset if rep["verdict"] not in (None, fam[0]))
-        print(
+        lines.append(
             f"\nin-library, {title}: withheld family named (shrink ≥ 50 %, p ≤ 0.05) "
             f"{named}/{len(subset)} ({100 * named / len(subset):.0f} %), another family named "
             f"{wrong}"
@@ -534,15 +559,46 @@ def main() -> None:
         return f"{sum(sel)}/{len(sel)}"
 
     bounds = sum(len(r[3]["warnings"]) for r in rows)
-    print(
+    lines.append(
         f"noise only, 'no effect needed': {score('none')}"
         f"\nout of library, nothing named: {score('out')}"
         f"\npairs, the pair or 'low confidence'/'unexplained': {score('pair')}"
         f"\nfits reported on a bound: {bounds}"
-        f"\n{len(rows)} cases × {args.trials} trials in {elapsed:.0f} s, {cache.misses} "
-        f"re-simulations ({cache.hits} from the cache), {os.cpu_count()} cores, load average "
-        f"{load0[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
     )
+    return "\n".join(lines)
+
+
+def merge(paths: list[str]) -> None:
+    """Print the cases of several ``--out`` files (a run split over cores or machines) as one
+    run prints them: each case's line (the last file's, where a case appears twice), the
+    confusion matrices and the scores."""
+    cases: dict[str, dict] = {}
+    for path in paths:
+        try:
+            data = json.loads(Path(path).read_text())
+            for c in data["cases"]:
+                cases[c["label"]] = c
+        except (OSError, ValueError, KeyError) as exc:
+            raise SystemExit(
+                f"--merge: {path}: not a file this benchmark's --out wrote ({exc})"
+            ) from None
+    order = [label for label, *_ in CASES]
+    rows = []
+    rank = {label: i for i, label in enumerate(order)}
+    for c in sorted(cases.values(), key=lambda c: (rank.get(c["label"], len(rank)), c["label"])):
+        accepted = [{"effects": c["selected"], "accepted": True}] if c["selected"] else []
+        rep = {
+            "verdict": c["verdict"],
+            "status": c["status"],
+            "selection": accepted,
+            "ranking": c["ranking"],
+            "warnings": c["warnings"],
+            "where": {"gap": c["gap"]},
+            "simulations": c["simulations"],
+        }
+        rows.append((c["label"], c["kind"], tuple(c["families"]), rep, c["outcome"], c["ok"]))
+        print(_line(c["label"], c["kind"], rep, c["outcome"], c["ok"], c.get("seconds", 0.0)))
+    print(summarize(rows))
 
 
 if __name__ == "__main__":
