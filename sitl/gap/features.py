@@ -116,7 +116,7 @@ def _fit(name, spec, vehicle, nominal, scs, obs, scale, before, runner: Runner) 
         z = (s - obs) / scale
         return _trial_loss(s - obs, scale), list(z)
 
-    union, search = gapfit.optimize(start, evaluate, limits, FIT_BUDGET * len(spec))
+    union, search = gapfit.optimize(start, evaluate, limits, FIT_BUDGET * len(spec), probes=True)
     all_sims = [sims[i] for i in range(len(grid))] + extra
     held = np.array([all_sims[k][i] - obs[i] for i, k in enumerate(union.fold_choice)])
     after = _rms(held, scale)

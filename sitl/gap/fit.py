@@ -182,6 +182,7 @@ def optimize(
     limits: dict[str, tuple[float, float]],
     budget: int,
     bin_tau: list[np.ndarray] | None = None,
+    probes: bool = False,
 ) -> tuple[Fit, Search]:
     """Fit the candidate's parameters continuously within a bounded box: trust-region least
     squares (``scipy.optimize.least_squares``, method "trf", Jacobian by forward differences
@@ -203,10 +204,10 @@ def optimize(
     The box starts as the grid's span; a fit that ends on an edge of the box that is not a
     physical bound (``limits``) widens the box on that side (doubling its span there, up to the
     bound) and fits again from there with the same budget, at most MAX_WIDEN times a stage.
-    The point each run ends on joins the grid, and the folds are fitted again on the union
-    (:func:`leave_one_out`): each fold picks the simulated point with the least gap on its own
-    trials, so every reported value, fold's or all trials', is one that was simulated, and the
-    held-out gap is that simulation's.
+    The point each run ends on (with ``probes``, every point evaluated) joins the grid, and the
+    folds are fitted again on the union (:func:`leave_one_out`): each fold picks the simulated
+    point with the least gap on its own trials, so every reported value, fold's or all
+    trials', is one that was simulated, and the held-out gap is that simulation's.
     ``budget``: evaluations of the final stage per box (a Jacobian costs one per parameter).
     """
     from scipy.optimize import least_squares
@@ -385,9 +386,13 @@ def optimize(
     # the folds choose among the grid and where each run ended, not among the Jacobians'
     # probes: on a narrow valley a held-out trial's gap jumps between points a probe's step
     # apart, and a fold free to pick the probe that suits its own trials best would score the
-    # held-out trial on that luck (mass-properties on the CM shift: 79 % with the ends, 72 % with
-    # every probe)
-    kept = sorted(set(range(len(f.grid))) | ends)
+    # held-out trial on that luck (flight logs, on the independent benchmark: the per-rotor
+    # motor lags 79 % held-out with the ends, 49 % with every probe; mass-properties on the CM
+    # shift 79 and 72 %). Where the loss is smooth in the parameters (a few features of every
+    # trial), the probes are the local grid each fold finds its own value on (``probes``: on
+    # Navi's Appendix A, k alone 81 % with them and 73 % without, and without them every fold
+    # picks the same point, a jackknife spread of 0)
+    kept = list(range(len(points))) if probes else sorted(set(range(len(f.grid))) | ends)
     union = leave_one_out(
         f.effect,
         [points[k] for k in kept],
