@@ -167,10 +167,16 @@ def _aligned(trial: Trial, sim: TrialLog) -> tuple[np.ndarray, float]:
     return residuals.sim_on(trial.al, sim, t_c), t_c
 
 
-def _gap(trial: Trial, sim: TrialLog) -> float:
+def _views(trial: Trial, sim: TrialLog) -> tuple[np.ndarray, np.ndarray | None]:
+    """``sim``'s signals at the trial's samples, and in the steady rule's view at the whole
+    flight's too (else None), from one alignment."""
     s, t_c = _aligned(trial, sim)
     whole = residuals.sim_on(trial.whole[0], sim, t_c) if trial.whole is not None else None
-    return _gap_on(trial, s, whole)
+    return s, whole
+
+
+def _gap(trial: Trial, sim: TrialLog) -> float:
+    return _gap_on(trial, *_views(trial, sim))
 
 
 def _gap_on(trial: Trial, s: np.ndarray, whole: np.ndarray | None = None) -> float:
@@ -190,14 +196,15 @@ def _gap_on(trial: Trial, s: np.ndarray, whole: np.ndarray | None = None) -> flo
     return gap
 
 
-def _z(trial: Trial, sim: TrialLog) -> np.ndarray:
-    """The (bins, signals) residuals in noise units that ``_gap`` is the mean square of (less
-    E₀): what the least-squares fit (``fit.optimize``) fits."""
-    s, _ = _aligned(trial, sim)
+def _scored(trial: Trial, sim: TrialLog) -> tuple[float, np.ndarray]:
+    """The trial's gap of ``sim`` and the (bins, signals) residuals in noise units whose mean
+    square (less E₀) is its first term: what the least-squares fit (``fit.optimize``) fits."""
+    s, whole = _views(trial, sim)
     c = trial.columns
-    return (trial.real_binned[:, c] - residuals.bin_means(trial.al, s)[:, c]) / np.sqrt(
+    z = (trial.real_binned[:, c] - residuals.bin_means(trial.al, s)[:, c]) / np.sqrt(
         trial.noise[:, c]
     )
+    return _gap_on(trial, s, whole), z
 
 
 def replica_seeds(seed: int, trial: int, replicas: int) -> list[int]:
@@ -285,7 +292,9 @@ def diagnose(
         ):
             steady = _steady_evidence(trials)
             evidence["steady_z"] = steady
-            full, before, baseline, evidence = _steady_rule(trials, nominal, steady, evidence)
+            full, before, baseline, evidence = _steady_rule(
+                trials, nominal, steady, evidence, before, baseline
+            )
         # the fits run on the trials the effect acts in: all, or the subset that stands out
         fit_trials = [trials[i] for i in evidence["fitted_on"]]
         fit_baseline = residuals.systematic(before[evidence["fitted_on"]])
@@ -449,8 +458,8 @@ def _optimize(
         logs = runner.run(
             [(t.setup, [*chosen, (f.effect, values)], None) for t in trials], f.effect + " fit"
         )
-        pairs = list(zip(trials, logs, strict=True))
-        return np.array([_gap(t, log) for t, log in pairs]), [_z(t, log) for t, log in pairs]
+        scored = [_scored(t, log) for t, log in zip(trials, logs, strict=True)]
+        return np.array([g for g, _ in scored]), [z for _, z in scored]
 
     n = len(cand.parameters)
     return fit.optimize(
@@ -582,7 +591,12 @@ _GAP = ("columns", "null_levels", "null_spread")
 
 
 def _steady_rule(
-    trials: list[Trial], nominal: list[TrialLog], steady: dict[str, float], evidence: dict
+    trials: list[Trial],
+    nominal: list[TrialLog],
+    steady: dict[str, float],
+    evidence: dict,
+    before: np.ndarray,
+    baseline: float,
 ) -> tuple[list | None, np.ndarray, float, dict]:
     """When one signal's approach-window mean stands out (|combined z| ≥ STEADY_Z) while the
     bins, the trials and every sensor are within noise, a steady offset: the gap is taken over
@@ -594,11 +608,11 @@ def _steady_rule(
     bias does, but it also turns the contact's 90 m/s² spike (on the benchmark's offset, the
     misalignment that removes the approach offset leaves the whole flight at 0.77 σ, the bias
     at 0.00). Returns the trials' whole-flight state (for :func:`_restore`; None when nothing
-    stands out), the nominal gaps, the baseline and the evidence to go on with."""
+    stands out), the nominal gaps, the baseline and the evidence to go on with (``before``,
+    ``baseline`` and ``evidence`` as given when nothing stands out)."""
     loudest = max(steady, key=lambda k: abs(steady[k]))
-    before = np.array([_gap(t, s) for t, s in zip(trials, nominal, strict=True)])
     if abs(steady[loudest]) < STEADY_Z:
-        return None, before, residuals.systematic(before), evidence
+        return None, before, baseline, evidence
     group = next(g for g, cols in residuals.GROUPS.items() if SIGNAL_NAMES.index(loudest) in cols)
     full = [{a: getattr(t, a) for a in _VIEW + _GAP} for t in trials]
     for t in trials:
@@ -624,7 +638,7 @@ def _steady_view(t: Trial, cols: tuple[int, ...]) -> None:
     """The trial seen as the steady rule sees it: the approach as one bin over ``cols``
     (:func:`_approach_only`) plus the whole flight over every signal (``t.whole``), E₀ and the
     null spread those of the sum (each replica's approach level plus its whole-flight one).
-    The continuous fit's least squares (``_z``) then sees the approach means alone, the
+    The continuous fit's least squares (``_scored``) then sees the approach means alone, the
     residuals an offset's parameters are read from; the whole flight enters through the gaps
     that its best point and the folds are chosen by."""
     if not t.null_z2:
