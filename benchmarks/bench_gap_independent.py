@@ -14,10 +14,12 @@ against the verdict), and the issue's figures: the withheld family named (shrink
 p ≤ 0.05) in in-library cases, "no effect needed" on noise only, out-of-library effects never
 named, pairs yielding the pair or "low confidence", and every fit that ended on a bound.
 ``--current`` adds the library's own withheld forms (``sitl.gap.synthetic.WITHHELD``, first
-strength each) to the matrix.
+strength each) to the matrix. ``--oracle`` diagnoses each in-library case again with its own
+true effect added to the library (:func:`oracle`): the cases whose true form the diagnosis
+cannot name are beyond what their logs show, and the score is also given over the others.
 
     python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--jobs N]
-        [--current] [--only NAME,...] [--out results.json] [--store DIR]
+        [--current] [--oracle] [--only NAME,...] [--out results.json] [--store DIR]
     python benchmarks/bench_gap_independent.py --merge part1.json part2.json ...
 
 ``--store DIR`` keeps each case's logs and every re-simulation on disk (re-simulations by the
@@ -44,6 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from sitl.effects import Effect
+from sitl.gap import fit
+from sitl.gap.candidates import LIBRARY, Candidate, Change, Parameter, register
 from sitl.gap.diagnose import diagnose
 from sitl.gap.resim import Cache
 from sitl.gap.synthetic import WITHHELD, generate
@@ -435,6 +439,7 @@ def dump(path: str, trials: int, seed: int, rows: list) -> None:
                     "simulations": rep["simulations"],
                     "seconds": rep["elapsed_s"],
                     "explanation": rep["explanation"],
+                    "oracle": rep.get("oracle"),
                 }
                 for label, kind, families, rep, what, ok in rows
             ],
@@ -446,12 +451,68 @@ def dump(path: str, trials: int, seed: int, rows: list) -> None:
 STATUSES = ("low confidence", "unexplained", "no effect needed")
 
 
+ORACLE = "truth: "
+
+
+def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dict:
+    """The diagnosis again with the case's own effects added to the library as one more
+    candidate, exactly as the logs were made (``truth: <case>``, one parameter ``on``: 0 the
+    nominal model, > 0 the true effects at their true strengths): its held-out shrink and p,
+    and whether they meet what naming asks (``decidable``). A case whose true form does not is
+    beyond what these logs can show, whatever the library's forms; in one whose true form does
+    while the library's family is not named, the shortfall is the library's or the method's."""
+    name = f"{ORACLE}{label}"
+
+    def build(v, ctx):
+        if v["on"] <= 0.0:
+            return Change(ctx.vehicle, [])
+        return Change(ctx.vehicle, [f() for f in factories])
+
+    register(
+        Candidate(
+            name,
+            LIBRARY[family].subsystem,
+            "the benchmark's own effect, as the logs were made",
+            (Parameter("on", "", (1.0,), nominal=0.0, bounds=(0.0, 1.0)),),
+            build,
+        )
+    )
+    try:
+        # the pool's processes fork after the registration, so they know the candidate
+        rep, _ = diagnose(folder, jobs=jobs, cache=cache, progress=False)
+    finally:
+        LIBRARY.pop(name, None)
+    rank = next(i for i, r in enumerate(rep["ranking"]) if r["effect"] == name)
+    truth = rep["ranking"][rank]
+    verdict = rep["verdict"]
+    # what naming asks of a candidate (fit.verdict): shrink and p, the p shared by every
+    # candidate when the gap is within noise; a rival explaining the logs as well (the
+    # library's own family, often) is not a shortfall of the data
+    quiet = fit.within_noise(rep["evidence"]["baseline"], rep["evidence"]["combined_z"])
+    need = fit.quiet_name_p(len(rep["ranking"])) if quiet else fit.NAME_P
+    return {
+        "shrink": truth["shrink"],
+        "p": truth["p"],
+        "p_needed": need,
+        "rank": rank + 1,
+        "status": rep["status"],
+        "verdict": "the true form" if verdict == name else verdict,
+        "decidable": truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need,
+        "simulations": rep["simulations"],
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--current", action="store_true", help="add the library's own forms")
+    ap.add_argument(
+        "--oracle",
+        action="store_true",
+        help="also diagnose each in-library case with its own true effect added (the ceiling)",
+    )
     ap.add_argument("--only", help="comma-separated case labels (substrings), run in that order")
     ap.add_argument("--out", help="write every case's outcome and ranking there (JSON)")
     ap.add_argument(
@@ -499,6 +560,8 @@ def main() -> None:
             t0 = time.perf_counter()
             rep, _ = diagnose(folder, jobs=args.jobs, cache=cache, progress=False)
             what, ok = outcome(kind, families, rep)
+            if args.oracle and kind == "in" and factories:
+                rep["oracle"] = oracle(folder, label, families[0], factories, args.jobs, cache)
             rows.append((label, kind, families, rep, what, ok))
             print(_line(label, kind, rep, what, ok, time.perf_counter() - t0), flush=True)
             if args.out:
@@ -520,7 +583,16 @@ def _line(label: str, kind: str, rep: dict, what: str, ok: bool, seconds: float)
         f"p {top['p']:.3g}  sel {'+'.join(_selected(rep)) or '-'}  "
         f"({seconds:.0f} s, {rep['simulations']} sims)"
     )
-    return "\n".join([out, *(f"      bound: {w}" for w in rep["warnings"])])
+    lines = [out, *(f"      bound: {w}" for w in rep["warnings"])]
+    if rep.get("oracle"):
+        o = rep["oracle"]
+        lines.append(
+            f"      oracle: the true form shrink {100 * o['shrink']:5.1f}% p {o['p']:.3g} "
+            f"(naming needs ≥ 50 %, p ≤ {o['p_needed']:.2g}: "
+            f"{'decidable' if o['decidable'] else 'beyond these logs'}), ranked {o['rank']}, "
+            f"the verdict then {o['status']}: {o['verdict']} ({o['simulations']} sims)"
+        )
+    return "\n".join(lines)
 
 
 def summarize(rows: list) -> str:
@@ -553,6 +625,15 @@ def summarize(rows: list) -> str:
             f"{named}/{len(subset)} ({100 * named / len(subset):.0f} %), another family named "
             f"{wrong}"
         )
+        told = [r for r in subset if r[3].get("oracle")]
+        if told:
+            can = [r for r in told if r[3]["oracle"]["decidable"]]
+            got = sum(1 for _, _, fam, rep, _, _ in can if rep["verdict"] == fam[0])
+            lines.append(
+                f"  the true form itself (--oracle) meets what naming asks in {len(can)}/"
+                f"{len(told)}; in those, the withheld family named {got}/{len(can)} "
+                f"({100 * got / max(len(can), 1):.0f} %)"
+            )
 
     def score(kind):
         sel = [ok for _, k, *_, ok in rows if k == kind]
@@ -595,6 +676,7 @@ def merge(paths: list[str]) -> None:
             "warnings": c["warnings"],
             "where": {"gap": c["gap"]},
             "simulations": c["simulations"],
+            "oracle": c.get("oracle"),
         }
         rows.append((c["label"], c["kind"], tuple(c["families"]), rep, c["outcome"], c["ok"]))
         print(_line(c["label"], c["kind"], rep, c["outcome"], c["ok"], c.get("seconds", 0.0)))
