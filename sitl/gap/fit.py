@@ -3,9 +3,10 @@
 Every candidate is simulated at every point of its grid for every trial, once; the per-trial
 gaps G[g, j] (``sitl.gap.residuals.trial_gap``) then give every fold's fit without another
 simulation: fold j fits on the other trials and is scored on trial j at that point. A fit
-minimizes the sum over trials of each trial's gap relative to its nominal gap,
-G[g, i] / max(G[nominal, i], 1): every trial weighs the same, so one trial far from every
-simulation cannot pull the fit to where it helps that trial alone. The held-out gap before
+minimizes the sum over trials of each trial's log gap ratio to its nominal gap,
+log((1 + G[g, i]) / (1 + G[nominal, i])) (:func:`_relative`): every trial weighs the same, so
+one trial far from every simulation cannot pull the fit to where it helps that trial alone.
+The held-out gap before
 and after is the systematic RMS over the held-out trials (``residuals.systematic``), and the
 shrink is ``1 − after/before``.
 
@@ -78,7 +79,7 @@ class Fit:
     fold_values: list[dict[str, float]]  # each fold's fitted values
     best_values: dict[str, float]  # fitted on all trials
     refined: bool = False  # fitted continuously beyond the grid (``optimize``)
-    # each trial's gap relative to its nominal gap (floored at 1) in the fits' loss, so that
+    # each trial's log gap ratio to its nominal gap in the fits' loss (``_relative``), so that
     # every trial weighs the same; False: the plain sum of the trials' gaps
     relative: bool = True
 
@@ -139,8 +140,14 @@ def leave_one_out(
 
 
 def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
-    g = np.where(np.isfinite(gaps), gaps, np.inf)
-    return g / np.maximum(gaps[nominal], 1.0)[None, :]
+    """Each trial's term of the fits' loss: log((1 + gap) / (1 + nominal gap)), gaps floored
+    at 0 (noise alone gives about 0): a trial improved tenfold counts the same whatever its
+    size, and a trial that no point matches (a contact that diverges with the sensor noise at
+    the true parameters as well) counts for little, where the gaps' sum would let it choose
+    the point (on the CM shift, a point 11 mm off in cm_z that shares the misfit among all
+    trials had the same relative sum as the true CM, which matches six trials to within noise)."""
+    g = np.where(np.isfinite(gaps), np.log1p(np.maximum(gaps, 0.0)), np.inf)
+    return g - np.log1p(np.maximum(gaps[nominal], 0.0))[None, :]
 
 
 # ----- the continuous fit ----------------------------------------------------------------------
@@ -188,9 +195,10 @@ def optimize(
     squares (``scipy.optimize.least_squares``, method "trf", Jacobian by forward differences
     of FD_STEP of the box)
     of the residuals z of every bin and signal of every trial, each trial's weighted by
-    1/√(n_i w_i), w_i the trial's nominal gap floored at 1 (``relative``) and n_i its count of
-    finite residuals, so that the sum of squares is the fits' loss Σ_i gap_i / w_i up to a
-    constant. Each evaluation is a closed-loop re-simulation of every trial
+    1/√(n_i w_i), n_i its count of finite residuals and w_i its misfit (mean z², floored at 1)
+    where the run starts: the sum of squares is then, to first order about the start, the
+    fits' log loss Σ_i log(1 + gap_i) (``relative``; without it w_i = 1, the gaps' sum).
+    Each evaluation is a closed-loop re-simulation of every trial
     (``evaluate(values)`` → :data:`Evaluation`), from the best grid point of ``f``.
 
     Least squares, not a direct search on the loss: the residuals say in which direction every
@@ -217,7 +225,7 @@ def optimize(
     gaps = [np.asarray(row, dtype=float) for row in f.gaps]
     zs: dict[int, list[np.ndarray]] = {}  # residuals of each point evaluated here
     ends: set[int] = set()  # the points each least-squares run ended on
-    norm = np.maximum(f.gaps[f.nominal], 1.0) if f.relative else np.ones(f.gaps.shape[1])
+    norm = np.ones(f.gaps.shape[1])  # the plain sum's trial weights (features mode)
     box = {a: (min(pt[a] for pt in points), max(pt[a] for pt in points)) for a in names}
     box = {a: (max(lo, limits[a][0]), min(hi, limits[a][1])) for a, (lo, hi) in box.items()}
     free = [a for a in names if box[a][1] > box[a][0]]
@@ -226,7 +234,10 @@ def optimize(
     n_eval, converged = 0, False
 
     def loss_of(g: np.ndarray) -> float:
-        r = np.where(np.isfinite(g), g, np.inf) / norm
+        if f.relative:
+            r = _relative(np.array([g, f.gaps[f.nominal]], dtype=float), 1)[0]
+        else:
+            r = np.where(np.isfinite(g), g, np.inf)
         return float(np.sum(r)) if np.all(np.isfinite(r)) else 1e9
 
     def vector(z: list[np.ndarray], rows: list | None, w: np.ndarray) -> np.ndarray:
@@ -242,6 +253,18 @@ def optimize(
             count = int(np.isfinite(zi).sum())
             parts.append(np.nan_to_num(zi, nan=0.0) / math.sqrt(count * wi))
         return np.concatenate(parts)
+
+    def log_misfit(k: int, rows: list | None) -> float:
+        """The log loss over the bins ``rows`` of point ``k``: Σ_i log max(mean z_i², 1), the
+        horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
+        total = 0.0
+        for i, zi in enumerate(zs[k]):
+            zi = np.asarray(zi, dtype=float)
+            if rows is not None:
+                zi = zi[rows[i]]
+            m = float(np.nanmean(zi**2)) if np.isfinite(zi).any() else math.inf
+            total += math.log(max(m, 1.0)) if math.isfinite(m) else 1e9
+        return total
 
     def fit_box(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
         """One least-squares run in the current box from ``start`` on the bins ``rows`` (all:
@@ -286,7 +309,10 @@ def optimize(
             k = point(values_of(u))
             seen.append(k)
             if weights[0] is None:  # each trial weighed by its misfit at the stage's start
-                z0 = [np.asarray(zi, dtype=float)[r] for zi, r in zip(zs[k], rows, strict=True)]
+                z0 = [
+                    np.asarray(zi, dtype=float)[r] if rows is not None else np.asarray(zi)
+                    for zi, r in zip(zs[k], rows or [None] * len(zs[k]), strict=True)
+                ]
                 weights[0] = np.array([max(float(np.nanmean(zi**2)), 1.0) for zi in z0])
             return vector(zs[k], rows, weights[0])
 
@@ -317,9 +343,12 @@ def optimize(
             converged = bool(res.success)
         except _SpentError:
             converged = False
-        stage = [float(np.sum(vector(zs[k], rows, weights[0]) ** 2)) for k in seen]
         if not seen:
             return start
+        if f.relative:  # the log loss the weights stand for, not its linearization
+            stage = [log_misfit(k, rows) for k in seen]
+        else:
+            stage = [float(np.sum(vector(zs[k], rows, weights[0]) ** 2)) for k in seen]
         k = seen[int(np.argmin(stage))]
         ends.add(k)
         return dict(points[k])
@@ -365,24 +394,25 @@ def optimize(
             if k not in zs:
                 zs[k] = evaluate(v)[1]  # re-simulated already: cache hits
         rows = [np.asarray(t) < HORIZONS[0] for t in bin_tau]
-        w0 = np.array(
-            [
-                max(float(np.nanmean(np.asarray(z)[r] ** 2)), 1.0)
-                for z, r in zip(zs[f.nominal], rows, strict=True)
-            ]
-        )
 
         def first(k: int) -> float:
-            return float(np.sum(vector(zs[k], rows, w0) ** 2))
+            return log_misfit(k, rows)
 
+        # each run weighs the trials by their misfit where it starts (the log loss's step); on
+        # the CM shift one trial whose contact diverges with the sensor noise even at the true
+        # CM (mean z² 512 over the first 50 ms, every other trial's under 30) pulled a fit
+        # weighted by the nominal misfit 11 mm off in cm_z (log loss −42 there, −58 at the truth)
         best_early = min(range(len(f.grid)), key=first)
         half = max(budget // 2, len(free) + 2)
-        tried = [stage(rows, w0, half, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
+        tried = [stage(rows, None, half, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
         start = min(tried, key=lambda v: first(points.index(v)))
         for horizon in HORIZONS[1:]:
             start = stage([np.asarray(t) < horizon for t in bin_tau], None, half, start)
     if free:
-        stage(None, norm, budget, start)
+        # on all bins: with the log loss (``relative``), each trial weighed by its misfit where
+        # the run starts, the least-squares step of that loss there (reweighted at each
+        # widening's restart); the plain sum of the gaps otherwise
+        stage(None, None if f.relative else norm, budget, start)
     # the folds choose among the grid and where each run ended, not among the Jacobians'
     # probes: on a narrow valley a held-out trial's gap jumps between points a probe's step
     # apart, and a fold free to pick the probe that suits its own trials best would score the
