@@ -417,8 +417,11 @@ def _fit_candidate(
 def _star_combination(cand, vehicle, grid: list[dict], gaps: np.ndarray, nominal: int):
     """Each parameter's optimum along its axis of the star (the vertex of the parabola through
     the best axis point and its neighbours, kept between them), all at once; None when that
-    is the centre."""
-    loss = fit._relative(gaps, nominal).sum(axis=1)
+    is the centre. The parabolas are fitted to the trials' gaps relative to their nominal ones
+    (floored at 1), not to the fits' log loss: near its minimum a gap is quadratic in the
+    parameters, its log is not."""
+    g = np.where(np.isfinite(gaps), gaps, np.inf)
+    loss = (g / np.maximum(gaps[nominal], 1.0)[None, :]).sum(axis=1)
     centre = {p.name: p.centre_value(vehicle) for p in cand.parameters}
     point = dict(centre)
     for p in cand.parameters:
