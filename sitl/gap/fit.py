@@ -140,14 +140,23 @@ def leave_one_out(
 
 
 def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
-    """Each trial's term of the fits' loss: log((1 + gap) / (1 + nominal gap)), gaps floored
-    at 0 (noise alone gives about 0): a trial improved tenfold counts the same whatever its
-    size, and a trial that no point matches (a contact that diverges with the sensor noise at
-    the true parameters as well) counts for little, where the gaps' sum would let it choose
-    the point (on the CM shift, a point 11 mm off in cm_z that shares the misfit among all
-    trials had the same relative sum as the true CM, which matches six trials to within noise)."""
-    g = np.where(np.isfinite(gaps), np.log1p(np.maximum(gaps, 0.0)), np.inf)
-    return g - np.log1p(np.maximum(gaps[nominal], 0.0))[None, :]
+    """Each trial's term of the fits' loss: log((LOG_SCALE + gap) / (LOG_SCALE + nominal gap)),
+    gaps floored at 0 (noise alone gives about 0). A trial's gap counts about linearly up to
+    LOG_SCALE and logarithmically beyond, so a trial improved tenfold counts about the same
+    whatever its size, and a trial that no point matches (a contact that diverges with the
+    sensor noise at the true parameters as well) counts for little, where the gaps' sum let it
+    choose the point (on the CM shift, a point 11 mm off in cm_z that shares the misfit among
+    all trials had the same relative sum as the true CM, which matches six trials to within
+    noise)."""
+    g = np.where(np.isfinite(gaps), np.log(LOG_SCALE + np.maximum(gaps, 0.0)), np.inf)
+    return g - np.log(LOG_SCALE + np.maximum(gaps[nominal], 0.0))[None, :]
+
+
+# the gap (mean z² less noise's, noise units²) up to which a trial's term of the fits' loss is
+# about linear (``_relative``): the noise level itself. Tried at 10 (a few times what noise
+# moves a fitting trial's gap by): on the CM shift the fit then ended 14 mm off in cm_z again
+# (73 % held-out, against 91 % at 1)
+LOG_SCALE = 1.0
 
 
 # ----- the continuous fit ----------------------------------------------------------------------
@@ -177,6 +186,10 @@ FD_STEP = 0.04  # finite-difference step of the Jacobian, as a fraction of the s
 # diverges with time (a small change of the CM moves the flip, then everything after it), so
 # the loss over the whole trial is a narrow valley while the first tens of ms are a wide bowl
 HORIZONS = (0.05, 0.15)
+# on flight logs the stage on all bins runs up to this many times ``budget``: after the
+# horizons it starts near the optimum but in a narrow valley, and with ``budget`` alone the
+# five mass properties stopped short on the CM shift (log loss −37 there, −45 at the truth)
+FINAL_BUDGET = 2
 
 
 class _SpentError(Exception):
@@ -206,8 +219,8 @@ def optimize(
     fitted in a few Jacobians, where a simplex search on the one number spends its evaluations
     learning the shape of the valley. With ``bin_tau`` (each trial's bins' start, s from first
     contact) the fit first runs on the bins up to each of HORIZONS in turn, half the budget
-    each (the first from two starts, each trial weighted by the nominal model's misfit there;
-    the next by its misfit at the stage's start), and then on all bins.
+    each (the first from two starts, going on from the one that ends with the less log loss
+    there), and then on all bins; every run weighs each trial by its misfit where it starts.
 
     The box starts as the grid's span; a fit that ends on an edge of the box that is not a
     physical bound (``limits``) widens the box on that side (doubling its span there, up to the
@@ -255,15 +268,15 @@ def optimize(
         return np.concatenate(parts)
 
     def log_misfit(k: int, rows: list | None) -> float:
-        """The log loss over the bins ``rows`` of point ``k``: Σ_i log max(mean z_i², 1), the
-        horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
+        """The log loss over the bins ``rows`` of point ``k``: Σ_i log(LOG_SCALE + mean z_i² − 1),
+        the horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
         total = 0.0
         for i, zi in enumerate(zs[k]):
             zi = np.asarray(zi, dtype=float)
             if rows is not None:
                 zi = zi[rows[i]]
             m = float(np.nanmean(zi**2)) if np.isfinite(zi).any() else math.inf
-            total += math.log(max(m, 1.0)) if math.isfinite(m) else 1e9
+            total += math.log(LOG_SCALE + max(m - 1.0, 0.0)) if math.isfinite(m) else 1e9
         return total
 
     def fit_box(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
@@ -313,7 +326,12 @@ def optimize(
                     np.asarray(zi, dtype=float)[r] if rows is not None else np.asarray(zi)
                     for zi, r in zip(zs[k], rows or [None] * len(zs[k]), strict=True)
                 ]
-                weights[0] = np.array([max(float(np.nanmean(zi**2)), 1.0) for zi in z0])
+                misfit = np.array([float(np.nanmean(zi**2)) for zi in z0])
+                weights[0] = (
+                    LOG_SCALE + np.maximum(misfit - 1.0, 0.0)
+                    if f.relative
+                    else np.maximum(misfit, 1.0)
+                )
             return vector(zs[k], rows, weights[0])
 
         def jacobian(u) -> np.ndarray:
@@ -412,7 +430,8 @@ def optimize(
         # on all bins: with the log loss (``relative``), each trial weighed by its misfit where
         # the run starts, the least-squares step of that loss there (reweighted at each
         # widening's restart); the plain sum of the gaps otherwise
-        stage(None, None if f.relative else norm, budget, start)
+        final = FINAL_BUDGET * budget if bin_tau is not None else budget
+        stage(None, None if f.relative else norm, final, start)
     # the folds choose among the grid and where each run ended, not among the Jacobians'
     # probes: on a narrow valley a held-out trial's gap jumps between points a probe's step
     # apart, and a fold free to pick the probe that suits its own trials best would score the
