@@ -194,8 +194,8 @@ def test_trials_no_point_matches_do_not_choose_the_point():
     # the CM shift's per-trial gaps (noise units²) as measured on the independent benchmark:
     # the true CM matches six trials within noise, while four contacts diverge with the sensor
     # noise whatever the CM (the true CM's own noisy re-simulations: gaps 30 to 3,300); a CM
-    # 13 mm off in cm_z (a fit with the relative loss) shares the misfit among all ten. The fits' loss chooses the true CM;
-    # the sum of relative gaps rated the two alike and chose the point off it
+    # 13 mm off in cm_z (a fit with the relative loss) shares the misfit among all ten. The fits'
+    # loss chooses the true CM; the sum of relative gaps chose the point off it
     nominal = [298.4, 838.2, 857.1, 430.9, 7768.6, 522.1, 3252.9, 1089.1, 4950.3, 6083.7]
     true_cm = [-0.3, 2.8, 2.8, -0.3, 139.8, 1.4, 669.6, 0.6, 2705.5, 117.5]
     shared = [5.1, 28.1, 11.5, 109.8, 240.5, 11.5, 600.8, 18.1, 121.4, 49.2]
