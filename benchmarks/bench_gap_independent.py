@@ -458,9 +458,11 @@ def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dic
     """The diagnosis again with the case's own effects added to the library as one more
     candidate, exactly as the logs were made (``truth: <case>``, one parameter ``on``: 0 the
     nominal model, > 0 the true effects at their true strengths): its held-out shrink and p,
-    and whether they meet what naming asks (``decidable``). A case whose true form does not is
-    beyond what these logs can show, whatever the library's forms; in one whose true form does
-    while the library's family is not named, the shortfall is the library's or the method's."""
+    whether they meet what naming asks, and which other families explain the logs as well
+    (``decidable``: it meets it and no family but the withheld one does as well). A case that
+    is not decidable is beyond what these logs can show, whatever the library's forms; in one
+    that is while the library's family is not named, the shortfall is the library's or the
+    method's."""
     name = f"{ORACLE}{label}"
 
     def build(v, ctx):
@@ -490,6 +492,10 @@ def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dic
     # library's own family, often) is not a shortfall of the data
     quiet = fit.within_noise(rep["evidence"]["baseline"], rep["evidence"]["combined_z"])
     need = fit.quiet_name_p(len(rep["ranking"])) if quiet else fit.NAME_P
+    # the families the logs do not tell from the leader: the true form and the withheld family
+    # may stand in for each other, any other one leaves the case undecidable between families
+    leader = rep["ranking"][0]["effect"]
+    alike = {leader, *(r["effect"] for r in rep["rivals"])} - {name, family}
     return {
         "shrink": truth["shrink"],
         "p": truth["p"],
@@ -497,7 +503,9 @@ def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dic
         "rank": rank + 1,
         "status": rep["status"],
         "verdict": "the true form" if verdict == name else verdict,
-        "decidable": truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need,
+        "meets": truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need,
+        "alike": sorted(alike),
+        "decidable": truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need and not alike,
         "simulations": rep["simulations"],
     }
 
@@ -589,8 +597,11 @@ def _line(label: str, kind: str, rep: dict, what: str, ok: bool, seconds: float)
         lines.append(
             f"      oracle: the true form shrink {100 * o['shrink']:5.1f}% p {o['p']:.3g} "
             f"(naming needs ≥ 50 %, p ≤ {o['p_needed']:.2g}: "
-            f"{'decidable' if o['decidable'] else 'beyond these logs'}), ranked {o['rank']}, "
-            f"the verdict then {o['status']}: {o['verdict']} ({o['simulations']} sims)"
+            f"{'met' if o.get('meets', o['decidable']) else 'not met'}), ranked {o['rank']}, "
+            f"the verdict then {o['status']}: {o['verdict']}"
+            + (f", {', '.join(o['alike'])} explaining it as well" if o.get("alike") else "")
+            + f": {'decidable' if o['decidable'] else 'beyond these logs'}"
+            f" ({o['simulations']} sims)"
         )
     return "\n".join(lines)
 
@@ -630,8 +641,9 @@ def summarize(rows: list) -> str:
             can = [r for r in told if r[3]["oracle"]["decidable"]]
             got = sum(1 for _, _, fam, rep, _, _ in can if rep["verdict"] == fam[0])
             lines.append(
-                f"  the true form itself (--oracle) meets what naming asks in {len(can)}/"
-                f"{len(told)}; in those, the withheld family named {got}/{len(can)} "
+                f"  decidable (--oracle: the true form meets what naming asks and no other family "
+                f"explains the logs as well) {len(can)}/{len(told)}; in those, the withheld "
+                f"family named {got}/{len(can)} "
                 f"({100 * got / max(len(can), 1):.0f} %)"
             )
 
