@@ -139,6 +139,13 @@ def leave_one_out(
     )
 
 
+# the gap (mean z² less noise's, noise units²) up to which a trial's term of the fits' loss is
+# about linear (``_relative``): the noise level itself. Tried at 10 (a few times what noise
+# moves a fitting trial's gap by): on the CM shift the fit then ended 14 mm off in cm_z again
+# (73 % held-out, against 91 % at 1)
+LOG_SCALE = 1.0
+
+
 def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
     """Each trial's term of the fits' loss: log((LOG_SCALE + gap) / (LOG_SCALE + nominal gap)),
     gaps floored at 0 (noise alone gives about 0). A trial's gap counts about linearly up to
@@ -150,13 +157,6 @@ def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
     noise)."""
     g = np.where(np.isfinite(gaps), np.log(LOG_SCALE + np.maximum(gaps, 0.0)), np.inf)
     return g - np.log(LOG_SCALE + np.maximum(gaps[nominal], 0.0))[None, :]
-
-
-# the gap (mean z² less noise's, noise units²) up to which a trial's term of the fits' loss is
-# about linear (``_relative``): the noise level itself. Tried at 10 (a few times what noise
-# moves a fitting trial's gap by): on the CM shift the fit then ended 14 mm off in cm_z again
-# (73 % held-out, against 91 % at 1)
-LOG_SCALE = 1.0
 
 
 # ----- the continuous fit ----------------------------------------------------------------------
