@@ -16,7 +16,9 @@ named, pairs yielding the pair or "low confidence", and every fit that ended on 
 ``--current`` adds the library's own withheld forms (``sitl.gap.synthetic.WITHHELD``, first
 strength each) to the matrix. ``--oracle`` diagnoses each in-library case again with its own
 true effect added to the library (:func:`oracle`): the cases whose true form the diagnosis
-cannot name are beyond what their logs show, and the score is also given over the others.
+cannot name are beyond what their logs show, and the score is also given over the others
+(local processes only: the true effects are this script's own factories, which the pool's
+processes inherit by forking after the candidate is registered).
 
     python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--jobs N]
         [--current] [--oracle] [--only NAME,...] [--out results.json] [--store DIR]
