@@ -498,6 +498,7 @@ def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dic
     # may stand in for each other, any other one leaves the case undecidable between families
     leader = rep["ranking"][0]["effect"]
     alike = {leader, *(r["effect"] for r in rep["rivals"])} - {name, family}
+    meets = truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need
     return {
         "shrink": truth["shrink"],
         "p": truth["p"],
@@ -505,9 +506,9 @@ def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dic
         "rank": rank + 1,
         "status": rep["status"],
         "verdict": "the true form" if verdict == name else verdict,
-        "meets": truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need,
+        "meets": meets,
         "alike": sorted(alike),
-        "decidable": truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need and not alike,
+        "decidable": meets and not alike,
         "simulations": rep["simulations"],
     }
 
@@ -599,9 +600,9 @@ def _line(label: str, kind: str, rep: dict, what: str, ok: bool, seconds: float)
         lines.append(
             f"      oracle: the true form shrink {100 * o['shrink']:5.1f}% p {o['p']:.3g} "
             f"(naming needs ≥ 50 %, p ≤ {o['p_needed']:.2g}: "
-            f"{'met' if o.get('meets', o['decidable']) else 'not met'}), ranked {o['rank']}, "
+            f"{'met' if o['meets'] else 'not met'}), ranked {o['rank']}, "
             f"the verdict then {o['status']}: {o['verdict']}"
-            + (f", {', '.join(o['alike'])} explaining it as well" if o.get("alike") else "")
+            + (f", {', '.join(o['alike'])} explaining it as well" if o["alike"] else "")
             + f": {'decidable' if o['decidable'] else 'beyond these logs'}"
             f" ({o['simulations']} sims)"
         )

@@ -267,17 +267,24 @@ def optimize(
             parts.append(np.nan_to_num(zi, nan=0.0) / math.sqrt(count * wi))
         return np.concatenate(parts)
 
-    def log_misfit(k: int, rows: list | None) -> float:
-        """The log loss over the bins ``rows`` of point ``k``: Σ_i log(LOG_SCALE + mean z_i² − 1),
-        the horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
-        total = 0.0
+    def misfits(k: int, rows: list | None) -> np.ndarray:
+        """Each trial's mean z² over the bins ``rows`` (all: None) at point ``k``; inf for a
+        trial with no finite residual (a re-simulation that failed)."""
+        out = []
         for i, zi in enumerate(zs[k]):
             zi = np.asarray(zi, dtype=float)
             if rows is not None:
                 zi = zi[rows[i]]
-            m = float(np.nanmean(zi**2)) if np.isfinite(zi).any() else math.inf
-            total += math.log(LOG_SCALE + max(m - 1.0, 0.0)) if math.isfinite(m) else 1e9
-        return total
+            out.append(float(np.nanmean(zi**2)) if np.isfinite(zi).any() else math.inf)
+        return np.array(out)
+
+    def log_misfit(k: int, rows: list | None) -> float:
+        """The log loss over the bins ``rows`` of point ``k``: Σ_i log(LOG_SCALE + mean z_i² − 1),
+        the horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
+        m = misfits(k, rows)
+        ok = np.isfinite(m)
+        terms = np.log(LOG_SCALE + np.maximum(np.where(ok, m, 1.0) - 1.0, 0.0))
+        return float(np.sum(np.where(ok, terms, 1e9)))  # 1e9 a failed trial
 
     def fit_box(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
         """One least-squares run in the current box from ``start`` on the bins ``rows`` (all:
@@ -322,16 +329,9 @@ def optimize(
             k = point(values_of(u))
             seen.append(k)
             if weights[0] is None:  # each trial weighed by its misfit at the stage's start
-                z0 = [
-                    np.asarray(zi, dtype=float)[r] if rows is not None else np.asarray(zi)
-                    for zi, r in zip(zs[k], rows or [None] * len(zs[k]), strict=True)
-                ]
-                misfit = np.array([float(np.nanmean(zi**2)) for zi in z0])
-                weights[0] = (
-                    LOG_SCALE + np.maximum(misfit - 1.0, 0.0)
-                    if f.relative
-                    else np.maximum(misfit, 1.0)
-                )
+                # (only the log loss runs without weights given: a failed trial's weight is
+                # unused, ``vector`` scores it 1e3 a bin)
+                weights[0] = LOG_SCALE + np.maximum(misfits(k, rows) - 1.0, 0.0)
             return vector(zs[k], rows, weights[0])
 
         def jacobian(u) -> np.ndarray:
