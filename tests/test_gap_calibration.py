@@ -90,6 +90,24 @@ def test_within_noise_a_candidate_is_named_only_beyond_the_librarys_chances():
     assert fit.verdict(0.16, [], [], 0.5)[:2] == (None, "no effect needed")
 
 
+def test_too_few_trials_are_said_to_be_too_few():
+    """The one-sided Wilcoxon p on n held-out trials is at least 2⁻ⁿ (scipy's exact test, all
+    improved): on 3 trials an effect cannot be named at p ≤ 0.05 however well it fits, and the
+    verdict says how many trials naming needs instead of only "not enough"."""
+    for n in range(1, 9):
+        assert fit.wilcoxon_greater(np.arange(1.0, n + 1)) == pytest.approx(fit.p_floor(n))
+    assert [fit.trials_for(p) for p in (0.05, 0.0025, 0.5)] == [5, 9, 1]
+    few = {**_ranked(0.9, 0.125), "n": 3, "improved_trials": 3, "confidence": "low"}
+    effect, status, why = fit.verdict(2.0, [few], [], 9.0)
+    assert (effect, status) == (None, "low confidence") and "fly at least 5 trials" in why
+    enough = {**few, "n": 10, "p": 0.2}
+    assert "fly at least" not in fit.verdict(2.0, [enough], [], 9.0)[2]
+    # within noise on 8 trials with 20 candidates: 2⁻⁸ = 0.0039 > 0.05 / 20
+    quiet = [{**_ranked(0.9, 0.0039), "n": 8}] + [_ranked(0.1, 0.5)] * 19
+    effect, status, why = fit.verdict(0.16, quiet, [], 0.5)
+    assert (effect, status) == (None, "no effect needed") and "fly at least 9 trials" in why
+
+
 def test_imu_low_pass_delays_and_smooths():
     """First order, exact for a held step: 1 − exp(−t/τ) at the samples; white noise comes
     out with variance a/(2 − a) of its own (a = 1 − exp(−step/τ)), which no delay does."""

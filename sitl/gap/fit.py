@@ -487,6 +487,27 @@ def within_noise(baseline_gap: float, noise_z: float = math.inf) -> bool:
     return not baseline_gap > NOISE_GAP or not noise_z >= NULL_Z
 
 
+def p_floor(n: int) -> float:
+    """The least p the one-sided Wilcoxon signed-rank test can give on ``n`` held-out trials
+    (every one improved: 2⁻ⁿ, exact), whatever the fit: a need below it cannot be met."""
+    return 0.5 ** max(n, 0)
+
+
+def trials_for(p: float) -> int:
+    """The fewest held-out trials whose Wilcoxon p can reach ``p`` (2⁻ⁿ ≤ p)."""
+    return max(1, math.ceil(math.log2(1.0 / p) - 1e-12))
+
+
+def _floor_note(n: int, need: float) -> str:
+    """Said when ``n`` trials cannot reach ``need``: what to fly to be able to name."""
+    if p_floor(n) <= need:
+        return ""
+    return (
+        f"; with {n} held-out trials p can be no lower than 2^-{n} = {p_floor(n):.3g}, above the "
+        f"{need:.2g} naming needs, whatever the effect: fly at least {trials_for(need)} trials"
+    )
+
+
 def quiet_name_p(n_candidates: int) -> float:
     """The held-out p a candidate needs to be named when the gap is within noise by its size:
     NAME_P shared by the candidates tried (Bonferroni), so that over the whole library noise
@@ -556,10 +577,11 @@ def verdict(
                     "small against the noise, but the same on every trial"
                 ),
             )
+        floor = _floor_note(best["n"], need) if best is not None else ""
         return (
             None,
             "no effect needed",
-            f"{why}: the simulation agrees with the logs within their noise",
+            f"{why}: the simulation agrees with the logs within their noise{floor}",
         )
     if not ranking:
         return None, "unexplained", "no candidate could be evaluated"
@@ -598,7 +620,7 @@ def verdict(
             (
                 f"the best candidate, {best['effect']}, shrinks the held-out gap by {shrink:.0f}% "
                 f"with p = {best['p']:.3g} over the held-out trials: not enough to name it "
-                f"(needs {100 * NAME_SHRINK:.0f}% and p ≤ {NAME_P})"
+                f"(needs {100 * NAME_SHRINK:.0f}% and p ≤ {NAME_P}){_floor_note(best['n'], NAME_P)}"
             ),
         )
     return (
@@ -608,5 +630,6 @@ def verdict(
             f"the gap ({baseline_gap:.2f} noise σ) is systematic, but no candidate shrinks it "
             f"consistently on held-out trials (best: {best['effect']}, {shrink:.0f}%, "
             f"p = {best['p']:.3g}): an effect outside the library, or several"
+            f"{_floor_note(best['n'], NAME_P)}"
         ),
     )
