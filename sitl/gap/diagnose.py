@@ -556,7 +556,7 @@ def _group_evidence(trials: list[Trial], nominal: list[TrialLog]) -> dict[str, f
         if not t.null_z2:
             t.null_z2 = residuals.replica_z2(t.al, t.deviations)
         s, _ = _aligned(t, sim)
-        data = (t.real_binned - residuals.bin_means(t.al, s)) ** 2 / t.noise
+        data = residuals.noise_z2(residuals.bin_means(t.al, s), t.real_binned, t.noise)
         for name, cols in residuals.GROUPS.items():
             c = list(cols)
             levels = residuals.replica_levels(t.null_z2, c)

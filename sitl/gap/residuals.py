@@ -201,12 +201,19 @@ def t_as_normal(t: float, dof: int) -> float:
 Z_CAP = 30.0  # beyond this a deviate is "certainly not noise" (and the tails underflow)
 
 
+def noise_z2(sim_binned: np.ndarray, real_binned: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """The squared residuals in noise units, (log − simulation)² / bin-mean noise variance, per
+    bin and signal (``bin_noise``): the gaps' and the per-sensor evidence's. The fits' signed
+    residuals are their square roots' (``diagnose._scored``); each is kept in its own rounding,
+    as the fits' paths follow the last bit (a CM fit ended 85 % instead of 91 % on a rewrite)."""
+    return (real_binned - sim_binned) ** 2 / noise
+
+
 def trial_gap(
     sim_binned: np.ndarray, real_binned: np.ndarray, noise: np.ndarray, expected: float
 ) -> float:
     """mean(z²) − E₀ over the trial's bins and signals (``bin_noise``)."""
-    z2 = (real_binned - sim_binned) ** 2 / noise
-    return float(np.nanmean(z2)) - expected
+    return float(np.nanmean(noise_z2(sim_binned, real_binned, noise))) - expected
 
 
 def systematic(gaps) -> float:
