@@ -20,8 +20,8 @@ cannot name are beyond what their logs show, and the score is also given over th
 (local processes only: the true effects are this script's own factories, which the pool's
 processes inherit by forking after the candidate is registered).
 
-    python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--jobs N]
-        [--current] [--oracle] [--only NAME,...] [--out results.json] [--store DIR]
+    python benchmarks/bench_gap_independent.py [--trials 10] [--seed 7] [--replica-seed 0]
+        [--jobs N] [--current] [--oracle] [--only NAME,...] [--out results.json] [--store DIR]
     python benchmarks/bench_gap_independent.py --merge part1.json part2.json ...
 
 ``--store DIR`` keeps each case's logs and every re-simulation on disk (re-simulations by the
@@ -411,12 +411,13 @@ def confusion(title: str, rows: list) -> str:
     return "\n".join(lines)
 
 
-def dump(path: str, trials: int, seed: int, rows: list) -> None:
+def dump(path: str, trials: int, seed: int, rows: list, replica_seed: int = 0) -> None:
     """Every case so far, as JSON (written after each case: a long run can be stopped)."""
     Path(path).write_text(json.dumps(
         {
             "trials": trials,
             "seed": seed,
+            "replica_seed": replica_seed,
             "cases": [
                 {
                     "label": label,
@@ -456,7 +457,9 @@ STATUSES = ("low confidence", "unexplained", "no effect needed")
 ORACLE = "truth: "
 
 
-def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dict:
+def oracle(
+    folder: Path, label: str, family: str, factories, jobs, cache, replica_seed: int = 0
+) -> dict:
     """The diagnosis again with the case's own effects added to the library as one more
     candidate, exactly as the logs were made (``truth: <case>``, one parameter ``on``: 0 the
     nominal model, > 0 the true effects at their true strengths): its held-out shrink and p,
@@ -483,7 +486,7 @@ def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dic
     )
     try:
         # the pool's processes fork after the registration, so they know the candidate
-        rep, _ = diagnose(folder, jobs=jobs, cache=cache, progress=False)
+        rep, _ = diagnose(folder, jobs=jobs, seed=replica_seed, cache=cache, progress=False)
     finally:
         LIBRARY.pop(name, None)
     rank = next(i for i, r in enumerate(rep["ranking"]) if r["effect"] == name)
@@ -516,7 +519,14 @@ def oracle(folder: Path, label: str, family: str, factories, jobs, cache) -> dic
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--seed", type=int, default=7, help="the logs' seed [7]")
+    ap.add_argument(
+        "--replica-seed",
+        type=int,
+        default=0,
+        help="the diagnosis's own seed, its noise replicas' (crp gap --seed) [0]: how much a "
+        "verdict owes to that draw",
+    )
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--current", action="store_true", help="add the library's own forms")
     ap.add_argument(
@@ -569,14 +579,18 @@ def main() -> None:
                     jobs=args.jobs,
                 )
             t0 = time.perf_counter()
-            rep, _ = diagnose(folder, jobs=args.jobs, cache=cache, progress=False)
+            rep, _ = diagnose(
+                folder, jobs=args.jobs, seed=args.replica_seed, cache=cache, progress=False
+            )
             what, ok = outcome(kind, families, rep)
             if args.oracle and kind == "in" and factories:
-                rep["oracle"] = oracle(folder, label, families[0], factories, args.jobs, cache)
+                rep["oracle"] = oracle(
+                    folder, label, families[0], factories, args.jobs, cache, args.replica_seed
+                )
             rows.append((label, kind, families, rep, what, ok))
             print(_line(label, kind, rep, what, ok, time.perf_counter() - t0), flush=True)
             if args.out:
-                dump(args.out, args.trials, args.seed, rows)
+                dump(args.out, args.trials, args.seed, rows, args.replica_seed)
     elapsed = time.perf_counter() - start
     print(summarize(rows))
     print(
