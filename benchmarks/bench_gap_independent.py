@@ -497,11 +497,17 @@ def oracle(
     # library's own family, often) is not a shortfall of the data
     quiet = fit.within_noise(rep["evidence"]["baseline"], rep["evidence"]["combined_z"])
     need = fit.quiet_name_p(len(rep["ranking"])) if quiet else fit.NAME_P
+
+    def named(r: dict) -> bool:
+        return r["shrink"] >= fit.NAME_SHRINK and r["p"] <= need
+
     # the families the logs do not tell from the leader: the true form and the withheld family
-    # may stand in for each other, any other one leaves the case undecidable between families
-    leader = rep["ranking"][0]["effect"]
-    alike = {leader, *(r["effect"] for r in rep["rivals"])} - {name, family}
-    meets = truth["shrink"] >= fit.NAME_SHRINK and truth["p"] <= need
+    # may stand in for each other, any other one leaves the case undecidable between families;
+    # the leader counts only where it explains the logs itself (not a 0 % leader of nothing)
+    lead = rep["ranking"][0]
+    alike = {*([lead["effect"]] if named(lead) else []), *(r["effect"] for r in rep["rivals"])}
+    alike -= {name, family}
+    meets = named(truth)
     return {
         "shrink": truth["shrink"],
         "p": truth["p"],
