@@ -499,7 +499,7 @@ def oracle(
     need = fit.quiet_name_p(len(rep["ranking"])) if quiet else fit.NAME_P
 
     def named(r: dict) -> bool:
-        return r["shrink"] >= fit.NAME_SHRINK and r["p"] <= need
+        return fit.meets_naming(r["shrink"], r["p"], need)
 
     # the families the logs do not tell from the leader: the true form and the withheld family
     # may stand in for each other, any other one leaves the case undecidable between families;
@@ -619,7 +619,7 @@ def _line(label: str, kind: str, rep: dict, what: str, ok: bool, seconds: float)
         o = rep["oracle"]
         lines.append(
             f"      oracle: the true form shrink {100 * o['shrink']:5.1f}% p {o['p']:.3g} "
-            f"(naming needs ≥ 50 %, p ≤ {o['p_needed']:.2g}: "
+            f"(naming needs ≥ {100 * fit.NAME_SHRINK:.0f} %, p ≤ {o['p_needed']:.2g}: "
             f"{'met' if o['meets'] else 'not met'}), ranked {o['rank']}, "
             f"the verdict then {o['status']}: {o['verdict']}"
             + (f", {', '.join(o['alike'])} explaining it as well" if o["alike"] else "")

@@ -146,6 +146,11 @@ def leave_one_out(
 LOG_SCALE = 1.0
 
 
+def _scaled(gap):
+    """LOG_SCALE + gap, the gap floored at 0: what the fits' log loss takes the log of."""
+    return LOG_SCALE + np.maximum(gap, 0.0)
+
+
 def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
     """Each trial's term of the fits' loss: log((LOG_SCALE + gap) / (LOG_SCALE + nominal gap)),
     gaps floored at 0 (noise alone gives about 0). A trial's gap counts about linearly up to
@@ -155,8 +160,8 @@ def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
     choose the point (on the CM shift, a point 11 mm off in cm_z that shares the misfit among
     all trials had the same relative sum as the true CM, which matches six trials to within
     noise)."""
-    g = np.where(np.isfinite(gaps), np.log(LOG_SCALE + np.maximum(gaps, 0.0)), np.inf)
-    return g - np.log(LOG_SCALE + np.maximum(gaps[nominal], 0.0))[None, :]
+    g = np.where(np.isfinite(gaps), np.log(_scaled(gaps)), np.inf)
+    return g - np.log(_scaled(gaps[nominal]))[None, :]
 
 
 # ----- the continuous fit ----------------------------------------------------------------------
@@ -283,7 +288,7 @@ def optimize(
         the horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
         m = misfits(k, rows)
         ok = np.isfinite(m)
-        terms = np.log(LOG_SCALE + np.maximum(np.where(ok, m, 1.0) - 1.0, 0.0))
+        terms = np.log(_scaled(np.where(ok, m, 1.0) - 1.0))
         return float(np.sum(np.where(ok, terms, 1e9)))  # 1e9 a failed trial
 
     def fit_box(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
@@ -331,7 +336,7 @@ def optimize(
             if weights[0] is None:  # each trial weighed by its misfit at the stage's start
                 # (only the log loss runs without weights given: a failed trial's weight is
                 # unused, ``vector`` scores it 1e3 a bin)
-                weights[0] = LOG_SCALE + np.maximum(misfits(k, rows) - 1.0, 0.0)
+                weights[0] = _scaled(misfits(k, rows) - 1.0)
             return vector(zs[k], rows, weights[0])
 
         def jacobian(u) -> np.ndarray:
@@ -473,7 +478,7 @@ def jackknife(values: list[float]) -> float:
 
 
 def confidence(fit: Fit) -> str:
-    if fit.shrink >= NAME_SHRINK and fit.p <= NAME_P:
+    if meets_naming(fit.shrink, fit.p):
         return "high"
     if fit.shrink >= TENTATIVE_SHRINK and fit.p <= 2 * NAME_P:
         return "low"
@@ -506,6 +511,12 @@ def _floor_note(n: int, need: float) -> str:
         f"; with {n} held-out trials p can be no lower than 2^-{n} = {p_floor(n):.3g}, above the "
         f"{need:.2g} naming needs, whatever the effect: fly at least {trials_for(need)} trials"
     )
+
+
+def meets_naming(shrink: float, p: float, need: float = NAME_P) -> bool:
+    """What naming asks of a candidate: held-out shrink ≥ NAME_SHRINK with p ≤ ``need``
+    (NAME_P, or ``quiet_name_p`` where the gap is within noise)."""
+    return shrink >= NAME_SHRINK and p <= need
 
 
 def quiet_name_p(n_candidates: int) -> float:
@@ -565,7 +576,7 @@ def verdict(
         )
         best = ranking[0] if ranking else None
         need = quiet_name_p(len(ranking))
-        if best is not None and best["shrink"] >= NAME_SHRINK and best["p"] <= need:
+        if best is not None and meets_naming(best["shrink"], best["p"], need):
             return (
                 best["effect"],
                 "named",
