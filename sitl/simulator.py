@@ -17,10 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sitl.effects import EffectHooks, Snapshot, check_effects
+from sitl.physics import model as layout
 from sitl.physics.contact import WALL_COLUMNS
-from sitl.physics.dynamics import contact_outputs_packed, derivatives_packed
-from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance_packed
-from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, pack
+from sitl.physics.dynamics import contact_outputs_io, derivatives_io
+from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance_io, work_size
+from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, flatten
 from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
 from sitl.vehicle import Vehicle
 
@@ -127,22 +128,38 @@ class Simulator:
             self._walls[k, :4] = (*w.normal, w.offset)
         self._law = np.ones((4, nw0, 3))
         nw = self._walls.shape[0]
-        self.y = np.zeros(N_STATE)
+        # The kernel's in/out array (sitl.physics.model IO_*): the state, inputs, latches and
+        # the step's outputs live in it, and the attributes below are views of it, so that a
+        # step is one call with six arguments and no copies.
+        io = self._io = np.zeros(layout.io_size(nw))
+        self.y = io[layout.IO_Y : layout.IO_Y + N_STATE]
         self.y[6] = 1.0
         self.t = 0.0
-        self.latch = np.zeros((4, nw))
-        self._atol = self.settings.atol()
-        self._h = 1e-4
-        self._peaks = np.zeros((4, nw, 2))
-        self._peak_total = np.zeros(1)
-        self._events = np.full((4, nw, 2), np.nan)
+        self._cmd = io[layout.IO_CMD : layout.IO_CMD + 4]
+        self._gain = io[layout.IO_GAIN : layout.IO_GAIN + 4]
+        self._gain[:] = 1.0
+        self._wrench = io[layout.IO_WRENCH : layout.IO_WRENCH + 6]
+        self._atol = io[layout.IO_ATOL : layout.IO_ATOL + N_STATE]
+        self._atol[:] = self.settings.atol()
+        o = layout.IO_LATCH
+        self.latch = io[o : o + 4 * nw].reshape(4, nw)
+        o += 4 * nw
+        self._peaks = io[o : o + 8 * nw].reshape(4, nw, 2)
+        o += 8 * nw
+        self._peak_total = io[o : o + 1]
+        o += 1
+        self._events = io[o : o + 8 * nw].reshape(4, nw, 2)
+        self._events[:] = np.nan
+        io[layout.IO_H] = 1e-4
+        io[layout.IO_RTOL] = self.settings.rtol
+        io[layout.IO_H_MAX] = self.settings.h_max
+        io[layout.IO_ONSET_TOL] = self.settings.onset_tol
+        self._work = np.zeros(work_size(nw))
+        self._piv = np.zeros(N_STATE, dtype=np.int64)
         self.stats = np.zeros(3, dtype=np.int64)
         self.contacts: list[Contact] = []
         self._open: dict[tuple[int, int], Contact] = {}
         self.force_peaks: list[tuple[float, float, float]] = []
-        self._cmd = np.zeros(4)
-        self._gain = np.ones(4)
-        self._wrench = np.zeros(6)
 
     @property
     def model(self) -> ModelArrays:
@@ -152,7 +169,7 @@ class Simulator:
     @model.setter
     def model(self, m: ModelArrays) -> None:
         self._model = m
-        self._packed = pack(m)
+        self._flat = flatten(m)
         self._ideal_motors = m.motor_tau <= 0.0
         self._omega_lo, self._omega_hi = m.omega_min, m.omega_max
 
@@ -181,7 +198,7 @@ class Simulator:
         self.contacts.clear()
         self._open.clear()
         self.force_peaks.clear()
-        self._h = 1e-4
+        self._io[layout.IO_H] = 1e-4
 
     @property
     def position(self) -> np.ndarray:
@@ -239,9 +256,7 @@ class Simulator:
     def state_derivative(self) -> np.ndarray:
         """dy/dt at the current state with the inputs now held (layout: sitl.physics.model)."""
         dy = np.empty(N_STATE)
-        derivatives_packed(
-            self.y, self._cmd, self._gain, self._wrench, self._packed, self._walls, self.latch, dy
-        )
+        derivatives_io(self._io, self._flat, self._walls, dy)
         return dy
 
     def acceleration(self) -> tuple[np.ndarray, np.ndarray]:
@@ -257,7 +272,7 @@ class Simulator:
         """
         if out is None:
             out = np.empty((4, self._walls.shape[0], 6))
-        contact_outputs_packed(self.y, self._packed, self._walls, self.latch, out)
+        contact_outputs_io(self._io, self._flat, self._walls, out)
         return out
 
     # ----- time stepping -----------------------------------------------------------------
@@ -304,38 +319,19 @@ class Simulator:
             self._advance(t0, t1)
 
     def _advance(self, t0: float, t1: float) -> None:
-        self._peaks[:] = 0.0
-        self._peak_total[0] = 0.0
-        self._h = advance_packed(
-            self.y,
-            t0,
-            t1,
-            self._h,
-            self._cmd,
-            self._gain,
-            self._wrench,
-            self._packed,
-            self._walls,
-            self.latch,
-            self.settings.rtol,
-            self._atol,
-            self.settings.h_max,
-            self.settings.onset_tol,
-            self._peaks,
-            self._peak_total,
-            self._events,
-            self.stats,
-        )
+        io = self._io
+        io[layout.IO_T0] = t0
+        io[layout.IO_T1] = t1
+        advance_io(io, self._flat, self._walls, self.stats, self._work, self._piv)
         self.t = t1
         if self._peak_total[0] > 0.0:
             self.force_peaks.append((t0, t1, float(self._peak_total[0])))
-        self._book_contacts()
+        if self._open or io[layout.IO_TOUCHED]:
+            self._book_contacts()
 
     def _book_contacts(self) -> None:
         """Turn the kernel's onset/release times and peaks into Contact records."""
         ev = self._events
-        if not self._open and not self.latch.any() and np.isnan(ev).all():
-            return  # nothing touched the walls in this step
         for j in range(4):
             for k in range(self._walls.shape[0]):
                 key = (j, k)

@@ -19,7 +19,7 @@ from __future__ import annotations
 from numba import njit
 
 from sitl.physics.contact import bumper_geometry_body, contact_force_law, impact_speed, law_factors
-from sitl.physics.model import unpack
+from sitl.physics.model import IO_CMD, IO_GAIN, IO_LATCH, IO_WRENCH, IO_Y, N_STATE, unflatten
 from sitl.physics.quat import add, cross, dot, mat_vec, rotate, rotate_inv, row, scale, sub
 
 
@@ -159,12 +159,25 @@ def contact_outputs(y, m, walls, latch, out):
 
 
 @njit(cache=True)
-def derivatives_packed(y, cmd, thrust_gain, wrench, packed, walls, latch, dy):
-    """:func:`derivatives` with the model given as ``sitl.physics.model.pack`` arrays."""
-    derivatives(y, cmd, thrust_gain, wrench, unpack(*packed), walls, latch, dy)
+def io_state(io, nw):
+    """The state, inputs and latches in the kernel's in/out array (sitl.physics.model IO_*)."""
+    y = io[IO_Y : IO_Y + N_STATE]
+    cmd = io[IO_CMD : IO_CMD + 4]
+    gain = io[IO_GAIN : IO_GAIN + 4]
+    wrench = io[IO_WRENCH : IO_WRENCH + 6]
+    latch = io[IO_LATCH : IO_LATCH + 4 * nw].reshape((4, nw))
+    return y, cmd, gain, wrench, latch
 
 
 @njit(cache=True)
-def contact_outputs_packed(y, packed, walls, latch, out):
-    """:func:`contact_outputs` with the model given as ``sitl.physics.model.pack`` arrays."""
-    contact_outputs(y, unpack(*packed), walls, latch, out)
+def derivatives_io(io, model, walls, dy):
+    """:func:`derivatives` at the state and inputs of the in/out array, the model flattened."""
+    y, cmd, gain, wrench, latch = io_state(io, walls.shape[0])
+    derivatives(y, cmd, gain, wrench, unflatten(model), walls, latch, dy)
+
+
+@njit(cache=True)
+def contact_outputs_io(io, model, walls, out):
+    """:func:`contact_outputs` at the state of the in/out array, the model flattened."""
+    y, _, _, _, latch = io_state(io, walls.shape[0])
+    contact_outputs(y, unflatten(model), walls, latch, out)

@@ -30,7 +30,23 @@ from numba import njit
 
 from sitl.physics.contact import bumper_geometry_body, impact_speed
 from sitl.physics.dynamics import contact_outputs, derivatives
-from sitl.physics.model import N_STATE, unpack
+from sitl.physics.model import (
+    IO_ATOL,
+    IO_CMD,
+    IO_GAIN,
+    IO_H,
+    IO_H_MAX,
+    IO_LATCH,
+    IO_ONSET_TOL,
+    IO_RTOL,
+    IO_T0,
+    IO_T1,
+    IO_TOUCHED,
+    IO_WRENCH,
+    IO_Y,
+    N_STATE,
+    unflatten,
+)
 from sitl.physics.quat import add, cross, dot, rotate_inv
 
 # ode23s constants
@@ -144,6 +160,11 @@ def advance(
     peak_total,
     events,
     stats,
+    vec,
+    mat,
+    piv,
+    dwork,
+    contacts,
 ):
     """Integrate ``y`` in place from t0 to t1 with the inputs held constant.
 
@@ -164,26 +185,18 @@ def advance(
         events: (4, n_walls, 2) time of the first onset and of the last release in [t0, t1]
             (s), NaN where none; overwritten.
         stats: (3,) int64 counters of accepted steps, rejected steps, RHS evaluations; added to.
+        vec, mat, piv, dwork, contacts: work arrays (see :func:`work_size`), so
+            that a step allocates nothing.
 
     Returns:
         The step size to try first on the next call (s).
     """
     n = N_STATE
     nw = walls.shape[0]
-    f0 = np.empty(n)
-    f1 = np.empty(n)
-    f2 = np.empty(n)
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    y_new = np.empty(n)
-    y_tmp = np.empty(n)
-    jac_raw = np.empty((n, n))
-    jac = np.empty((n, n))
-    piv = np.empty(n, dtype=np.int64)
-    d_start = np.empty((4, nw))
-    d_end = np.empty((4, nw))
-    contacts = np.empty((4, nw, 6))
+    f0, f1, f2, k1, k2, k3, y_new, y_tmp = (vec[0], vec[1], vec[2], vec[3], vec[4], vec[5],
+                                            vec[6], vec[7])  # fmt: skip
+    jac_raw, jac = mat[0], mat[1]
+    d_start, d_end = dwork[0], dwork[1]
     for j in range(4):
         for k in range(nw):
             events[j, k, 0] = np.nan
@@ -337,13 +350,61 @@ def advance(
     return h
 
 
+def work_size(nw: int) -> int:
+    """Length of :func:`advance_io`'s float work array for ``nw`` walls."""
+    n = N_STATE
+    return 8 * n + 2 * n * n + 8 * nw + 24 * nw
+
+
 @njit(cache=True)
-def advance_packed(
-    y, t0, t1, h, cmd, thrust_gain, wrench, packed, walls, latch, rtol, atol, h_max, onset_tol,
-    peaks, peak_total, events, stats,
-):  # fmt: skip
-    """:func:`advance` with the model given as ``sitl.physics.model.pack`` arrays."""
-    return advance(
-        y, t0, t1, h, cmd, thrust_gain, wrench, unpack(*packed), walls, latch, rtol, atol,
-        h_max, onset_tol, peaks, peak_total, events, stats,
+def advance_io(io, model, walls, stats, work, piv):
+    """:func:`advance` on one in/out array ``io`` (layout IO_*: t0, t1, the first trial step,
+    rtol, h_max, onset_tol, then y, cmd, thrust_gain, wrench, atol, latch, peaks, peak_total,
+    events), the model as ``sitl.physics.model.flatten``'s array and one float work array of
+    :func:`work_size`: six arguments, the cheapest call from Python. The peaks are reset first;
+    the step to try next goes to ``io[IO_H]``, and ``io[IO_TOUCHED]`` is 1 when a bumper
+    touches a wall at the end or a contact began or ended within the interval, else 0.
+    """
+    n = N_STATE
+    nw = walls.shape[0]
+    y = io[IO_Y : IO_Y + n]
+    cmd = io[IO_CMD : IO_CMD + 4]
+    gain = io[IO_GAIN : IO_GAIN + 4]
+    wrench = io[IO_WRENCH : IO_WRENCH + 6]
+    atol = io[IO_ATOL : IO_ATOL + n]
+    o = IO_LATCH
+    latch = io[o : o + 4 * nw].reshape((4, nw))
+    o += 4 * nw
+    peaks = io[o : o + 8 * nw].reshape((4, nw, 2))
+    o += 8 * nw
+    peak_total = io[o : o + 1]
+    o += 1
+    events = io[o : o + 8 * nw].reshape((4, nw, 2))
+    w = 0
+    vec = work[w : w + 8 * n].reshape((8, n))
+    w += 8 * n
+    mat = work[w : w + 2 * n * n].reshape((2, n, n))
+    w += 2 * n * n
+    dwork = work[w : w + 8 * nw].reshape((2, 4, nw))
+    w += 8 * nw
+    contacts = work[w : w + 24 * nw].reshape((4, nw, 6))
+    for j in range(4):
+        for k in range(nw):
+            peaks[j, k, 0] = 0.0
+            peaks[j, k, 1] = 0.0
+    peak_total[0] = 0.0
+    io[IO_H] = advance(
+        y, io[IO_T0], io[IO_T1], io[IO_H], cmd, gain, wrench, unflatten(model), walls, latch,
+        io[IO_RTOL], atol, io[IO_H_MAX], io[IO_ONSET_TOL], peaks, peak_total, events, stats,
+        vec, mat, piv, dwork, contacts,
     )  # fmt: skip
+    touched = 0.0
+    for j in range(4):
+        for k in range(nw):
+            if (
+                latch[j, k] > 0.0
+                or events[j, k, 0] == events[j, k, 0]
+                or (events[j, k, 1] == events[j, k, 1])
+            ):
+                touched = 1.0
+    io[IO_TOUCHED] = touched

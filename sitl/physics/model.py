@@ -56,26 +56,18 @@ class ModelArrays(NamedTuple):
 
 
 # Calling a compiled function costs ~60 µs per named-tuple argument (numba types every field on
-# each call) but well under 1 µs per array. The Python side therefore passes the model as a
-# few arrays and the kernel's entry points rebuild the named tuple inside compiled code.
+# each call) but ~0.1 µs per array. The Python side therefore passes the model as one flat
+# array (:func:`flatten`) and the kernel's entry points rebuild the named tuple inside compiled
+# code (:func:`unflatten`).
 _SCALARS = (
     "mass", "gravity", "k_t", "k_d", "j_r", "omega_min", "omega_max", "motor_tau",
     "bumper_radius", "k_contact", "n_contact", "hm_factor", "mu_c", "v_th", "v_i_min",
 )  # fmt: skip
 
 
-def pack(m: ModelArrays) -> tuple[np.ndarray, ...]:
-    """(scalars, inertia, inertia_inv, rotor_pos, rotor_spin, bumper_centre, bumper_u, bumper_w)."""
-    scalars = np.array([float(getattr(m, name)) for name in _SCALARS])
-    return (
-        scalars, m.inertia, m.inertia_inv, m.rotor_pos, m.rotor_spin,
-        m.bumper_centre, m.bumper_u, m.bumper_w,
-    )  # fmt: skip
-
-
 @njit(cache=True)
 def unpack(scalars, inertia, inertia_inv, rotor_pos, rotor_spin, bumper_centre, bumper_u, bumper_w):
-    """Inverse of :func:`pack`, inside compiled code (the order must match ``_SCALARS``)."""
+    """ModelArrays from its scalars (in the order of ``_SCALARS``) and arrays, in compiled code."""
     return ModelArrays(
         mass=scalars[0],
         inertia=inertia,
@@ -100,3 +92,54 @@ def unpack(scalars, inertia, inertia_inv, rotor_pos, rotor_spin, bumper_centre, 
         v_th=scalars[13],
         v_i_min=scalars[14],
     )
+
+
+# The same numbers as one flat array: one argument is the cheapest call of all (each array
+# argument costs ~0.1 µs to type, a tuple of them ~1.3 µs, at every call from Python).
+_ARRAYS = (("inertia", (3, 3)), ("inertia_inv", (3, 3)), ("rotor_pos", (4, 3)),
+           ("rotor_spin", (4,)), ("bumper_centre", (4, 3)), ("bumper_u", (4, 3)),
+           ("bumper_w", (4, 3)))  # fmt: skip
+N_SCALARS = len(_SCALARS)
+MODEL_SIZE = N_SCALARS + 9 + 9 + 12 + 4 + 12 + 12 + 12
+
+
+def flatten(m: ModelArrays) -> np.ndarray:
+    """The model as one float64 array of MODEL_SIZE (inverse: :func:`unflatten`)."""
+    parts = [np.array([float(getattr(m, name)) for name in _SCALARS])]
+    for name, shape in _ARRAYS:
+        a = np.asarray(getattr(m, name), dtype=float)
+        if a.shape != shape:
+            raise ValueError(f"model {name} has shape {a.shape}, expected {shape}")
+        parts.append(a.ravel())
+    return np.ascontiguousarray(np.concatenate(parts))
+
+
+@njit(cache=True)
+def unflatten(flat):
+    """:func:`flatten`'s array back to ModelArrays, inside compiled code (views, no copies)."""
+    o = N_SCALARS
+    inertia = flat[o : o + 9].reshape((3, 3))
+    inertia_inv = flat[o + 9 : o + 18].reshape((3, 3))
+    rotor_pos = flat[o + 18 : o + 30].reshape((4, 3))
+    rotor_spin = flat[o + 30 : o + 34]
+    bumper_centre = flat[o + 34 : o + 46].reshape((4, 3))
+    bumper_u = flat[o + 46 : o + 58].reshape((4, 3))
+    bumper_w = flat[o + 58 : o + 70].reshape((4, 3))
+    return unpack(flat[:o], inertia, inertia_inv, rotor_pos, rotor_spin, bumper_centre,
+                  bumper_u, bumper_w)  # fmt: skip
+
+
+# Layout of the one in/out array of the kernel's entry points (sitl.physics.integrator
+# .advance_io; sizes for n_walls = nw), which sitl.simulator.Simulator keeps its state in.
+IO_T0, IO_T1, IO_H, IO_RTOL, IO_H_MAX, IO_ONSET_TOL, IO_TOUCHED = range(7)
+IO_Y = 8
+IO_CMD = IO_Y + N_STATE
+IO_GAIN = IO_CMD + 4
+IO_WRENCH = IO_GAIN + 4
+IO_ATOL = IO_WRENCH + 6
+IO_LATCH = IO_ATOL + N_STATE  # then latch (4·nw), peaks (8·nw), peak_total (1), events (8·nw)
+
+
+def io_size(nw: int) -> int:
+    """Length of :func:`advance_io`'s array for ``nw`` walls."""
+    return IO_LATCH + 4 * nw + 8 * nw + 1 + 8 * nw
