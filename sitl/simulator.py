@@ -134,6 +134,7 @@ class Simulator:
         io = self._io = np.zeros(layout.io_size(nw))
         self.y = io[layout.IO_Y : layout.IO_Y + N_STATE]
         self.y[6] = 1.0
+        self._rotors = self.y[ROTOR]
         self.t = 0.0
         self._cmd = io[layout.IO_CMD : layout.IO_CMD + 4]
         self._gain = io[layout.IO_GAIN : layout.IO_GAIN + 4]
@@ -314,8 +315,10 @@ class Simulator:
             t0 = self.t
             t1 = t_start + dt * (i + 1) / n_sub
             self._sample_effects(rotor_cmd)
-            if self._ideal_motors:
-                np.clip(self._cmd, self._omega_lo, self._omega_hi, out=self.y[ROTOR])
+            if self._ideal_motors:  # np.clip(cmd, lo, hi) without its wrapper's cost
+                rotors = self._rotors
+                np.maximum(self._cmd, self._omega_lo, out=rotors)
+                np.minimum(rotors, self._omega_hi, out=rotors)
             self._advance(t0, t1)
 
     def _advance(self, t0: float, t1: float) -> None:

@@ -36,6 +36,7 @@ class AttitudePid:
         self.pitch = Pid(*gains.pitch, i_limit=lim)
         self.yaw_rate = Pid(gains.yaw_rate[0], gains.yaw_rate[1], 0.0, i_limit=lim)
         self.inertia_diag = np.diag(inertia).copy()
+        self._inertia = self.inertia_diag.tolist()
 
     def update(self, roll_sp, pitch_sp, yaw_rate_sp, euler, rates, dt) -> np.ndarray:
         roll, pitch, _ = euler
@@ -43,4 +44,5 @@ class AttitudePid:
         ax = self.roll.update(wrap_pi(roll_sp - roll), -p, dt)
         ay = self.pitch.update(wrap_pi(pitch_sp - pitch), -q, dt)
         az = self.yaw_rate.update(yaw_rate_sp - r, 0.0, dt)
-        return self.inertia_diag * np.array([ax, ay, az])
+        i_x, i_y, i_z = self._inertia
+        return np.array([i_x * ax, i_y * ay, i_z * az])

@@ -54,18 +54,29 @@ class Autopilot:
     def update(self) -> np.ndarray:
         """One control period: rotor speed commands (rad/s) from the current state."""
         sim = self.sim
-        q = sim.y[6:10]
-        rates = sim.y[10:13]
         sp = self.setpoint
         if sp.mode == "attitude":
+            # the state as Python floats: the same values, without numpy's per-element cost
+            y = sim.y.tolist()
+            q = y[6:10]
             euler = euler_from_quat(q)
-            moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, rates, self.dt)
+            moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, y[10:13], self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # cos φ cos θ = R_zz
-            thrust = self.altitude.update(sim.y[2], sim.velocity[2], tilt_cos, self.dt)
+            thrust = self.altitude.update(y[2], _vertical_velocity(q, y[3:6]), tilt_cos, self.dt)
         elif sp.mode == "position":
+            q = sim.y[6:10]
+            rates = sim.y[10:13]
             thrust, moment, _ = self.position.update(
                 sp.position, sp.yaw, sim.y[0:3], sim.velocity, q, rates, self.dt
             )
         else:
             raise ValueError(f"unknown autopilot mode {sp.mode!r} (use 'attitude' or 'position')")
         return self.mixer.rotor_speeds(thrust, moment)
+
+
+def _vertical_velocity(q, v) -> float:
+    """The NED z component of q ⊙ v (sitl.rotations.quat_rotate's third, the same operations)."""
+    w, x, y, z = q
+    v0, v1, v2 = v
+    t0, t1, t2 = 2.0 * (y * v2 - z * v1), 2.0 * (z * v0 - x * v2), 2.0 * (x * v1 - y * v0)
+    return v2 + w * t2 + (x * t1 - y * t0)

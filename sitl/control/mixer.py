@@ -9,6 +9,8 @@ keeps every rotor within its limits is kept, then rotor thrusts are clipped.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sitl.vehicle import Vehicle
@@ -25,21 +27,27 @@ class Mixer:
     def __init__(self, vehicle: Vehicle):
         self.allocation = allocation_matrix(vehicle)
         self.inverse = np.linalg.inv(self.allocation)
+        self._yaw_column = self.inverse[:, 3].tolist()
         self.k_t = vehicle.k_t
         self.f_min = vehicle.k_t * vehicle.omega_min**2
         self.f_max = vehicle.k_t * vehicle.omega_max**2
 
     def rotor_speeds(self, thrust: float, moment) -> np.ndarray:
         """Rotor speed commands (rad/s) for collective thrust (N) and body moment (N·m, FRD)."""
-        f_base = self.inverse @ np.array([thrust, moment[0], moment[1], 0.0])
-        f_yaw = self.inverse[:, 3] * moment[2]
-        f = f_base + f_yaw
-        if f.min() < self.f_min or f.max() > self.f_max:
+        # Four numbers: Python floats cost a fraction of numpy's per-call overhead, and give
+        # the same values (the same IEEE operations in the same order).
+        f_base = (self.inverse @ np.array([thrust, moment[0], moment[1], 0.0])).tolist()
+        m_z = float(moment[2])
+        f_yaw = [c * m_z for c in self._yaw_column]
+        f = [fb + fy for fb, fy in zip(f_base, f_yaw, strict=True)]
+        lo, hi = self.f_min, self.f_max
+        if min(f) < lo or max(f) > hi:
             share = 1.0
             for fb, fy in zip(f_base, f_yaw, strict=True):
-                if fy > 0.0 and fb + fy > self.f_max:
-                    share = min(share, max(0.0, (self.f_max - fb) / fy))
-                elif fy < 0.0 and fb + fy < self.f_min:
-                    share = min(share, max(0.0, (self.f_min - fb) / fy))
-            f = np.clip(f_base + share * f_yaw, self.f_min, self.f_max)
-        return np.sqrt(f / self.k_t)
+                if fy > 0.0 and fb + fy > hi:
+                    share = min(share, max(0.0, (hi - fb) / fy))
+                elif fy < 0.0 and fb + fy < lo:
+                    share = min(share, max(0.0, (lo - fb) / fy))
+            f = [min(max(fb + share * fy, lo), hi) for fb, fy in zip(f_base, f_yaw, strict=True)]
+        k_t = self.k_t
+        return np.array([math.sqrt(x / k_t) for x in f])
