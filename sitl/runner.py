@@ -14,6 +14,7 @@ scheduler is Dask's ``distributed.comm.timeouts.connect``.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -44,9 +45,16 @@ class Runner:
     study that maps many times (the gap diagnosis) starts its workers once. Use as a context
     manager, or call :meth:`close`."""
 
-    def __init__(self, workers: Workers | None = None, progress: bool = True):
+    def __init__(self, workers: Workers | None = None, progress: bool = True,
+                 prepare: Callable[[], Any] | None = None):  # fmt: skip
+        """``prepare``, if given, readies a process for the tasks (loads the compiled kernel,
+        reads parameter files into its caches): it runs once here before the local workers
+        start, so that workers forked from this process inherit what it loaded and a campaign
+        pays its start-up once, not once per worker (where workers are spawned instead, each
+        runs it as it starts)."""
         self.workers = workers or Workers()
         self.progress = progress
+        self.prepare = prepare
         self._pool: Executor | None = None
         self._client = None
         self._own_client = False
@@ -89,7 +97,7 @@ class Runner:
                     bar.update(1)
                 return out
             if self._pool is None:
-                self._pool = ProcessPoolExecutor(max_workers=self.jobs)
+                self._pool = self._start_pool()
             # chunks amortise the pickling; small enough that every worker stays busy
             chunk = max(1, min(8, len(tasks) // (4 * self.jobs)))
             out = []
@@ -99,6 +107,14 @@ class Runner:
             return out
         finally:
             bar.close()
+
+    def _start_pool(self) -> ProcessPoolExecutor:
+        if self.prepare is None:
+            return ProcessPoolExecutor(max_workers=self.jobs)
+        if multiprocessing.get_start_method() == "fork":
+            self.prepare()
+            return ProcessPoolExecutor(max_workers=self.jobs)
+        return ProcessPoolExecutor(max_workers=self.jobs, initializer=self.prepare)
 
     def _map_dask(self, fn: Callable[[T], R], tasks: list[T], tick: Callable[[int], Any]):
         try:
@@ -132,7 +148,7 @@ class Runner:
 
 def run_map(fn: Callable[[T], R], tasks: Sequence[T], desc: str,
             workers: Workers | None = None, progress: bool = True,
-            unit: str = "trial") -> list[R]:  # fmt: skip
+            unit: str = "trial", prepare: Callable[[], Any] | None = None) -> list[R]:  # fmt: skip
     """One map on a fresh :class:`Runner` (see there)."""
-    with Runner(workers, progress) as runner:
+    with Runner(workers, progress, prepare) as runner:
         return runner.map(fn, tasks, desc, unit=unit)

@@ -57,9 +57,12 @@ class Imu:
         a_s = a_cm + cross3(dy[10:13], r_s) + cross3(w, cross3(w, r_s))  # (5.7), body axes
         return a_s - quat_rotate_inv(y[6:10], (0.0, 0.0, sim.model.gravity))  # (5.8)
 
-    def sample(self, sim: Simulator) -> ImuSample:
-        """Sample now, then pass the sample through the simulator's effects' ``imu`` hooks."""
-        accel = self.true_specific_force(sim)
+    def sample(self, sim: Simulator, specific_force: np.ndarray | None = None) -> ImuSample:
+        """Sample now, then pass the sample through the simulator's effects' ``imu`` hooks.
+
+        ``specific_force``, if given, is :meth:`true_specific_force` of this same state (for
+        many samples of a state that does not change: see :meth:`samples_at_rest`)."""
+        accel = self.true_specific_force(sim) if specific_force is None else specific_force.copy()
         gyro = sim.y[10:13].copy()
         if self.noise:
             accel = accel + self._chol @ self.rng.standard_normal(3)
@@ -74,3 +77,10 @@ class Imu:
             for eff in sim.effects:
                 sample = eff.imu(snap, sample, self.rng)
         return sample
+
+    def samples_at_rest(self, sim: Simulator, n: int) -> list[ImuSample]:
+        """``n`` samples of the simulator's present state, which stays as it is (each with its
+        own noise draws, in the order ``n`` calls of :meth:`sample` make them): the noise-free
+        reading is computed once."""
+        force = self.true_specific_force(sim)
+        return [self.sample(sim, force) for _ in range(n)]

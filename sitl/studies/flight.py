@@ -83,8 +83,8 @@ def _warm_up(identification, server, seconds: float, rate: float = 200.0) -> Non
     q, _ = server.estimate
     n = round(seconds * rate)
     t0 = round(server.sim.t * 1e6)
-    for k in range(n, 0, -1):
-        imu = server.imu.sample(server.sim)
+    samples = server.imu.samples_at_rest(server.sim, n)  # the state does not move meanwhile
+    for k, imu in zip(range(n, 0, -1), samples, strict=True):
         identification.observe(Sample(t0 - round(k * 1e6 / rate), imu.accel, imu.gyro, q))
 
 

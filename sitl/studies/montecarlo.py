@@ -21,14 +21,16 @@ Trials run in worker processes (``jobs``), or on a Dask cluster given its schedu
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, replace
+from functools import partial
 
 import numpy as np
 
 from crp_onboard.messages import FINISHED, Phase
-from sitl.runner import Workers, run_map
+from sitl.runner import Runner, Workers
 
 TABLE_5_2 = {"roll": (-15.0, 15.0), "pitch": (-45.0, 45.0), "yaw": (-45.0, 45.0),
              "speed": (0.5, 2.5)}  # fmt: skip
@@ -123,6 +125,15 @@ def _pipeline_params():
     return _CACHE["params"]
 
 
+def _controllers():
+    """params/controllers.toml, read once per worker process; callers copy what they change."""
+    if "controllers" not in _CACHE:
+        from sitl.control.gains import load_controllers
+
+        _CACHE["controllers"] = load_controllers()
+    return _CACHE["controllers"]
+
+
 def _fuzzy_variants():
     """The CRI systems of Figure 5–9: both rule sets, rule set 1 only, rule set 2 only."""
     if "fuzzy" not in _CACHE:
@@ -184,24 +195,24 @@ def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None)
     """§5.6.2: the SITL with the onboard pipeline, no ground; success within 3 s of contact.
     ``params`` (crp_onboard PipelineParams) and ``controllers`` replace the files', and
     ``companion_hook`` goes to :func:`sitl.studies.flight.fly` (studies)."""
-    from crp_onboard.params import load_params
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.studies.flight import fly
 
     sc = _scenario(t, RECOVERY_LIMIT + 1.0)
     sitl_sc = SitlScenario(kind="collision", vehicle=t.vehicle, description=f"trial {t.index}",
                            wall_distance=sc.wall_distance, collision=sc)  # fmt: skip
-    params = params if params is not None else load_params()
+    # the files are read once per worker process; each trial flies its own copy
+    params = params if params is not None else copy.deepcopy(_pipeline_params())
     if t.law:
         params.reorientation.law = t.law
     if t.detector:
         params.identification.detector = t.detector
     params.characterization.enabled = t.characterization
     params.reorientation.timeout = RECOVERY_LIMIT
-    if t.airmode >= 0 and controllers is None:
-        from sitl.control.gains import load_controllers
-
-        controllers = replace(load_controllers(), airmode=bool(t.airmode))
+    if controllers is None:
+        controllers = copy.deepcopy(_controllers())
+        if t.airmode >= 0:
+            controllers = replace(controllers, airmode=bool(t.airmode))
 
     def done(f) -> bool:
         if math.isnan(f.first_contact):
@@ -213,7 +224,8 @@ def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None)
 
     f = fly(sitl_sc, RECOVERY_LIMIT + 1.5, companion="inprocess", seed=t.noise_seed,
             noise=t.noise, params=params, ground=False, until=done,
-            controllers=controllers, warmup=WARMUP, companion_hook=companion_hook)  # fmt: skip
+            controllers=controllers, warmup=WARMUP, companion_hook=companion_hook,
+            vehicle=_vehicle(t.vehicle))  # fmt: skip
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": not math.isnan(f.first_contact)}
     if not row["collided"]:
         return row
@@ -248,12 +260,36 @@ def run_trial_row(t: Trial) -> dict:
 
 
 # ----- campaigns -----------------------------------------------------------------------------
+def prepare_worker(vehicle: str = "navi") -> None:
+    """Ready this process for trials: the compiled kernel loaded, the vehicle and parameter
+    files read into the caches (:class:`sitl.runner.Runner`'s ``prepare``: done once before
+    the workers fork, they start with all of it)."""
+    from sitl.server.server import _warm_kernel
+    from sitl.simulator import Wall
+
+    _warm_kernel(_vehicle(vehicle), Wall.thesis())
+    _pipeline_params()
+    _controllers()
+    _fuzzy_variants()
+
+
+def campaign_runner(jobs: int | None = None, scheduler=None, progress: bool = True,
+                    vehicle: str = "navi") -> Runner:  # fmt: skip
+    """A :class:`sitl.runner.Runner` for campaigns: one pool for every campaign run on it,
+    its workers readied once (:func:`prepare_worker`)."""
+    return Runner(Workers(jobs, scheduler), progress, prepare=partial(prepare_worker, vehicle))
+
+
 def run_campaign(trials: list[Trial], jobs: int | None = None, scheduler=None,
-                 progress: bool = True) -> list[dict]:  # fmt: skip
+                 progress: bool = True, runner: Runner | None = None) -> list[dict]:  # fmt: skip
     """Every trial's row, in trial order; local worker processes, or a Dask cluster
-    (:mod:`sitl.runner`)."""
+    (:mod:`sitl.runner`); on ``runner`` if given (its pool kept for the next campaign)."""
     desc = f"{trials[0].kind} campaign" if trials else "campaign"
-    return run_map(run_trial_row, trials, desc, Workers(jobs, scheduler), progress)
+    if runner is not None:
+        return runner.map(run_trial_row, trials, desc)
+    vehicle = trials[0].vehicle if trials else "navi"
+    with campaign_runner(jobs, scheduler, progress, vehicle) as own:
+        return own.map(run_trial_row, trials, desc)
 
 
 # ----- statistics ----------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.studies.montecarlo import draw_trials, run_campaign, summarize
+from sitl.studies.montecarlo import campaign_runner, draw_trials, run_campaign, summarize
 from sitl.studies.tables import write_csv
 
 # The thesis's figures for the same campaigns (§5.5.3–5.5.4, §5.6.2–5.6.6)
@@ -215,6 +215,17 @@ def run(args) -> int:
     campaigns: dict[str, list[dict]] = {}
     summaries: dict[str, dict] = {}
     timings: dict[str, float] = {}
+    # one pool of workers for every campaign of the run: their start-up is paid once
+    runner = campaign_runner(args.jobs, args.scheduler, not args.quiet, args.vehicle)
+    try:
+        _run_campaigns(args, chosen, runner, out, campaigns, summaries, timings)
+    finally:
+        runner.close()
+    _report(args, out, campaigns, summaries, timings)
+    return 0
+
+
+def _run_campaigns(args, chosen, runner, out, campaigns, summaries, timings) -> None:
     for name, kind, characterization in chosen:
         trials = draw_trials(args.trials, args.seed, kind, args.vehicle, characterization,
                              args.noise, law=getattr(args, "law", None) or "",
@@ -222,14 +233,16 @@ def run(args) -> int:
                              detector=getattr(args, "detector", None) or "",
                              airmode=_airmode(args))  # fmt: skip
         t0 = time.perf_counter()
-        rows = run_campaign(trials, jobs=args.jobs, scheduler=args.scheduler,
-                            progress=not args.quiet)  # fmt: skip
+        rows = run_campaign(trials, runner=runner)
         timings[name] = time.perf_counter() - t0
         campaigns[name] = rows
         summaries[name] = summarize(rows)
         write_csv(rows, out / f"{name}.csv")
         if not args.quiet:
             print(f"{name}: {len(rows)} trials in {timings[name]:.1f} s")
+
+
+def _report(args, out, campaigns, summaries, timings) -> None:
     meta = {
         "seed": args.seed,
         "trials": args.trials,
@@ -258,4 +271,3 @@ def run(args) -> int:
         write_html(summaries, images, meta, out / "report.html")
     print(summary_table(summaries))
     print(f"wrote {out}/: " + ", ".join(sorted(p.name for p in out.iterdir())))
-    return 0
