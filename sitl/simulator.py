@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sitl import kernel as kernels
 from sitl.effects import EffectHooks, Snapshot, check_effects
 from sitl.physics import model as layout
 from sitl.physics.contact import WALL_COLUMNS
-from sitl.physics.dynamics import contact_outputs_io, derivatives_io
-from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance_io, work_size
+from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, work_size
 from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, flatten
 from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
 from sitl.vehicle import Vehicle
@@ -158,6 +158,9 @@ class Simulator:
         self._work = np.zeros(work_size(nw))
         self._piv = np.zeros(N_STATE, dtype=np.int64)
         self.stats = np.zeros(3, dtype=np.int64)
+        # the kernel this simulator calls; None: sitl.kernel's active one (compiled, or
+        # interpreted while a real-time SITL's kernel compiles)
+        self.kernel: kernels.Kernel | None = None
         self.contacts: list[Contact] = []
         self._open: dict[tuple[int, int], Contact] = {}
         self.force_peaks: list[tuple[float, float, float]] = []
@@ -257,7 +260,7 @@ class Simulator:
     def state_derivative(self) -> np.ndarray:
         """dy/dt at the current state with the inputs now held (layout: sitl.physics.model)."""
         dy = np.empty(N_STATE)
-        derivatives_io(self._io, self._flat, self._walls, dy)
+        (self.kernel or kernels.current()).derivatives_io(self._io, self._flat, self._walls, dy)
         return dy
 
     def acceleration(self) -> tuple[np.ndarray, np.ndarray]:
@@ -273,7 +276,8 @@ class Simulator:
         """
         if out is None:
             out = np.empty((4, self._walls.shape[0], 6))
-        contact_outputs_io(self._io, self._flat, self._walls, out)
+        kern = self.kernel or kernels.current()
+        kern.contact_outputs_io(self._io, self._flat, self._walls, out)
         return out
 
     # ----- time stepping -----------------------------------------------------------------
@@ -325,7 +329,8 @@ class Simulator:
         io = self._io
         io[layout.IO_T0] = t0
         io[layout.IO_T1] = t1
-        advance_io(io, self._flat, self._walls, self.stats, self._work, self._piv)
+        kern = self.kernel or kernels.current()
+        kern.advance_io(io, self._flat, self._walls, self.stats, self._work, self._piv)
         self.t = t1
         if self._peak_total[0] > 0.0:
             self.force_peaks.append((t0, t1, float(self._peak_total[0])))

@@ -47,6 +47,9 @@ def run(args) -> int:
         personality=personality(args.autopilot),
     )
     server = SitlServer(vehicle, load_controllers(), scenario, options)
+    if not args.quiet and server.compile is not None:
+        print("crp sitl: serving on the interpreted physics kernel while it compiles in the "
+              "background (then loaded from the numba cache)", file=sys.stderr)  # fmt: skip
     if not args.quiet and server.warm_up_seconds > 1.0:
         print(f"crp sitl: physics kernel ready in {server.warm_up_seconds:.1f} s (compiled on "
               "a first run, then loaded from the numba cache)", file=sys.stderr)  # fmt: skip

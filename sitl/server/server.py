@@ -31,7 +31,9 @@ from bridge.framing import encode
 from bridge.links import MavlinkLink, open_link
 from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
+from sitl import kernel as kernels
 from sitl.control.gains import ControllerParams
+from sitl.kernel import BackgroundCompile
 from sitl.rotations import yaw_from_quat
 from sitl.sensors.estimator import Estimator, load_estimator_params
 from sitl.sensors.imu import Imu, ImuSample
@@ -102,6 +104,10 @@ class ServerOptions:
     forward: bool = True
     # the autopilot on the wire (sitl.server.px4.Px4Personality's methods); None: PX4
     personality: object | None = None
+    # real time: serve at once on the interpreted kernel while another process compiles it
+    # (sitl.kernel.BackgroundCompile); False: compile (or load the cache) before the first
+    # HEARTBEAT
+    compile_in_background: bool = True
 
 
 class SitlServer:
@@ -125,9 +131,17 @@ class SitlServer:
         wall = scenario.wall if scenario.wall is not None else Wall.thesis(scenario.wall_distance)
         # effects (sitl.effects): what the thesis model leaves out, e.g. for crp gap's library
         self.sim = Simulator(vehicle, walls=[wall], effects=list(effects or []))
-        # real time cannot wait for numba: compile before the first HEARTBEAT (lockstep and free
-        # runs have no wall-clock deadline to miss)
-        self.warm_up_seconds = _warm_kernel(vehicle, wall) if options.clock == "realtime" else 0.0
+        # Real time cannot wait for numba's first compile (20-30 s on a fresh install): it
+        # flies the interpreted kernel while another process compiles, and changes over when
+        # that is done (sitl.kernel). Lockstep and free runs have no wall-clock deadline to miss
+        # and compile here, at their first step.
+        self.compile: BackgroundCompile | None = None
+        self.warm_up_seconds = 0.0
+        if options.clock == "realtime":
+            if options.compile_in_background and not kernels.cache_is_warm():
+                self.compile = BackgroundCompile()
+            else:
+                self.warm_up_seconds = _warm_kernel(vehicle, wall)
         self.cmd = Commander(self.sim, controllers)
         self.personality = options.personality or PX4
         lost = getattr(self.personality, "setpoint_lost", None)
@@ -405,6 +419,8 @@ class SitlServer:
         elif self.opt.clock == "free":
             self.poll(0.0)
         else:
+            if self.compile is not None:
+                self._poll_compile()
             self.poll(max(0.0, self._wall_deadline - time.perf_counter()))
             while time.perf_counter() < self._wall_deadline:  # the last sub-millisecond
                 pass
@@ -417,6 +433,19 @@ class SitlServer:
         self.sample += 1
         if self.sample % DROP_REPORT_SAMPLES == 0 and self.dropped != self._reported:
             self._report_drops()
+
+    def _poll_compile(self) -> None:
+        """Change over to the compiled kernel once it is ready (sitl.kernel), and say so."""
+        compile_ = self.compile
+        state = compile_.poll()
+        if state == "compiled":
+            self.compile = None
+            self.statustext(6, "Physics kernel compiled: changed over from the interpreted one")
+        elif state == "failed":
+            self.compile = None
+            self.statustext(4, "Physics kernel did not compile: running interpreted (slow)")
+            print(f"crp sitl: the physics kernel did not compile ({compile_.error}); "
+                  "running the interpreted kernel", file=sys.stderr)  # fmt: skip
 
     def _resync(self, lag: float) -> None:
         """Fallen ``lag`` s behind the wall clock: go on at real pace from now, and say so."""
@@ -459,18 +488,21 @@ class SitlServer:
             self.close()
 
     def close(self) -> None:
+        if self.compile is not None:
+            self.compile.close()
         if self.tlog:
             self.tlog.close()
         for link in self.links:
             link.close()
 
 
-def _warm_kernel(vehicle: Vehicle, wall: Wall) -> float:
-    """Run every entry point of the compiled kernel once on a throw-away simulator, so that
-    numba compiles (or loads from its cache) now, before the first HEARTBEAT, and not at
-    lift-off in real time. Returns the seconds it took (long only with a cold cache)."""
+def _warm_kernel(vehicle: Vehicle, wall: Wall, kernel=None) -> float:
+    """Run every entry point of the compiled kernel (or ``kernel``) once on a throw-away
+    simulator, so that numba compiles (or loads from its cache) now, and not at lift-off in
+    real time. Returns the seconds it took (long only with a cold cache)."""
     start = time.perf_counter()
     sim = Simulator(vehicle, walls=[wall])
+    sim.kernel = kernel if kernel is not None else kernels.compiled()
     sim.reset(position=(0.0, 0.0, -1.0))
     sim.state_derivative()
     sim.contact_state()
