@@ -10,15 +10,12 @@ from __future__ import annotations
 import math
 import select
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable
 
 from bridge.dialect import load as load_dialect
 from bridge.framing import encode
 from bridge.links import Link
-
-SPIN = 0.005  # s after the last message during which the echo polls without sleeping
 
 
 class EchoCompanion:
@@ -61,13 +58,10 @@ class EchoCompanion:
         """Answer in a background thread until :meth:`stop`."""
 
         def loop():
-            # While samples are flowing, poll without sleeping: in lockstep the next one is
-            # less than a millisecond away and a wake-up from select costs as much again.
-            last = time.perf_counter()
+            # Blocked in select until a datagram arrives (a wake-up costs tens of µs): polling
+            # in a loop would take the core that the SITL needs to compute the next sample.
             while not self._stop.is_set():
-                busy = time.perf_counter() - last < SPIN
-                if self.poll(0.0 if busy else 0.02):
-                    last = time.perf_counter()
+                self.poll(0.02)
 
         self._thread = threading.Thread(target=loop, daemon=True)
         self._thread.start()

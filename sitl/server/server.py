@@ -53,7 +53,6 @@ from sitl.vehicle import Vehicle
 
 DT = 1.0 / telemetry.SAMPLE_RATE
 RESEND_INTERVAL = 0.1  # s of wall time: lockstep re-sends an unanswered sample's HIGHRES_IMU
-LOCKSTEP_SPIN = 0.002  # s of wall time that lockstep polls without sleeping for an answer
 DROP_REPORT_SAMPLES = 200  # report dropped input at most once per simulated second
 BATCH_BYTES = 1200  # largest datagram of batched telemetry: below a 1500-byte Ethernet MTU
 # Real time: a sample this late (s of wall time) is not caught up by running fast; the clock is
@@ -412,10 +411,9 @@ class SitlServer:
                     self.send(telemetry.build(self.mav, "HIGHRES_IMU", self))
                     self.lockstep_resends += 1
                     resend_at = now + RESEND_INTERVAL
-                if now - start < LOCKSTEP_SPIN:
-                    self.poll(0.0)  # the answer is usually µs away: a sleep costs more
-                else:
-                    self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
+                # blocked in select until the answer's datagram arrives: a wake-up costs tens of
+                # µs, while polling in a loop would take the core the companion needs
+                self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
         elif self.opt.clock == "free":
             self.poll(0.0)
         else:
