@@ -339,27 +339,28 @@ class Simulator:
 
     def _book_contacts(self) -> None:
         """Turn the kernel's onset/release times and peaks into Contact records."""
-        ev = self._events
+        # as Python floats: the same values, read at a fraction of numpy's per-element cost
+        ev, peaks, latch = self._events.tolist(), self._peaks.tolist(), self.latch.tolist()
         for j in range(4):
             for k in range(self._walls.shape[0]):
                 key = (j, k)
-                onset, release = ev[j, k, 0], ev[j, k, 1]
+                onset, release = ev[j][k]
                 if not math.isnan(onset) and key not in self._open:
-                    c = Contact(bumper=j, wall=k, t_start=float(onset), v_i=float(self.latch[j, k]))
+                    c = Contact(bumper=j, wall=k, t_start=onset, v_i=latch[j][k])
                     self.contacts.append(c)
                     self._open[key] = c
                 c = self._open.get(key)
                 if c is None:
                     continue
-                c.peak_deflection = max(c.peak_deflection, float(self._peaks[j, k, 0]))
-                c.peak_normal_force = max(c.peak_normal_force, float(self._peaks[j, k, 1]))
-                if not math.isnan(release) and self.latch[j, k] <= 0.0:
-                    c.t_end = float(release)
+                c.peak_deflection = max(c.peak_deflection, peaks[j][k][0])
+                c.peak_normal_force = max(c.peak_normal_force, peaks[j][k][1])
+                if not math.isnan(release) and latch[j][k] <= 0.0:
+                    c.t_end = release
                     del self._open[key]
                 elif not math.isnan(release):
                     # Released and touched again within one step: close the first, open anew.
-                    c.t_end = float(release)
-                    c2 = Contact(j, k, t_start=float(release), v_i=float(self.latch[j, k]))
+                    c.t_end = release
+                    c2 = Contact(j, k, t_start=release, v_i=latch[j][k])
                     self.contacts.append(c2)
                     self._open[key] = c2
 

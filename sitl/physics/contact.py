@@ -33,7 +33,7 @@ from sitl.physics.quat import add, cross, dot, rotate_inv, row, scale, sub
 _PARALLEL_EPS = 1e-12
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bumper_geometry(m, j, pos, q, e_n, c):
     """Deepest point of bumper circle j against one wall.
 
@@ -52,7 +52,7 @@ def bumper_geometry(m, j, pos, q, e_n, c):
     return bumper_geometry_body(m, j, c - dot(e_n, pos), rotate_inv(q, e_n))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bumper_geometry_body(m, j, clearance_cm, e_n_body):
     """:func:`bumper_geometry` with the wall already seen from the body.
 
@@ -81,7 +81,7 @@ def bumper_geometry_body(m, j, clearance_cm, e_n_body):
 WALL_COLUMNS = 16  # e_N (3), c, then (k, n, μ_C) factors for each of the 4 bumpers
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def law_factors(walls, k, j):
     """(k, n, μ_C) factors of bumper j against wall k (1, 1, 1 for a 4-column wall array)."""
     if walls.shape[1] < WALL_COLUMNS:
@@ -89,13 +89,13 @@ def law_factors(walls, k, j):
     return walls[k, 4 + 3 * j], walls[k, 5 + 3 * j], walls[k, 6 + 3 * j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_force(m, r_c, v, w, e_n_body, delta, v_i):
     """The thesis's contact law, the same for every contact (:func:`contact_force_law`)."""
     return contact_force_law(m, r_c, v, w, e_n_body, delta, v_i, 1.0, 1.0, 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_force_law(m, r_c, v, w, e_n_body, delta, v_i, k_factor, n_factor, mu_factor):
     """Normal and friction force of one penetrating bumper, (2.10)–(2.14) and (2.22)–(2.24).
 
@@ -136,7 +136,7 @@ def contact_force_law(m, r_c, v, w, e_n_body, delta, v_i, k_factor, n_factor, mu
     return f_n, delta_dot, f_c
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def impact_speed(m, delta_dot):
     """The v_i of (2.11) to latch at contact onset, floored so that λ stays finite.
 

@@ -23,7 +23,7 @@ from sitl.physics.model import IO_CMD, IO_GAIN, IO_LATCH, IO_WRENCH, IO_Y, N_STA
 from sitl.physics.quat import add, cross, dot, mat_vec, rotate, rotate_inv, row, scale, sub
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotor_speed_rate(m, omega, omega_cmd):
     """Ω̇ of the first-order motor model, with the command clipped to the speed limits."""
     if m.motor_tau <= 0.0:
@@ -32,7 +32,7 @@ def rotor_speed_rate(m, omega, omega_cmd):
     return (target - omega) / m.motor_tau
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, dy):
     """Write dy/dt of the state y (layout in sitl.physics.model) into ``dy``.
 
@@ -123,7 +123,7 @@ def derivatives(y, cmd, thrust_gain, wrench, m, walls, latch, dy):
     dy[9] = 0.5 * (q[0] * w[2] + q[1] * w[1] - q[2] * w[0])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_outputs(y, m, walls, latch, out):
     """Per bumper and wall: δ (m), δ̇ (m/s), F_n (N) and the friction force in NED (N).
 
@@ -158,7 +158,7 @@ def contact_outputs(y, m, walls, latch, out):
             out[j, k, 5] = f_f[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def io_state(io, nw):
     """The state, inputs and latches in the kernel's in/out array (sitl.physics.model IO_*)."""
     y = io[IO_Y : IO_Y + N_STATE]
@@ -169,14 +169,14 @@ def io_state(io, nw):
     return y, cmd, gain, wrench, latch
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def derivatives_io(io, model, walls, dy):
     """:func:`derivatives` at the state and inputs of the in/out array, the model flattened."""
     y, cmd, gain, wrench, latch = io_state(io, walls.shape[0])
     derivatives(y, cmd, gain, wrench, unflatten(model), walls, latch, dy)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_outputs_io(io, model, walls, out):
     """:func:`contact_outputs` at the state of the in/out array, the model flattened."""
     y, _, _, _, latch = io_state(io, walls.shape[0])

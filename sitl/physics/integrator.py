@@ -66,7 +66,7 @@ FAR_CLEARANCE = 0.05
 STAT_STEPS, STAT_REJECTED, STAT_RHS = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lu_factor(a, piv):
     """In-place LU factorization with partial pivoting (Doolittle), for the small W matrix."""
     n = a.shape[0]
@@ -92,7 +92,7 @@ def _lu_factor(a, piv):
                     a[i, c] -= f * a[k, c]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lu_solve(lu, piv, b):
     """Solve (LU) x = b in place of b."""
     n = lu.shape[0]
@@ -114,7 +114,7 @@ def _lu_solve(lu, piv, b):
         b[i] = s / lu[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _penetrations(y, m, walls, out):
     """δ of every bumper against every wall into ``out`` (4, n_walls)."""
     pos = (y[0], y[1], y[2])
@@ -127,7 +127,7 @@ def _penetrations(y, m, walls, out):
             out[j, k] = bumper_geometry_body(m, j, clearance_cm, e_nb)[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _penetration_rate(y, m, walls, j, k):
     """δ̇ of bumper j against wall k (2.23), for latching v_i."""
     pos = (y[0], y[1], y[2])
@@ -140,7 +140,7 @@ def _penetration_rate(y, m, walls, j, k):
     return -dot(add(v, cross(w, r_c)), e_nb)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(
     y,
     t0,
@@ -356,7 +356,7 @@ def work_size(nw: int) -> int:
     return 8 * n + 2 * n * n + 8 * nw + 24 * nw
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance_io(io, model, walls, stats, work, piv):
     """:func:`advance` on one in/out array ``io`` (layout IO_*: t0, t1, the first trial step,
     rtol, h_max, onset_tol, then y, cmd, thrust_gain, wrench, atol, latch, peaks, peak_total,

@@ -65,7 +65,7 @@ _SCALARS = (
 )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def unpack(scalars, inertia, inertia_inv, rotor_pos, rotor_spin, bumper_centre, bumper_u, bumper_w):
     """ModelArrays from its scalars (in the order of ``_SCALARS``) and arrays, in compiled code."""
     return ModelArrays(
@@ -114,7 +114,7 @@ def flatten(m: ModelArrays) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate(parts))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def unflatten(flat):
     """:func:`flatten`'s array back to ModelArrays, inside compiled code (views, no copies)."""
     o = N_SCALARS

@@ -15,7 +15,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cross(a, b):
     """a × b."""
     return (
@@ -25,33 +25,33 @@ def cross(a, b):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dot(a, b):
     """a · b."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add(a, b):
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def scale(s, a):
     return (s * a[0], s * a[1], s * a[2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def norm(a):
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotate(q, v):
     """q ⊙ v: body (FRD) components to inertial (NED) components.
 
@@ -64,13 +64,13 @@ def rotate(q, v):
     return add(add(v, scale(w, t)), cross(u, t))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotate_inv(q, v):
     """q⁻¹ ⊙ v: inertial (NED) components to body (FRD) components."""
     return rotate((q[0], -q[1], -q[2], -q[3]), v)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mat_vec(m, v):
     """3×3 array times a 3-tuple."""
     return (
@@ -80,7 +80,7 @@ def mat_vec(m, v):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def row(a, i):
     """Row i of an (N, 3) array as a 3-tuple."""
     return (a[i, 0], a[i, 1], a[i, 2])
