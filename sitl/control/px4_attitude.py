@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.rotations import quat_multiply, quat_rotate, quat_rotate_inv
+from sitl.rotations import cross3, quat_multiply, quat_rotate, quat_rotate_inv
 
 
 @dataclass(frozen=True)
@@ -53,13 +53,13 @@ def quat_between(src, dst) -> np.ndarray:
     a = np.asarray(src, dtype=float) / np.linalg.norm(src)
     b = np.asarray(dst, dtype=float) / np.linalg.norm(dst)
     c = float(a @ b)
-    axis = np.cross(a, b)
+    axis = cross3(a, b)  # np.cross's own formula, without its cost on 3-vectors
     if c < -1.0 + 1e-9:
         # any axis normal to a will do; pick the one from the smallest component of a
         k = int(np.argmin(np.abs(a)))
         e = np.zeros(3)
         e[k] = 1.0
-        axis = np.cross(a, e)
+        axis = cross3(a, e)
         axis /= np.linalg.norm(axis)
         return np.array([0.0, *axis])
     q = np.array([1.0 + c, *axis])

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl.paramfile import PARAMS_DIR, Field, load_toml
-from sitl.rotations import euler_from_quat, quat_rotate, quat_rotate_inv
+from sitl.rotations import cross3, euler_from_quat, quat_rotate, quat_rotate_inv
 
 SCHEMA = {  # what each one is: params/estimator.toml
     "tilt_gain": Field("float", low=0.0, high=50.0, unit="rad/s"),
@@ -164,7 +164,7 @@ class Estimator:
         if norm > 0.0 and abs(norm - self.g) < p.accel_gate * self.g:
             measured_down = -np.asarray(accel) / norm
             predicted_down = quat_rotate_inv(self.q, (0.0, 0.0, 1.0))
-            e_tilt = np.cross(measured_down, predicted_down)
+            e_tilt = cross3(measured_down, predicted_down)
         yaw_m = true_yaw + (p.yaw_std * self.rng.standard_normal() if self.noise else 0.0)
         d_yaw = (yaw_m - euler_from_quat(self.q)[2] + math.pi) % (2.0 * math.pi) - math.pi
         e_yaw = quat_rotate_inv(self.q, (0.0, 0.0, d_yaw))

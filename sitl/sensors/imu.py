@@ -83,4 +83,12 @@ class Imu:
         own noise draws, in the order ``n`` calls of :meth:`sample` make them): the noise-free
         reading is computed once."""
         force = self.true_specific_force(sim)
-        return [self.sample(sim, force) for _ in range(n)]
+        if sim.effects or not self.noise:  # an effect's imu hook may draw from the rng too
+            return [self.sample(sim, force) for _ in range(n)]
+        # all the draws at once: the generator gives the same numbers in the same order as
+        # n calls of sample() (accelerometer three, then gyroscope three, per sample)
+        z = self.rng.standard_normal((n, 2, 3))
+        gyro = sim.y[10:13].copy()
+        bias, std, chol, t = self.params.gyro_bias, self.params.gyro_noise_std, self._chol, sim.t
+        return [ImuSample(t=t, accel=force + chol @ z[i, 0], gyro=gyro + bias + std * z[i, 1])
+                for i in range(n)]  # fmt: skip
