@@ -82,11 +82,21 @@ def _resim_task(task) -> TrialLog:
     return resimulate(setup, chosen, seed)
 
 
+def _prepare_worker() -> None:
+    """The compiled kernel loaded once before the workers fork (sitl.runner.Runner's prepare):
+    every worker starts with it instead of loading it for itself."""
+    from sitl.server.server import _warm_kernel
+    from sitl.simulator import Wall
+    from sitl.vehicle import load_vehicle
+
+    _warm_kernel(load_vehicle("navi"), Wall.thesis())
+
+
 class Resimulations:
     """Re-simulations through a cache, on the study runner's workers (:mod:`sitl.runner`)."""
 
     def __init__(self, workers: Workers, cache: Cache | None, progress: bool):
-        self.runner = Runner(workers, progress)
+        self.runner = Runner(workers, progress, prepare=_prepare_worker)
         self.cache = cache if cache is not None else Cache()
         self.simulated = 0
 
