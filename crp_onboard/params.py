@@ -1,17 +1,28 @@
-"""Pipeline parameters: dataclasses with the thesis's values as defaults, and their loader.
+"""Pipeline parameters, declared once: each is a dataclass field carrying its default, kind,
+range, unit and description, and everything else is made from that declaration.
 
-``params/pipeline.toml`` holds them (sections ``identification``, ``characterization``,
-``reorientation``, ``vehicle`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong
-type or a value out of range raises :class:`PipelineParamError` naming the file, the key, the
-value and what is allowed (every problem of the file at once), and nothing is loaded. The
-validator is ``crp_onboard.paramspec``, the one the simulator's files use too.
+* the validator (:data:`SPEC`, used by :func:`params_from_dict` through ``crp_onboard.paramspec``,
+  the one TOML validator of crp);
+* the shipped file ``params/pipeline.toml``, whose parameter sections
+  ``crp_onboard.paramdoc`` writes from the declarations (the ``[fuzzy]`` system is data and
+  stays as written), so its values are the defaults by construction;
+* the reference ``docs/parameters.md``, written by the same tool.
+
+To add a parameter: declare it in its section's dataclass with :func:`num`, :func:`integer`,
+:func:`flag`, :func:`choice` or :func:`array`, then run ``python -m crp_onboard.paramdoc``;
+``tests/test_params.py`` fails while the file or the reference is behind.
+
+Loading checks every key: an unknown key, a wrong type or a value out of range raises
+:class:`PipelineParamError` naming the file, the key, the value and what is allowed (every
+problem of the file at once), and nothing is loaded. A key absent from a file takes its default.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,80 +41,204 @@ class PipelineParamError(ParamError):
     """A bad pipeline parameter file or value."""
 
 
+def _declare(default: Any, spec: Field) -> Any:
+    if isinstance(default, np.ndarray):
+        value = default.copy()
+        return field(default_factory=value.copy, metadata={"spec": spec})
+    return field(default=default, metadata={"spec": spec})
+
+
+def num(default: float, low: float, high: float, unit: str = "", *, doc: str,
+        low_open: bool = False) -> Any:  # fmt: skip
+    """A real number in [low, high] (``low_open``: (low, high]) with its unit."""
+    return _declare(float(default), Field("float", low=low, high=high, low_open=low_open,
+                                          unit=unit, description=doc))  # fmt: skip
+
+
+def integer(default: int, low: int, high: int, unit: str = "", *, doc: str) -> Any:
+    """An integer in [low, high]."""
+    return _declare(int(default), Field("int", low=low, high=high, unit=unit, description=doc))
+
+
+def flag(default: bool, *, doc: str) -> Any:
+    """true or false."""
+    return _declare(bool(default), Field("bool", description=doc))
+
+
+def choice(default: str, *choices: str, doc: str) -> Any:
+    """One of the named strings."""
+    assert default in choices, f"{default!r} not among {choices}"
+    return _declare(default, Field("str", choices=choices, description=doc))
+
+
+def array(default, shape: tuple[int, ...], low: float, high: float, unit: str = "", *,
+          doc: str) -> Any:  # fmt: skip
+    """An array of the given shape, every element in [low, high]."""
+    value = np.array(default, dtype=float)
+    assert value.shape == shape
+    return _declare(value, Field("array", shape=shape, low=low, high=high, unit=unit,
+                                 description=doc))  # fmt: skip
+
+
+# Each declaration below reads as one block: default, range, unit, description.
+# fmt: off
 @dataclass
 class IdentificationParams:
-    detector: str = "thesis"  # "thesis": (5.2) as printed; "robust": see crp_onboard.identification
-    threshold_g: float = 1.0  # (5.2), g ("thesis")
-    lever_arm: bool = False  # use (5.4) for the wall normal
-    imu_position: np.ndarray = field(
-        default_factory=lambda: np.array([0.019, 0.0081, -0.048])
-    )  # r_S, m FRD from the CM (§5.5.1)
-    # "robust" only (docs/detection.md):
-    floor_g: float = 0.9  # g: the least horizontal change from the recent mean that detects
-    noise_sigmas: float = 5.5  # the change must also exceed this many σ of the measured noise
-    mean_time_constant: float = 0.1  # s: the recent mean the change is taken from
-    noise_time_constant: float = 2.0  # s: the running noise covariance
-    noise_prior: np.ndarray = field(default_factory=lambda: Q_ACC.copy())  # (m/s²)², FRD: the
-    # covariance before any sample is measured
-    prior_samples: int = 20  # samples the prior weighs while the running covariance starts
-    noise_floor: float = 0.3  # m/s²: least noise σ per horizontal axis (a perfect sensor)
-    vertical_ratio: float = 0.6  # a change more vertical than this × horizontal is not a wall
-    max_tilt: float = math.radians(60.0)  # rad: beyond it a flip or crash is under way, not a
-    # collision in the pipeline's envelope (Table 5-2: |pitch| ≤ 45°, |roll| ≤ 15°)
-    restart_after: float = 0.25  # s without a sample: the recent mean starts again
+    """Collision identification (thesis §5.2): the collision flag t_D and the wall normal ê_N."""
+
+    detector: str = choice(
+        "robust", "thesis", "robust",
+        doc="'robust' (ours, docs/detection.md): (5.2)'s spike test on the change from a 0.1 s "
+        "mean, against the measured noise; 'thesis': (5.2) as printed, for the like-for-like "
+        "comparison (it fires on Q_acc noise about every 33 s of hover)",
+    )
+    threshold_g: float = num(1.0, 0.1, 20.0, "g", doc="(5.2)'s threshold, thesis ('thesis' "
+                             "detector only)")
+    lever_arm: bool = flag(False, doc="use (5.4) for the wall normal (off, as the thesis flew)")
+    imu_position: np.ndarray = array(
+        [0.019, 0.0081, -0.048], (3,), -1.0, 1.0, "m",
+        doc="r_S: the IMU's position from the CM, FRD, thesis §5.5.1",
+    )
+    floor_g: float = num(0.9, 0.1, 20.0, "g", doc="'robust': the least horizontal change from "
+                         "the recent mean that detects (real 200 Hz PX4 flights reach 0.70 g at "
+                         "a touch-and-go; 1 g puts the Table 5-2 median delay at 5 ms)")
+    noise_sigmas: float = num(5.5, 1.0, 50.0, doc="'robust': the change must also exceed this "
+                              "many σ of the measured noise (Mahalanobis; a Gaussian exceeds "
+                              "5.5 σ 2.7e-7 per sample, 0.2 per hour at 200 Hz)")
+    mean_time_constant: float = num(0.1, 0.005, 10.0, "s", doc="'robust': the recent mean the "
+                                    "change is taken from (rejects a tilted approach's steady "
+                                    "g tan ζ and attitude-estimate bias)")
+    noise_time_constant: float = num(2.0, 0.05, 600.0, "s", doc="'robust': the running noise "
+                                     "covariance (averages over vibration beats)")
+    noise_prior: np.ndarray = array(Q_ACC, (3, 3), -1000.0, 1000.0, "(m/s²)²",
+                                    doc="'robust': the covariance before any sample is "
+                                    "measured, FRD: Q_acc of thesis §5.2")
+    prior_samples: int = integer(20, 1, 100_000, "samples", doc="'robust': how many samples "
+                                 "the prior weighs while the running covariance starts")
+    noise_floor: float = num(0.3, 0.0, 100.0, "m/s²", doc="'robust': least noise σ per "
+                             "horizontal axis (a perfect sensor)")
+    vertical_ratio: float = num(0.6, 0.0, 100.0, doc="'robust': a change more vertical than "
+                                "this × its horizontal part is a ground impact, not a wall (real "
+                                "touchdowns 0.75-0.95; Table 5-2 collisions ≤ 0.45 noise-free)")
+    max_tilt: float = num(1.047, 0.1, math.pi, "rad", doc="'robust': tilted beyond it (60°) "
+                          "a flip or crash is under way, not a collision in the pipeline's "
+                          "envelope (Table 5-2 collisions are within 47° of level at "
+                          "detection)")
+    restart_after: float = num(0.25, 0.01, 60.0, "s", doc="'robust': this long without a sample "
+                               "and the recent mean starts again from the next one")
 
 
 @dataclass
 class CharacterizationParams:
-    enabled: bool = True  # False: the thesis's pipeline without characterization
-    q_samples_before: int = 2  # indicator 1 uses q̂ this many samples before t_D
-    accel_time_us: int = 8000  # indicator 2, after t_D
-    flip_time_us: int = 8000  # indicator 3, after t_D
-    omega_time_us: int = 12000  # indicator 4, after t_D
+    """Collision characterization (thesis §5.3): the four indicators and the fuzzy CRI."""
+
+    enabled: bool = flag(True, doc="false: the thesis's pipeline without characterization")
+    q_samples_before: int = integer(2, 0, 50, "samples", doc="indicator 1 uses q̂ this many "
+                                    "samples before t_D, thesis §5.3.1")
+    accel_time_us: int = integer(8000, 1, 200_000, "µs", doc="indicator 2 at t_D + this, "
+                                 "thesis (at 200 Hz: the 10 ms sample)")
+    flip_time_us: int = integer(8000, 1, 200_000, "µs", doc="indicator 3 at t_D + this, thesis")
+    omega_time_us: int = integer(12000, 1, 200_000, "µs", doc="indicator 4 at t_D + this, "
+                                 "thesis (at 200 Hz: the 15 ms sample)")
 
 
 @dataclass
 class ReorientationParams:
-    a_ref_gain: float = 0.75  # (5.9), × g
-    hover_thrust: float = 0.5  # normalized; the process reads PX4's MPC_THR_HOVER at start-up
-    max_thrust: float = 0.9  # normalized cap of the stage-1 thrust
-    stage1_tolerance: float = 0.3  # rad, thrust axis to a_ref − g
-    upright_tolerance: float = 0.3  # rad of tilt
-    rate_tolerance: float = 0.5  # rad/s, roll and pitch rates
-    pinned_angle: float = math.radians(40.0)  # rad: thrust axis this close to the wall's normal
-    pinned_thrust: float = 0.3  # × hover thrust while pinned against the wall
-    vertical_damping: float = 0.0  # 1/s: thrust × (g + k v_Z)/g during recovery (0: off)
-    stale_after: float = 0.05  # s without an IMU sample that aborts a recovery
-    settle_time: float = 0.0  # s the upright criteria must hold before recovery is complete
-    timeout: float = 3.0  # s after t_D
-    handback_mode: str = "hold"  # "hold" (PX4 Hold) or "position" (PX4 Position)
-    benign_every: int = 4  # samples between benign setpoints while idle (50 Hz at 200 Hz)
-    setpoint_kind: str = "attitude"  # "attitude" or "rates" (FRD body rates)
-    rate_gain: float = 6.0  # 1/s, body rates per rad of attitude error ("rates" only)
-    max_rate: float = 8.0  # rad/s, limit of the commanded body rate ("rates" only)
-    law: str = "release"  # "release" (ours), "thesis" (§5.4 as printed), "pinned_thrust"
-    arrest_rate: float = 3.0  # 1/s: pinned and still turning into the wall this fast: arrest
-    contact_free_g: float = 1.0  # g: recovered also needs the horizontal â below this
-    away_distance: float = 0.0  # m off the wall (IMU lower bound, crp_onboard.away): recovered
-    # also needs it ("release" law; 0: off)
-    away_tilt: float = 0.25  # rad: the tilt toward ê_N while short of away_distance
-    away_contact_g: float = 0.5  # g: body x-y CM specific force above it is a wall contact
-    away_rebound: float = 0.0  # share of the velocity gained after the contact's peak taken as
-    # the velocity leaving the wall (0: none, a strict lower bound)
+    """Reorientation control (thesis §5.4, (5.9)) and the end of a recovery."""
+
+    a_ref_gain: float = num(0.75, 0.0, 2.0, "g", doc="(5.9): a_ref = a_ref_gain g CRI ê_N for "
+                            "CRI ≥ 0, thesis §5.6.1")
+    hover_thrust: float = num(0.5, 0.05, 0.95, "normalized", doc="hover thrust; replaced by "
+                              "PX4's MPC_THR_HOVER read at start-up")
+    max_thrust: float = num(0.9, 0.1, 1.0, "normalized", doc="cap of the stage-1 thrust, "
+                            "leaving the attitude loop headroom")
+    stage1_tolerance: float = num(0.3, 0.01, 1.5, "rad", doc="thrust axis to a_ref - g: stage 1 "
+                                  "done (Dicker: 0.3 rad)")
+    upright_tolerance: float = num(0.3, 0.01, 1.5, "rad", doc="tilt below which the vehicle is "
+                                   "upright (Dicker's recovery simulation: 0.3 rad)")
+    rate_tolerance: float = num(1.0, 0.01, 20.0, "rad/s", doc="roll and pitch rates below which "
+                                "the vehicle is steady (yaw spin is no failure); Dicker's 0.5 "
+                                "rad/s on every rate adds 35 ms and 0.07 m of drift "
+                                "(docs/recovery.md)")
+    pinned_angle: float = num(0.698, 0.0, 1.6, "rad", doc="thrust axis this close "
+                              "to -ê_N (40°): pinned against the wall")
+    pinned_thrust: float = num(0.3, 0.0, 1.0, "× hover thrust", doc="thrust while pinned (law "
+                               "'pinned_thrust' only)")
+    vertical_damping: float = num(2.0, 0.0, 20.0, "1/s", doc="thrust × (g + k v_Z)/g while "
+                                  "recovering, v_Z from the IMU (ours; 0: off; not with law "
+                                  "'thesis')")
+    stale_after: float = num(0.05, 0.006, 5.0, "s", doc="this long without an IMU sample "
+                             "mid-recovery: abort and hand back (10 samples)")
+    settle_time: float = num(0.0, 0.0, 2.0, "s", doc="how long the upright criteria must hold "
+                             "before the recovery is complete (contact_free_g already rules "
+                             "out the impact instant; 0.05 s adds 70 ms and 0.1 m of "
+                             "drift)")
+    timeout: float = num(3.0, 0.1, 60.0, "s", doc="after t_D; the thesis counts a recovery not "
+                         "done in 3 s as failed")
+    handback_mode: str = choice("hold", "hold", "position", doc="PX4 mode after recovery: "
+                                "'hold' (Hold, holds position without RC sticks) or 'position' "
+                                "(Position)")
+    benign_every: int = integer(4, 1, 200, "samples", doc="benign setpoints every this many "
+                                "samples while idle: 50 Hz at 200 Hz (PX4 needs > 2 Hz)")
+    setpoint_kind: str = choice("attitude", "attitude", "rates", doc="'attitude' (PX4's "
+                                "attitude loop) or 'rates' (FRD body rates)")
+    rate_gain: float = num(6.0, 0.1, 50.0, "1/s", doc="body rates per rad of attitude error "
+                           "('rates' only)")
+    max_rate: float = num(8.0, 0.5, 40.0, "rad/s", doc="limit of the commanded body rate "
+                          "('rates' only)")
+    law: str = choice(
+        "release", "release", "thesis", "pinned_thrust",
+        doc="'release': ours, the pinned-case manoeuvre of crp_onboard/release.py; 'thesis': "
+        "the two-stage law of §5.4 as printed (no pinned or vertical-damping additions); "
+        "'pinned_thrust': the thesis law with a pinned thrust cut (docs/recovery.md)",
+    )
+    arrest_rate: float = num(3.0, 0.0, 20.0, "1/s", doc="pinned and the thrust axis still "
+                             "turning into the wall faster than this (d cos/dt): arrest the "
+                             "rotation first; slower: let go")
+    contact_free_g: float = num(1.0, 0.1, 20.0, "g", doc="recovered also needs the horizontal "
+                                "acceleration (5.1) below this: off the wall, so an upright, "
+                                "slow impact is not 'recovered'")
+    away_distance: float = num(0.0, 0.0, 2.0, "m", doc="> 0: recovered also needs the vehicle "
+                               "this far off the wall along ê_N, a lower bound from the IMU "
+                               "alone (crp_onboard/away.py; law 'release' only; 0: off)")
+    away_tilt: float = num(0.25, 0.0, 0.8, "rad", doc="once upright and steady, this tilt "
+                           "toward ê_N while short of away_distance (below upright_tolerance, "
+                           "so the completion is not held back)")
+    away_contact_g: float = num(0.5, 0.05, 5.0, "g", doc="body x-y specific force of the CM "
+                                "(3-sample mean) above it is the wall (thrust is along body z "
+                                "only)")
+    away_rebound: float = num(0.5, 0.0, 1.0, doc="the velocity leaving the wall: this share of "
+                              "what the contact gave after its peak acceleration (0: none, a "
+                              "strict lower bound)")
 
 
 @dataclass
 class VehicleParams:
-    """Vehicle-state gating and stream health (crp_onboard.vehicle_state, .stream_health)."""
+    """When the pipeline may act: vehicle-state gating and stream health
+    (crp_onboard.vehicle_state, .stream_health; ours: the thesis flew a tethered rig)."""
 
-    require_armed: bool = True  # detection only while the autopilot reports armed
-    require_in_air: bool = True  # detection only while MAV_LANDED_STATE_IN_AIR
-    arm_delay: float = 1.0  # s armed and in the air after a watched take-off before arming
-    state_timeout: float = 3.0  # s (IMU clock) without the autopilot's HEARTBEAT: state stale
-    min_rate: float = 150.0  # Hz: slowest IMU and attitude stream detection accepts (5.2)
-    max_attitude_age: float = 0.02  # s: an IMU sample paired with an older attitude is dropped
-    ardupilot_handback: str = "prior"  # "prior" (the mode flown before), "loiter", "alt_hold"
-    ardupilot_fallback: str = "loiter"  # when the prior mode is unknown or not one to return to
+    require_armed: bool = flag(True, doc="detection only while the autopilot reports armed")
+    require_in_air: bool = flag(True, doc="detection only while MAV_LANDED_STATE_IN_AIR: never "
+                                "landed, on the ground, taking off or landing (ground "
+                                "vibration, touch-down)")
+    arm_delay: float = num(1.0, 0.0, 30.0, "s", doc="in the air this long after a take-off the "
+                           "process watched before detection arms: lift-off and ground effect "
+                           "are not a wall")
+    state_timeout: float = num(3.0, 0.5, 60.0, "s", doc="this long (IMU clock) without the "
+                               "autopilot's HEARTBEAT: the state is stale, detection off")
+    min_rate: float = num(150.0, 1.0, 1000.0, "Hz", doc="slowest HIGHRES_IMU and attitude "
+                          "stream detection accepts: (5.2) and the 8/12 ms indicators of "
+                          "§5.3.1 assume 200 Hz")
+    max_attitude_age: float = num(0.02, 0.001, 1.0, "s", doc="an IMU sample paired with an "
+                                  "older attitude is dropped (4 samples)")
+    ardupilot_handback: str = choice("prior", "prior", "loiter", "alt_hold", doc="ArduCopter's "
+                                     "mode after recovery: 'prior' (the mode flown before), "
+                                     "'loiter' or 'alt_hold'")
+    ardupilot_fallback: str = choice("loiter", "loiter", "alt_hold", doc="ArduCopter, when the "
+                                     "prior mode is unknown or one that may fly back into the "
+                                     "wall (AUTO, GUIDED, RTL, LAND); 'alt_hold' without a "
+                                     "position estimate")
+# fmt: on
 
 
 @dataclass
@@ -116,78 +251,25 @@ class PipelineParams:
     source: str = ""
 
 
-def _num(low: float, high: float, unit: str = "", kind: str = "float") -> Field:
-    return Field(kind, low=low, high=high, unit=unit)
-
-
-def _int(low: int, high: int, unit: str = "") -> Field:
-    return Field("int", low=low, high=high, unit=unit)
-
-
-def _one_of(*choices: str) -> Field:
-    return Field("str", choices=choices)
-
-
-# Every key's kind, range and unit (what each means: the dataclasses above)
-SPEC: dict[str, Field] = {
-    "detector": _one_of("thesis", "robust"),
-    "threshold_g": _num(0.1, 20.0, "g"),
-    "lever_arm": Field("bool"),
-    "imu_position": Field("array", shape=(3,), low=-1.0, high=1.0, unit="m"),
-    "floor_g": _num(0.1, 20.0, "g"),
-    "noise_sigmas": _num(1.0, 50.0),
-    "mean_time_constant": _num(0.005, 10.0, "s"),
-    "noise_time_constant": _num(0.05, 600.0, "s"),
-    "noise_prior": Field("array", shape=(3, 3), low=-1000.0, high=1000.0, unit="(m/s²)²"),
-    "prior_samples": _int(1, 100_000, "samples"),
-    "noise_floor": _num(0.0, 100.0, "m/s²"),
-    "vertical_ratio": _num(0.0, 100.0),
-    "max_tilt": _num(0.1, math.pi, "rad"),
-    "restart_after": _num(0.01, 60.0, "s"),
-    "enabled": Field("bool"),
-    "q_samples_before": _int(0, 50, "samples"),
-    "accel_time_us": _int(1, 200_000, "µs"),
-    "flip_time_us": _int(1, 200_000, "µs"),
-    "omega_time_us": _int(1, 200_000, "µs"),
-    "a_ref_gain": _num(0.0, 2.0, "g"),
-    "hover_thrust": _num(0.05, 0.95, "normalized"),
-    "max_thrust": _num(0.1, 1.0, "normalized"),
-    "stage1_tolerance": _num(0.01, 1.5, "rad"),
-    "upright_tolerance": _num(0.01, 1.5, "rad"),
-    "rate_tolerance": _num(0.01, 20.0, "rad/s"),
-    "pinned_angle": _num(0.0, 1.6, "rad"),
-    "pinned_thrust": _num(0.0, 1.0, "× hover thrust"),
-    "vertical_damping": _num(0.0, 20.0, "1/s"),
-    "stale_after": _num(0.006, 5.0, "s"),
-    "settle_time": _num(0.0, 2.0, "s"),
-    "timeout": _num(0.1, 60.0, "s"),
-    "handback_mode": _one_of("hold", "position"),
-    "benign_every": _int(1, 200, "samples"),
-    "setpoint_kind": _one_of("attitude", "rates"),
-    "rate_gain": _num(0.1, 50.0, "1/s"),
-    "max_rate": _num(0.5, 40.0, "rad/s"),
-    "law": _one_of("release", "thesis", "pinned_thrust"),
-    "arrest_rate": _num(0.0, 20.0, "1/s"),
-    "contact_free_g": _num(0.1, 20.0, "g"),
-    "away_distance": _num(0.0, 2.0, "m"),
-    "away_tilt": _num(0.0, 0.8, "rad"),
-    "away_contact_g": _num(0.05, 5.0, "g"),
-    "away_rebound": _num(0.0, 1.0),
-    "require_armed": Field("bool"),
-    "require_in_air": Field("bool"),
-    "arm_delay": _num(0.0, 30.0, "s"),
-    "state_timeout": _num(0.5, 60.0, "s"),
-    "min_rate": _num(1.0, 1000.0, "Hz"),
-    "max_attitude_age": _num(0.001, 1.0, "s"),
-    "ardupilot_handback": _one_of("prior", "loiter", "alt_hold"),
-    "ardupilot_fallback": _one_of("loiter", "alt_hold"),
-}
-_SECTIONS = {
+SECTIONS: dict[str, type] = {
     "identification": IdentificationParams,
     "characterization": CharacterizationParams,
     "reorientation": ReorientationParams,
     "vehicle": VehicleParams,
 }
+
+
+def declarations(cls: type) -> dict[str, Field]:
+    """A section's declared parameters, name → :class:`Field` (default included)."""
+    out = {}
+    for f in fields(cls):
+        default = f.default if f.default_factory is MISSING else f.default_factory()
+        out[f.name] = replace(f.metadata["spec"], default=default)
+    return out
+
+
+# Every key's kind, range and unit (keys are unique across sections)
+SPEC: dict[str, Field] = {k: v for cls in SECTIONS.values() for k, v in declarations(cls).items()}
 
 
 def range_of(key: str) -> tuple:
@@ -197,23 +279,21 @@ def range_of(key: str) -> tuple:
 
 
 def _schema(cls) -> dict[str, Field]:
-    """The section's schema: every field optional, defaulting to the dataclass's value."""
-    defaults = cls()
-    return {f.name: replace(SPEC[f.name], optional=True, default=getattr(defaults, f.name))
-            for f in fields(cls)}  # fmt: skip
+    """The section's schema: every field optional, defaulting to its declared value."""
+    return {name: replace(spec, optional=True) for name, spec in declarations(cls).items()}
 
 
 def params_from_dict(data: dict, source: str = "<dict>") -> PipelineParams:
     """Validated :class:`PipelineParams` from a dict laid out like params/pipeline.toml."""
     problems: list[str] = []
-    unknown = set(data) - set(_SECTIONS) - {"fuzzy", "description"}
+    unknown = set(data) - set(SECTIONS) - {"fuzzy", "description"}
     if unknown:
-        allowed = ", ".join([*_SECTIONS, "fuzzy", "description"])
+        allowed = ", ".join([*SECTIONS, "fuzzy", "description"])
         problems.append(f"{source}: unknown section(s) {sorted(unknown)} (allowed: {allowed})")
     if "fuzzy" not in data:
         problems.append(f"{source}: missing section [fuzzy] (the Mamdani system)")
     out = PipelineParams(source=source)
-    for name, cls in _SECTIONS.items():
+    for name, cls in SECTIONS.items():
         values, found = validate(data.get(name, {}), _schema(cls), source, name + ".")
         problems += found
         if not found:

@@ -66,7 +66,7 @@ def test_what_a_sample_derives_from_its_attitude_matches_scipys_rotation():
 
 def test_detection_latches_once_per_spike_and_clears_on_recovery():
     bus = Bus()
-    node = CollisionIdentification(bus, IdentificationParams())
+    node = CollisionIdentification(bus, IdentificationParams(detector="thesis"))
     flags, detections = [], []
     bus.subscribe(topics.DETECTION_FLAG, lambda m: flags.append(m.collision))
     bus.subscribe(topics.COLLISION_DETECTED, detections.append)

@@ -89,3 +89,62 @@ def test_controller_gains_validate(tmp_path):
     with pytest.raises(ParamError, match=r"'rate' got -5"):
         load_controllers(p)
     assert load_controllers().rate == 200.0
+
+
+# ----- the pipeline's parameters: declared once (crp_onboard.params) -------------------------
+
+
+def test_pipeline_defaults_are_the_shipped_file():
+    """The dataclasses' defaults, the validator and params/pipeline.toml cannot disagree: the
+    file is written from the declarations, and loading it gives the defaults."""
+    from crp_onboard import paramdoc
+    from crp_onboard.params import SECTIONS, PipelineParams, load_params
+
+    assert paramdoc.main(["--check"]) == 0, "run python -m crp_onboard.paramdoc"
+    shipped, default = load_params(), PipelineParams()
+    for section in SECTIONS:
+        a, b = getattr(shipped, section), getattr(default, section)
+        for name in vars(b):
+            assert np.array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name))), (
+                f"[{section}].{name}"
+            )
+
+
+def test_every_pipeline_parameter_is_declared_with_range_unit_and_description():
+    from crp_onboard.params import SECTIONS, declarations
+
+    for section, cls in SECTIONS.items():
+        for name, spec in declarations(cls).items():
+            assert len(spec.description) > 15, f"[{section}].{name}: no description"
+            if spec.kind in ("float", "int", "array"):
+                assert spec.low is not None and spec.high is not None, f"[{section}].{name}"
+                assert spec.low <= np.min(spec.default) and np.max(spec.default) <= spec.high
+            if spec.kind == "str":
+                assert spec.default in spec.choices, f"[{section}].{name}"
+
+
+def test_a_partial_pipeline_file_takes_the_shipped_defaults(tmp_path):
+    """A file with one key changed runs the shipped pipeline otherwise (the robust detector,
+    not the thesis's: a partial file once silently switched detectors)."""
+    from crp_onboard.params import DEFAULT_FILE, load_params
+
+    text = DEFAULT_FILE.read_text(encoding="utf-8")
+    fuzzy = text[text.index("[fuzzy.output]") :]
+    partial = tmp_path / "partial.toml"
+    partial.write_text("[reorientation]\ntimeout = 2.0\n\n" + fuzzy, encoding="utf-8")
+    p = load_params(partial)
+    assert p.reorientation.timeout == 2.0
+    assert p.identification.detector == "robust"
+    assert p.reorientation.vertical_damping == load_params().reorientation.vertical_damping
+
+
+def test_a_changed_declaration_is_caught_until_the_file_is_rewritten(monkeypatch, tmp_path):
+    from crp_onboard import paramdoc
+
+    toml = tmp_path / "pipeline.toml"
+    toml.write_text(paramdoc.TOML_FILE.read_text(encoding="utf-8").replace(
+        "timeout = 3.0", "timeout = 4.0"), encoding="utf-8")  # fmt: skip
+    monkeypatch.setattr(paramdoc, "TOML_FILE", toml)
+    assert paramdoc.main(["--check"]) == 1
+    assert paramdoc.main([]) == 0 and paramdoc.main(["--check"]) == 0
+    assert "\ntimeout = 3.0\n" in toml.read_text(encoding="utf-8")
