@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import re
 import sys
@@ -62,6 +63,60 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
+
+
+def number(low: float, high: float, unit: str = "", *, low_open: bool = False,
+           what: str = "a number") -> Callable[[str], float]:  # fmt: skip
+    """A finite number in [low, high] (``low_open``: (low, high]) as an argparse type: NaN,
+    infinities and values outside are refused as the argument is parsed, before any work."""
+    unit_text = f" {unit}" if unit else ""
+    allowed = f"{'(' if low_open else '['}{low:g}, {high:g}]{unit_text}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            msg = f"expected {what} in {allowed}, got {text!r}"
+            raise argparse.ArgumentTypeError(msg) from None
+        below = value <= low if low_open else value < low
+        if not math.isfinite(value) or below or value > high:
+            raise argparse.ArgumentTypeError(f"must be {what} in {allowed}, got {text!r}")
+        return value
+
+    parse.__name__ = "number"  # argparse names the type in its messages
+    return parse
+
+
+def whole(low: int, high: int, what: str = "a whole number") -> Callable[[str], int]:
+    """An integer in [low, high] as an argparse type (the range said in one line, never the
+    list of every allowed value)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected {what} in [{low}, {high}], got {text!r}"
+            ) from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be {what} in [{low}, {high}], got {value}")
+        return value
+
+    parse.__name__ = "whole"
+    return parse
+
+
+# A seed is whatever numpy's SeedSequence takes, kept to 32 bits so that it prints short
+seed = whole(0, 2**32 - 1, "a seed")
+# MAVLink system and component ids (0 is the broadcast address, never one's own)
+mavlink_id = whole(1, 255, "a MAVLink id")
+
+
+def local_jobs(text: str) -> int:
+    """Local worker processes: at least 1 and at most this machine's cores (more processes
+    than cores only slow a CPU-bound study; a cluster is sized by its workers, --scheduler)."""
+    cores = os.cpu_count() or 1
+    return whole(1, cores, f"a number of processes (this machine has {cores} cores)")(text)
 
 
 _NETWORK = re.compile(r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):(?P<host>[^:]*):(?P<port>[^:]*)$")

@@ -6,7 +6,16 @@ when their subcommand runs.
 
 from __future__ import annotations
 
-from bridge.cli import add_signing, command, in_file, mavlink_url, out_file, out_file_or_dir
+from bridge.cli import (
+    add_signing,
+    command,
+    in_file,
+    mavlink_id,
+    mavlink_url,
+    number,
+    out_file,
+    out_file_or_dir,
+)
 
 
 def _add_onboard(sub) -> None:
@@ -42,16 +51,17 @@ def _add_onboard(sub) -> None:
     p.add_argument("--no-named-value-float", action="store_true",
                    help="do not mirror the status as NAMED_VALUE_FLOAT")  # fmt: skip
     add_signing(p, default_link=1)
-    p.add_argument("--system-id", type=int, default=1, choices=range(1, 256), metavar="1-255",
+    p.add_argument("--system-id", type=mavlink_id, default=1, metavar="1-255",
                    help="the vehicle's system id [1]")  # fmt: skip
-    p.add_argument("--component-id", type=int, default=191, choices=range(1, 256),
+    p.add_argument("--component-id", type=mavlink_id, default=191,
                    metavar="1-255", help="this component's id [191]")  # fmt: skip
-    p.add_argument("--target-system", type=int, choices=range(1, 256), metavar="1-255",
+    p.add_argument("--target-system", type=mavlink_id, metavar="1-255",
                    help="the autopilot's system id; everything from any other system is "
                    "dropped and counted [--system-id]")  # fmt: skip
-    p.add_argument("--target-component", type=int, choices=range(1, 256), metavar="1-255",
+    p.add_argument("--target-component", type=mavlink_id, metavar="1-255",
                    help="the autopilot's component id [from its first HEARTBEAT]")  # fmt: skip
-    p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
+    p.add_argument("--duration", type=number(0.0, 1e7, "s", low_open=True),
+                   help="stop after this many seconds of wall time")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no console messages")
 
 
@@ -73,7 +83,7 @@ def _add_replay(sub) -> None:
                    help="pipeline parameter file [params/pipeline.toml]")  # fmt: skip
     p.add_argument("--no-characterization", action="store_true")
     p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
-    p.add_argument("--min-rate", type=float, metavar="HZ",
+    p.add_argument("--min-rate", type=number(1.0, 1000.0, "Hz"), metavar="HZ",
                    help="slowest IMU/attitude rate detection accepts [pipeline's]")  # fmt: skip
 
 

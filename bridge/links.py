@@ -10,14 +10,11 @@ never mix, and robust parsing, so that a bad frame is reported and skipped rathe
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 import time
 from collections import Counter
 from collections.abc import Iterator
 from typing import Protocol
-
-os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
 
 from bridge.framing import FrameStream, encode, read_frames
 

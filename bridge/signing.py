@@ -39,7 +39,10 @@ def load_key(path: str | Path) -> bytes:
             f"{p}: signing key readable by others (mode {stat.S_IMODE(mode):03o}); "
             f"allowed: readable by its owner only (chmod 600 {p})"
         )
-    text = p.read_text().strip()
+    try:
+        text = p.read_text(encoding="utf-8").strip()
+    except UnicodeDecodeError:
+        raise ValueError(f"{p}: not a text key file (64 hex digits or a passphrase)") from None
     if not text:
         raise ValueError(f"{p}: empty signing key file")
     if len(text) == 64 and all(c in "0123456789abcdefABCDEF" for c in text):

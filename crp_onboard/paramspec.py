@@ -147,9 +147,14 @@ def read_toml(path: Path | str, what: str = "parameter file") -> dict:
     """The TOML of ``path`` as a dict; ParamError if it is missing or not TOML."""
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ParamError(f"{path}: no such {what}") from None
+    except IsADirectoryError:
+        raise ParamError(f"{path}: a folder, not a {what}") from None
+    except UnicodeDecodeError as exc:
+        raise ParamError(f"{path}: not UTF-8 text (byte {exc.start}): a {what} is TOML, "
+                         "which is UTF-8") from None  # fmt: skip
     except tomllib.TOMLDecodeError as exc:
         raise ParamError(f"{path}: not valid TOML: {exc}") from None
 

@@ -13,16 +13,28 @@ from bridge.cli import (
     command,
     floats,
     in_file,
+    local_jobs,
     mavlink_url,
+    number,
     out_dir,
     out_file,
     positive_int,
+    seed,
 )
+
+# Longest simulated times accepted, so a typo cannot start a run that never ends: a collision
+# trial lasts seconds (the thesis's recovery timeout is 3 s); the demo and a lockstep flight run
+# as fast as the machine allows (a minute of flight is ~1 min of work); a real-time SITL serves a
+# flight session (a week)
+MAX_TRIAL_S = 600.0
+MAX_DEMO_S = 600.0
+MAX_SITL_S = 7 * 86400.0
 
 
 def add_workers(p) -> None:
     """Where the trials of a study run (:mod:`sitl.runner`): local processes or a Dask cluster."""
-    p.add_argument("--jobs", type=positive_int, help="local worker processes [all cores]")
+    p.add_argument("--jobs", type=local_jobs, help="local worker processes, at most the cores "
+                   "[all cores]")  # fmt: skip
     p.add_argument("--scheduler", metavar="URL",
                    help="run on a Dask cluster instead, e.g. tcp://HOST:8786 (pip install "
                    "'crp[cluster]')")  # fmt: skip
@@ -43,11 +55,16 @@ def _add_simulate(sub) -> None:
         "(fig3-4, fig3-5, fig3-6, fig3-7, navi-direct); flags below override it",
     )
     p.add_argument("--vehicle", help="vehicle preset (navi, spiri) or TOML file [navi]")
-    p.add_argument("--zeta", type=float, help="inclination ζ, degrees (+ into the wall)")
-    p.add_argument("--speed", type=float, help="incoming speed Ẋ_C, m/s")
-    p.add_argument("--psi", type=float, help="heading relative to the wall normal, degrees")
-    p.add_argument("--friction", type=float, help="Coulomb coefficient μ_C (0: no friction)")
-    p.add_argument("--duration", type=float, help="simulated time, s")
+    p.add_argument("--zeta", type=number(-90.0, 90.0, "deg"),
+                   help="inclination ζ, degrees (+ into the wall)")  # fmt: skip
+    p.add_argument("--speed", type=number(0.0, 20.0, "m/s", low_open=True),
+                   help="incoming speed Ẋ_C, m/s")  # fmt: skip
+    p.add_argument("--psi", type=number(-180.0, 180.0, "deg"),
+                   help="heading relative to the wall normal, degrees")  # fmt: skip
+    p.add_argument("--friction", type=number(0.0, 5.0),
+                   help="Coulomb coefficient μ_C (0: no friction)")  # fmt: skip
+    p.add_argument("--duration", type=number(0.0, MAX_TRIAL_S, "s", low_open=True),
+                   help="simulated time, s")  # fmt: skip
     p.add_argument(
         "--after-contact",
         choices=("attitude", "position"),
@@ -56,12 +73,13 @@ def _add_simulate(sub) -> None:
     )
     p.add_argument(
         "--rotor-shutoff",
-        type=float,
+        type=number(0.0, 10.0, "s", low_open=True),
         metavar="TAU",
         help="rotors decay to zero after first contact with this time constant, s "
         "(Spiri's ESC power-off, §4.1.4)",
     )
-    p.add_argument("--record-dt", type=float, default=0.001, help="recording step, s [0.001]")
+    p.add_argument("--record-dt", type=number(1e-4, 1.0, "s"), default=0.001,
+                   help="recording step, s [0.001]")  # fmt: skip
     p.add_argument("--out", default="out", type=out_dir, help="output folder [out]")
     p.add_argument("--animate", action="store_true", help="also write a GIF animation")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
@@ -87,16 +105,20 @@ def _add_sweep(sub) -> None:
     _add_batch_options(p)
     p.add_argument("--psi", type=floats, default=(0.0, 45.0), help="headings, deg [0,45]")
     p.add_argument("--speeds", type=floats, help="speeds, m/s [0.5,1,1.5,1.75,2,2.25,2.5]")
-    p.add_argument("--zeta-min", type=float, default=-30.0, help="ζ grid start, deg [-30]")
-    p.add_argument("--zeta-max", type=float, default=30.0, help="ζ grid end, deg [30]")
-    p.add_argument("--zeta-step", type=float, default=2.5, help="ζ grid step, deg [2.5]")
+    p.add_argument("--zeta-min", type=number(-90.0, 90.0, "deg"), default=-30.0,
+                   help="ζ grid start, deg [-30]")  # fmt: skip
+    p.add_argument("--zeta-max", type=number(-90.0, 90.0, "deg"), default=30.0,
+                   help="ζ grid end, deg [30]")  # fmt: skip
+    p.add_argument("--zeta-step", type=number(0.01, 180.0, "deg"), default=2.5,
+                   help="ζ grid step, deg [2.5]")  # fmt: skip
     p.add_argument(
         "--friction",
         choices=("both", "on", "off"),
         default="both",
         help="with the vehicle's μ_C, without (μ_C = 0), or both [both]",
     )
-    p.add_argument("--duration", type=float, default=1.5, help="simulated time per trial, s")
+    p.add_argument("--duration", type=number(0.0, MAX_TRIAL_S, "s", low_open=True), default=1.5,
+                   help="simulated time per trial, s [1.5]")  # fmt: skip
     p.add_argument("--out", default="out/sweep", type=out_dir, help="output folder [out/sweep]")
     p.add_argument("--json", action="store_true", help="also write sweep.json")
     p.add_argument("--no-plots", action="store_true", help="do not write the PNGs")
@@ -133,7 +155,7 @@ def _add_sitl(sub) -> None:
     p.add_argument("--vehicle", help="vehicle preset or TOML file [the scenario's]")
     p.add_argument(
         "--wall-distance",
-        type=float,
+        type=number(0.1, 1000.0, "m"),
         metavar="M",
         help="put the wall (the thesis's YZ plane, facing the vehicle) at X = M metres "
         "north of home [the scenario's, 1.5]",
@@ -163,11 +185,12 @@ def _add_sitl(sub) -> None:
         help="advance each 200 Hz sample only when the companion's CRP_STATUS "
         "for it has arrived (or after --lockstep-timeout)",
     )
-    p.add_argument("--lockstep-timeout", type=float, default=1.0, help="s of wall time [1.0]")
+    p.add_argument("--lockstep-timeout", type=number(0.0, 3600.0, "s", low_open=True),
+                   default=1.0, help="s of wall time [1.0]")  # fmt: skip
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="speak as PX4 or as ArduCopter: HEARTBEAT, mode numbers and names, "
                    "GUIDED_NOGPS, parameter names (sitl/server/ardupilot.py) [px4]")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="noise seed [0]")
+    p.add_argument("--seed", type=seed, default=0, help="noise seed [0]")
     p.add_argument("--no-noise", action="store_true", help="perfect sensing")
     p.add_argument(
         "--true-state",
@@ -179,7 +202,8 @@ def _add_sitl(sub) -> None:
         "--tlog", type=out_file, help="record every message sent and received to this tlog"
     )
     add_signing(p, default_link=0)
-    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--duration", type=number(0.0, MAX_SITL_S, "s", low_open=True),
+                   help="stop after this many simulated seconds")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no console messages")
 
 
@@ -197,8 +221,9 @@ def _add_demo(sub) -> None:
         default="experiment",
         help="params/sitl or Chapter 3 preset, or a file [experiment: §4.2.2]",
     )
-    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds [5]")
-    p.add_argument("--seed", type=int, default=0, help="IMU noise seed [0]")
+    p.add_argument("--duration", type=number(0.0, MAX_DEMO_S, "s", low_open=True), default=5.0,
+                   help="simulated seconds [5]")  # fmt: skip
+    p.add_argument("--seed", type=seed, default=0, help="IMU noise seed [0]")
     p.add_argument("--out", default="out/demo", type=out_dir, help="output folder [out/demo]")
 
 
@@ -213,8 +238,8 @@ def _add_montecarlo(sub) -> None:
         "conditions; per-trial CSV, JSON summary, plots and an HTML report.",
     )
     p.add_argument("--campaign", choices=("phase", "full", "all"), default="all")
-    p.add_argument("--trials", type=int, default=1000, help="trials per campaign [1000]")
-    p.add_argument("--seed", type=int, default=1, help="seed of the draws and the IMU noise [1]")
+    p.add_argument("--trials", type=positive_int, default=1000, help="trials per campaign [1000]")
+    p.add_argument("--seed", type=seed, default=1, help="seed of the draws and the IMU noise [1]")
     p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
     p.add_argument("--noise", action="store_true", help="our IMU noise (the thesis: perfect)")
     p.add_argument("--detector", choices=("robust", "thesis"),
@@ -278,7 +303,7 @@ def _add_gap(sub) -> None:
                    help="folder with manifest.toml and the trial tlogs, or 'effects'")  # fmt: skip
     p.add_argument("--out", default="out/gap", type=out_dir, help="output folder [out/gap]")
     add_workers(p)
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed, default=0,
                    help="seed of the noise replicas (recorded in the report) [0]")  # fmt: skip
     p.add_argument("--replicas", type=int, default=6,
                    help="sensor-noise re-simulations per trial for the noise band [6]")  # fmt: skip
@@ -319,7 +344,7 @@ def _add_study(sub) -> None:
         "response category (the fuzzy sets' design data) and the detection delay.",
     )
     s.add_argument("--trials", type=positive_int, default=400, help="collisions [400]")
-    s.add_argument("--seed", type=int, default=1, help="seed of the draws [1]")
+    s.add_argument("--seed", type=seed, default=1, help="seed of the draws [1]")
     s.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
     add_workers(s)
     s.add_argument("--csv", metavar="PATH", type=out_file, help="also write one row per trial")
@@ -332,7 +357,7 @@ def _add_study(sub) -> None:
         "faulty link and report detection rate and delay per fault level.",
     )
     s.add_argument("--trials", type=positive_int, default=40, help="collisions per level [40]")
-    s.add_argument("--seed", type=int, default=1, help="seed of the draws and faults [1]")
+    s.add_argument("--seed", type=seed, default=1, help="seed of the draws and faults [1]")
     add_workers(s)
     s = command(
         studies,
@@ -347,7 +372,7 @@ def _add_study(sub) -> None:
     s.add_argument("--value", action="append", default=[], metavar="NAME=X",
                    help="its parameter values, e.g. coefficient=0.05 (repeatable)")  # fmt: skip
     s.add_argument("--trials", type=positive_int, default=8, help="trials [8]")
-    s.add_argument("--seed", type=int, default=1, help="seed of the draws and the noise [1]")
+    s.add_argument("--seed", type=seed, default=1, help="seed of the draws and the noise [1]")
     s.add_argument("--no-noise", action="store_true", help="perfect sensing")
     add_workers(s)
 

@@ -15,6 +15,7 @@ scheduler is Dask's ``distributed.comm.timeouts.connect``.
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -26,6 +27,12 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+def max_local_jobs() -> int:
+    """The most local processes a study may start: 4 × the cores (the command line allows the
+    cores; a caller oversubscribing on purpose gets a little more, never thousands)."""
+    return 4 * (os.cpu_count() or 1)
+
+
 @dataclass(frozen=True)
 class Workers:
     """Where a study's trials run: ``jobs`` local processes (None: every core; 1: in this
@@ -35,8 +42,15 @@ class Workers:
     scheduler: Any = None
 
     def __post_init__(self) -> None:
-        if self.jobs is not None and self.jobs < 1:
-            raise ValueError(f"jobs must be at least 1, got {self.jobs}")
+        cap = max_local_jobs()
+        if self.jobs is not None and not 1 <= self.jobs <= cap:
+            raise ValueError(f"jobs must be in [1, {cap}] (4 × the cores), got {self.jobs}")
+
+
+def _ignore_interrupt() -> None:
+    """A worker leaves Ctrl-C to the parent, which stops the pool and says so once (a worker
+    that took it too would print its own traceback, one per process)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class Runner:
@@ -89,7 +103,9 @@ class Runner:
                     bar.update(1)
                 return out
             if self._pool is None:
-                self._pool = ProcessPoolExecutor(max_workers=self.jobs)
+                self._pool = ProcessPoolExecutor(
+                    max_workers=min(self.jobs, len(tasks)), initializer=_ignore_interrupt
+                )
             # chunks amortise the pickling; small enough that every worker stays busy
             chunk = max(1, min(8, len(tasks) // (4 * self.jobs)))
             out = []

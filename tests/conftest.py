@@ -1,13 +1,22 @@
-"""Shared fixtures. The numba kernel compiles on first use (cached in ~/.cache/crp/numba)."""
+"""Shared fixtures. The numba kernel compiles on first use (cached in ~/.cache/crp/numba).
+
+The tests' own MAVLink clients (pymavlink's mavutil, as a ground station would use it) speak
+MAVLink 2 from the first byte. pymavlink picks its wire version from MAVLINK20 when mavutil is
+first imported, so it is set here, once, before any test module imports pymavlink: whichever
+file pytest collects first, every client is the same. crp's own links do not depend on it (they
+frame and parse with crp's MAVLink 2 dialect themselves).
+"""
 
 from __future__ import annotations
 
 import os
+
+os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("MPLBACKEND", "Agg")
+
 from pathlib import Path
 
 import pytest
-
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 from sitl.control.gains import load_controllers
 from sitl.vehicle import load_vehicle

@@ -132,3 +132,36 @@ def test_first_peak_is_the_first_held_maximum():
     x = np.exp(-(((t - 0.05) / 0.01) ** 2)) + 2.0 * np.exp(-(((t - 0.2) / 0.01) ** 2))
     i, v = first_peak(t, x, hold=0.05)
     assert t[i] == pytest.approx(0.05) and v == pytest.approx(1.0)
+
+
+def test_demo_plot_names_phases_modes_and_parts_contact_from_detection(tmp_path):
+    """The demo's figure as a flight engineer reads it: phases by name, the autopilot's modes
+    as named bands, the wall distance, and the contact (shaded) apart from the detection."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from sitl.studies import demo
+    from sitl.studies.flight import fly
+
+    flight = fly("fig3-5", 0.6, companion="inprocess", seed=0, warmup=1.0)
+    plain = fly("fig3-5", 0.6, companion=None, seed=0)
+    captured = {}
+    original = plt.close
+    plt.close = lambda fig: captured.setdefault("fig", fig)
+    try:
+        demo.plot(flight, plain, tmp_path / "demo.png")
+    finally:
+        plt.close = original
+    fig = captured["fig"]
+    axes = fig.axes
+    labels = [a.get_ylabel() for a in axes]
+    assert "CM to wall (m)" in labels and "horizontal accel. (g)" in labels
+    phase_ax = next(a for a in axes if a.get_ylabel() == "CRP phase")
+    assert {t.get_text() for t in phase_ax.get_yticklabels()} >= {"idle", "stage 2", "recovered"}
+    names = {t.get_text() for t in axes[0].texts}
+    assert "OFFBOARD" in names  # the take-over is a named band
+    detection = [t.get_text() for a in axes for t in a.texts if t.get_text().startswith("t_D")]
+    assert detection and "ms" in detection[0]
+    assert (tmp_path / "demo.png").stat().st_size > 10_000

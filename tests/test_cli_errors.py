@@ -29,7 +29,7 @@ def _one_line_error(capsys, *needles: str) -> str:
         (["sitl", "--out", "bogus:thing"], ["--out", "'bogus:thing'", "udpin:HOST:PORT"]),
         (["onboard", "--connect", "/dev/ttyUSB0:fast"], ["--connect", "baud rate", "'fast'"]),
         (["onboard", "--connect", "udpin:127.0.0.1:1", "--system-id", "0"], ["--system-id"]),
-        (["sweep", "--jobs", "0"], ["--jobs", "at least 1"]),
+        (["sweep", "--jobs", "0"], ["--jobs", "got 0", "[1, "]),
         (["montecarlo", "--trials", "x"], ["--trials", "'x'"]),
         (["replay", "no-such.tlog"], ["no-such.tlog", "no such file"]),
         (["simulate", "--speeed", "1"], ["unrecognized arguments", "--speeed"]),
@@ -149,3 +149,78 @@ def test_synthetic_logs_runs_on_the_workers_it_is_given(tmp_path, capsys):
         "manifest.toml", "t01.tlog", "t02.tlog", "t03.tlog"
     ]  # fmt: skip
     assert "wrote 3 trials" in capsys.readouterr().out
+
+
+# The bad values a new user tried (issue 28): each is refused as the arguments are parsed,
+# before any work, in one line naming the argument, the value and what is allowed.
+BAD_VALUES = [
+    (["study", "indicators", "--trials", "2", "--jobs", "100000"], ["--jobs", "100000", "cores"]),
+    (["sweep", "--jobs", "100000"], ["--jobs", "100000"]),
+    (["sweep", "--zeta-step", "1e-9"], ["--zeta-step", "1e-9", "[0.01, 180] deg"]),
+    (["sweep", "--zeta-step", "nan"], ["--zeta-step", "'nan'"]),
+    (["sweep", "--duration", "-1"], ["--duration", "'-1'", "(0, 600] s"]),
+    (["sweep", "--speeds", "1,inf"], ["--speeds", "finite"]),
+    (["sweep", "--zeta-min", "10", "--zeta-max", "-10"], ["--zeta-min <= --zeta-max"]),
+    (
+        [
+            "sweep",
+            "--zeta-step",
+            "0.01",
+            "--zeta-min",
+            "-90",
+            "--zeta-max",
+            "90",
+            "--psi",
+            "0,5,10,15,20,25,30",
+        ],
+        ["trials", "at most 1,000,000", "--zeta-step"],
+    ),
+    (["demo", "--duration", "nan"], ["--duration", "'nan'"]),
+    (["demo", "--duration", "-1"], ["--duration", "'-1'"]),
+    (["demo", "--duration", "1e9"], ["--duration", "'1e9'", "(0, 600] s"]),
+    (["sitl", "--duration", "nan"], ["--duration", "'nan'"]),
+    (["sitl", "--duration", "-1"], ["--duration", "'-1'"]),
+    (["sitl", "--lockstep-timeout", "0"], ["--lockstep-timeout", "'0'"]),
+    (["sitl", "--wall-distance", "inf"], ["--wall-distance", "'inf'"]),
+    (["onboard", "--connect", "udpin:127.0.0.1:1", "--duration", "nan"], ["--duration", "'nan'"]),
+    (["onboard", "--connect", "udpin:127.0.0.1:1", "--duration", "-1"], ["--duration", "'-1'"]),
+    (
+        ["onboard", "--connect", "udpin:127.0.0.1:1", "--system-id", "0"],
+        ["--system-id", "[1, 255]", "got 0"],
+    ),
+    (
+        ["onboard", "--connect", "udpin:127.0.0.1:1", "--target-component", "256"],
+        ["--target-component", "[1, 255]"],
+    ),
+    (["montecarlo", "--seed", "-1"], ["--seed", "got -1", "[0, 4294967295]"]),
+    (["montecarlo", "--trials", "0"], ["--trials", "at least 1"]),
+    (["simulate", "--speed", "nan"], ["--speed", "'nan'"]),
+    (["simulate", "--zeta", "400"], ["--zeta", "'400'", "[-90, 90] deg"]),
+    (["simulate", "--record-dt", "0"], ["--record-dt", "'0'"]),
+    (["study", "indicators", "--seed", "x"], ["--seed", "'x'"]),
+    (["replay", "pyproject.toml", "--min-rate", "inf"], ["--min-rate", "'inf'"]),
+]
+
+
+@pytest.mark.parametrize(("argv", "needles"), BAD_VALUES, ids=[" ".join(a) for a, _ in BAD_VALUES])
+def test_bad_values_are_refused_before_work(argv, needles, capsys, monkeypatch):
+    from sitl.runner import Runner
+
+    def no_work(*args, **kwargs):
+        raise AssertionError(f"crp {' '.join(argv)} started its trials")
+
+    monkeypatch.setattr(Runner, "map", no_work)
+    code = None
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 2
+    _one_line_error(capsys, *needles)
+
+
+def test_a_file_that_is_not_utf8_names_the_file(tmp_path, capsys):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes("# vitesse d'approche \xe9\nspeed = 1.0\n".encode("latin-1"))
+    assert main(["simulate", "--preset", str(bad), "--no-plot"]) == 2
+    _one_line_error(capsys, "latin1.toml", "not UTF-8")

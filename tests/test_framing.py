@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
@@ -134,7 +133,6 @@ def test_encode_keeps_pymavlinks_frame_at_the_edges_and_signs_as_pymavlink_does(
 def test_the_sitl_and_the_companion_number_their_frames_as_a_client_counts_them(tmp_path):
     """pymavlink's loss accounting (what MAVProxy's link stats show) over a recorded flight:
     every sender's sequence numbers run on with no gap."""
-    os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
     tlog = tmp_path / "f.tlog"

@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import math
-import os
 import struct
 import time
 
 import numpy as np
 import pytest
-
-os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from bridge.echo import EchoCompanion
@@ -256,14 +253,18 @@ def test_tlog_records_both_directions(tmp_path):
     ("argv", "message"),
     [
         (["--wall-distance", "0.2"], "within the vehicle's bumper reach"),
-        (["--wall-distance", "-1"], "--wall-distance must be in [0.1, 1000] m"),
-        (["--lockstep", "--lockstep-timeout", "0"], "--lockstep-timeout must be positive"),
+        (["--wall-distance", "-1"], "--wall-distance: must be a number in [0.1, 1000] m"),
+        (["--lockstep", "--lockstep-timeout", "0"], "--lockstep-timeout: must be a number in (0,"),
     ],
 )
 def test_crp_sitl_rejects_bad_options_with_a_reason(argv, message, capsys):
     from bridge.cli import main
 
-    assert main(["sitl", "--quiet", "--duration", "0.1", *argv]) == 2
+    try:
+        code = main(["sitl", "--quiet", "--duration", "0.1", *argv])
+    except SystemExit as exc:  # refused as the arguments are parsed
+        code = exc.code
+    assert code == 2
     assert message in capsys.readouterr().err
 
 

@@ -4,10 +4,8 @@ as QGroundControl on 14550 watches a companion through PX4's MAVLink forwarding:
 
 from __future__ import annotations
 
-import os
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from bridge.dialect import load as load_dialect

@@ -6,9 +6,9 @@ is built (``setup.py``: into the wheel, or into this folder for an editable inst
 imports it when that hash is the XML's; otherwise (the XML was edited since the install) it
 generates the module once into ``~/.cache/crp/dialect/``, keyed by the XML and the pymavlink
 version, so the module in use always matches the XML in this folder. The generated code is
-self-contained: it does not depend on the pymavlink version that runs it. Set ``MAVLINK20=1``
-before pymavlink is imported anywhere (``bridge.links`` does) so that connections speak MAVLink
-2 from the first byte.
+self-contained: it does not depend on the pymavlink version that runs it, nor on pymavlink's
+MAVLINK20 setting: crp's links frame, sign and parse with this module alone (MAVLink 2), so no
+crp module sets an environment variable as a side effect of being imported.
 """
 
 from __future__ import annotations
@@ -25,8 +25,6 @@ from functools import cache
 from importlib.metadata import version
 from pathlib import Path
 from types import ModuleType
-
-os.environ.setdefault("MAVLINK20", "1")
 
 XML = Path(__file__).with_name("crp.xml")
 # The module made at build time, and the marker of its first line

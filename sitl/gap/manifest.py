@@ -94,7 +94,9 @@ def load_manifest(folder_or_file: str | Path) -> Manifest:
     if path.is_dir():
         path = path / "manifest.toml"
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ParamError(f"{path}: not UTF-8 text (byte {exc.start}): a manifest is TOML") from None
     except FileNotFoundError:
         raise ParamError(
             f"{path}: no manifest (crp gap needs manifest.toml beside the logs; see docs/gap.md)"

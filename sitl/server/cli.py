@@ -20,8 +20,6 @@ def run(args) -> int:
     scenario = load_sitl_scenario(args.scenario)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
     if args.wall_distance is not None:
-        if not 0.1 <= args.wall_distance <= 1000.0:
-            raise ValueError(f"--wall-distance must be in [0.1, 1000] m, got {args.wall_distance}")
         scenario.wall_distance = args.wall_distance
     reach = float(np.max(np.linalg.norm(vehicle.bumper_centre, axis=1))) + vehicle.bumper_radius
     if scenario.kind != "collision" and scenario.wall_distance - scenario.start[0] <= reach:
@@ -29,10 +27,6 @@ def run(args) -> int:
             f"the wall at X = {scenario.wall_distance:g} m is within the vehicle's bumper reach "
             f"({reach:.2f} m) of the start X = {scenario.start[0]:g} m; move it further north"
         )
-    if args.lockstep_timeout <= 0:
-        raise ValueError(f"--lockstep-timeout must be positive, got {args.lockstep_timeout}")
-    if args.duration is not None and args.duration <= 0:
-        raise ValueError(f"--duration must be positive, got {args.duration}")
     options = ServerOptions(
         endpoints=tuple(args.endpoints or DEFAULT_ENDPOINTS),
         clock=args.clock or "realtime",

@@ -13,6 +13,10 @@ from sitl.scenario import CollisionScenario, load_scenario
 from sitl.trial import run_trial
 from sitl.vehicle import load_vehicle
 
+# The Chapter 3 grid is 700 trials; a grid this large is a typo (a step of 1e-9 once asked for
+# 447 GiB), refused before anything is allocated
+MAX_SWEEP_TRIALS = 1_000_000
+
 
 def _fmt(v) -> str:
     if isinstance(v, float):
@@ -108,22 +112,29 @@ def sweep(args) -> int:
     from sitl.studies.sweep import THESIS_SPEEDS, SweepSpec, run_sweep, write_csv, write_json
 
     lo, hi, step = args.zeta_min, args.zeta_max, args.zeta_step
-    if not (step > 0 and lo <= hi):
-        raise ValueError(
-            f"the ζ grid needs --zeta-min <= --zeta-max and --zeta-step > 0, got {lo}, {hi}, {step}"
-        )
-    zetas = tuple(float(z) for z in np.arange(lo, hi + 1e-9, step))
+    if lo > hi:
+        raise ValueError(f"the ζ grid needs --zeta-min <= --zeta-max, got {lo:g} > {hi:g}")
+    speeds = tuple(args.speeds) if args.speeds else THESIS_SPEEDS
+    bad = [v for v in (*speeds, *args.psi) if not math.isfinite(v)]
+    if bad or any(v <= 0 for v in speeds):
+        given = bad or speeds
+        raise ValueError(f"--speeds must be finite and > 0 m/s and --psi finite, got {given}")
     frictions = {"both": (None, 0.0), "on": (None,), "off": (0.0,)}[args.friction]
+    count = (math.floor((hi - lo) / step + 1e-9) + 1) * len(speeds) * len(args.psi) * len(frictions)
+    if count > MAX_SWEEP_TRIALS:
+        raise ValueError(f"the grid has {count:,} trials (ζ {lo:g}..{hi:g} step {step:g} × "
+                         f"{len(speeds)} speeds × {len(args.psi)} headings × {len(frictions)} "
+                         f"friction settings); at most {MAX_SWEEP_TRIALS:,}: take a larger "
+                         "--zeta-step")  # fmt: skip
+    zetas = tuple(float(z) for z in np.arange(lo, hi + 1e-9, step))
     spec = SweepSpec(
         vehicle=args.vehicle,
         psis=tuple(args.psi),
-        speeds=tuple(args.speeds) if args.speeds else THESIS_SPEEDS,
+        speeds=speeds,
         zetas=zetas,
         frictions=frictions,
         duration=args.duration,
     )
-    if args.jobs is not None and args.jobs < 1:
-        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     rows = run_sweep(spec, jobs=args.jobs, progress=not args.quiet, scheduler=args.scheduler)
     out = Path(args.out)
     written = [write_csv(rows, out / "sweep.csv")]

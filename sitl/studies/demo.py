@@ -72,37 +72,112 @@ def timeline(flight: Flight, plain: Flight) -> str:
     return "\n".join(lines)
 
 
+# CRP_STATUS phases as the plot names them (0: idle, before any collision)
+PHASE_NAMES = {0: "idle", 1: "identified", 2: "characterized", 3: "stage 1", 4: "stage 2",
+               5: "recovered", 6: "aborted"}  # fmt: skip
+_MODE_COLOURS = ("#dbe9f6", "#fde2c8", "#d9f0d3", "#f3d9ec", "#fff3bf", "#e0e0e0")
+
+
+def _spans(t: np.ndarray, labels: list) -> list[tuple[float, float, object]]:
+    """Runs of equal labels as (start, end, label)."""
+    out, k0 = [], 0
+    for k in range(1, len(labels) + 1):
+        if k == len(labels) or labels[k] != labels[k0]:
+            out.append((float(t[k0]), float(t[min(k, len(t) - 1)]), labels[k0]))
+            k0 = k
+    return out
+
+
+def _horizontal_accel_g(f: Flight) -> np.ndarray:
+    """The CM's horizontal acceleration (NED, from the recorded velocity), in g."""
+    v = np.array(f.state)[:, 3:5]
+    t = np.asarray(f.t)
+    return np.linalg.norm(np.gradient(v, t, axis=0), axis=1) / 9.80665
+
+
 def plot(flight: Flight, plain: Flight, path: Path) -> Path:
+    """The flight at a glance: distance to the wall, horizontal position and height, tilt,
+    horizontal acceleration and the pipeline's phase and CRI, with the autopilot's modes as
+    bands and the contact (shaded) told apart from the detection (marked with its delay)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t0 = flight.first_contact
-    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    for f, style, label in ((plain, "--", "no companion"), (flight, "-", "with crp onboard")):
+    wall = flight.server.sim.walls[0] if flight.server is not None else None
+    fig, ax = plt.subplots(5, 1, figsize=(9, 11), sharex=True,
+                           gridspec_kw={"height_ratios": [1.2, 1.2, 1, 1, 1]})  # fmt: skip
+    runs = ((plain, "--", "tab:gray", "no companion"), (flight, "-", "tab:blue", "crp onboard"))
+    for f, style, colour, label in runs:
         t = np.array(f.t) - t0
-        ax[0].plot(t, -f.positions[:, 2], style, label=label)
-        ax[1].plot(t, np.degrees(f.tilt()), style, label=label)
+        pos = f.positions
+        if wall is not None:
+            ax[0].plot(t, [wall.clearance(p) for p in pos], style, color=colour, label=label)
+        ax[1].plot(t, pos[:, 0], style, color=colour, label=f"N, {label}")
+        ax[1].plot(t, pos[:, 1], style, color=colour, alpha=0.5, label=f"E, {label}")
+        ax[1].plot(t, -pos[:, 2], style, color="tab:olive" if f is flight else "tab:gray",
+                   lw=1.0, label=f"height, {label}")  # fmt: skip
+        ax[2].plot(t, np.degrees(f.tilt()), style, color=colour, label=label)
+        ax[3].plot(t, _horizontal_accel_g(f), style, color=colour, label=label)
     st = flight.status
     ts = np.array([m.time_usec * 1e-6 for m in st]) - t0
-    ax[2].step(ts, [m.phase for m in st], where="post", label="CRP phase")
-    ax[2].plot(ts, [m.cri if not math.isnan(m.cri) else np.nan for m in st], label="CRI")
-    ax[0].set_ylabel("height (m)")
-    ax[1].set_ylabel("tilt (deg)")
-    ax[2].set_ylabel("phase / CRI")
-    ax[2].set_xlabel("time after first contact (s); dotted: detection (red), recovered (green)")
+    phases = [int(m.phase) for m in st]
+    ax[4].step(ts, phases, where="post", color="tab:purple", label="CRP phase")
+    ax[4].set_yticks(sorted(PHASE_NAMES), [PHASE_NAMES[k] for k in sorted(PHASE_NAMES)])
+    cri = ax[4].twinx()
+    cri.plot(ts, [m.cri if not math.isnan(m.cri) else np.nan for m in st], color="tab:red",
+             label="CRI")  # fmt: skip
+    cri.set_ylim(-1.05, 1.05)
+    cri.set_ylabel("CRI", color="tab:red")
+    t = np.array(flight.t) - t0
     t_d = flight.detection_time() - t0
     t_r = next((m.time_usec * 1e-6 - t0 for m in st if m.phase in FINISHED), math.nan)
-    for a in ax:
-        a.axvline(0.0, color="k", lw=0.5)
-        a.axvline(t_d, color="tab:red", lw=0.5, ls=":")
+    lo = max(float(t[0]), -1.0)
+    hi = min(float(t[-1]), (t_r if not math.isnan(t_r) else 1.0) + 1.5)
+    # the autopilot's modes as bands on every panel, named on the top one
+    colours: dict[str, str] = {}
+    for a, b, mode in _spans(t, list(flight.mode)):
+        colour = colours.setdefault(mode, _MODE_COLOURS[len(colours) % len(_MODE_COLOURS)])
+        for a_ in ax:
+            a_.axvspan(a, b, color=colour, alpha=0.5, lw=0, zorder=0)
+        if min(b, hi) > max(a, lo):
+            ax[0].text((max(a, lo) + min(b, hi)) / 2, 1.02, mode, ha="center", va="bottom",
+                       transform=ax[0].get_xaxis_transform(), fontsize=8)  # fmt: skip
+    # contact: shaded for as long as a bumper touches; detection: a marker with its delay
+    for c in flight.server.sim.contacts if flight.server is not None else ():
+        end = c.t_end if math.isfinite(c.t_end) else flight.t[-1]
+        for a_ in ax:
+            a_.axvspan(c.t_start - t0, end - t0, color="k", alpha=0.12, lw=0, zorder=1)
+    for a_ in ax:
+        a_.axvline(0.0, color="k", lw=0.8)
+        a_.axvline(t_d, color="tab:red", lw=0.8, ls="--")
         if not math.isnan(t_r):
-            a.axvline(t_r, color="tab:green", lw=0.5, ls=":")
-        a.grid(alpha=0.3)
-        a.legend(loc="best", fontsize=8)
-    ax[0].set_title(f"crp demo: {flight.scenario}, SITL + crp onboard over UDP (lockstep)")
-    fig.tight_layout()
+            a_.axvline(t_r, color="tab:green", lw=0.8, ls="--")
+        a_.grid(alpha=0.3)
+    if not math.isnan(t_d):
+        ax[3].annotate(f"t_D = t_C + {t_d * 1e3:.1f} ms", xy=(t_d, 0.9),
+                       xycoords=("data", "axes fraction"), xytext=(25, -12),
+                       textcoords="offset points", color="tab:red", fontsize=8,
+                       arrowprops={"arrowstyle": "->", "color": "tab:red"})  # fmt: skip
+    if not math.isnan(t_r):
+        ax[4].annotate(f"recovered, t_C + {t_r:.3f} s", xy=(t_r, 0.85),
+                       xycoords=("data", "axes fraction"), xytext=(8, 0),
+                       textcoords="offset points", color="tab:green", fontsize=8)  # fmt: skip
+    ax[0].set_ylabel("CM to wall (m)")
+    ax[1].set_ylabel("position (m)")
+    ax[2].set_ylabel("tilt (deg)")
+    ax[3].set_ylabel("horizontal accel. (g)")
+    ax[4].set_ylabel("CRP phase")
+    ax[4].set_xlabel("time after first contact t_C (s)")
+    for a_ in ax[:4]:
+        a_.legend(loc="upper right", fontsize=7, ncol=2)
+    ax[4].set_xlim(lo, hi)
+    fig.text(0.01, 0.005, "grey: a bumper on the wall; black: first contact t_C; dashed: "
+             "detection t_D (red) and recovered (green); bands: the autopilot's mode",
+             fontsize=7, va="bottom")  # fmt: skip
+    fig.suptitle(f"crp demo: {flight.scenario}, SITL + crp onboard over UDP (lockstep)")
+    fig.tight_layout(rect=(0, 0.015, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
