@@ -41,6 +41,8 @@ def add_workers(p) -> None:
 
 
 def _add_simulate(sub) -> None:
+    # ζ, speed and heading are checked with the rest of the scenario (sitl.scenario), which
+    # refuses NaN and values out of range in one line before the trial runs
     p = command(
         sub,
         "simulate",
@@ -55,12 +57,9 @@ def _add_simulate(sub) -> None:
         "(fig3-4, fig3-5, fig3-6, fig3-7, navi-direct); flags below override it",
     )
     p.add_argument("--vehicle", help="vehicle preset (navi, spiri) or TOML file [navi]")
-    p.add_argument("--zeta", type=number(-90.0, 90.0, "deg"),
-                   help="inclination ζ, degrees (+ into the wall)")  # fmt: skip
-    p.add_argument("--speed", type=number(0.0, 20.0, "m/s", low_open=True),
-                   help="incoming speed Ẋ_C, m/s")  # fmt: skip
-    p.add_argument("--psi", type=number(-180.0, 180.0, "deg"),
-                   help="heading relative to the wall normal, degrees")  # fmt: skip
+    p.add_argument("--zeta", type=float, help="inclination ζ, degrees (+ into the wall)")
+    p.add_argument("--speed", type=float, help="incoming speed Ẋ_C, m/s")
+    p.add_argument("--psi", type=float, help="heading relative to the wall normal, degrees")
     p.add_argument("--friction", type=number(0.0, 5.0),
                    help="Coulomb coefficient μ_C (0: no friction)")  # fmt: skip
     p.add_argument("--duration", type=number(0.0, MAX_TRIAL_S, "s", low_open=True),

@@ -43,11 +43,15 @@ def test_simulate_json_and_animation(tmp_path, capsys):
         (["simulate", "--preset", "nope"], "unknown scenario 'nope'"),
         (["simulate", "--preset", "fig3-4", "--vehicle", "navy"], "unknown vehicle 'navy'"),
         (["sweep", "--zeta-min", "10", "--zeta-max", "0"], "--zeta-min <= --zeta-max"),
-        (["sweep", "--zeta-step", "0"], "--zeta-step > 0"),
+        (["sweep", "--zeta-step", "0"], "--zeta-step: must be a number in [0.01, 180] deg"),
     ],
 )
 def test_bad_input_is_a_clear_error(argv, message, capsys):
-    assert main(argv) == 2
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # refused as the arguments are parsed
+        code = exc.code
+    assert code == 2
     assert message in capsys.readouterr().err
 
 
