@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -27,6 +28,12 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+def max_local_jobs() -> int:
+    """The most local processes a study may start: 4 × the cores (the command line allows the
+    cores; a caller oversubscribing on purpose gets a little more, never thousands)."""
+    return 4 * (os.cpu_count() or 1)
+
+
 @dataclass(frozen=True)
 class Workers:
     """Where a study's trials run: ``jobs`` local processes (None: every core; 1: in this
@@ -36,8 +43,22 @@ class Workers:
     scheduler: Any = None
 
     def __post_init__(self) -> None:
-        if self.jobs is not None and self.jobs < 1:
-            raise ValueError(f"jobs must be at least 1, got {self.jobs}")
+        cap = max_local_jobs()
+        if self.jobs is not None and not 1 <= self.jobs <= cap:
+            raise ValueError(f"jobs must be in [1, {cap}] (4 × the cores), got {self.jobs}")
+
+
+def _ignore_interrupt() -> None:
+    """A worker leaves Ctrl-C to the parent, which stops the pool and says so once (a worker
+    that took it too would print its own traceback, one per process)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _start_worker(prepare: Callable[[], Any] | None) -> None:
+    """A spawned worker's start: Ctrl-C left to the parent, then ``prepare`` if given."""
+    _ignore_interrupt()
+    if prepare is not None:
+        prepare()
 
 
 class Runner:
@@ -97,7 +118,7 @@ class Runner:
                     bar.update(1)
                 return out
             if self._pool is None:
-                self._pool = self._start_pool()
+                self._pool = self._start_pool(min(self.jobs, len(tasks)))
             # chunks amortise the pickling; small enough that every worker stays busy
             chunk = max(1, min(8, len(tasks) // (4 * self.jobs)))
             out = []
@@ -108,13 +129,12 @@ class Runner:
         finally:
             bar.close()
 
-    def _start_pool(self) -> ProcessPoolExecutor:
-        if self.prepare is None:
-            return ProcessPoolExecutor(max_workers=self.jobs)
-        if multiprocessing.get_start_method() == "fork":
-            self.prepare()
-            return ProcessPoolExecutor(max_workers=self.jobs)
-        return ProcessPoolExecutor(max_workers=self.jobs, initializer=self.prepare)
+    def _start_pool(self, workers: int) -> ProcessPoolExecutor:
+        if self.prepare is not None and multiprocessing.get_start_method() == "fork":
+            self.prepare()  # the workers fork from this process with what it loaded
+            return ProcessPoolExecutor(max_workers=workers, initializer=_ignore_interrupt)
+        return ProcessPoolExecutor(max_workers=workers, initializer=_start_worker,
+                                   initargs=(self.prepare,))  # fmt: skip
 
     def _map_dask(self, fn: Callable[[T], R], tasks: list[T], tick: Callable[[int], Any]):
         try:
