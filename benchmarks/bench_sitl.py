@@ -6,10 +6,13 @@
    gap between consecutive arrivals (target p99 < 7 ms).
 2. Lockstep: ``crp sitl --lockstep`` in its own process, flying the §4.2.2 experiment preset,
    with the minimal echo companion (``bridge.echo``, one CRP_STATUS per HIGHRES_IMU) in this
-   process over UDP loopback. Printed: simulated seconds per wall-clock second (target ≥ 10×)
-   and the server's lockstep time-outs (should be 0).
+   process over UDP loopback. Printed: simulated seconds per wall-clock second (target ≥ 30×),
+   the CPU time per sample of the server and of the companion (a shared machine's load disturbs
+   it far less than wall-clock time) and the server's lockstep time-outs (should be 0).
 
-Usage: python benchmarks/bench_sitl.py [--window 10] [--lockstep-duration 30]
+The load average is printed beside each figure.
+
+Usage: python benchmarks/bench_sitl.py [--window 10] [--lockstep-duration 30] [--out FILE]
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import shutil
 import subprocess
 import sys
@@ -56,7 +60,16 @@ def gap_stats(arrivals: list[float]) -> tuple[float, float, float, float]:
     return rate, float(np.percentile(gaps, 50)), float(np.percentile(gaps, 99)), float(gaps.max())
 
 
-def bench_realtime(window: float) -> None:
+def _load() -> str:
+    return f"load {os.getloadavg()[0]:.2f}"
+
+
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def bench_realtime(window: float, say) -> None:
     port = free_udp_port()
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     proc = start_sitl(port, "--realtime", "--scenario", "experiment", "--quiet",
@@ -81,17 +94,18 @@ def bench_realtime(window: float) -> None:
         proc.terminate()
         proc.wait(timeout=10)
         client.close()
-    print(f"real time, {window:g} s window, SITL in its own process, client on UDP loopback:")
+    say(f"real time, {window:g} s window, SITL in its own process, client on UDP loopback "
+        f"({_load()}):")  # fmt: skip
     for name, t in arrivals.items():
         rate, p50, p99, worst = gap_stats(t)
-        print(f"  {name:<12} {rate:7.2f} Hz (target 200 ± 2)   gap p50 {p50:5.2f} ms, "
-              f"p99 {p99:5.2f} ms (target < 7), max {worst:6.2f} ms")  # fmt: skip
+        say(f"  {name:<12} {rate:7.2f} Hz (target 200 ± 2)   gap p50 {p50:5.2f} ms, "
+            f"p99 {p99:5.2f} ms (target < 7), max {worst:6.2f} ms")  # fmt: skip
     steps = np.diff(stamps)
-    print(f"  HIGHRES_IMU time_usec steps: {np.unique(steps).tolist()} µs "
-          f"(simulated clock; a missing sample would show as 10000)")  # fmt: skip
+    say(f"  HIGHRES_IMU time_usec steps: {np.unique(steps).tolist()} µs "
+        f"(simulated clock; a missing sample would show as 10000)")  # fmt: skip
 
 
-def bench_lockstep(duration: float) -> None:
+def bench_lockstep(duration: float, say) -> None:
     port = free_udp_port()
     times: list[tuple[float, int]] = []
 
@@ -100,33 +114,48 @@ def bench_lockstep(duration: float) -> None:
             times.append((time.perf_counter(), msg.time_usec))
 
     echo = EchoCompanion(f"udpin:127.0.0.1:{port}", on_message=record).start()
+    cpu0, own0 = _children_cpu(), time.process_time()
     proc = start_sitl(port, "--lockstep", "--scenario", "experiment",
                       "--duration", str(duration))  # fmt: skip
     try:
         proc.wait(timeout=600)
     finally:
         echo.stop()
+    server_cpu, echo_cpu = _children_cpu() - cpu0, time.process_time() - own0
     if len(times) < 2:
         sys.exit(f"bench_sitl: no lockstep samples arrived: {proc.stderr.read()}")
     wall = times[-1][0] - times[0][0]
     simulated = (times[-1][1] - times[0][1]) * 1e-6
-    print("lockstep, §4.2.2 experiment preset, echo companion in another process, UDP loopback:")
-    print(f"  {simulated:.2f} simulated s in {wall:.2f} wall s: {simulated / wall:.1f}x real time "
-          f"(target >= 10x); {echo.answered} samples answered")  # fmt: skip
+    say(f"lockstep, §4.2.2 experiment preset, echo companion in another process, UDP loopback "
+        f"({_load()}):")  # fmt: skip
+    say(f"  {simulated:.2f} simulated s in {wall:.2f} wall s: {simulated / wall:.1f}x real time "
+        f"(target >= 30x); {echo.answered} samples answered")  # fmt: skip
+    n = max(1, echo.answered)
+    say(f"  CPU time: server {server_cpu:.2f} s with its start-up ({1e6 * server_cpu / n:.0f} "
+        f"µs a sample), echo companion {echo_cpu:.2f} s ({1e6 * echo_cpu / n:.0f} µs a sample)")  # fmt: skip
     for line in proc.stderr.read().strip().splitlines()[1:]:  # after the start-up banner
-        print(f"  server: {line}")
+        say(f"  server: {line}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--window", type=float, default=10.0, help="real-time window, s [10]")
     ap.add_argument("--lockstep-duration", type=float, default=30.0, help="simulated s [30]")
+    ap.add_argument("--out", help="also write the output to this file")
     args = ap.parse_args()
-    print(
+    lines: list[str] = []
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+        lines.append(text)
+
+    say(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
     )
-    bench_realtime(args.window)
-    bench_lockstep(args.lockstep_duration)
+    bench_realtime(args.window, say)
+    bench_lockstep(args.lockstep_duration, say)
+    if args.out:
+        Path(args.out).write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
