@@ -131,8 +131,9 @@ def bench_lockstep(duration: float, say) -> None:
     say(f"  {simulated:.2f} simulated s in {wall:.2f} wall s: {simulated / wall:.1f}x real time "
         f"(target >= 30x); {echo.answered} samples answered")  # fmt: skip
     n = max(1, echo.answered)
-    say(f"  CPU time: server {server_cpu:.2f} s with its start-up ({1e6 * server_cpu / n:.0f} "
-        f"µs a sample), echo companion {echo_cpu:.2f} s ({1e6 * echo_cpu / n:.0f} µs a sample)")  # fmt: skip
+    per_server, per_echo = 1e6 * server_cpu / n, 1e6 * echo_cpu / n
+    say(f"  CPU time: server {server_cpu:.2f} s with its start-up ({per_server:.0f} µs a "
+        f"sample), echo companion {echo_cpu:.2f} s ({per_echo:.0f} µs a sample)")  # fmt: skip
     for line in proc.stderr.read().strip().splitlines()[1:]:  # after the start-up banner
         say(f"  server: {line}")
 
