@@ -16,7 +16,7 @@ process's, which a shared machine's load disturbs far less), with the load avera
 The trajectory fingerprint (a SHA-256 of every recorded sample's bytes, of the collision trial
 and of the hover) is checked against FINGERPRINTS, what the code gave before the kernel was
 made faster: the same figures to the last bit. ``--profile`` adds where the time goes (cProfile
-over one collision trial and one hover, own time grouped by part).
+over one collision trial and one hover in CPU time, own time grouped by part).
 
 Usage: python benchmarks/bench_sim.py [--repeat N] [--profile] [--out FILE]
 """
@@ -130,7 +130,7 @@ PARTS = (
 def profile(fn) -> str:
     """Own time of one run of ``fn`` by part (a share of the profiled total) and its top five
     functions."""
-    prof = cProfile.Profile()
+    prof = cProfile.Profile(time.process_time)  # CPU time: what the load's preemptions leave out
     prof.enable()
     fn()
     prof.disable()
@@ -150,7 +150,8 @@ def profile(fn) -> str:
     return "\n".join(out)
 
 
-def bench_rotorpy(repeat: int) -> dict[str, float] | None:
+def bench_rotorpy(repeat: int) -> dict[str, tuple[float, float]] | None:
+    """Per way of running RotorPy: (best wall s, best CPU s) of 10 s of hover."""
     try:
         from rotorpy.controllers.quadrotor_control import SE3Control
         from rotorpy.environments import Environment
@@ -195,8 +196,8 @@ def bench_rotorpy(repeat: int) -> dict[str, float] | None:
             u = controller.update(t, state, trajectory.update(t))
 
     return {
-        "Environment.run": 10.0 / _best_of(environment, repeat)[0],
-        "Multirotor.step loop": 10.0 / _best_of(bare_loop, repeat)[0],
+        "Environment.run": _best_of(environment, repeat),
+        "Multirotor.step loop": _best_of(bare_loop, repeat),
     }
 
 
@@ -243,9 +244,10 @@ def main() -> None:
         from importlib.metadata import version
 
         say(f"RotorPy {version('rotorpy')}, 10 s hover at 200 Hz, SE3Control ({_load()}):")
-        for how, speed in rotorpy.items():
-            say(f"  {how:<22} {speed:7.2f}x real time   ours/RotorPy = {hover / speed:6.1f}x"
-                "   (target >= 100x)")  # fmt: skip
+        for how, (wall, cpu) in rotorpy.items():
+            say(f"  {how:<22} {10.0 / wall:6.2f}x real time wall, {10.0 / cpu:6.2f}x CPU   "
+                f"ours/RotorPy = {hover * wall / 10.0:6.1f}x wall, {hover_cpu * cpu / 10.0:6.1f}x "
+                "CPU   (target >= 100x)")  # fmt: skip
     if args.out:
         Path(args.out).write_text("\n".join(lines) + "\n")
     if any(fp != FINGERPRINTS[w] for w, fp in (("collision", fp_c), ("hover", fp_h))):
