@@ -223,6 +223,7 @@ class InProcessLink:
 
     def __init__(self, peer, dialect):
         self.peer = peer
+        self._dialect = dialect
         self._to_peer = dialect.MAVLink(None)
         self._to_peer.robust_parsing = True
         self._from_peer = dialect.MAVLink(None)
@@ -233,7 +234,14 @@ class InProcessLink:
         return None
 
     def write(self, buf: bytes) -> None:
-        for msg in self._to_peer.parse_buffer(buf) or []:
+        # A write holds whole frames, as a datagram does: read as the onboard process reads its
+        # UDP link, decoding only what the peer reads (bridge.framing; the same numbers)
+        wanted = getattr(self.peer, "wanted_ids", None)
+        if wanted is not None:
+            msgs = read_frames(self._to_peer, self._dialect, buf, wanted)
+        else:
+            msgs = self._to_peer.parse_buffer(buf) or []
+        for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 continue
             for reply in self.peer.handle(msg):
