@@ -41,7 +41,10 @@ def main() -> None:
         wall = time.perf_counter() - t0
         load_end = os.getloadavg()
         if proc.returncode != 0:
-            sys.exit(f"bench_campaign: {' '.join(cmd)} failed:\n{proc.stderr}")
+            sys.exit(
+                f"bench_campaign: {' '.join(cmd)} failed (exit code {proc.returncode}):\n"
+                f"{proc.stderr}{proc.stdout[-2000:]}"
+            )
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = ru.ru_utime + ru.ru_stime
     flights = 2 * args.trials
