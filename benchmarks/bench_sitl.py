@@ -10,9 +10,14 @@
    the CPU time per sample of the server and of the companion (a shared machine's load disturbs
    it far less than wall-clock time) and the server's lockstep time-outs (should be 0).
 
+3. With ``--profile``: where a lockstep sample's time goes. The server runs in this process
+   (cProfile in CPU time, 2000 samples after 200 of settling), the echo companion in another;
+   printed: CPU and wall time per sample (the profiler's own cost included) and own time by part.
+
 The load average is printed beside each figure.
 
-Usage: python benchmarks/bench_sitl.py [--window 10] [--lockstep-duration 30] [--out FILE]
+Usage: python benchmarks/bench_sitl.py [--window 10] [--lockstep-duration 30] [--profile]
+       [--out FILE]
 """
 
 from __future__ import annotations
@@ -138,10 +143,73 @@ def bench_lockstep(duration: float, say) -> None:
         say(f"  server: {line}")
 
 
+PARTS = (
+    ("server (sitl/server)", ("sitl/server/",)),
+    ("MAVLink decode (generated dialect)", ("bridge/dialect/",)),
+    ("MAVLink framing and links", ("bridge/framing.py", "bridge/links.py", "pymavlink/")),
+    ("estimator and IMU (sitl/sensors)", ("sitl/sensors/",)),
+    ("controllers (sitl/control)", ("sitl/control/",)),
+    ("physics kernel and simulator", ("sitl/physics/", "sitl/simulator.py")),
+    ("rotations (sitl/rotations.py)", ("sitl/rotations.py",)),
+    ("numpy", ("numpy/",)),
+)
+
+
+def profile_lockstep(say) -> None:
+    import cProfile
+    import pstats
+
+    from sitl.control.gains import load_controllers
+    from sitl.server.server import ServerOptions, SitlServer
+    from sitl.server.sitl_scenario import load_sitl_scenario
+    from sitl.vehicle import load_vehicle
+
+    port = free_udp_port()
+    code = (
+        "import sys; from bridge.echo import EchoCompanion; "
+        f"e = EchoCompanion('udpin:127.0.0.1:{port}').start(); sys.stdin.read(); e.stop()"
+    )
+    echo = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE)
+    try:
+        sc = load_sitl_scenario("experiment")
+        opts = ServerOptions(endpoints=(f"udpout:127.0.0.1:{port}",), clock="lockstep",
+                             quiet=True, estimate=True)  # fmt: skip
+        server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
+        for _ in range(200):  # the echo starting up; the kernel loaded
+            server.step()
+        prof = cProfile.Profile(time.process_time)
+        c0, w0 = time.process_time(), time.perf_counter()
+        prof.enable()
+        for _ in range(2000):
+            server.step()
+        prof.disable()
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        server.close()
+    finally:
+        echo.communicate(b"", timeout=10)
+    st = pstats.Stats(prof)
+    total = sum(v[2] for v in st.stats.values())
+    by_part = dict.fromkeys([p for p, _ in PARTS] + ["sockets (sendto, recvfrom, select)",
+                                                     "other (builtins, Python)"], 0.0)  # fmt: skip
+    for (path, _line, name), v in st.stats.items():
+        if any(k in name for k in ("sendto", "recvfrom", "select.select")):
+            part = "sockets (sendto, recvfrom, select)"
+        else:
+            part = next((p for p, keys in PARTS if any(k in path for k in keys)),
+                        "other (builtins, Python)")  # fmt: skip
+        by_part[part] += v[2]
+    say(f"where a lockstep sample's time goes, server in this process, echo in another "
+        f"({_load()}): {1e6 * cpu / 2000:.0f} µs CPU and {1e6 * wall / 2000:.0f} µs wall a "
+        "sample, profiled (cProfile in CPU time)")  # fmt: skip
+    for part, t in by_part.items():
+        say(f"    {part:<38} {100 * t / total:5.1f} %")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--window", type=float, default=10.0, help="real-time window, s [10]")
     ap.add_argument("--lockstep-duration", type=float, default=30.0, help="simulated s [30]")
+    ap.add_argument("--profile", action="store_true", help="also profile a lockstep sample")
     ap.add_argument("--out", help="also write the output to this file")
     args = ap.parse_args()
     lines: list[str] = []
@@ -155,6 +223,8 @@ def main() -> None:
     )
     bench_realtime(args.window, say)
     bench_lockstep(args.lockstep_duration, say)
+    if args.profile:
+        profile_lockstep(say)
     if args.out:
         Path(args.out).write_text("\n".join(lines) + "\n")
 
