@@ -20,6 +20,9 @@ def running_sitl(scenario="ground", duration=30.0, links=1, **options):
     ports = [free_udp_port() for _ in range(links)]
     sc = load_sitl_scenario(scenario)
     endpoints = tuple(f"udpout:127.0.0.1:{p}" for p in ports)
+    # the compiled kernel before the first HEARTBEAT, even on a cold cache: these tests time the
+    # real-time loop (sitl.kernel's interpreted start is tested in tests/test_kernel.py)
+    options.setdefault("compile_in_background", False)
     opts = ServerOptions(endpoints=endpoints, quiet=True, **options)
     server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
     stop = threading.Event()
