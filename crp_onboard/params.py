@@ -101,6 +101,15 @@ class VehicleParams:
     arm_delay: float = 1.0  # s armed and in the air after a watched take-off before arming
     state_timeout: float = 3.0  # s (IMU clock) without the autopilot's HEARTBEAT: state stale
     min_rate: float = 150.0  # Hz: slowest IMU and attitude stream detection accepts (5.2)
+    rate_window: float = 1.0  # s: a stream's rate is one over its median interval over this
+    rate_hysteresis: float = 0.2  # a stream that passed fails below min_rate × (1 − this)
+    detector_settle: float = 1.0  # s of unbroken IMU samples before detection may arm
+    px4_takeover_modes: str = "POSCTL, ALTCTL, HOLD, MISSION, RTL, OFFBOARD"  # PX4 modes a
+    # collision is taken over in (comma-separated; HOLD = AUTO_LOITER, MISSION, RTL = AUTO_*)
+    ardupilot_takeover_modes: str = "ALT_HOLD, LOITER, POSHOLD, GUIDED, AUTO, RTL"  # ArduCopter
+    manual_takeover: bool = False  # also take over in the manual modes (PX4 MANUAL, STABILIZED,
+    # ACRO; ArduCopter STABILIZE, ACRO), where the pilot flies the attitude
+    text_repeat: float = 10.0  # s: the same STATUSTEXT is sent at most once in this time
     max_attitude_age: float = 0.02  # s: an IMU sample paired with an older attitude is dropped
     ardupilot_handback: str = "prior"  # "prior" (the mode flown before), "loiter", "alt_hold"
     ardupilot_fallback: str = "loiter"  # when the prior mode is unknown or not one to return to
@@ -178,6 +187,13 @@ SPEC: dict[str, Field] = {
     "arm_delay": _num(0.0, 30.0, "s"),
     "state_timeout": _num(0.5, 60.0, "s"),
     "min_rate": _num(1.0, 1000.0, "Hz"),
+    "rate_window": _num(0.05, 10.0, "s"),
+    "rate_hysteresis": _num(0.0, 0.9),
+    "detector_settle": _num(0.0, 60.0, "s"),
+    "px4_takeover_modes": Field("str"),
+    "ardupilot_takeover_modes": Field("str"),
+    "manual_takeover": Field("bool"),
+    "text_repeat": _num(0.0, 3600.0, "s"),
     "max_attitude_age": _num(0.001, 1.0, "s"),
     "ardupilot_handback": _one_of("prior", "loiter", "alt_hold"),
     "ardupilot_fallback": _one_of("loiter", "alt_hold"),
@@ -226,6 +242,11 @@ def params_from_dict(data: dict, source: str = "<dict>") -> PipelineParams:
             f"{source}: [identification].noise_prior = {q.tolist()}: must be a covariance "
             "(symmetric, no negative eigenvalue)"
         )
+    from crp_onboard.vehicle_state import check_takeover_modes  # (it imports this module)
+
+    problems = check_takeover_modes(out.vehicle, source)
+    if problems:
+        raise PipelineParamError("\n".join(problems))
     out.fuzzy = data["fuzzy"]
     return out
 

@@ -4,18 +4,24 @@ Fed with the decoded fields of the autopilot's HEARTBEAT, EXTENDED_SYS_STATE and
 (no I/O, no clock: every call carries the IMU time stamp ``now_usec`` of the newest sample,
 so a replayed log gives the same decisions as the live flight), it knows:
 
-* the autopilot: its (system, component) id, fixed by ``target`` or taken from the first
-  HEARTBEAT of the target system whose ``autopilot`` is not MAV_AUTOPILOT_INVALID (a ground
-  station's and a companion's own HEARTBEAT say INVALID) and whose ``type`` is a vehicle's
-  (not a camera's, a gimbal's, …: :data:`NOT_AN_AUTOPILOT`), and its kind (PX4, ArduPilot, or an
-  autopilot crp does not know how to command: monitor only);
+* the autopilot: the (system, component) given (``--target-system/--target-component``), by
+  default the vehicle's own system and MAV_COMP_ID_AUTOPILOT1, whichever component speaks
+  first; its HEARTBEAT must say an autopilot (``autopilot`` not MAV_AUTOPILOT_INVALID, which a
+  ground station's and a companion's own HEARTBEAT say) and a vehicle's ``type`` (not a
+  camera's, a gimbal's, …: :data:`NOT_AN_AUTOPILOT`). Its kind (PX4, ArduPilot, or an
+  autopilot crp does not know how to command: monitor only) comes from that HEARTBEAT. Any
+  other component claiming to be an autopilot (a spoofed 1:2 arriving first) is said and
+  ignored;
 * armed (MAV_MODE_FLAG_SAFETY_ARMED in ``base_mode``), the flight mode (``custom_mode``, named
   in PX4's or ArduCopter's numbering), the landed state (MAV_LANDED_STATE_*), and the health of
   the accelerometer and gyro (SYS_STATUS).
 
 :meth:`VehicleState.gate` says whether collision detection may be armed: only while the vehicle
 is armed and in the air (``[vehicle]`` in params/pipeline.toml), never while the autopilot
-reports it is landing, landed or on the ground, and never on stale vehicle state. A take-off
+reports it is landing, landed or on the ground, never on stale vehicle state, and only in the
+flight modes it takes over (:func:`takeover_modes`: by default PX4 POSCTL, ALTCTL, HOLD,
+MISSION, RTL, OFFBOARD and ArduCopter ALT_HOLD, LOITER, POSHOLD, GUIDED, AUTO, RTL; the manual
+modes, where the pilot flies the attitude, only with ``manual_takeover``). A take-off
 that the process watched (not armed or not in the air, then both) arms detection only
 ``arm_delay`` s later, so that lift-off (ground contact, ground effect) is not taken for a
 wall; a process started in flight arms at once.
@@ -53,6 +59,20 @@ PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6
                   7: "STABILIZED", 8: "RATTITUDE"}  # fmt: skip
 PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
                       8: "FOLLOW_TARGET", 9: "PRECLAND"}  # fmt: skip
+
+# Names a user may give for PX4 modes in ``px4_takeover_modes``, as QGroundControl calls them
+PX4_ALIASES = {"HOLD": "AUTO_LOITER", "MISSION": "AUTO_MISSION", "RTL": "AUTO_RTL",
+               "RETURN": "AUTO_RTL", "LAND": "AUTO_LAND", "TAKEOFF": "AUTO_TAKEOFF",
+               "POSITION": "POSCTL", "ALTITUDE": "ALTCTL"}  # fmt: skip
+PX4_MODE_NAMES = frozenset(
+    [n for n in PX4_MAIN_MODES.values() if n != "AUTO"]
+    + [f"AUTO_{n}" for n in PX4_AUTO_SUB_MODES.values()]
+)
+# where the pilot flies the attitude: taken over only with manual_takeover
+PX4_MANUAL = frozenset({"MANUAL", "STABILIZED", "ACRO"})
+ARDUCOPTER_MANUAL = frozenset({"STABILIZE", "ACRO"})
+# the modes this process itself flies a recovery in (always its own)
+OWN_MODES = {"PX4": "OFFBOARD", "ArduPilot": "GUIDED_NOGPS"}
 
 LANDED_STATE_NAMES = {
     mavlink.MAV_LANDED_STATE_UNDEFINED: "undefined",
@@ -102,6 +122,69 @@ def mode_name(autopilot: Autopilot, custom_mode: int | None) -> str:
     return f"custom mode {custom_mode}"
 
 
+def _mode_list(text: str, autopilot: str) -> tuple[list[str], list[str]]:
+    """(modes, unknown names) of a comma-separated list, PX4's aliases resolved."""
+    names = [n.strip().upper() for n in text.split(",") if n.strip()]
+    if autopilot == "PX4":
+        names = [PX4_ALIASES.get(n, n) for n in names]
+        known = PX4_MODE_NAMES
+    else:
+        known = frozenset(ARDUCOPTER_MODES.values())
+    return names, [n for n in names if n not in known]
+
+
+def takeover_modes(p: VehicleParams, autopilot: Autopilot) -> frozenset[str]:
+    """The flight modes (as :func:`mode_name` names them) a collision is taken over in."""
+    if autopilot is Autopilot.PX4:
+        names, _ = _mode_list(p.px4_takeover_modes, "PX4")
+        manual = PX4_MANUAL
+    elif autopilot is Autopilot.ARDUPILOT:
+        names, _ = _mode_list(p.ardupilot_takeover_modes, "ArduPilot")
+        manual = ARDUCOPTER_MANUAL
+    else:
+        return frozenset()
+    out = set(names) | {OWN_MODES[autopilot.value]}
+    if p.manual_takeover:
+        out |= manual
+    return frozenset(out)
+
+
+def check_takeover_modes(p: VehicleParams, source: str) -> list[str]:
+    """Problems with the takeover-mode lists (unknown names, manual modes without
+    ``manual_takeover``), one line each, for the parameter loader."""
+    problems = []
+    for key, kind, manual in (
+        ("px4_takeover_modes", "PX4", PX4_MANUAL),
+        ("ardupilot_takeover_modes", "ArduPilot", ARDUCOPTER_MANUAL),
+    ):
+        text = getattr(p, key)
+        names, unknown = _mode_list(text, kind)
+        allowed = sorted(PX4_MODE_NAMES | PX4_ALIASES.keys() if kind == "PX4"
+                         else ARDUCOPTER_MODES.values())  # fmt: skip
+        if unknown:
+            problems.append(f"{source}: [vehicle].{key} = {text!r}: not {kind} mode(s) "
+                            f"{', '.join(unknown)} (allowed: {', '.join(allowed)})")  # fmt: skip
+        hands_on = [n for n in names if n in manual]
+        if hands_on and not p.manual_takeover:
+            problems.append(
+                f"{source}: [vehicle].{key} = {text!r}: {', '.join(hands_on)} "
+                "is a manual mode: taken over only with manual_takeover = true"
+            )
+    return problems
+
+
+def describe_takeover(p: VehicleParams, autopilot: Autopilot) -> str:
+    """What the process says at start-up about the modes it takes over."""
+    px4 = autopilot is Autopilot.PX4
+    given = p.px4_takeover_modes if px4 else p.ardupilot_takeover_modes
+    shown = [n.strip().upper() for n in given.split(",") if n.strip()]  # the user's names
+    manual = PX4_MANUAL if px4 else ARDUCOPTER_MANUAL
+    text = f"CRP: takes over in {', '.join(shown) or 'no mode'}"
+    if p.manual_takeover:
+        return text + f" (manual modes {', '.join(sorted(manual))} too)"
+    return text + f"; never in {', '.join(sorted(manual))} (manual_takeover off)"
+
+
 @dataclass(frozen=True)
 class Notice:
     """Something the process must say (console and STATUSTEXT)."""
@@ -117,7 +200,8 @@ class VehicleState:
                  component: int | None = None):  # fmt: skip
         self.p = params or VehicleParams()
         self.system = system  # the target system (the companion's own system id by default)
-        self.component = component  # None: from the first autopilot HEARTBEAT
+        # the target component: MAV_COMP_ID_AUTOPILOT1 unless told (never who spoke first)
+        self.component = component if component is not None else mavlink.MAV_COMP_ID_AUTOPILOT1
         self.known = False  # an autopilot HEARTBEAT from the target has arrived
         self.autopilot = Autopilot.UNKNOWN
         self.autopilot_type = mavlink.MAV_AUTOPILOT_INVALID
@@ -132,22 +216,13 @@ class VehicleState:
         self._ready_since: int | None = None  # µs: armed and in the air since
         self._was_unready = False  # seen not armed or not in the air: a take-off is watched
         self.foreign_autopilots: set[tuple[int, int]] = set()
+        self.modes: frozenset[str] = frozenset()  # taken over in (once the autopilot is known)
 
     # ----- identity ---------------------------------------------------------------------
     @property
     def target(self) -> tuple[int, int]:
-        """(system, component) commands go to (component 1, MAV_COMP_ID_AUTOPILOT1, until the
-        autopilot's HEARTBEAT has said otherwise)."""
-        return self._target
-
-    @property
-    def component(self) -> int | None:
-        return self._component
-
-    @component.setter
-    def component(self, value: int | None) -> None:
-        self._component = value
-        self._target = (self.system, value if value is not None else 1)
+        """(system, component) of the autopilot served; commands go there."""
+        return (self.system, self.component)
 
     def is_autopilot(self, system: int, component: int) -> bool:
         """True for messages from the autopilot this process serves."""
@@ -165,16 +240,14 @@ class VehicleState:
         if autopilot == mavlink.MAV_AUTOPILOT_INVALID or mav_type in NOT_AN_AUTOPILOT:
             return []  # a ground station, a companion, a camera: not an autopilot
         out: list[Notice] = []
-        wrong_component = self.component is not None and component != self.component
-        if system != self.system or wrong_component:
+        if (system, component) != self.target:
             if (system, component) not in self.foreign_autopilots:
                 self.foreign_autopilots.add((system, component))
                 out.append(Notice(f"CRP: autopilot {system}:{component} ignored, serving "
-                                  f"system {self.system}", 4))  # fmt: skip
+                                  f"{self.system}:{self.component}", 4))  # fmt: skip
             return out
         if not self.known:
             self.known = True
-            self.component = component
             self.autopilot_type = autopilot
             self.autopilot = Autopilot.from_heartbeat(autopilot)
             self.mav_type = mav_type
@@ -183,6 +256,8 @@ class VehicleState:
                                   "no commands", 2))  # fmt: skip
             else:
                 out.append(Notice(f"CRP: serving {self.autopilot.value} {system}:{component}"))
+                self.modes = takeover_modes(self.p, self.autopilot)
+                out.append(Notice(describe_takeover(self.p, self.autopilot), 5))
         self.base_mode, self.custom_mode = base_mode, custom_mode
         self.armed = bool(base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         if now_usec is not None:
@@ -228,6 +303,8 @@ class VehicleState:
             self._ready_since = now_usec
         if self._was_unready and now_usec - self._ready_since < p.arm_delay * 1e6:
             return f"in the air for less than {p.arm_delay:g} s"
+        if self.modes and self.mode not in self.modes:
+            return f"flight mode {self.mode} not taken over"
         return None
 
     def handback_custom_mode(self, prior: int | None) -> int:

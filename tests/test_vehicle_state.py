@@ -57,6 +57,9 @@ class Autopilot_:
         return self._m(self.mav.param_value_encode(name.encode(), value, 9, 1, 0))
 
 
+# s of samples before detection may arm ([vehicle] detector_settle, rate_window): a test that
+# detects feeds them first, as a companion flying the approach has seen them
+SETTLE = 1.0
 AT_REST = (0.0, 0.0, -G)  # level, the weight carried: the accelerometer reads -g on z
 SPIKE = (3.0 * G, 0.0, -G)  # 3 g horizontal, FRD (level: the same in NED)
 
@@ -136,9 +139,10 @@ def test_disarm_mid_recovery_aborts_and_hands_back():
     core, ap = _core(), Autopilot_()
     core.handle(ap.heartbeat())
     core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
-    out = fly_stream(core, ap, 0.065, spike_at=(0.05,))
+    fly_stream(core, ap, SETTLE)
+    out = fly_stream(core, ap, 0.065, spike_at=(SETTLE + 0.05,), t0=SETTLE)
     assert core.recovering  # detected, characterization under way
-    out = fly_stream(core, ap, 0.1, t0=0.065, hooks={0: [ap.heartbeat(armed=False)]})
+    out = fly_stream(core, ap, 0.1, t0=SETTLE + 0.065, hooks={0: [ap.heartbeat(armed=False)]})
     assert not core.recovering
     assert any("aborted, vehicle disarmed" in t for t in texts(out))
     assert [(c.param2, c.param3) for c in mode_commands(out)][:1] == [(4, 3)]  # Hold
@@ -150,20 +154,25 @@ def test_samples_from_another_system_are_dropped_and_counted():
     core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
     # the intruder sends a 3 g spike as system 99 (and a HEARTBEAT claiming to be an autopilot)
     out = core.handle(intruder.heartbeat())
-    out += fly_stream(core, ap, 0.5, spike_at=(0.25,), sources={k: intruder for k in range(50, 55)})
+    out += fly_stream(core, ap, SETTLE)
+    out += fly_stream(core, ap, 0.5, spike_at=(SETTLE + 0.25,), t0=SETTLE,
+                      sources={k: intruder for k in range(50, 55)})  # fmt: skip
     assert not collided(out) and not mode_commands(out)
     assert core.stream.dropped[WRONG_SOURCE] == 2 * 5  # 5 IMU + 5 attitude frames
-    assert core.stream.samples_used == 100 - 5
+    assert core.stream.samples_used == 200 + 100 - 5
     assert any("autopilot 99:1 ignored" in t for t in texts(out))
     # nothing is addressed to anyone but the autopilot
     addressed = kinds(out, "COMMAND_LONG") + kinds(out, "SET_ATTITUDE_TARGET")
     assert addressed and {(m.target_system, m.target_component) for m in addressed} == {(1, 1)}
 
 
-def test_the_autopilot_component_comes_from_its_heartbeat_or_the_option():
+def test_the_autopilot_component_is_autopilot1_or_the_option():
     core, ap2 = _core(), Autopilot_(component=2)
     core.handle(ap2.heartbeat())
-    assert core.target == (1, 2)
+    assert core.target == (1, 1) and not core.vehicle.known
+    told = _core(target_component=2)
+    told.handle(ap2.heartbeat())
+    assert told.target == (1, 2) and told.vehicle.known
     fixed = _core(target_system=7, target_component=1)
     fixed.handle(Autopilot_(system=1).heartbeat())  # not system 7: ignored
     assert not fixed.vehicle.known and fixed.target == (7, 1)
@@ -175,7 +184,8 @@ def test_unknown_autopilot_gets_detection_and_status_but_no_command():
     assert core.vehicle.autopilot is Autopilot.UNKNOWN
     assert any("MONITOR ONLY" in t for t in texts(out))
     core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
-    out += fly_stream(core, ap, 1.0, spike_at=(0.3,))
+    out += fly_stream(core, ap, SETTLE)
+    out += fly_stream(core, ap, 1.0, spike_at=(SETTLE + 0.3,), t0=SETTLE)
     assert collided(out)  # detection and CRI still run...
     assert any(not math.isnan(s.cri) for s in kinds(out, "CRP_STATUS"))
     # ...but nothing that commands: no mode change, no setpoint, no parameter read
@@ -216,7 +226,7 @@ def test_stream_counters_say_why_samples_were_dropped():
 def test_stream_health_needs_attitude_and_rate():
     h = StreamHealth(150.0)
     h.imu(0)
-    assert h.problem() is None  # one sample: judged at the next
+    assert h.problem().startswith("settling")  # one sample: its rate judged at the next
     for k in range(1, 10):
         h.imu(k * 5000)
     assert h.problem() == "no attitude (ATTITUDE_QUATERNION or ATTITUDE)"
@@ -234,7 +244,7 @@ def test_ardupilot_takes_guided_nogps_and_restores_the_prior_mode():
     assert reads == ["MOT_THST_HOVER", "GUID_OPTIONS"]  # ArduCopter's names, not MPC_THR_HOVER
     core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
     # until GUID_OPTIONS says thrust is thrust, nothing is commanded
-    out = fly_stream(core, ap, 0.5, spike_at=(0.2,))
+    out = fly_stream(core, ap, SETTLE + 0.5, spike_at=(SETTLE + 0.2,))
     assert collided(out) and not mode_commands(out) and not kinds(out, "SET_ATTITUDE_TARGET")
     # and GUID_OPTIONS without bit 3 (thrust read as a climb rate) is said, and stays so
     said = core.handle(ap.param("GUID_OPTIONS", 0.0))
@@ -246,10 +256,11 @@ def test_ardupilot_takes_guided_nogps_and_restores_the_prior_mode():
     core.handle(ap.param("GUID_OPTIONS", 8.0))
     core.handle(ap.landed(mavlink.MAV_LANDED_STATE_IN_AIR))
     assert core.pipeline.reorientation.p.hover_thrust == np.float32(0.38)
-    idle = fly_stream(core, ap, 0.3)
+    idle = fly_stream(core, ap, SETTLE)
     assert not kinds(idle, "SET_ATTITUDE_TARGET")  # no benign stream: ArduCopter needs none
-    out = fly_stream(core, ap, 3.0, spike_at=(0.5,), t0=0.3, hooks={0: [ap.heartbeat(
-        custom_mode=poshold)]})  # fmt: skip
+    beat = [ap.heartbeat(custom_mode=poshold)]
+    out = fly_stream(core, ap, 3.0, spike_at=(SETTLE + 0.2,), t0=SETTLE,
+                     hooks={0: beat, 200: beat, 400: beat})  # fmt: skip
     asked = [int(c.param2) for c in mode_commands(out)]
     assert asked[0] == 20 and asked[-1] == poshold  # GUIDED_NOGPS, then back to POSHOLD
     assert kinds(out, "SET_ATTITUDE_TARGET")

@@ -2,10 +2,17 @@
 
 A live flight and a replay of its tlog give the same frames: everything time-driven (the
 companion's HEARTBEAT at 1 Hz, the start-up requests, retries) runs on the autopilot's time
-stamps, not on the wall clock. The protocols are handled apart: the 200 Hz inputs
+stamps, not on the wall clock (and, while no IMU sample arrives, on the autopilot's 1 Hz
+HEARTBEAT). The protocols are handled apart: the 200 Hz inputs
 (:mod:`.intake`), the vehicle's state (``crp_onboard.vehicle_state``), the parameters read
 (:mod:`.parameters`), the mode handshake (:mod:`.modes`) and what is published
 (:mod:`.publisher`); this module routes messages to them and gates the pipeline.
+
+It also watches its inputs: at every HEARTBEAT of the autopilot it checks that the IMU and the
+attitude arrived since the last one, from the autopilot, fast enough; if not, it says so loudly
+(console and STATUSTEXT: "cannot detect") and asks the autopilot again for the stream
+(MAV_CMD_SET_MESSAGE_INTERVAL), every HEARTBEAT until the stream is back. The same STATUSTEXT
+is said at most once per ``[vehicle] text_repeat`` s (10 s).
 """
 
 from __future__ import annotations
@@ -39,7 +46,10 @@ _SAMPLES = frozenset({"HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE"})
 # the vehicle can no longer be commanded through a recovery
 _GROUNDED = (mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_LANDING)
 # detection switched off for these reasons is routine, said at INFO; any other at WARNING
-_ROUTINE_OFF = ("disarmed", "on the ground", "in the air for")
+_ROUTINE_OFF = ("disarmed", "on the ground", "in the air for", "settling", "flight mode")
+_MSG_ID = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in _SAMPLES}
+HEARTBEAT_US = 1_000_000  # the autopilot's HEARTBEAT period (MAVLink: 1 Hz)
+WATCH_AFTER = 2  # HEARTBEATs after the start-up requests before a missing stream is said
 
 
 @dataclass
@@ -90,7 +100,13 @@ class OnboardCore:
         self.vehicle = VehicleState(
             vp, self.opt.target_system or self.opt.system_id, self.opt.target_component
         )
-        self.stream = StreamHealth(vp.min_rate)
+        self.stream = StreamHealth(
+            vp.min_rate,
+            vp.rate_window,
+            vp.rate_hysteresis,
+            vp.detector_settle,
+            params.identification.restart_after,
+        )
         self.timeline = Timeline()
         # the message ids this core reads (a link may leave the others undecoded,
         # bridge.framing), filled from the dispatch table below; ATTITUDE leaves once
@@ -102,6 +118,10 @@ class OnboardCore:
         self.publisher = Publisher(self.mav, self.opt.named_value_float)
         self.texts = StatusTextSender(self.mav)  # long texts in MAVLink 2 chunks, whole
         self.detection_off: str | None = "no autopilot HEARTBEAT yet"
+        self.clock_usec = 0  # the autopilot's time: its newest IMU stamp, or + 1 s a HEARTBEAT
+        self._said: dict[str, int] = {}  # STATUSTEXT → when last sent (clock_usec)
+        self._watch = (0, 0, 0)  # IMU, attitude, wrong-source counts at the last HEARTBEAT
+        self._heartbeats = 0  # the autopilot's, since it became known
         self._new_pipeline()
         self._dispatch = {
             "HEARTBEAT": self._heartbeat,
@@ -187,18 +207,85 @@ class OnboardCore:
 
     def _heartbeat(self, msg) -> list:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        was_known, provisional = self.vehicle.known, self.vehicle.target
+        was_known = self.vehicle.known
         last = self.intake.last_imu_usec
         now = last if last >= 0 else None
         notices = self.vehicle.heartbeat(*src, msg.type, msg.autopilot, msg.base_mode,
                                          msg.custom_mode, now)  # fmt: skip
-        out = self._say(notices, now or 0)
+        out = self._say(notices, self.clock_usec)
         if not was_known and self.vehicle.known:
-            if self.vehicle.target != provisional:  # samples so far were not this autopilot's
-                self._new_pipeline()
-                self.intake.last_imu_usec = -1
             out += self._startup_requests()
+        elif self.vehicle.known and src == self.target:
+            out += self._watch_streams()
         return out
+
+    def _watch_streams(self) -> list:
+        """At each HEARTBEAT of the autopilot: the inputs since the last one (module docstring)."""
+        st = self.stream
+        counts = (st.imu_received, st.attitude_received, st.dropped[WRONG_SOURCE])
+        (imu0, att0, wrong0), self._watch = self._watch, counts
+        if counts[0] == imu0:  # no new sample: the autopilot's clock advanced by a HEARTBEAT
+            self.clock_usec += HEARTBEAT_US
+        self._heartbeats += 1
+        if self._heartbeats < WATCH_AFTER:
+            return []  # the start-up requests may not have taken effect yet
+        sysid, comp = self.target
+        missing = []
+        if counts[0] == imu0:
+            missing.append("HIGHRES_IMU")
+        elif counts[1] == att0:
+            missing.append("ATTITUDE_QUATERNION")
+        wrong = counts[2] - wrong0
+        notices = []
+        again: list[str] = []
+        if missing:
+            what = "IMU (HIGHRES_IMU)" if missing[0] == "HIGHRES_IMU" else "attitude"
+            why = f", {wrong} from another system/component" if wrong else ""
+            notices.append(Notice(f"CRP: no {what} from {sysid}:{comp}{why}: cannot detect", 2))
+            again = missing if missing[0] == "HIGHRES_IMU" else ["ATTITUDE_QUATERNION",
+                                                                 "ATTITUDE"]  # fmt: skip
+        for name in st.slow():
+            if name == "IMU" and "HIGHRES_IMU" not in again:
+                again.append("HIGHRES_IMU")
+                hz = st.imu_rate_hz
+            elif name == "attitude" and "ATTITUDE_QUATERNION" not in again:
+                again += ["ATTITUDE_QUATERNION", "ATTITUDE"]
+                hz = st.attitude_rate_hz
+            else:
+                continue
+            notices.append(Notice(f"CRP: {name} {hz:.0f} Hz, below {st.min_rate_hz:g} Hz: "
+                                  "cannot detect", 4))  # fmt: skip
+        return self._say(notices, self.clock_usec) + self._request_again(again)
+
+    def _request_again(self, names: list[str]) -> list:
+        """MAV_CMD_SET_MESSAGE_INTERVAL again for these inputs, and say so."""
+        if not names or not self.opt.request_streams or not self.commanding_known:
+            return []
+        sysid, comp = self.target
+        out = self._say([Notice(f"CRP: requesting {', '.join(names)} at "
+                                f"{1e6 / SAMPLE_INTERVAL_US:.0f} Hz again", 4)],
+                        self.clock_usec)  # fmt: skip
+        for name in names:
+            self.timeline.counts[f"{name} interval requested again"] += 1
+            out.append(self.mav.command_long_encode(
+                sysid, comp, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, _MSG_ID[name],
+                SAMPLE_INTERVAL_US, 0, 0, 0, 0, 0))  # fmt: skip
+        return out
+
+    @property
+    def commanding_known(self) -> bool:
+        """An autopilot crp knows how to address (PX4 or ArduPilot; not monitor-only)."""
+        return self.vehicle.known and self.vehicle.autopilot is not Autopilot.UNKNOWN
+
+    def warm_up(self, s: Sample, observe: bool) -> None:
+        """A sample from before this core's first message, as a companion that has flown the
+        approach has seen (``sitl.studies.flight``: a collision preset starts at the wall):
+        its time stamps go to the stream health (rates, settling), and with ``observe`` the
+        sample to the detector, which learns from it without flagging."""
+        self.stream.imu(s.time_usec)
+        self.stream.attitude(s.time_usec // 1000 * 1000)
+        if observe:
+            self.pipeline.identification.observe(s)
 
     def _param_value(self, msg) -> list:
         notices = self.parameters.value(msg)
@@ -221,6 +308,7 @@ class OnboardCore:
     def _process(self, s: Sample) -> list:
         """One paired sample through the gate and the pipeline."""
         t = s.time_usec
+        self.clock_usec = max(self.clock_usec, t)
         out: list = []
         reason = self.vehicle.gate(t) or self.stream.problem()
         if reason != self.detection_off:
@@ -230,6 +318,10 @@ class OnboardCore:
             else:
                 severity = 6 if reason.startswith(_ROUTINE_OFF) else 4
                 out += self._say([Notice(f"CRP: detection off, {reason}", severity)], t)
+                if "Hz, below" in reason:  # a stream fell below its rate: ask for it again
+                    imu = reason.startswith("IMU")
+                    out += self._request_again(["HIGHRES_IMU"] if imu else
+                                               ["ATTITUDE_QUATERNION", "ATTITUDE"])  # fmt: skip
         self.pipeline.detection_armed = reason is None
         v = self.vehicle
         abort = None
@@ -240,8 +332,18 @@ class OnboardCore:
         return out + self._on_output(self.pipeline.step(s, abort), s.q)
 
     def _say(self, notices: list[Notice], t: int) -> list:
+        """Each notice to the console (the timeline) and in STATUSTEXT, the same text at most
+        once per ``text_repeat`` s of the autopilot's clock."""
         out = []
+        repeat = round(self.params.vehicle.text_repeat * 1e6)
         for n in notices:
+            last = self._said.get(n.text)
+            if last is not None and 0 <= self.clock_usec - last < repeat:
+                self.timeline.counts["STATUSTEXT repeats held back"] += 1
+                continue
+            if len(self._said) > 256:  # texts with figures in them: forget the old ones
+                self._said = {k: v for k, v in self._said.items() if self.clock_usec - v < repeat}
+            self._said[n.text] = self.clock_usec
             self.timeline.events.append((t, n.text))
             out.extend(self.texts.messages(n.severity, n.text))
         return out

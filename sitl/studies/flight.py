@@ -75,17 +75,26 @@ class Flight:
         return sorted({m.phase for m in self.status})
 
 
-def _warm_up(identification, server, seconds: float, rate: float = 200.0) -> None:
-    """Feed ``identification`` ``seconds`` of the server's starting state as IMU samples before
-    its first one (times before it, one IMU-model noise draw each): see :func:`fly`."""
+def _warm_up(core, server, seconds: float, observe: float, rate: float = 200.0) -> None:
+    """Give the in-process companion ``core`` ``seconds`` of the server's starting state as 200
+    Hz samples before its first one (times before it): their time stamps to its stream health,
+    so that its rate and settling gates see the approach a real companion has followed; and
+    the last ``observe`` s of them, each one IMU-model noise draw, to its detector to learn
+    from (see :func:`fly`'s ``warmup``). Only the observed samples draw noise."""
     from crp_onboard.messages import Sample
 
     q, _ = server.estimate
-    n = round(seconds * rate)
+    n = round(max(seconds, observe) * rate)
+    m = round(observe * rate)
     t0 = round(server.sim.t * 1e6)
+    still = np.zeros(3)
     for k in range(n, 0, -1):
-        imu = server.imu.sample(server.sim)
-        identification.observe(Sample(t0 - round(k * 1e6 / rate), imu.accel, imu.gyro, q))
+        t = t0 - round(k * 1e6 / rate)
+        if k <= m:
+            imu = server.imu.sample(server.sim)
+            core.warm_up(Sample(t, imu.accel, imu.gyro, q), observe=True)
+        else:
+            core.warm_up(Sample(t, still, still, q), observe=False)
 
 
 def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
@@ -106,6 +115,9 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     every message sent and received, in order, as a tlog would hold them (crp gap's logs).
     ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml.
     ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter).
+    An in-process companion's stream gates (rate window, settling) see the starting state's
+    time stamps for as long as they need before the flight (``_warm_up``), as a companion that
+    followed the approach would have; its detector learns from them only with ``warmup``.
     ``warmup`` (s, in-process only): before the flight, the companion's collision detector
     observes that long of the starting state's 200 Hz IMU samples (each with its own noise draw
     of the SITL's IMU model) and attitude estimate, through ``CollisionIdentification.observe``
@@ -148,8 +160,11 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
                 link.write(encode(telemetry.build(server.mav, name, server), server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
-        if warmup > 0.0:
-            _warm_up(core.pipeline.identification, server, warmup)
+        # A companion has followed the vehicle before the scenario's start (a collision preset
+        # starts at the wall): its gates have seen a rate window and its settling time of
+        # samples; its detector learns from them only with ``warmup``.
+        vp = core.params.vehicle
+        _warm_up(core, server, max(vp.detector_settle, vp.rate_window), warmup)
         if companion_hook is not None:
             companion_hook(core, server)
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
