@@ -102,6 +102,8 @@ class VehicleParams:
     state_timeout: float = 3.0  # s (IMU clock) without the autopilot's HEARTBEAT: state stale
     min_rate: float = 150.0  # Hz: slowest IMU and attitude stream detection accepts (5.2)
     rate_window: float = 1.0  # s: a stream's rate is one over its median interval over this
+    # (0: over what has arrived, judged from the second sample: only for a set-up that starts
+    # a companion at the wall, never on a vehicle)
     rate_hysteresis: float = 0.2  # a stream that passed fails below min_rate × (1 − this)
     detector_settle: float = 1.0  # s of unbroken IMU samples before detection may arm
     px4_takeover_modes: str = "POSCTL, ALTCTL, HOLD, MISSION, RTL, OFFBOARD"  # PX4 modes a
@@ -187,7 +189,7 @@ SPEC: dict[str, Field] = {
     "arm_delay": _num(0.0, 30.0, "s"),
     "state_timeout": _num(0.5, 60.0, "s"),
     "min_rate": _num(1.0, 1000.0, "Hz"),
-    "rate_window": _num(0.05, 10.0, "s"),
+    "rate_window": _num(0.0, 10.0, "s"),
     "rate_hysteresis": _num(0.0, 0.9),
     "detector_settle": _num(0.0, 60.0, "s"),
     "px4_takeover_modes": Field("str"),

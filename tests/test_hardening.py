@@ -20,7 +20,7 @@ from crp_onboard.messages import Phase, Sample
 from crp_onboard.params import load_params
 from crp_onboard.pipeline import Pipeline
 from sitl.studies.flight import fly
-from tests.sitl_harness import free_udp_port, onboard_process, running_sitl
+from tests.sitl_harness import at_the_wall_params, free_udp_port, onboard_process, running_sitl
 
 
 def _sample(k, accel, gyro=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0)):
@@ -373,8 +373,10 @@ def test_with_signing_the_companion_accepts_nothing_unsigned(tmp_path):
         assert [m.time_usec for m in got] == [1_005_000]  # signed: answered, and signed back
 
 
-def _udp_samples(mav, s, port, k0, n, spike=False):
-    """Send n paired IMU + attitude samples (from sample index k0) to crp onboard."""
+def _udp_samples(mav, s, port, k0, n, spike=False, replies=None):
+    """Send n paired IMU + attitude samples (from sample index k0) to crp onboard; what it
+    answers meanwhile goes to ``replies`` (read as it comes: a second of answers left unread
+    would overflow the socket's buffer)."""
     for k in range(k0, k0 + n):
         t_us = 1_000_000 + 5000 * k
         accel = (-6.0 * G, 0.0, -G) if spike and k < k0 + 3 else (0.0, 0.0, -G)
@@ -384,6 +386,11 @@ def _udp_samples(mav, s, port, k0, n, spike=False):
         att = mav.attitude_quaternion_encode(t_us // 1000, 1, 0, 0, 0, 0, 0, 0)
         s.sendto(imu.pack(mav) + att.pack(mav), ("127.0.0.1", port))
         time.sleep(0.002)
+        while replies is not None:
+            try:
+                replies.append(s.recv(65536, socket.MSG_DONTWAIT))
+            except (BlockingIOError, TimeoutError):
+                break
 
 
 def test_samples_stopping_mid_recovery_are_said_at_once_by_the_live_process():
@@ -402,10 +409,12 @@ def test_samples_stopping_mid_recovery_are_said_at_once_by_the_live_process():
             mav
         ) + mav.extended_sys_state_encode(0, dialect.MAV_LANDED_STATE_IN_AIR).pack(mav)
         s.sendto(state, ("127.0.0.1", port))
-        _udp_samples(mav, s, port, 0, 20)  # hover
-        _udp_samples(mav, s, port, 20, 6, spike=True)  # the wall, then nothing more
+        data: list[bytes] = []
+        _udp_samples(mav, s, port, 0, 200, replies=data)  # hover: 1 s, the detector settles
+        _udp_samples(mav, s, port, 200, 6, spike=True, replies=data)  # the wall, then nothing
         parser = dialect.MAVLink(None)
-        texts = []
+        texts = [m.text for d in data for m in parser.parse_buffer(d) or []
+                 if m.get_type() == "STATUSTEXT"]  # fmt: skip
         end = time.monotonic() + 3.0
         while time.monotonic() < end and not any("IMU stopped" in t for t in texts):
             try:
@@ -424,7 +433,9 @@ def test_a_signed_collision_end_to_end(tmp_path):
 
     key_file = write_key(tmp_path / "key", "crp end to end")
     port = free_udp_port()
-    with onboard_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file)):
+    params = at_the_wall_params(tmp_path)  # fig3-5 starts at the wall
+    with onboard_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file), "--params",
+                         params):  # fmt: skip
         flight = fly("fig3-5", 1.0, companion=str(port), noise=False,
                      signing=Signing(load_key(key_file), 0))  # fmt: skip
     server = flight.server

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import time
+from itertools import pairwise
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -63,3 +64,49 @@ def test_the_companion_ignores_vehicle_state_from_another_system():
                                                     0, 0))  # fmt: skip
     assert core.stream.dropped[WRONG_SOURCE] == 1  # only the other's
     assert core.intake.last_imu_usec == 5000  # the autopilot's own sample was taken
+
+
+def _imu_intervals(conn, n: int, timeout: float = 60.0) -> list[int]:
+    """The HIGHRES_IMU time-stamp intervals (µs) of the next ``n`` samples a client receives."""
+    stamps: list[int] = []
+    end = time.monotonic() + timeout
+    while len(stamps) <= n and time.monotonic() < end:
+        m = conn.recv_match(type="HIGHRES_IMU", blocking=True, timeout=0.5)
+        if m is not None:
+            stamps.append(int(m.time_usec))
+    return [b - a for a, b in pairwise(stamps)]
+
+
+def test_a_ground_stations_rate_request_does_not_change_the_companions_link():
+    """As PX4: MAV_CMD_SET_MESSAGE_INTERVAL changes the stream on the link it came on. A ground
+    station on the second endpoint asks for HIGHRES_IMU at 10 Hz; it gets 10 Hz, the companion's
+    link keeps 200 Hz, and each link's GET_MESSAGE_INTERVAL answers its own rate."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    imu = mavlink.MAVLINK_MSG_ID_HIGHRES_IMU
+    with running_sitl("ground", duration=60.0, links=2) as (_, (companion_url, gcs_url)):
+        companion = mavutil.mavlink_connection(companion_url, source_system=1,
+                                               source_component=191)  # fmt: skip
+        gcs = mavutil.mavlink_connection(gcs_url, source_system=255, source_component=190)
+        for c in (companion, gcs):  # a datagram from the SITL first: whom to answer
+            assert c.wait_heartbeat(timeout=30) is not None
+        gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, imu, 100_000,
+                                  0, 0, 0, 0, 0)  # fmt: skip
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=30)
+        assert ack is not None and ack.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        slow = _imu_intervals(gcs, 5)
+        fast = _imu_intervals(companion, 50)
+        answers = []
+        for asking in (companion, gcs):  # (an answer goes out on every link: one at a time)
+            asking.mav.command_long_send(1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, imu, 0,
+                                         0, 0, 0, 0, 0)  # fmt: skip
+            got = [c.recv_match(type="MESSAGE_INTERVAL", blocking=True, timeout=30)
+                   for c in (companion, gcs)]  # fmt: skip
+            assert got[0] is not None and got[1] is not None
+            answers.append(got[0 if asking is companion else 1])
+        companion.close()
+        gcs.close()
+    assert len(slow) == 5 and all(iv == 100_000 for iv in slow), slow
+    assert len(fast) == 50 and all(iv == 5000 for iv in fast), fast
+    assert [a.interval_us for a in answers] == [5000, 100_000]

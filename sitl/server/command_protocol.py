@@ -144,7 +144,8 @@ class CommandProtocol:
         return s.cmd.start_mission(), None
 
     def _set_interval(self, msg, p):
-        problem = self.s.rates.set_interval(p[0], p[1])
+        """MAV_CMD_SET_MESSAGE_INTERVAL, for the link it came on only (as PX4)."""
+        problem = self.s.rates_of(self.s.rx_link, own=True).set_interval(p[0], p[1])
         if problem is not None:
             self.s.statustext(4, f"Message interval refused: {problem}")
         return (ACCEPTED if problem is None else DENIED), None
@@ -153,7 +154,8 @@ class CommandProtocol:
         s = self.s
         msg_id = _finite_int(p[0])
         return ACCEPTED, s.mav.message_interval_encode(msg_id & 0xFFFF,
-                                                       s.rates.interval_us(msg_id))  # fmt: skip
+                                                       s.rates_of(s.rx_link).interval_us(
+                                                           msg_id))  # fmt: skip
 
     def _request_message(self, msg, p):
         """REQUEST_MESSAGE (param1 the id), REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION."""

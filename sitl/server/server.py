@@ -2,7 +2,8 @@
 
 One loop iteration is one 200 Hz sample of the simulated clock:
 
-1. send the telemetry due at this sample (HIGHRES_IMU, ATTITUDE, … at their stream rates);
+1. send the telemetry due at this sample (HIGHRES_IMU, ATTITUDE, … at their stream rates, which
+   are per link as in PX4: MAV_CMD_SET_MESSAGE_INTERVAL changes the link it came on only);
 2. wait: in real time until the sample's wall-clock deadline ("free": not at all; for in-process
    runs), in lockstep until the companion's
    CRP_STATUS for this sample's HIGHRES_IMU time stamp arrives (or ``lockstep_timeout`` passes),
@@ -156,7 +157,14 @@ class SitlServer:
         self.cmd.mission = self.mission
         self.router = Router((options.system_id, options.component_id))
         self.tlog = TlogWriter(options.tlog) if options.tlog else None
+        # the stream rates a link starts with; a link that asks for another rate
+        # (SET_MESSAGE_INTERVAL) gets its own copy, as each of PX4's MAVLink instances has its
+        # own: a ground station's request on 14550 leaves the companion's link as it was
         self.rates = telemetry.StreamRates(self.dialect)
+        self._link_rates: dict[int, telemetry.StreamRates] = {}  # id(link) → its own
+        self.rx_link: MavlinkLink | None = None  # the link of the message being handled
+        self._batches: list | None = None  # per rate group: (links, due names, frames)
+        self._sending: str | None = None  # the telemetry message being batched
         self.dropped: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.sample = 0
@@ -167,7 +175,6 @@ class SitlServer:
         self.lockstep_resends = 0
         self.late_resyncs = 0  # real time: how often the clock fell behind and was re-based
         self.largest_lag = 0.0  # s of wall time, the most it fell behind
-        self._batch: bytearray | None = None  # frames of the sample being sent, or None
         self._reported: Counter[str] = Counter()  # dropped input already reported
         self.ground = Ground(self.sim, self.cmd, options.ground, self.statustext)
         self.parameters = ParameterProtocol(self.params, self.mav, self.send, self.statustext,
@@ -209,21 +216,36 @@ class SitlServer:
 
     # ----- output ------------------------------------------------------------------------
     def send(self, msg) -> None:
-        """Send to every link (at once, or with the sample's batch) and record in the tlog."""
+        """Send to every link (at once, or with the sample's batch to the links it is due on)
+        and record in the tlog."""
         buf = encode(msg, self.mav)
         if self.tlog:
             self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), buf)
-        if self._batch is None:
+        if self._batches is None:
             self._write(buf)
             return
-        if len(self._batch) + len(buf) > BATCH_BYTES:
-            self._write(bytes(self._batch))
-            self._batch.clear()
-        self._batch += buf
+        for links, due, batch in self._batches:
+            if self._sending not in due:
+                continue
+            if len(batch) + len(buf) > BATCH_BYTES:
+                self._write(bytes(batch), links)
+                batch.clear()
+            batch += buf
 
-    def _write(self, buf: bytes) -> None:
-        for link in self.links:
+    def _write(self, buf: bytes, links=None) -> None:
+        for link in self.links if links is None else links:
             link.write(buf)
+
+    def rates_of(self, link, own: bool = False) -> telemetry.StreamRates:
+        """The stream rates of ``link`` (None: the starting ones); ``own``: its own copy,
+        made now if it has none (to change it)."""
+        if link is None:
+            return self.rates
+        rates = self._link_rates.get(id(link))
+        if rates is None and own:
+            rates = self._link_rates[id(link)] = telemetry.StreamRates(self.dialect)
+            rates.every = dict(self.rates.every)
+        return rates if rates is not None else self.rates
 
     def statustext(self, severity: int, text: str) -> None:
         """Say ``text`` whole (chunked over several STATUSTEXTs if long) and on the console."""
@@ -237,24 +259,32 @@ class SitlServer:
         # that a lockstep companion starts on them while the rest is built; the rest of the
         # sample follows in a second datagram, as PX4's mavlink module packs its UDP datagrams
         # (MAVLink parsers read any number of frames from one).
-        due = self.rates.due(self.sample)
+        # Each message is built (and recorded) once, and goes to the links it is due on.
+        groups: dict[int, tuple] = {}
+        for link in self.links:
+            rates = self.rates_of(link)
+            groups.setdefault(id(rates), (rates, []))[1].append(link)
+        dues = [(links, set(rates.due(self.sample))) for rates, links in groups.values()]
+        due = [n for n in self.rates.every if any(n in d for _, d in dues)]
         first = [n for n in COMPANION_INPUTS if n in due]
         rest = [n for n in due if n not in COMPANION_INPUTS]
         try:
             for names in (first, rest):
-                self._flush_batch()
-                self._batch = bytearray()
+                self._flush_batches()
+                self._batches = [(links, d, bytearray()) for links, d in dues]
                 for name in names:
+                    self._sending = name
                     msg = telemetry.build(self.mav, name, self)
                     if msg is not None:
                         self.send(msg)
         finally:
-            self._flush_batch()
+            self._flush_batches()
 
-    def _flush_batch(self) -> None:
-        batch, self._batch = self._batch, None
-        if batch:
-            self._write(bytes(batch))
+    def _flush_batches(self) -> None:
+        batches, self._batches, self._sending = self._batches, None, None
+        for links, _, batch in batches or ():
+            if batch:
+                self._write(bytes(batch), links)
 
     # ----- input -------------------------------------------------------------------------
     def poll(self, timeout: float) -> None:
@@ -292,6 +322,7 @@ class SitlServer:
 
     def handle(self, link: MavlinkLink, msg) -> None:
         kind = msg.get_type()
+        self.rx_link = link  # (a stream-rate request changes this link's rates only)
         self.received[kind] += 1
         method = self._targeted.get(kind)
         if (

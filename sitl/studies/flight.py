@@ -75,6 +75,10 @@ class Flight:
         return sorted({m.phase for m in self.status})
 
 
+# scenario kinds that start in the air next to the wall, without the approach
+AT_THE_WALL = ("collision", "state")
+
+
 def _warm_up(core, server, seconds: float, observe: float, rate: float = 200.0) -> None:
     """Give the in-process companion ``core`` ``seconds`` of the server's starting state as 200
     Hz samples before its first one (times before it): their time stamps to its stream health,
@@ -115,9 +119,10 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     every message sent and received, in order, as a tlog would hold them (crp gap's logs).
     ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml.
     ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter).
-    An in-process companion's stream gates (rate window, settling) see the starting state's
-    time stamps for as long as they need before the flight (``_warm_up``), as a companion that
-    followed the approach would have; its detector learns from them only with ``warmup``.
+    On a scenario that starts next to the wall (:data:`AT_THE_WALL`), an in-process
+    companion's stream gates (rate window, settling) see the starting state's time stamps for
+    as long as they need before the flight (``_warm_up``), as a companion that followed the
+    approach would have; its detector learns from them only with ``warmup``.
     ``warmup`` (s, in-process only): before the flight, the companion's collision detector
     observes that long of the starting state's 200 Hz IMU samples (each with its own noise draw
     of the SITL's IMU model) and attitude estimate, through ``CollisionIdentification.observe``
@@ -160,11 +165,14 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
                 link.write(encode(telemetry.build(server.mav, name, server), server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
-        # A companion has followed the vehicle before the scenario's start (a collision preset
-        # starts at the wall): its gates have seen a rate window and its settling time of
-        # samples; its detector learns from them only with ``warmup``.
+        # A scenario that starts in the air next to the wall (a collision preset, crp gap's
+        # logged state) skips the approach a companion has followed: its gates are given the
+        # rate window and settling time of samples they need; its detector learns from them
+        # only with ``warmup``. (A hover or ground start flies its own approach.)
         vp = core.params.vehicle
-        _warm_up(core, server, max(vp.detector_settle, vp.rate_window), warmup)
+        history = max(vp.detector_settle, vp.rate_window) if sc.kind in AT_THE_WALL else 0.0
+        if history > 0.0 or warmup > 0.0:
+            _warm_up(core, server, history, warmup)
         if companion_hook is not None:
             companion_hook(core, server)
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
