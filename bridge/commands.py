@@ -23,11 +23,12 @@ def _add_onboard(sub) -> None:
     )
     p.add_argument(
         "--connect",
-        required=True,
+        default="udpin:127.0.0.1:14030",
         metavar="URL",
         type=mavlink_url,
-        help="MAVLink connection string: udpin:127.0.0.1:14540 (SITL), /dev/ttySAC0:921600 "
-        "(serial to a Pixhawk), tcp:HOST:PORT ...",
+        help="MAVLink connection string: udpin:127.0.0.1:14030 (crp sitl's and PX4 SITL's "
+        "onboard link; MAVSDK has 14540, a ground station 14550), /dev/ttySAC0:921600 "
+        "(serial to a Pixhawk), tcp:HOST:PORT ... [udpin:127.0.0.1:14030]",
     )
     p.add_argument("--params", type=in_file,
                    help="pipeline parameter file [params/pipeline.toml]")  # fmt: skip

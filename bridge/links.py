@@ -5,6 +5,11 @@ fixed peer, ``tcp:HOST:PORT`` connects, ``tcpin:HOST:PORT`` listens, and a devic
 optional baud rate (``/dev/ttyUSB0:921600``, ``/dev/ttySAC0``) opens a serial port. Transport is
 pymavlink's; parsing uses crp's dialect, with a parser per link so that interleaved streams
 never mix, and robust parsing, so that a bad frame is reported and skipped rather than raised.
+
+A listening UDP link holds its port alone: pymavlink binds with SO_REUSEADDR, with which a
+second program (a MAVSDK and a ``crp onboard`` both on 14540) binds the same port too and one
+of them silently gets nothing. Ours is bound without it, so whichever comes second is refused:
+crp with a one-line error naming the port.
 """
 
 from __future__ import annotations
@@ -22,6 +27,11 @@ os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (
 from bridge.framing import FrameStream, encode, read_frames
 
 LOOPBACK = ("127.", "localhost", "[::1]", "::1")
+# PX4 SITL's UDP ports (its px4-rc.mavlink): the offboard API link (MAVSDK, MAVROS) sends to
+# 14540, the ground-station link to 14550, the onboard link to 14030. ``crp sitl`` sends to all
+# three and ``crp onboard`` listens on the onboard one, so that each program has its own port.
+MAVSDK_PORT, GCS_PORT, COMPANION_PORT = 14540, 14550, 14030
+COMPANION_URL = f"udpin:127.0.0.1:{COMPANION_PORT}"
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -112,6 +122,15 @@ class Link:
         self.messages = 0
 
     def _open(self, url: str, mavutil, system: int, component: int) -> None:
+        if url.split(":", 1)[0] in ("udpin", "udp"):
+            _, host, port = url.rsplit(":", 2) if url.count(":") >= 2 else ("", "", "")
+            probe = _exclusive_udp(url, host, int(port))  # refused here if the port is taken
+            probe.close()
+            self.conn = mavutil.mavlink_connection(
+                url, source_system=system, source_component=component, autoreconnect=True
+            )
+            _hold_alone(self.conn, url, host, int(port))
+            return
         device, baud = serial_device(url)
         if device is not None:
             self.conn = mavutil.mavlink_connection(
@@ -191,6 +210,37 @@ class Link:
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.close()
+
+
+def _exclusive_udp(url: str, host: str, port: int):
+    """A UDP socket bound to (host, port) without SO_REUSEADDR; a ValueError naming the port
+    if another program holds it."""
+    import errno
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise ValueError(
+                f"{url}: UDP port {port} is already in use by another program (one program per "
+                f"port: MAVSDK {MAVSDK_PORT}, ground station {GCS_PORT}, crp onboard "
+                f"{COMPANION_PORT})"
+            ) from None
+        raise
+    return sock
+
+
+def _hold_alone(conn, url: str, host: str, port: int) -> None:
+    """Put an exclusive socket (:func:`_exclusive_udp`) in place of pymavlink's listening one."""
+    conn.port.close()
+    sock = _exclusive_udp(url, host, port)
+    sock.setblocking(False)
+    os.set_inheritable(sock.fileno(), False)
+    conn.port = sock
+    conn.fd = sock.fileno()
 
 
 def _bad_data_reason(msg) -> str:

@@ -144,8 +144,9 @@ def _add_sitl(sub) -> None:
         action="append",
         type=mavlink_url,
         metavar="URL",
-        help="MAVLink endpoint, repeatable [udpout:127.0.0.1:14540 "
-        "(MAVSDK/offboard) and udpout:127.0.0.1:14550 (ground station)]",
+        help="MAVLink endpoint, repeatable [udpout:127.0.0.1:14540 (MAVSDK/offboard), "
+        "udpout:127.0.0.1:14550 (ground station) and udpout:127.0.0.1:14030 (crp onboard), "
+        "as PX4 SITL]",
     )
     clock = p.add_mutually_exclusive_group()
     clock.add_argument(

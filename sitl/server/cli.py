@@ -7,13 +7,15 @@ import sys
 
 import numpy as np
 
+from bridge.links import COMPANION_PORT, GCS_PORT, MAVSDK_PORT
 from bridge.signing import signing_from_args
 from sitl.control.gains import load_controllers
 from sitl.server.server import ServerOptions, SitlServer, personality
 from sitl.server.sitl_scenario import load_sitl_scenario
 from sitl.vehicle import load_vehicle
 
-DEFAULT_ENDPOINTS = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550")
+# as PX4 SITL: the offboard API (MAVSDK), the ground station, the onboard companion
+DEFAULT_ENDPOINTS = tuple(f"udpout:127.0.0.1:{p}" for p in (MAVSDK_PORT, GCS_PORT, COMPANION_PORT))
 
 
 def run(args) -> int:
