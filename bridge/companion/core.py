@@ -240,7 +240,7 @@ class OnboardCore:
         again: list[str] = []
         if missing:
             what = "IMU (HIGHRES_IMU)" if missing[0] == "HIGHRES_IMU" else "attitude"
-            why = f", {wrong} from another system/component" if wrong else ""
+            why = f", {wrong} input messages from another system/component" if wrong else ""
             notices.append(Notice(f"CRP: no {what} from {sysid}:{comp}{why}: cannot detect", 2))
             again = missing if missing[0] == "HIGHRES_IMU" else ["ATTITUDE_QUATERNION",
                                                                  "ATTITUDE"]  # fmt: skip
