@@ -119,8 +119,10 @@ def test_every_pipeline_parameter_is_declared_with_range_unit_and_description():
             if spec.kind in ("float", "int", "array"):
                 assert spec.low is not None and spec.high is not None, f"[{section}].{name}"
                 assert spec.low <= np.min(spec.default) and np.max(spec.default) <= spec.high
-            if spec.kind == "str":
+            if spec.kind == "str" and spec.choices is not None:
                 assert spec.default in spec.choices, f"[{section}].{name}"
+            elif spec.kind == "str":  # free text (mode lists): its form is checked at load
+                assert name.endswith("_modes"), f"[{section}].{name}: text without a check"
 
 
 def test_a_partial_pipeline_file_takes_the_shipped_defaults(tmp_path):
