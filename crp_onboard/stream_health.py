@@ -33,8 +33,8 @@ Counters, for the console and for replay summaries (attribute names are the inte
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, insort
 from collections import Counter, deque
-from itertools import pairwise
 
 BEFORE_ATTITUDE = "before first attitude"
 STALE_ATTITUDE = "stale attitude"
@@ -46,19 +46,21 @@ MAX_WINDOW_SAMPLES = 4096  # time stamps kept per stream at most (a 4 kHz stream
 
 class _Rate:
     """The rate a stream of time stamps (µs) is sent at: one over the median interval of its
-    last ``window_us`` (see the module docstring), and whether it passes ``min_rate``."""
+    last ``window_us`` (see the module docstring), and whether it passes ``min_rate``. The
+    window's intervals are also kept sorted (insertion and removal by bisection), so that the
+    median costs a look-up per sample, not a sort."""
 
     def __init__(self, window_us: int, min_rate_hz: float, hysteresis: float):
         self.window_us = window_us
         self.on_hz = min_rate_hz
         self.off_hz = min_rate_hz * (1.0 - hysteresis)
-        self.times: deque[int] = deque(maxlen=MAX_WINDOW_SAMPLES)
+        self.times: deque[int] = deque()
+        self._intervals: deque[int] = deque()  # between consecutive self.times
+        self._sorted: list[int] = []  # the same intervals, sorted
         self.last: int | None = None
         self.max_gap_us = 0
         self.count = 0
         self.ok = False  # passes: window full and fast enough (hysteretic)
-        self._hz = math.nan
-        self._hz_count = -1  # self.count when _hz was computed
 
     def add(self, t_usec: int) -> None:
         last = self.last
@@ -68,11 +70,18 @@ class _Rate:
         self.count += 1
         times = self.times
         times.append(t_usec)
-        if last is not None and t_usec - last > self.max_gap_us:
-            self.max_gap_us = t_usec - last
+        if last is not None:
+            dt = t_usec - last
+            if dt > self.max_gap_us:
+                self.max_gap_us = dt
+            self._intervals.append(dt)
+            insort(self._sorted, dt)
         # keep the fewest oldest samples that still span the window
-        while len(times) > 2 and times[1] <= t_usec - self.window_us:
+        while len(times) > 2 and (times[1] <= t_usec - self.window_us
+                                  or len(times) > MAX_WINDOW_SAMPLES):  # fmt: skip
             times.popleft()
+            old = self._intervals.popleft()
+            del self._sorted[bisect_left(self._sorted, old)]
 
     @property
     def full(self) -> bool:
@@ -81,17 +90,12 @@ class _Rate:
 
     @property
     def hz(self) -> float:
-        if self._hz_count != self.count:
-            self._hz_count = self.count
-            t = self.times
-            if len(t) < 2:
-                self._hz = math.nan
-            else:
-                ivs = sorted(b - a for a, b in pairwise(t))
-                n = len(ivs)
-                mid = ivs[n // 2] if n % 2 else 0.5 * (ivs[n // 2 - 1] + ivs[n // 2])
-                self._hz = 1e6 / mid
-        return self._hz
+        ivs = self._sorted
+        n = len(ivs)
+        if n == 0:
+            return math.nan
+        mid = ivs[n // 2] if n % 2 else 0.5 * (ivs[n // 2 - 1] + ivs[n // 2])
+        return 1e6 / mid
 
     def judge(self) -> bool:
         """Update and return :attr:`ok` (the hysteresis of the module docstring)."""
