@@ -110,3 +110,27 @@ def test_a_ground_stations_rate_request_does_not_change_the_companions_link():
     assert len(slow) == 5 and all(iv == 100_000 for iv in slow), slow
     assert len(fast) == 50 and all(iv == 5000 for iv in fast), fast
     assert [a.interval_us for a in answers] == [5000, 100_000]
+
+
+def test_a_companion_whose_imu_rate_drops_requests_it_again_from_the_sitl():
+    """crp onboard against crp sitl: its link's HIGHRES_IMU falls to 10 Hz (as the old shared
+    rates did when a ground station asked); the companion says so and asks the SITL for 200 Hz
+    again, and the link streams at 200 Hz again."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from tests.test_hardening import eventually
+
+    with running_sitl("ground", duration=120.0, links=1) as (server, (companion_url,)):
+        link = server.links[0]
+        with onboard_process(companion_url) as proc:
+            # the companion's start-up requests gave its link its own rates
+            assert eventually(lambda: server.received["COMMAND_LONG"] >= 4, timeout=60)
+            rates = server.rates_of(link, own=True)
+            asked = server.received["COMMAND_LONG"]
+            assert rates.set_interval(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 100_000) is None
+            assert rates.every["HIGHRES_IMU"] == 20  # 10 Hz
+            assert eventually(lambda: rates.every["HIGHRES_IMU"] == 1, timeout=60)
+        console = proc.stderr.read()
+    assert server.received["COMMAND_LONG"] > asked
+    assert "CRP: requesting HIGHRES_IMU at 200 Hz again" in console, console
+    assert "CRP: IMU 10 Hz, below 150 Hz" in console
