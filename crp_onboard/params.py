@@ -234,11 +234,10 @@ class VehicleParams:
     min_rate: float = num(150.0, 1.0, 1000.0, "Hz", doc="slowest HIGHRES_IMU and attitude "
                           "stream detection accepts: (5.2) and the 8/12 ms indicators of "
                           "§5.3.1 assume 200 Hz")
-    rate_window: float = num(1.0, 0.0, 10.0, "s", doc="a stream's rate is one over its median "
+    rate_window: float = num(1.0, 0.1, 10.0, "s", doc="a stream's rate is one over its median "
                              "interval over this window (a 20 Hz stream with one 5 ms pair in 20 "
                              "stays 20 Hz; lost datagrams stay gaps), and detection arms only "
-                             "once a window is full (0: from the second sample, only for a test "
-                             "that starts a companion at the wall)")
+                             "once a window is full")
     rate_hysteresis: float = num(0.2, 0.0, 0.9, doc="a stream that passed min_rate fails only "
                                  "below min_rate × (1 − this) (120 Hz): a stream at the limit "
                                  "does not flap detection on and off")

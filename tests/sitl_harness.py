@@ -42,25 +42,6 @@ def running_sitl(scenario="ground", duration=30.0, links=1, **options):
         thread.join(timeout=10.0)
 
 
-def at_the_wall_params(folder, **changes) -> str:
-    """params/pipeline.toml for a ``crp onboard`` process started with the vehicle already at
-    the wall (a Chapter 3 preset): no rate window and no settling time, because such a process
-    has no approach to follow (a vehicle's companion has flown it; an in-process companion is
-    given its time stamps, sitl.studies.flight). ``changes``: other [vehicle] or
-    [reorientation] keys to set (name = value, as TOML). Returns the file's path."""
-    from crp_onboard.params import DEFAULT_FILE, load_params
-
-    lines = DEFAULT_FILE.read_text().splitlines()
-    changes = {"rate_window": 0.0, "detector_settle": 0.0, **changes}
-    for key, value in changes.items():
-        k = next(i for i, x in enumerate(lines) if x.startswith(f"{key} "))
-        lines[k] = f"{key} = {value}"
-    path = folder / "pipeline-at-the-wall.toml"
-    path.write_text("\n".join(lines) + "\n")
-    load_params(path)  # valid
-    return str(path)
-
-
 @contextmanager
 def onboard_process(url: str, *args: str, timeout: float = 60.0):
     """Start ``crp onboard --connect url`` as a separate process; yield it once it listens."""

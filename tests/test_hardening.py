@@ -20,7 +20,7 @@ from crp_onboard.messages import Phase, Sample
 from crp_onboard.params import load_params
 from crp_onboard.pipeline import Pipeline
 from sitl.studies.flight import fly
-from tests.sitl_harness import at_the_wall_params, free_udp_port, onboard_process, running_sitl
+from tests.sitl_harness import free_udp_port, onboard_process, running_sitl
 
 
 def _sample(k, accel, gyro=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0)):
@@ -433,9 +433,7 @@ def test_a_signed_collision_end_to_end(tmp_path):
 
     key_file = write_key(tmp_path / "key", "crp end to end")
     port = free_udp_port()
-    params = at_the_wall_params(tmp_path)  # fig3-5 starts at the wall
-    with onboard_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file), "--params",
-                         params):  # fmt: skip
+    with onboard_process(f"udpin:127.0.0.1:{port}", "--signing-key", str(key_file)):
         flight = fly("fig3-5", 1.0, companion=str(port), noise=False,
                      signing=Signing(load_key(key_file), 0))  # fmt: skip
     server = flight.server

@@ -21,7 +21,7 @@ from bridge.replay import replay
 from bridge.tlog import read_tlog
 from crp_onboard.params import load_params
 from sitl.studies.flight import fly
-from tests.sitl_harness import at_the_wall_params, free_udp_port, onboard_process
+from tests.sitl_harness import free_udp_port, onboard_process
 
 SAMPLE = 0.005  # s
 # Perfect sensing, as the thesis verifies its pipeline (§5.5.1, §5.6.2). With Q_acc as white
@@ -59,16 +59,11 @@ def _patient_params(folder) -> str:
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
     out = {}
-    folder = tmp_path_factory.mktemp("params")
-    params = _patient_params(folder)
-    # the Chapter 3 presets start at the wall: a process started there has no approach to
-    # settle on (the experiment flies one, with the default gates)
-    at_wall = at_the_wall_params(folder, stale_after=2.0)
+    params = _patient_params(tmp_path_factory.mktemp("params"))
     for name, (duration, _, _) in CASES.items():
         folder = tmp_path_factory.mktemp(name)
         tlog, onboard_tlog = str(folder / "sitl.tlog"), str(folder / "onboard.tlog")
-        chosen = params if name == "experiment" else at_wall
-        out[name] = (_fly_with_process(name, duration, tlog, onboard_tlog, chosen), tlog)
+        out[name] = (_fly_with_process(name, duration, tlog, onboard_tlog, params), tlog)
     return out
 
 

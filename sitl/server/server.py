@@ -406,10 +406,14 @@ class SitlServer:
         self.ground.advance(DT, self.rotor_cmd)
         self.flush_messages()  # touch-down's messages
 
-    def step(self) -> None:
-        """One 200 Hz sample (see module docstring)."""
+    def step(self, hold: bool = False) -> None:
+        """One 200 Hz sample (see module docstring). ``hold``: the sample is sensed, sent and
+        answered as any other, but nothing moves and the estimator is not fed: the clock
+        advances over the starting state (``sitl.studies.flight`` gives a companion process
+        the approach a preset that starts at the wall leaves out)."""
         self.imu_sample = self._sample_imu()
-        self._update_estimator()
+        if not hold:
+            self._update_estimator()
         self.estimate = self._estimate()
         self._send_due()
         self.scenario.tick(self)
@@ -444,7 +448,10 @@ class SitlServer:
             if lag > LATE_LIMIT:
                 self._resync(lag)
             self._wall_deadline += DT
-        self._advance()
+        if hold:
+            self.sim.t += DT
+        else:
+            self._advance()
         self.sample += 1
         if self.sample % DROP_REPORT_SAMPLES == 0 and self.dropped != self._reported:
             self._report_drops()

@@ -77,6 +77,9 @@ class Flight:
 
 # scenario kinds that start in the air next to the wall, without the approach
 AT_THE_WALL = ("collision", "state")
+# s a companion process is given of the starting state, held, before such a scenario starts:
+# params/pipeline.toml's detector_settle and rate_window (1 s), and a margin
+PROCESS_HOLD = 1.2
 
 
 def _warm_up(core, server, seconds: float, observe: float, rate: float = 200.0) -> None:
@@ -119,10 +122,11 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     every message sent and received, in order, as a tlog would hold them (crp gap's logs).
     ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml.
     ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter).
-    On a scenario that starts next to the wall (:data:`AT_THE_WALL`), an in-process
-    companion's stream gates (rate window, settling) see the starting state's time stamps for
-    as long as they need before the flight (``_warm_up``), as a companion that followed the
-    approach would have; its detector learns from them only with ``warmup``.
+    On a scenario that starts next to the wall (:data:`AT_THE_WALL`), a companion is given the
+    approach it would have followed: an in-process one's stream gates (rate window, settling)
+    see the starting state's time stamps for as long as they need (``_warm_up``; its detector
+    learns from them only with ``warmup``); a process is served :data:`PROCESS_HOLD` s of the
+    starting state, held (``SitlServer.step(hold=True)``), and the flight starts after them.
     ``warmup`` (s, in-process only): before the flight, the companion's collision detector
     observes that long of the starting state's 200 Hz IMU samples (each with its own noise draw
     of the SITL's IMU model) and attitude estimate, through ``CollisionIdentification.observe``
@@ -175,6 +179,16 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
             _warm_up(core, server, history, warmup)
         if companion_hook is not None:
             companion_hook(core, server)
+    if companion not in (None, "inprocess") and sc.kind in AT_THE_WALL:
+        # a companion process has followed the approach a preset at the wall leaves out: it
+        # is given PROCESS_HOLD s of the starting state, held, before the flight starts
+        try:
+            server.start_clock()
+            while server.sim.t < PROCESS_HOLD - 1e-9:
+                server.step(hold=True)
+        except BaseException:
+            server.close()
+            raise
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
                     server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)
