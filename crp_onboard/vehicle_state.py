@@ -191,6 +191,7 @@ class Notice:
 
     text: str
     severity: int = 6  # MAV_SEVERITY: 6 INFO, 5 NOTICE, 4 WARNING, 2 CRITICAL
+    key: str = ""  # what repeats are recognised by (empty: the text)
 
 
 class VehicleState:

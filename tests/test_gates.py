@@ -193,9 +193,9 @@ def test_a_companion_whose_imu_rate_drops_says_so_and_requests_it_again():
              and c.param1 == mavlink.MAVLINK_MSG_ID_HIGHRES_IMU]  # fmt: skip
     assert all(c.param2 == 5000 for c in asked)  # 200 Hz
     assert len(asked) >= 3  # at each HEARTBEAT while the stream is slow (the attitude too)
-    said = texts(out)
-    assert "CRP: requesting HIGHRES_IMU at 200 Hz again" in said
-    assert any(t.startswith("CRP: IMU 10 Hz, below 150 Hz: cannot detect") for t in said)
+    said = reassemble(kinds(out, "STATUSTEXT"))
+    assert ("CRP: cannot detect: IMU 10 Hz, attitude 10 Hz (below 150 Hz); requesting "
+            "HIGHRES_IMU, ATTITUDE_QUATERNION, ATTITUDE at 200 Hz again") in said  # fmt: skip
     assert "CRP: detection off, IMU 10 Hz, below 150 Hz" in said
 
 
@@ -208,9 +208,9 @@ def test_a_missing_or_foreign_imu_is_said_live():
         out += core.handle(other.imu(t, AT_REST)) + core.handle(other.attitude(t))
     said = reassemble(kinds(out, "STATUSTEXT"))
     # (each HEARTBEAT: the other system's HIGHRES_IMU and ATTITUDE_QUATERNION since the last)
-    assert ("CRP: no IMU (HIGHRES_IMU) from 1:1, 2 input messages from another "
-            "system/component: cannot detect") in said  # fmt: skip
-    loud = [r for r in kinds(out, "STATUSTEXT") if r.text.startswith("CRP: no IMU")]
+    assert ("CRP: cannot detect: no IMU (HIGHRES_IMU) from 1:1, 2 input messages from another "
+            "system/component; requesting HIGHRES_IMU at 200 Hz again") in said  # fmt: skip
+    loud = [r for r in kinds(out, "STATUSTEXT") if r.text.startswith("CRP: cannot detect")]
     assert loud[0].severity == mavlink.MAV_SEVERITY_CRITICAL
     assert any(c.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
                for c in kinds(out, "COMMAND_LONG"))  # fmt: skip

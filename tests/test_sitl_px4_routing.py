@@ -132,5 +132,6 @@ def test_a_companion_whose_imu_rate_drops_requests_it_again_from_the_sitl():
             assert eventually(lambda: rates.every["HIGHRES_IMU"] == 1, timeout=60)
         console = proc.stderr.read()
     assert server.received["COMMAND_LONG"] > asked
-    assert "CRP: requesting HIGHRES_IMU at 200 Hz again" in console, console
-    assert "CRP: IMU 10 Hz, below 150 Hz" in console
+    assert "CRP: cannot detect: IMU 10 Hz (below 150 Hz); requesting HIGHRES_IMU" in console, (
+        console
+    )

@@ -18,6 +18,7 @@ is said at most once per ``[vehicle] text_repeat`` s (10 s).
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -230,41 +231,42 @@ class OnboardCore:
         if self._heartbeats < WATCH_AFTER:
             return []  # the start-up requests may not have taken effect yet
         sysid, comp = self.target
-        missing = []
-        if counts[0] == imu0:
-            missing.append("HIGHRES_IMU")
-        elif counts[1] == att0:
-            missing.append("ATTITUDE_QUATERNION")
-        wrong = counts[2] - wrong0
-        notices = []
+        problems: list[str] = []
         again: list[str] = []
-        if missing:
-            what = "IMU (HIGHRES_IMU)" if missing[0] == "HIGHRES_IMU" else "attitude"
+        if counts[0] == imu0:
+            wrong = counts[2] - wrong0
             why = f", {wrong} input messages from another system/component" if wrong else ""
-            notices.append(Notice(f"CRP: no {what} from {sysid}:{comp}{why}: cannot detect", 2))
-            again = missing if missing[0] == "HIGHRES_IMU" else ["ATTITUDE_QUATERNION",
-                                                                 "ATTITUDE"]  # fmt: skip
-        for name in st.slow():
-            if name == "IMU" and "HIGHRES_IMU" not in again:
-                again.append("HIGHRES_IMU")
-                hz = st.imu_rate_hz
-            elif name == "attitude" and "ATTITUDE_QUATERNION" not in again:
-                again += ["ATTITUDE_QUATERNION", "ATTITUDE"]
-                hz = st.attitude_rate_hz
-            else:
-                continue
-            notices.append(Notice(f"CRP: {name} {hz:.0f} Hz, below {st.min_rate_hz:g} Hz: "
-                                  "cannot detect", 4))  # fmt: skip
-        return self._say(notices, self.clock_usec) + self._request_again(again)
+            problems.append(f"no IMU (HIGHRES_IMU) from {sysid}:{comp}{why}")
+            again.append("HIGHRES_IMU")
+        elif counts[1] == att0:
+            problems.append(f"no attitude from {sysid}:{comp}")
+            again += ["ATTITUDE_QUATERNION", "ATTITUDE"]
+        missing = bool(problems)
+        slow = [name for name in st.slow() if not (missing and name == "IMU")]
+        for name in slow:
+            hz = st.imu_rate_hz if name == "IMU" else st.attitude_rate_hz
+            problems.append(f"{name} {hz:.0f} Hz")
+            again += ["HIGHRES_IMU"] if name == "IMU" else ["ATTITUDE_QUATERNION", "ATTITUDE"]
+        if not problems:
+            return []
+        again = list(dict.fromkeys(again))
+        text = "CRP: cannot detect: " + ", ".join(problems)
+        if slow:
+            text += f" (below {st.min_rate_hz:g} Hz)"
+        out = self._request_again(again)
+        if out:
+            text += f"; requesting {', '.join(again)} at {1e6 / SAMPLE_INTERVAL_US:.0f} Hz again"
+        # one text per kind of problem, whatever its figures (a rate that wanders by 1 Hz)
+        notice = Notice(text, 2 if missing else 4, key=re.sub(r"\d+", "#", text))
+        return self._say([notice], self.clock_usec) + out
 
     def _request_again(self, names: list[str]) -> list:
-        """MAV_CMD_SET_MESSAGE_INTERVAL again for these inputs, and say so."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL (200 Hz) again for these inputs (what is said about
+        it is the caller's)."""
         if not names or not self.opt.request_streams or not self.commanding_known:
             return []
         sysid, comp = self.target
-        out = self._say([Notice(f"CRP: requesting {', '.join(names)} at "
-                                f"{1e6 / SAMPLE_INTERVAL_US:.0f} Hz again", 4)],
-                        self.clock_usec)  # fmt: skip
+        out = []
         for name in names:
             self.timeline.counts[f"{name} interval requested again"] += 1
             out.append(self.mav.command_long_encode(
@@ -319,6 +321,7 @@ class OnboardCore:
                 severity = 6 if reason.startswith(_ROUTINE_OFF) else 4
                 out += self._say([Notice(f"CRP: detection off, {reason}", severity)], t)
                 if "Hz, below" in reason:  # a stream fell below its rate: ask for it again
+                    # (said at the next HEARTBEAT's check, with the other streams' state)
                     imu = reason.startswith("IMU")
                     out += self._request_again(["HIGHRES_IMU"] if imu else
                                                ["ATTITUDE_QUATERNION", "ATTITUDE"])  # fmt: skip
@@ -337,13 +340,14 @@ class OnboardCore:
         out = []
         repeat = round(self.params.vehicle.text_repeat * 1e6)
         for n in notices:
-            last = self._said.get(n.text)
+            key = n.key or n.text
+            last = self._said.get(key)
             if last is not None and 0 <= self.clock_usec - last < repeat:
                 self.timeline.counts["STATUSTEXT repeats held back"] += 1
                 continue
             if len(self._said) > 256:  # texts with figures in them: forget the old ones
                 self._said = {k: v for k, v in self._said.items() if self.clock_usec - v < repeat}
-            self._said[n.text] = self.clock_usec
+            self._said[key] = self.clock_usec
             self.timeline.events.append((t, n.text))
             out.extend(self.texts.messages(n.severity, n.text))
         return out
