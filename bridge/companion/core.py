@@ -11,8 +11,9 @@ HEARTBEAT). The protocols are handled apart: the 200 Hz inputs
 It also watches its inputs: at every HEARTBEAT of the autopilot it checks that the IMU and the
 attitude arrived since the last one, from the autopilot, fast enough; if not, it says so loudly
 (console and STATUSTEXT: "cannot detect") and asks the autopilot again for the stream
-(MAV_CMD_SET_MESSAGE_INTERVAL), every HEARTBEAT until the stream is back. The same STATUSTEXT
-is said at most once per ``[vehicle] text_repeat`` s (10 s).
+(MAV_CMD_SET_MESSAGE_INTERVAL) at once, then after 1, 2, 4, 8 and every 16 s until it is back
+(an autopilot that cannot send 200 Hz is not asked three times a second for a whole flight).
+The same STATUSTEXT is said at most once per ``[vehicle] text_repeat`` s (10 s).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ _ROUTINE_OFF = ("disarmed", "on the ground", "in the air for", "settling", "flig
 _MSG_ID = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in _SAMPLES}
 HEARTBEAT_US = 1_000_000  # the autopilot's HEARTBEAT period (MAVLink: 1 Hz)
 WATCH_AFTER = 2  # HEARTBEATs after the start-up requests before a missing stream is said
+MAX_REQUEST_WAIT_US = 16_000_000  # a stream still too slow is asked for again this often
 
 
 @dataclass
@@ -123,6 +125,7 @@ class OnboardCore:
         self._said: dict[str, int] = {}  # STATUSTEXT → when last sent (clock_usec)
         self._watch = (0, 0, 0)  # IMU, attitude, wrong-source counts at the last HEARTBEAT
         self._heartbeats = 0  # the autopilot's, since it became known
+        self._asked: dict[str, tuple[int, int]] = {}  # input → (next request at, wait) µs
         self._new_pipeline()
         self._dispatch = {
             "HEARTBEAT": self._heartbeat,
@@ -250,14 +253,25 @@ class OnboardCore:
         if not problems:
             return []
         again = list(dict.fromkeys(again))
+        for name in list(self._asked):
+            if name not in again:  # back: the next fall is asked for at once
+                del self._asked[name]
+        due = []
+        for name in again:  # asked again at once, then after 2, 4, 8 … 16 s (backing off)
+            at, wait = self._asked.get(name, (self.clock_usec, HEARTBEAT_US // 2))
+            if self.clock_usec >= at:
+                due.append(name)
+                wait = min(2 * wait, MAX_REQUEST_WAIT_US)
+                self._asked[name] = (self.clock_usec + wait, wait)
         text = "CRP: cannot detect: " + ", ".join(problems)
         if slow:
             text += f" (below {st.min_rate_hz:g} Hz)"
-        out = self._request_again(again)
-        if out:
-            text += f"; requesting {', '.join(again)} at {1e6 / SAMPLE_INTERVAL_US:.0f} Hz again"
         # one text per kind of problem, whatever its figures (a rate that wanders by 1 Hz)
-        notice = Notice(text, 2 if missing else 4, key=re.sub(r"\d+", "#", text))
+        key = re.sub(r"\d+", "#", text)
+        out = self._request_again(due)
+        if out:
+            text += f"; requesting {', '.join(due)} at {1e6 / SAMPLE_INTERVAL_US:.0f} Hz again"
+        notice = Notice(text, 2 if missing else 4, key=key)
         return self._say([notice], self.clock_usec) + out
 
     def _request_again(self, names: list[str]) -> list:
