@@ -186,17 +186,22 @@ def test_a_companion_whose_imu_rate_drops_says_so_and_requests_it_again():
     out = fly_stream(core, ap, 2.0, hooks={0: [ap.heartbeat()], 200: [ap.heartbeat()]})
     assert core.detection_off is None
     # the IMU drops to 10 Hz (a ground station asked for it on a shared link, say)
-    beats = {k: [ap.heartbeat()] for k in range(0, 40, 10)}
-    out = fly_stream(core, ap, 4.0, rate=10.0, t0=2.0, hooks=beats)
+    beats = {k: [ap.heartbeat()] for k in range(0, 100, 10)}
+    out = fly_stream(core, ap, 10.0, rate=10.0, t0=2.0, hooks=beats)
     asked = [c for c in kinds(out, "COMMAND_LONG")
              if c.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
              and c.param1 == mavlink.MAVLINK_MSG_ID_HIGHRES_IMU]  # fmt: skip
     assert all(c.param2 == 5000 for c in asked)  # 200 Hz
-    assert len(asked) >= 3  # at each HEARTBEAT while the stream is slow (the attitude too)
+    # at once, then backing off (1, 2, 4 s ...), not at each of the 10 HEARTBEATs
+    assert 3 <= len(asked) <= 5, len(asked)
     said = reassemble(kinds(out, "STATUSTEXT"))
-    assert ("CRP: cannot detect: IMU 10 Hz, attitude 10 Hz (below 150 Hz); requesting "
-            "HIGHRES_IMU, ATTITUDE_QUATERNION, ATTITUDE at 200 Hz again") in said  # fmt: skip
-    assert "CRP: detection off, IMU 10 Hz, below 150 Hz" in said
+    # said when it falls, and at the next HEARTBEAT with the attitude's state
+    assert (
+        "CRP: detection off, IMU 10 Hz, below 150 Hz; requesting HIGHRES_IMU at 200 Hz again"
+        in said
+    )
+    assert any(t.startswith("CRP: cannot detect: IMU 10 Hz, attitude 10 Hz (below 150 Hz); "
+                            "requesting") for t in said)  # fmt: skip
 
 
 def test_a_missing_or_foreign_imu_is_said_live():

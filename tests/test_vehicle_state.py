@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from bridge.companion import OnboardCore, OnboardOptions
 from bridge.dialect import load as load_dialect
+from bridge.statustext import reassemble
 from crp_onboard.frames import G
 from crp_onboard.params import load_params
 from crp_onboard.stream_health import (
@@ -200,7 +201,10 @@ def test_a_25_hz_stream_refuses_to_arm_detection_at_once():
     out = fly_stream(core, ap, 2.0, rate=25.0, spike_at=(1.0,))
     warning = [r for r in kinds(out, "STATUSTEXT") if "25 Hz" in r.text]
     assert warning and warning[0].severity == mavlink.MAV_SEVERITY_WARNING
-    assert warning[0].text == "CRP: detection off, IMU 25 Hz, below 150 Hz"
+    whole = [t for t in reassemble(kinds(out, "STATUSTEXT")) if "25 Hz" in t]
+    assert whole[0] == (
+        "CRP: detection off, IMU 25 Hz, below 150 Hz; requesting HIGHRES_IMU at 200 Hz again"
+    )  # and it asks for 200 Hz again
     said = [t for t, text in core.timeline.events if "25 Hz" in text]
     assert said == [40_000]  # at the second sample, 40 ms in, and once
     assert not collided(out) and not mode_commands(out)

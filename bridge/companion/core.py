@@ -250,43 +250,43 @@ class OnboardCore:
             hz = st.imu_rate_hz if name == "IMU" else st.attitude_rate_hz
             problems.append(f"{name} {hz:.0f} Hz")
             again += ["HIGHRES_IMU"] if name == "IMU" else ["ATTITUDE_QUATERNION", "ATTITUDE"]
-        if not problems:
-            return []
         again = list(dict.fromkeys(again))
         for name in list(self._asked):
-            if name not in again:  # back: the next fall is asked for at once
+            if name not in again:  # back: its next fall is asked for at once
                 del self._asked[name]
-        due = []
-        for name in again:  # asked again at once, then after 2, 4, 8 … 16 s (backing off)
-            at, wait = self._asked.get(name, (self.clock_usec, HEARTBEAT_US // 2))
-            if self.clock_usec >= at:
-                due.append(name)
-                wait = min(2 * wait, MAX_REQUEST_WAIT_US)
-                self._asked[name] = (self.clock_usec + wait, wait)
+        if not problems:
+            return []
         text = "CRP: cannot detect: " + ", ".join(problems)
         if slow:
             text += f" (below {st.min_rate_hz:g} Hz)"
         # one text per kind of problem, whatever its figures (a rate that wanders by 1 Hz)
         key = re.sub(r"\d+", "#", text)
-        out = self._request_again(due)
-        if out:
-            text += f"; requesting {', '.join(due)} at {1e6 / SAMPLE_INTERVAL_US:.0f} Hz again"
+        asked, out = self._request_again(again)
+        if asked:
+            text += f"; requesting {', '.join(asked)} at {1e6 / SAMPLE_INTERVAL_US:.0f} Hz again"
         notice = Notice(text, 2 if missing else 4, key=key)
         return self._say([notice], self.clock_usec) + out
 
-    def _request_again(self, names: list[str]) -> list:
-        """MAV_CMD_SET_MESSAGE_INTERVAL (200 Hz) again for these inputs (what is said about
-        it is the caller's)."""
-        if not names or not self.opt.request_streams or not self.commanding_known:
-            return []
+    def _request_again(self, names: list[str]) -> tuple[list[str], list]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (200 Hz) again for those of these inputs that are due:
+        at once, then after 1, 2, 4, 8 and every 16 s while they stay slow (backing off).
+        Returns (the names asked for, the commands); what is said about it is the caller's."""
+        if not self.opt.request_streams or not self.commanding_known:
+            return [], []
         sysid, comp = self.target
-        out = []
+        asked, out = [], []
         for name in names:
+            at, wait = self._asked.get(name, (self.clock_usec, HEARTBEAT_US // 2))
+            if self.clock_usec < at:
+                continue
+            wait = min(2 * wait, MAX_REQUEST_WAIT_US)
+            self._asked[name] = (self.clock_usec + wait, wait)
             self.timeline.counts[f"{name} interval requested again"] += 1
+            asked.append(name)
             out.append(self.mav.command_long_encode(
                 sysid, comp, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, _MSG_ID[name],
                 SAMPLE_INTERVAL_US, 0, 0, 0, 0, 0))  # fmt: skip
-        return out
+        return asked, out
 
     @property
     def commanding_known(self) -> bool:
@@ -333,12 +333,14 @@ class OnboardCore:
                 out += self._say([Notice("CRP: detection armed")], t)
             else:
                 severity = 6 if reason.startswith(_ROUTINE_OFF) else 4
-                out += self._say([Notice(f"CRP: detection off, {reason}", severity)], t)
+                text, asked, again = f"CRP: detection off, {reason}", [], []
                 if "Hz, below" in reason:  # a stream fell below its rate: ask for it again
-                    # (said at the next HEARTBEAT's check, with the other streams' state)
                     imu = reason.startswith("IMU")
-                    out += self._request_again(["HIGHRES_IMU"] if imu else
-                                               ["ATTITUDE_QUATERNION", "ATTITUDE"])  # fmt: skip
+                    names = ["HIGHRES_IMU"] if imu else ["ATTITUDE_QUATERNION", "ATTITUDE"]
+                    asked, again = self._request_again(names)
+                if asked:
+                    text += f"; requesting {', '.join(asked)} at 200 Hz again"
+                out += self._say([Notice(text, severity)], t) + again
         self.pipeline.detection_armed = reason is None
         v = self.vehicle
         abort = None
