@@ -264,6 +264,8 @@ class SitlServer:
         for link in self.links:
             rates = self.rates_of(link)
             groups.setdefault(id(rates), (rates, []))[1].append(link)
+        if not groups:  # no link (an in-process study): built for the tlog and its recorders
+            groups[id(self.rates)] = (self.rates, [])
         dues = [(links, set(rates.due(self.sample))) for rates, links in groups.values()]
         due = [n for n in self.rates.every if any(n in d for _, d in dues)]
         first = [n for n in COMPANION_INPUTS if n in due]
