@@ -51,7 +51,8 @@ def _add_onboard(sub) -> None:
                    help="the autopilot's system id; everything from any other system is "
                    "dropped and counted [--system-id]")  # fmt: skip
     p.add_argument("--target-component", type=int, choices=range(1, 256), metavar="1-255",
-                   help="the autopilot's component id [from its first HEARTBEAT]")  # fmt: skip
+                   help="the autopilot's component id; a HEARTBEAT from any other component "
+                   "is ignored [1, MAV_COMP_ID_AUTOPILOT1]")  # fmt: skip
     p.add_argument("--duration", type=float, help="stop after this many seconds of wall time")
     p.add_argument("--quiet", action="store_true", help="no console messages")
 

@@ -3,8 +3,9 @@ messages and returns the messages to send (``bridge.onboard`` runs it on a live 
 ``bridge.replay`` on a log).
 
 Whom it serves (``crp_onboard.vehicle_state``): the autopilot of ``--target-system`` (default:
-the companion's own ``--system-id``), its component from its first HEARTBEAT (or
-``--target-component``). Everything from any other system or component is counted and dropped;
+the companion's own ``--system-id``) and ``--target-component`` (default: 1,
+MAV_COMP_ID_AUTOPILOT1), never whoever speaks first. Everything from any other system or
+component is counted and dropped;
 commands and setpoints go to that autopilot only (and ``bridge.onboard.run_live`` answers only
 its address).
 The autopilot's HEARTBEAT says how to take and hand back control:
@@ -17,9 +18,11 @@ The autopilot's HEARTBEAT says how to take and hand back control:
   start-up on the console and in STATUSTEXT.
 
 Detection is armed only while the vehicle is armed and in the air (HEARTBEAT, EXTENDED_SYS_STATE,
-SYS_STATUS) and the IMU and attitude streams are fast enough (``crp_onboard.stream_health``);
-each change is said at once (console and STATUSTEXT). A recovery under way is aborted if the
-vehicle reports landed or disarmed.
+SYS_STATUS), in a flight mode it takes over (announced at start-up), and the IMU and attitude
+streams are fast enough and have run long enough (``crp_onboard.stream_health``); each change
+is said at once (console and STATUSTEXT), the same text at most once per 10 s; a stream that is
+missing, from another source or too slow is said and asked for again (``core``). A recovery
+under way is aborted if the vehicle reports landed or disarmed.
 
 What it reads: HIGHRES_IMU, ATTITUDE_QUATERNION (preferred) or ATTITUDE, paired by time stamp
 (``crp_onboard.pairing``); HEARTBEAT, EXTENDED_SYS_STATE, SYS_STATUS; PARAM_VALUE of the hover
