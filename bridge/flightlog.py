@@ -62,7 +62,9 @@ attitude, LOCAL_POSITION_NED. Units SI, frames FRD body / NED, as the messages d
 A log that is damaged (cut off, bytes that are not a message where one must start, or a time
 stamp out of its topic's order) yields everything before the damage and then raises
 :class:`LogError` naming the file, the byte offset (or the topic and sample) and what was wrong;
-a file that is none of the three formats raises it at once. Neither ULog nor DataFlash has
+a file that is none of the three formats raises it at once. A ULog's corrupt bytes inside the
+file are the exception: they are skipped to where whole messages frame again, as pyulog does
+(ULog files from the field carry such bit rot), and said in :attr:`FlightLog.notes`. Neither ULog nor DataFlash has
 checksums: corrupt bytes inside a message's payload are found only where they break its
 framing or its time stamp.
 """
@@ -113,24 +115,40 @@ def detect_format(path: str | Path) -> str:
                    "(.ulg), an ArduPilot DataFlash log (.bin) or a MAVLink tlog")  # fmt: skip
 
 
-def open_flight_log(path: str | Path, dialect=None) -> Iterator[tuple[int, object]]:
+class FlightLog:
+    """The (time µs, message) iterator :func:`open_flight_log` returns, with the damage the
+    reader skipped and read past in :attr:`notes` (each "byte N: what"; filled as it reads)."""
+
+    def __init__(self, messages: Iterator[tuple[int, object]], notes: list[str]):
+        self._messages = iter(messages)
+        self.notes = notes
+
+    def __iter__(self) -> FlightLog:
+        return self
+
+    def __next__(self) -> tuple[int, object]:
+        return next(self._messages)
+
+
+def open_flight_log(path: str | Path, dialect=None) -> FlightLog:
     """(time µs, message) of any flight log in time order (see the module docstring)."""
     if dialect is None:
         from bridge.dialect import load
 
         dialect = load()
     kind = detect_format(path)
+    notes: list[str] = []
     if kind == "ulog":
         from bridge.ulog import read_ulog
 
-        return read_ulog(path, dialect)
+        return FlightLog(read_ulog(path, dialect, notes), notes)
     if kind == "dataflash":
         from bridge.dataflash import read_dataflash
 
-        return read_dataflash(path, dialect)
+        return FlightLog(read_dataflash(path, dialect), notes)
     from bridge.tlog import read_tlog
 
-    return read_tlog(path, dialect)
+    return FlightLog(read_tlog(path, dialect), notes)
 
 
 # ----- shared by the ULog and DataFlash readers ---------------------------------------------

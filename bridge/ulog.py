@@ -78,23 +78,87 @@ def px4_custom_mode(nav_state: int) -> int:
     return (PX4_MAIN[main] << 16) | (sub_id << 24)
 
 
+MAX_MESSAGE_SIZE = 10_000  # bytes: larger is a corrupt size field (pyulog's own limit)
+RESYNC_MESSAGES = 16  # whole messages in a row that must frame from a candidate offset
+
+
 def find_damage(data: bytes) -> tuple[int, str] | None:
     """(byte offset, what) of the first damage in a ULog's framing, or None if it is whole."""
+    skipped, end = scan(data)
+    if skipped:
+        return skipped[0][0], skipped[0][2]
+    return end
+
+
+def scan(data: bytes) -> tuple[list[tuple[int, int, str]], tuple[int, str] | None]:
+    """Walk a ULog's framing: ([(start, end, what)] of corrupt spans skipped, (offset, what) of
+    a cut-off end or None).
+
+    Corrupt bytes inside the file (ULog has no checksums: a bit flipped in a size or type field)
+    are skipped to the first offset from which :data:`RESYNC_MESSAGES` whole messages follow in a
+    row (or the file ends cleanly), as pyulog itself resynchronizes byte by byte; a data message
+    of a subscription never added (a corrupt msg_id) is skipped with it. A file cut off inside its
+    last message (power cut at a crash) ends at that message."""
     n = len(data)
     if n < 16:
-        return (n, f"header cut off ({n} of 16 bytes)")
-    pos = 16
+        return [], (n, f"header cut off ({n} of 16 bytes)")
     unpack = struct.Struct("<HB").unpack_from
-    while pos < n:
+    subscribed: set[int] = set()
+    skipped: list[tuple[int, int, str]] = []
+
+    def problem(pos: int) -> str | None:
+        """What is wrong with the message at ``pos`` (None: it frames; "end": cut off)."""
         if pos + 3 > n:
-            return (pos, f"message header cut off ({n - pos} of 3 bytes)")
+            return "end"
         size, kind = unpack(data, pos)
-        if kind not in MESSAGE_TYPES or size == 0:
-            return (pos, f"not a ULog message (type 0x{kind:02x}, size {size}); corrupt")
+        if kind not in MESSAGE_TYPES or size == 0 or size > MAX_MESSAGE_SIZE:
+            return f"not a ULog message (type 0x{kind:02x}, size {size}); corrupt"
         if pos + 3 + size > n:
-            return (pos, f"message cut off ({n - pos - 3} of {size} bytes)")
+            return "end"
+        if kind == ord("D") and size >= 2:
+            msg_id = data[pos + 3] | data[pos + 4] << 8
+            if msg_id not in subscribed:
+                return f"a data message of msg_id {msg_id}, never subscribed; corrupt"
+        return None
+
+    def frames_from(pos: int) -> bool:
+        ids = set(subscribed)
+        for _ in range(RESYNC_MESSAGES):
+            if pos + 3 > n:
+                return pos == n
+            size, kind = unpack(data, pos)
+            if kind not in MESSAGE_TYPES or size == 0 or size > MAX_MESSAGE_SIZE:
+                return False
+            if pos + 3 + size > n:
+                return False
+            if kind == ord("A") and size >= 3:
+                ids.add(data[pos + 4] | data[pos + 5] << 8)
+            elif kind == ord("D") and (size < 2 or (data[pos + 3] | data[pos + 4] << 8) not in ids):
+                return False
+            pos += 3 + size
+        return True
+
+    pos = 16
+    while pos < n:
+        what = problem(pos)
+        if what == "end":
+            if pos + 3 > n:
+                return skipped, (pos, f"message header cut off ({n - pos} of 3 bytes)")
+            size = unpack(data, pos)[0]
+            return skipped, (pos, f"message cut off ({n - pos - 3} of {size} bytes)")
+        if what is not None:
+            if what.startswith("a data message"):  # it frames: only its msg_id is corrupt
+                resume = pos + 3 + unpack(data, pos)[0]
+            else:
+                resume = next((p for p in range(pos + 1, n) if frames_from(p)), n)
+            skipped.append((pos, resume, what))
+            pos = resume
+            continue
+        size, kind = unpack(data, pos)
+        if kind == ord("A") and size >= 3:
+            subscribed.add(data[pos + 4] | data[pos + 5] << 8)
         pos += 3 + size
-    return None
+    return skipped, None
 
 
 def _load(path: Path, data: bytes):
@@ -121,15 +185,29 @@ def _cols(d: dict, names: list[str]) -> np.ndarray:
     return np.column_stack([np.asarray(d[k], dtype=float) for k in names])
 
 
-def read_ulog(path: str | Path, dialect) -> Iterator[tuple[int, object]]:
-    """(time µs since boot, message) of a ULog in time order; LogError after damage."""
+def read_ulog(path: str | Path, dialect, notes: list[str] | None = None
+              ) -> Iterator[tuple[int, object]]:  # fmt: skip
+    """(time µs since boot, message) of a ULog in time order; LogError after a cut-off end or
+    a corrupt time stamp. Corrupt spans inside the file are skipped (:func:`scan`), each said
+    in ``notes`` (byte offsets, what)."""
     path = Path(path)
     data = path.read_bytes()
     if not data.startswith(ULOG_MAGIC):
         raise LogError(f"{path}: byte 0: not a ULog (no ULog header)")
-    damage = find_damage(data)
+    skipped, damage = scan(data)
+    whole = data[: damage[0]] if damage else data
+    if skipped:  # pyulog is handed the messages only, without the corrupt bytes
+        parts, last = [], 0
+        for start, end, what in skipped:
+            parts.append(whole[last:start])
+            last = end
+            if notes is not None:
+                notes.append(f"byte {start}: {what}: skipped {end - start} bytes, the framing "
+                             f"resumes at byte {end}")  # fmt: skip
+        parts.append(whole[last:])
+        whole = b"".join(parts)
     try:
-        ulog = _load(path, data[: damage[0]] if damage else data)
+        ulog = _load(path, whole)
     except LogError:
         if damage:  # what precedes the damage is not a log by itself: the damage is the news
             raise LogError(f"{path}: byte {damage[0]}: {damage[1]}") from None
