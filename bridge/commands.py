@@ -75,6 +75,11 @@ def _add_replay(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
     p.add_argument("--min-rate", type=float, metavar="HZ",
                    help="slowest IMU/attitude rate detection accepts [pipeline's]")  # fmt: skip
+    p.add_argument("--no-reconstruct", action="store_true",
+                   help="pair each IMU sample with the attitude as logged, not with the logged "
+                   "attitude carried to its stamp by the gyro (docs/logs.md)")  # fmt: skip
+    p.add_argument("--json", type=out_file, metavar="PATH",
+                   help="also write the summary as JSON to PATH")  # fmt: skip
 
 
 def register(sub) -> None:

@@ -75,7 +75,12 @@ def find_damage(data: bytes) -> tuple[int, str] | None:
 
 def _fmt_problem(body: bytes) -> str | None:
     """What is wrong with a FMT message's body (Type, Length, Name, Format, Columns), or None:
-    its format must be DataFlash's (pymavlink's table) and its length what the format packs."""
+    its name must be printable and its format DataFlash's (pymavlink's table).
+
+    Its declared length is what frames the log, as ArduPilot's own tools read it (pymavlink's
+    DFReader); it need not be what the format packs: ArduCopter 3.4 declares BAR3 as 33 bytes
+    whose format packs 29, and its messages are 33 bytes long. A type whose length is shorter
+    than its format cannot be decoded (:func:`_records` skips it) but still frames."""
     from pymavlink.DFReader import FORMAT_TO_STRUCT
 
     name = body[2:6].split(b"\0", 1)[0]
@@ -85,9 +90,8 @@ def _fmt_problem(body: bytes) -> str | None:
     unknown = [c for c in fmt if c not in FORMAT_TO_STRUCT]
     if unknown:
         return f"{name.decode()}: format character {unknown[0]!r}"
-    size = 3 + struct.calcsize("<" + "".join(FORMAT_TO_STRUCT[c][0] for c in fmt))
-    if size != body[1]:
-        return f"{name.decode()}: length {body[1]}, its format packs {size} bytes"
+    if body[1] < 3:
+        return f"{name.decode()}: length {body[1]}, shorter than a message header"
     return None
 
 
@@ -139,6 +143,8 @@ def _records(path: Path, source: Path) -> tuple[list[tuple[int, str, dict]], tup
             continue
         fmt = reader.formats[type_id]
         unpack = struct.Struct(fmt.msg_struct).unpack_from
+        if struct.calcsize(fmt.msg_struct) + 3 > fmt.len:
+            continue  # its messages are shorter than its format: nothing to decode them by
         columns = fmt.columns
         mults = fmt.msg_mults
         for ofs in reader.offsets[type_id]:

@@ -64,9 +64,9 @@ stamp out of its topic's order) yields everything before the damage and then rai
 :class:`LogError` naming the file, the byte offset (or the topic and sample) and what was wrong;
 a file that is none of the three formats raises it at once. A ULog's corrupt bytes inside the
 file are the exception: they are skipped to where whole messages frame again, as pyulog does
-(ULog files from the field carry such bit rot), and said in :attr:`FlightLog.notes`. Neither ULog nor DataFlash has
-checksums: corrupt bytes inside a message's payload are found only where they break its
-framing or its time stamp.
+(ULog files from the field carry such bit rot), and said in :attr:`FlightLog.notes`. Neither
+ULog nor DataFlash has checksums: corrupt bytes inside a message's payload are found only where
+they break its framing or its time stamp.
 """
 
 from __future__ import annotations

@@ -19,6 +19,7 @@ damage is reported (exit status 1).
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import sys
@@ -34,12 +35,19 @@ from bridge.dialect import load as load_dialect
 from bridge.flightlog import FORMATS, LogError, detect_format, open_flight_log
 from bridge.framing import encode
 from bridge.tlog import TlogError, TlogWriter
+from crp_onboard.frames import from_euler
+from crp_onboard.gyro_attitude import HORIZON_S, GyroAttitude
 from crp_onboard.params import PipelineParams, load_params
 
 DEFAULT_MIN_RATE_HZ = 150.0  # below this, (5.2)'s timing (made for 200 Hz) does not hold
 GAP_FACTOR = 2.5  # an interval longer than this many median intervals is a gap (lost samples)
 ATTITUDE_KINDS = ("ATTITUDE_QUATERNION", "ATTITUDE")
 AUTOPILOT_NAMES = {"MAV_AUTOPILOT_PX4": "PX4", "MAV_AUTOPILOT_ARDUPILOTMEGA": "ArduPilot"}
+# The attitude is reconstructed at the IMU's rate when it is logged slower than this fraction of
+# the IMU's rate (PX4 logs it at ~20 Hz, ArduPilot at ~10 Hz; crp's own tlogs carry both at 200)
+RECONSTRUCT_BELOW = 0.75
+LANDED_NAMES = {0: "landed state unknown", 1: "on the ground", 2: "in the air", 3: "taking off",
+                4: "landing"}  # fmt: skip
 
 
 @dataclass
@@ -79,6 +87,28 @@ class Detection:
 
     t_usec: int
     events: list[tuple[int, str]] = field(default_factory=list)  # (µs after t_usec, text)
+    phase: str = ""  # the flight phase the log says at t_D: armed or not, landed state, mode
+
+
+@dataclass
+class Reconstruction:
+    """The attitude the pipeline was given: as logged, or the logged estimate carried with the
+    gyro to each IMU stamp (:mod:`crp_onboard.gyro_attitude`)."""
+
+    mode: str = "as logged"  # "reconstructed", "as logged"
+    why: str = ""
+    anchors: int = 0  # logged estimates it started from
+    made: int = 0  # IMU stamps given a reconstructed attitude
+    beyond_horizon: int = 0  # IMU samples more than HORIZON_S after the last estimate
+
+    def text(self) -> str:
+        if self.mode != "reconstructed":
+            return f"attitude used: as logged ({self.why})"
+        return (f"attitude used: RECONSTRUCTED at the IMU's rate ({self.why}): the logged "
+                f"estimate carried with the gyro to {self.made} IMU stamps from {self.anchors} "
+                f"logged ones; {self.beyond_horizon} IMU samples more than {HORIZON_S:g} s after "
+                "an estimate were left without (error against the logged attitude: "
+                "docs/logs.md; --no-reconstruct to pair with the attitude as logged)")  # fmt: skip
 
 
 @dataclass
@@ -96,13 +126,24 @@ class ReplaySummary:
     imu: StreamFigures = field(default_factory=StreamFigures)
     attitude: StreamFigures = field(default_factory=StreamFigures)
     attitude_kind: str | None = None
+    reconstruction: Reconstruction = field(default_factory=Reconstruction)
+    clock_offset_usec: int | None = None  # record time − autopilot time, at the first stamp
     samples_used: int = 0
     dropped: Counter = field(default_factory=Counter)  # IMU samples, by reason
     not_armed: Counter = field(default_factory=Counter)  # used, detection off, by reason
     other_counts: Counter = field(default_factory=Counter)  # the core's other counters
     before: list[tuple[int, str]] = field(default_factory=list)  # events before detection 1
     detections: list[Detection] = field(default_factory=list)
+    sent: Counter = field(default_factory=Counter)  # messages the core sent, by type
+    commands: Counter = field(default_factory=Counter)  # COMMAND_LONG/INT sent, by command
+    setpoints: Counter = field(default_factory=Counter)  # SET_*_TARGET sent, by type
+    notes: list[str] = field(default_factory=list)  # damage the reader skipped and read past
     damage: str | None = None
+
+    @property
+    def evaluated(self) -> int:
+        """Samples the detector evaluated: used while detection was armed (in the air)."""
+        return self.samples_used - sum(self.not_armed.values())
 
     @property
     def duration_s(self) -> float:
@@ -116,6 +157,10 @@ class ReplaySummary:
 
     @property
     def attitude_too_slow(self) -> bool:
+        """The attitude the pipeline got is slower than detection needs (a reconstructed one
+        comes at the IMU's rate)."""
+        if self.reconstruction.mode == "reconstructed":
+            return self.imu_too_slow
         return self.attitude.count == 0 or not self.attitude.rate_hz >= self.min_rate_hz
 
     def text(self) -> str:
@@ -129,6 +174,8 @@ class ReplaySummary:
         lines.append(f"  HIGHRES_IMU: {self.imu.text()}")
         lines.append(f"  attitude ({self.attitude_kind or 'ATTITUDE_QUATERNION or ATTITUDE'}): "
                      f"{self.attitude.text()}")  # fmt: skip
+        if self.attitude.count:
+            lines.append("  " + self.reconstruction.text())
         if self.imu.count == 0:
             lines.append(f"  NO HIGHRES_IMU: nothing to detect with (detection needs it at "
                          f"{self.min_rate_hz:g} Hz or more)")  # fmt: skip
@@ -138,7 +185,7 @@ class ReplaySummary:
                          "samples): detections on this log are not valid")  # fmt: skip
         if self.imu.count and self.attitude.count == 0:
             lines.append("  NO ATTITUDE: no IMU sample can be paired with an attitude")
-        elif self.imu.count and self.attitude_too_slow:
+        elif self.imu.count and self.attitude_too_slow and not self.imu_too_slow:
             lines.append(f"  ATTITUDE TOO SLOW: {self.attitude.rate_hz:.1f} Hz is below the "
                          f"{self.min_rate_hz:g} Hz detection needs (each sample is rotated by "
                          "(5.1) with the attitude of its time)")  # fmt: skip
@@ -148,6 +195,14 @@ class ReplaySummary:
         not_armed = sum(self.not_armed.values())
         if not_armed:
             lines.append(f"  used with detection off: {not_armed}" + _reasons(self.not_armed))
+        lines.append(f"  evaluated by the detector (detection armed: armed, in the air): "
+                     f"{self.evaluated}")  # fmt: skip
+        for what, sent in (("commands", self.commands), ("setpoints", self.setpoints)):
+            if sent:
+                lines.append(f"  {what} sent: " + ", ".join(f"{k} {v}" for k, v in
+                                                              sent.most_common()))  # fmt: skip
+        for note in self.notes:
+            lines.append(f"  SKIPPED damage: {note}")
         if self.other_counts:
             lines.append("  also: " + ", ".join(f"{k} {v}" for k, v in self.other_counts.items()))
         for t, text, n, t_last in _collapse(self.before):
@@ -156,7 +211,7 @@ class ReplaySummary:
         if not self.detections:
             lines.append("  no collision detected")
         for i, d in enumerate(self.detections, 1):
-            lines.append(f"  detection {i} at {self._log_time(d.t_usec)} (t_D):")
+            lines.append(f"  detection {i} at {self._log_time(d.t_usec)} (t_D), {d.phase}:")
             for dt, text, n, dt_last in _collapse(d.events):
                 again = f"  (x{n}, the last at t_D {dt_last / 1000:+.1f} ms)" if n > 1 else ""
                 lines.append(f"    t_D {dt / 1000:+8.1f} ms  {text}{again}")
@@ -164,10 +219,73 @@ class ReplaySummary:
             lines.append(f"  STOPPED at damage: {self.damage}")
         return "\n".join(lines)
 
+    def log_seconds(self, t: int) -> float | None:
+        """Seconds from the log's first record of a time ``t`` on the autopilot's clock (the
+        clock of every sample and event), None before the log's first time stamp. A tlog's
+        records are stamped by the recorder's wall clock, a ULog's or DataFlash log's by the
+        autopilot's; :attr:`clock_offset_usec` maps one onto the other."""
+        if self.start_usec is None or self.clock_offset_usec is None:
+            return None
+        s = (t + self.clock_offset_usec - self.start_usec) / 1e6
+        return s if s >= 0 else None
+
     def _log_time(self, t: int) -> str:
-        if self.start_usec is None or t < self.start_usec:
+        s = self.log_seconds(t)
+        if s is None:
             return "   start  "  # said before the log's first time stamp (e.g. at its HEARTBEAT)
-        return f"{(t - self.start_usec) / 1e6:8.3f} s"
+        return f"{s:8.3f} s"
+
+    def to_json(self) -> dict:
+        """The summary as plain data (``crp replay --json``): times in s from the log's start."""
+
+        def figures(f: StreamFigures) -> dict:
+            return {"count": f.count, "rate_hz": _finite(f.rate_hz),
+                    "max_gap_ms": _finite(f.max_gap_ms), "gaps": f.gaps}  # fmt: skip
+
+        r = self.reconstruction
+        return {
+            "log": self.path,
+            "format": self.format,
+            "duration_s": self.duration_s,
+            "autopilot": self.autopilot,
+            "autopilot_ids": list(self.autopilot_ids) if self.autopilot_ids else None,
+            "min_rate_hz": self.min_rate_hz,
+            "rates": {
+                "imu": figures(self.imu),
+                "attitude_logged": figures(self.attitude),
+                "attitude_kind": self.attitude_kind,
+            },
+            "attitude_used": {
+                "mode": r.mode,
+                "why": r.why,
+                "anchors": r.anchors,
+                "reconstructed": r.made,
+                "beyond_horizon": r.beyond_horizon,
+                "horizon_s": HORIZON_S,
+            },
+            "samples_used": self.samples_used,
+            "dropped": dict(self.dropped),
+            "used_with_detection_off": dict(self.not_armed),
+            "evaluated_in_air": self.evaluated,
+            "detections": [
+                {
+                    "t_s": self.log_seconds(d.t_usec),
+                    "t_usec": d.t_usec,
+                    "phase": d.phase,
+                    "events": [{"dt_ms": dt / 1000, "text": text} for dt, text in d.events],
+                }
+                for d in self.detections
+            ],
+            "commands_sent": dict(self.commands),
+            "setpoints_sent": dict(self.setpoints),
+            "messages_sent": dict(self.sent),
+            "skipped_damage": list(self.notes),
+            "damage": self.damage,
+        }
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 def _collapse(events: list[tuple[int, str]]) -> list[tuple[int, str, int, int]]:
@@ -195,13 +313,101 @@ class ReplayResult:
     summary: ReplaySummary
 
 
+class AttitudeFeed:
+    """Between the log and the core: the autopilot's logged attitude in, an attitude at each of
+    its IMU stamps out (:mod:`crp_onboard.gyro_attitude`), so that every IMU sample meets a q̂
+    of its own time. The logged estimates are only its anchors: the core sees the
+    reconstruction, stamped as the IMU sample (time_boot_ms = time_usec // 1000, rates = the
+    gyro), as an autopilot streaming both at the IMU's rate would send it."""
+
+    def __init__(self, dialect, figures: Reconstruction):
+        self.dialect = dialect
+        self.attitude = GyroAttitude()
+        self.quaternion_seen = False
+        self.figures = figures
+        self._mavs: dict[tuple[int, int], object] = {}
+
+    def feed(self, msg, src: tuple[int, int]) -> list:
+        kind = msg.get_type()
+        if kind == "ATTITUDE_QUATERNION":
+            self.quaternion_seen = True
+            self.attitude.anchor(int(msg.time_boot_ms) * 1000, (msg.q1, msg.q2, msg.q3, msg.q4))
+            self.figures.anchors += 1
+            return []
+        if kind == "ATTITUDE":
+            if not self.quaternion_seen:  # (as the intake: Euler angles only without a q)
+                q = from_euler(msg.roll, msg.pitch, msg.yaw)
+                self.attitude.anchor(int(msg.time_boot_ms) * 1000, q)
+                self.figures.anchors += 1
+            return []
+        if kind != "HIGHRES_IMU":
+            return [msg]
+        gyro = (msg.xgyro, msg.ygyro, msg.zgyro)
+        if not all(map(math.isfinite, gyro)):
+            return [msg]  # the intake drops it, and counts it
+        q = self.attitude.imu(int(msg.time_usec), gyro)
+        if q is None:
+            if self.attitude.q is not None:
+                self.figures.beyond_horizon += 1
+            return [msg]
+        mav = self._mavs.get(src)
+        if mav is None:
+            mav = self._mavs[src] = self.dialect.MAVLink(None, srcSystem=src[0],
+                                                         srcComponent=src[1])  # fmt: skip
+        att = self.dialect.MAVLink_attitude_quaternion_message(
+            (int(msg.time_usec) // 1000) & 0xFFFFFFFF, q[0], q[1], q[2], q[3], gyro[0], gyro[1],
+            gyro[2], [0.0] * 4)  # fmt: skip
+        att.pack(mav)
+        self.figures.made += 1
+        return [msg, att]
+
+
+def _read_all(log) -> tuple[list, Exception | None]:
+    """Every (time, message) of a log, and the damage that stopped it (or None)."""
+    records: list = []
+    try:
+        for record in log:
+            records.append(record)
+    except (LogError, TlogError) as exc:
+        return records, exc
+    return records, None
+
+
+def _plan(records: list, own: tuple[int, int], enabled: bool) -> Reconstruction:
+    """Whether to reconstruct: the autopilot's attitude logged slower than RECONSTRUCT_BELOW of
+    its IMU's rate (from the median intervals of the whole log)."""
+    imu: list[int] = []
+    att: dict[str, list[int]] = {k: [] for k in ATTITUDE_KINDS}
+    for _, m in records:
+        if (m.get_srcSystem(), m.get_srcComponent()) == own:
+            continue
+        kind = m.get_type()
+        if kind == "HIGHRES_IMU":
+            imu.append(int(m.time_usec))
+        elif kind in att:
+            att[kind].append(int(m.time_boot_ms) * 1000)
+    stamps = next((att[k] for k in ATTITUDE_KINDS if att[k]), [])
+    r_imu, r_att = StreamFigures.of(imu).rate_hz, StreamFigures.of(stamps).rate_hz
+    if not enabled:
+        return Reconstruction("as logged", "--no-reconstruct")
+    if not (math.isfinite(r_imu) and math.isfinite(r_att)):
+        return Reconstruction("as logged", "no IMU and attitude to reconstruct from")
+    if r_att >= RECONSTRUCT_BELOW * r_imu:
+        return Reconstruction("as logged", f"logged at {r_att:.0f} Hz, the IMU's rate")
+    return Reconstruction("reconstructed", f"logged at {r_att:.1f} Hz, the IMU at {r_imu:.1f} Hz")
+
+
 def replay_log(path_in: str | Path, path_out: str | Path | None, params: PipelineParams,
                options: OnboardOptions | None = None, realtime: bool = False,
-               min_rate_hz: float | None = None) -> ReplayResult:  # fmt: skip
+               min_rate_hz: float | None = None,
+               reconstruct: bool = True) -> ReplayResult:  # fmt: skip
     """Replay any flight log through a fresh onboard core (outputs to ``path_out`` if given).
 
-    A damaged log raises its LogError (or TlogError) after everything before the damage was
-    processed and written, with the summary attached as the exception's ``summary``.
+    With ``reconstruct`` (the default) a log whose attitude is slower than its IMU gives the
+    pipeline the logged attitude carried with the gyro to every IMU stamp (:class:`AttitudeFeed`;
+    the summary says so). A damaged log raises its LogError (or TlogError) after everything
+    before the damage was processed and written, with the summary attached as the exception's
+    ``summary``.
     """
     options = options or OnboardOptions(quiet=True)
     dialect = load_dialect()
@@ -212,17 +418,23 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
         vehicle_params.min_rate = float(min_rate_hz)
     kind = detect_format(path_in)
     summary = ReplaySummary(str(path_in), kind, float(min_rate_hz))
+    own = (options.system_id, options.component_id)
+    log = open_flight_log(path_in, dialect)
+    records, error = _read_all(log)
+    summary.notes = list(getattr(log, "notes", []))
+    summary.reconstruction = _plan(records, own, reconstruct)
+    feed = (AttitudeFeed(dialect, summary.reconstruction)
+            if summary.reconstruction.mode == "reconstructed" else None)  # fmt: skip
     core = OnboardCore(params, options, dialect)
     writer = TlogWriter(path_out) if path_out else None
-    own = (options.system_id, options.component_id)
     imu_times: list[int] = []
     att_times: dict[str, list[int]] = {k: [] for k in ATTITUDE_KINDS}
-    detections: list[int] = []
+    detections: list[tuple[int, str]] = []
     not_armed: Counter = Counter()
     variants: dict[str, Counter] = {}
     start_wall = start_log = None
     try:
-        for usec, msg in open_flight_log(path_in, dialect):
+        for usec, msg in records:
             src = (msg.get_srcSystem(), msg.get_srcComponent())
             if src == own:
                 continue  # the recording companion's own output
@@ -236,39 +448,67 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
                 if delay > 0:
                     time.sleep(delay)
             kind = msg.get_type()
-            used_before = _samples_used(core)
-            replies = core.handle(msg)
-            if kind == "HEARTBEAT" and summary.autopilot is None and core.autopilot_seen:
-                summary.autopilot = _autopilot_name(dialect, msg.autopilot)
-                summary.autopilot_ids = tuple(core.target)
-                summary.mav_type = int(msg.type)
             if src == tuple(core.target):
+                stamp = None
                 if kind == "HIGHRES_IMU":
-                    imu_times.append(int(msg.time_usec))
+                    imu_times.append(stamp := int(msg.time_usec))
                 elif kind in att_times:
-                    att_times[kind].append(int(msg.time_boot_ms) * 1000)
-            used = _samples_used(core) - used_before
-            off = getattr(core, "detection_off", None)
-            if used and off:
-                not_armed[_reason_kind(off)] += used
-                variants.setdefault(_reason_kind(off), Counter())[off] += used
-            if core.timeline.detect_usec is not None and (
-                not detections or core.timeline.detect_usec != detections[-1]
-            ):
-                detections.append(core.timeline.detect_usec)
-            if writer:  # (packing is most of a reply's cost: only when it is written)
+                    att_times[kind].append(stamp := int(msg.time_boot_ms) * 1000)
+                if stamp is not None and summary.clock_offset_usec is None:
+                    summary.clock_offset_usec = usec - stamp
+            from_autopilot = src == tuple(core.target)
+            inputs = feed.feed(msg, src) if feed is not None and from_autopilot else [msg]
+            for m in inputs:
+                used_before = _samples_used(core)
+                replies = core.handle(m)
+                if kind == "HEARTBEAT" and summary.autopilot is None and core.autopilot_seen:
+                    summary.autopilot = _autopilot_name(dialect, msg.autopilot)
+                    summary.autopilot_ids = tuple(core.target)
+                    summary.mav_type = int(msg.type)
+                used = _samples_used(core) - used_before
+                off = getattr(core, "detection_off", None)
+                if used and off:
+                    not_armed[_reason_kind(off)] += used
+                    variants.setdefault(_reason_kind(off), Counter())[off] += used
+                if core.timeline.detect_usec is not None and (
+                    not detections or core.timeline.detect_usec != detections[-1][0]
+                ):
+                    detections.append((core.timeline.detect_usec, _phase(core)))
                 for reply in replies:
-                    writer.write(usec, encode(reply, core.mav))
-    except (LogError, TlogError) as exc:
-        summary.damage = str(exc)
-        _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))
-        exc.summary = summary
-        raise
+                    _count_sent(summary, dialect, reply)
+                if writer:  # (packing is most of a reply's cost: only when it is written)
+                    for reply in replies:
+                        writer.write(usec, encode(reply, core.mav))
     finally:
         if writer:
             writer.close()
+    if summary.clock_offset_usec is None and kind != "tlog":
+        summary.clock_offset_usec = 0  # a ULog or DataFlash log is stamped by the autopilot
     _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))
+    if error is not None:
+        summary.damage = str(error)
+        error.summary = summary
+        raise error
     return ReplayResult(core.timeline, summary)
+
+
+def _phase(core: OnboardCore) -> str:
+    """The flight phase the log's autopilot reports now: armed, landed state, mode."""
+    v = core.vehicle
+    armed = {True: "armed", False: "disarmed", None: "arming unknown"}[getattr(v, "armed", None)]
+    landed = LANDED_NAMES.get(getattr(v, "landed_state", 0), "landed state unknown")
+    mode = v.mode if getattr(v, "custom_mode", None) is not None else None
+    return f"{armed}, {landed}" + (f", {mode}" if mode else "")
+
+
+def _count_sent(summary: ReplaySummary, dialect, reply) -> None:
+    kind = reply.get_type()
+    summary.sent[kind] += 1
+    if kind in ("COMMAND_LONG", "COMMAND_INT"):
+        enum = dialect.enums["MAV_CMD"].get(int(reply.command))
+        summary.commands[enum.name if enum is not None else f"MAV_CMD {reply.command}"] += 1
+    elif kind.startswith("SET_") and kind.endswith("_TARGET"):
+        summary.setpoints[kind] += 1
 
 
 def replay(path_in: str | Path, path_out: str | Path | None, params: PipelineParams,
@@ -315,7 +555,7 @@ def _finish(summary: ReplaySummary, core: OnboardCore, imu_times, att_times, det
     summary.not_armed = not_armed
     summary.other_counts.update(core.timeline.counts)
     events = sorted(core.timeline.events, key=lambda e: e[0])
-    summary.detections = [Detection(t) for t in detections]
+    summary.detections = [Detection(t, phase=phase) for t, phase in detections]
     for t, text in events:
         owner = None
         for d in summary.detections:
@@ -337,10 +577,12 @@ def run(args) -> int:
     if args.min_rate is not None and not args.min_rate > 0:
         raise ValueError(f"--min-rate {args.min_rate:g}: must be a rate above 0 Hz")
     out = args.out or str(path.with_suffix("")) + "-replay.tlog"
+    json_path = getattr(args, "json", None)
+    reconstruct = not getattr(args, "no_reconstruct", False)
     t0 = time.perf_counter()
     try:
         result = replay_log(path, out, params, OnboardOptions(quiet=True), args.realtime,
-                            args.min_rate)  # fmt: skip
+                            args.min_rate, reconstruct)  # fmt: skip
     except (LogError, TlogError) as exc:
         summary = getattr(exc, "summary", None)
         if summary is None:  # nothing read: not a log at all
@@ -348,9 +590,17 @@ def run(args) -> int:
         print(f"crp replay: {summary.samples_used} samples in {time.perf_counter() - t0:.2f} s "
               f"-> {out}")  # fmt: skip
         print(summary.text())
+        _write_json(json_path, summary)
         print(f"crp replay: error: {exc}", file=sys.stderr)
         return 1
     wall = time.perf_counter() - t0
     print(f"crp replay: {result.summary.samples_used} samples in {wall:.2f} s -> {out}")
     print(result.summary.text())
+    _write_json(json_path, result.summary)
     return 0
+
+
+def _write_json(path: str | None, summary: ReplaySummary) -> None:
+    if path:
+        Path(path).write_text(json.dumps(summary.to_json(), indent=1) + "\n")
+        print(f"crp replay: summary -> {path}")

@@ -143,6 +143,8 @@ class RobustDetector:
         self.noise_samples = 0  # in the covariance (never restarted)
         self.last_time: int | None = None
         self.distance2 = 0.0  # d_hᵀ C_h⁻¹ d_h of the last sample
+        self.hold_until = -(2**62)  # µs: no spike before it (after a ground impact)
+        self.hold_us = round(p.impact_hold * 1e6)
         self.change = (0.0, 0.0, 0.0)  # d of the last sample, NED m/s²
 
     def spike(self, time_usec: int, a_hat, q, rotation=None) -> bool:
@@ -173,12 +175,26 @@ class RobustDetector:
         det = c00 * c11 - c01 * c01
         dist2 = (c11 * d0 * d0 - 2.0 * c01 * d0 * d1 + c00 * d1 * d1) / det
         self.distance2 = dist2
+        vertical = abs(d2) > p.vertical_ratio * math.sqrt(h2)
+        if vertical and d2 < 0.0 and d2 * d2 > self.floor2:
+            # pushed up beyond the floor: a ground impact if it also stands out of the vertical
+            # noise (σ_z² = R_z Q̂ R_zᵀ + σ_f²); its aftermath (bounce, tip-over) is no wall
+            (c00_, c01_, c02_), (c10_, c11_, c12_), (c20_, c21_, c22_) = self.cov
+            r20, r21 = r[2][0], r[2][1]
+            var_z = self.noise_floor2 + (
+                r20 * (c00_ * r20 + c01_ * r21 + c02_ * r22)
+                + r21 * (c10_ * r20 + c11_ * r21 + c12_ * r22)
+                + r22 * (c20_ * r20 + c21_ * r21 + c22_ * r22)
+            )
+            if d2 * d2 > self.sigmas2 * var_z:
+                self.hold_until = time_usec + self.hold_us
         spike = (
             self.samples > 0
             and h2 > self.floor2
             and dist2 > self.sigmas2
-            and abs(d2) <= p.vertical_ratio * math.sqrt(h2)
+            and not vertical
             and r22 >= self.cos_max_tilt  # R_zz = cos(tilt)
+            and time_usec > self.hold_until
         )
         if not spike:
             self._learn(d, dist2, r, dt)

@@ -351,3 +351,53 @@ def test_the_gap_loader_reads_real_ulog_and_dataflash(name, reallogs, dialect, r
     sig = log.signals(log.imu_t[100:200])
     assert np.isfinite(sig[:, :9]).all()
     assert len(pos) >= len(log.pos_t)
+
+
+# ----- DataFlash FMT lengths: framed as ArduPilot's own tools frame them ----------------------
+def _fmt(type_id: int, length: int, name: str, fmt: str, columns: str) -> bytes:
+    """A DataFlash FMT message (0xA3 0x95 0x80; Type, Length, Name[4], Format[16], Columns[64])."""
+    return (bytes((0xA3, 0x95, 0x80, type_id, length)) + name.encode().ljust(4, b"\0")
+            + fmt.encode().ljust(16, b"\0") + columns.encode().ljust(64, b"\0"))  # fmt: skip
+
+
+def _dataflash_with_long_bar3() -> tuple[bytes, int]:
+    """A small ArduCopter-like log whose BAR3 FMT declares 33 bytes while its format packs 29
+    (as ArduCopter 3.4.4 writes it), its BAR3 messages 33 bytes long between IMU and ATT ones;
+    and the byte offset of that FMT."""
+    import struct
+
+    imu_fmt, att_fmt, bar_fmt = "Qffffff", "Qfff", "QffcfI"  # IMU 35 B, ATT 23 B, BAR3 29 B
+    data = _fmt(0x80, 89, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")
+    data += _fmt(1, 35, "IMU", imu_fmt, "TimeUS,GyrX,GyrY,GyrZ,AccX,AccY,AccZ")
+    data += _fmt(2, 23, "ATT", att_fmt, "TimeUS,Roll,Pitch,Yaw")
+    bar3_at = len(data)
+    data += _fmt(3, 33, "BAR3", bar_fmt, "TimeUS,Alt,Press,Temp,CRt,SMS")
+    for k in range(40):
+        t = 1_000_000 + 20_000 * k
+        data += b"\xa3\x95\x01" + struct.pack("<" + "Q" + "f" * 6, t, 0.0, 0.0, 0.1, 0.0, 0.0,
+                                              -9.81)  # fmt: skip
+        if k % 2 == 0:
+            data += b"\xa3\x95\x02" + struct.pack("<Qfff", t, 1.0, -2.0, 90.0)
+        bar = struct.pack("<QffhfI", t, 12.5, 101000.0, 2150, 0.0, k)
+        data += b"\xa3\x95\x03" + bar + b"\0" * (33 - 3 - len(bar))  # 33 bytes, as declared
+    return data, bar3_at
+
+
+def test_a_fmt_longer_than_its_format_frames_by_its_declared_length(tmp_path, dialect):
+    """ArduCopter 3.4.4's BAR3 FMT declares 33 bytes for a format that packs 29; pymavlink's
+    DFReader frames by the declared length and so reads the whole file: so does this reader."""
+    data, bar3_at = _dataflash_with_long_bar3()
+    assert dataflash_damage(data) is None
+    path = tmp_path / "copter344.bin"
+    path.write_bytes(data)
+    got = list(open_flight_log(path, dialect))  # no LogError: whole to its last byte
+    imu = [m for _, m in got if m.get_type() == "HIGHRES_IMU"]
+    att = [m for _, m in got if m.get_type() == "ATTITUDE"]
+    assert len(imu) == 40 and len(att) == 20  # every message after the long BAR3 ones too
+    assert [m.time_usec for m in imu] == [1_000_000 + 20_000 * k for k in range(40)]
+    assert imu[-1].zacc == pytest.approx(-9.81) and imu[-1].zgyro == pytest.approx(0.1)
+    assert att[-1].yaw == pytest.approx(math.radians(90.0))
+    # a FMT that is not one (a bad format character) is still corrupt, and said where
+    bad = bytearray(data)
+    bad[bar3_at + 3 + 2 + 4] = ord("!")
+    assert dataflash_damage(bytes(bad))[0] == bar3_at
