@@ -10,6 +10,7 @@ the damage and then stopped with the file, the byte offset and what was wrong.
 from __future__ import annotations
 
 import math
+import re
 import sys
 
 import numpy as np
@@ -219,19 +220,39 @@ def test_a_truncated_log_yields_what_precedes_then_says_where(name, kind, reallo
     assert imu == imu_whole[: len(imu)]
 
 
-@pytest.mark.parametrize("name,kind", [(PX4_HOVER, "ulog"), (AP_NEW, "dataflash")])
-def test_corrupt_bytes_stop_the_log_at_their_offset(name, kind, reallogs, tmp_path, dialect):
-    data = bytearray((reallogs / name).read_bytes())
-    at = _message_start_near(bytes(data), 0.5, kind)
+def test_corrupt_bytes_stop_a_dataflash_log_at_their_offset(reallogs, tmp_path, dialect):
+    data = bytearray((reallogs / AP_NEW).read_bytes())
+    at = _message_start_near(bytes(data), 0.5, "dataflash")
     data[at : at + 3] = b"\x00\x00\x00"
-    path = tmp_path / f"bad.{kind}"
+    path = tmp_path / "bad.dataflash"
     path.write_bytes(bytes(data))
-    what = "not a ULog message" if kind == "ulog" else "not a DataFlash message"
     n = 0
-    with pytest.raises(LogError, match=rf"bad\.{kind}: byte {at}: {what}"):
+    with pytest.raises(LogError, match=rf"bad\.dataflash: byte {at}: not a DataFlash message"):
         for _ in open_flight_log(path, dialect):
             n += 1
     assert n > 1000  # what precedes was yielded
+
+
+def test_corrupt_bytes_inside_a_ulog_are_skipped_and_said(reallogs, tmp_path, dialect):
+    """ULog has no checksums and field logs carry bit rot (the fmuv6xrt log of the corpus has a
+    corrupt msg_id and two corrupt headers): the reader skips to where whole messages frame
+    again, as pyulog does, says where in the log's notes, and reads on to the end."""
+    data = bytearray((reallogs / PX4_HOVER).read_bytes())
+    whole = _read(reallogs / PX4_HOVER, dialect)
+    at = _message_start_near(bytes(data), 0.5, "ulog")
+    data[at : at + 3] = b"\x00\x00\x00"
+    path = tmp_path / "bad.ulg"
+    path.write_bytes(bytes(data))
+    log = open_flight_log(path, dialect)
+    got = list(log)  # no LogError: the rest of the file is whole
+    assert len(log.notes) == 1
+    assert re.match(rf"byte {at}: not a ULog message \(type 0x00, size 0\); corrupt: skipped "
+                    r"\d+ bytes, the framing resumes at byte \d+", log.notes[0])  # fmt: skip
+    imu = [m.time_usec for _, m in got if m.get_type() == "HIGHRES_IMU"]
+    imu_whole = [m.time_usec for _, m in whole if m.get_type() == "HIGHRES_IMU"]
+    # one message lost (a few, at most, of one topic), everything after it read
+    assert len(imu_whole) - 3 <= len(imu) <= len(imu_whole)
+    assert imu[-1] == imu_whole[-1] and set(imu) <= set(imu_whole)
 
 
 def msg_id_bytes(msg_id: int | None) -> bytes:

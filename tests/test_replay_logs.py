@@ -18,13 +18,14 @@ from bridge.cli import main as crp
 from bridge.companion import OnboardCore, OnboardOptions
 from bridge.dialect import load as load_dialect
 from bridge.flightlog import LogError
-from bridge.replay import replay_log
+from bridge.replay import RECONSTRUCT_BELOW, replay_log
 from bridge.tlog import TlogError, TlogWriter
 from crp_onboard.params import load_params
 
 CORPUS = [
     "px4_fmuv6c_quadx_stabilized_lowhover_takeoff_land.ulg",
     "px4_cubeorange_quadx_auto_takeoff_hold_land_highvibe.ulg",
+    "px4_fmuv6xrt_x500v2_mission_manual_blindland_hard_touchdown_highvibe.ulg",
     "px4_fmuv3_quad_airborne_start_descent_landing_lowrate.ulg",
     "ardupilot_erlepxf_quad_crash_flip_lowalt.bin",
     "ardupilot_erlepxf_quad_hops_crash_flip.bin",
@@ -104,10 +105,25 @@ def test_every_real_log_replays_to_its_end_with_its_summary(name, reallogs, mani
         assert s.attitude_kind == "ATTITUDE_QUATERNION"
         slow = expected["imu"] < MIN_RATE
         assert ("IMU TOO SLOW" in text) == slow
-        # real logs record the attitude at 10-50 Hz (PX4's default profile, ArduCopter's ATT)
-        assert ("ATTITUDE TOO SLOW" in text) == (expected["att"] < MIN_RATE)
-        if _core_gates_detection():  # then no sample of a too-slow log reached detection
+        # real logs record the attitude at 10-50 Hz (PX4's default profile, ArduCopter's ATT):
+        # slower than the IMU, it is reconstructed at the IMU's rate from the gyro, and said
+        slower = expected["att"] < RECONSTRUCT_BELOW * expected["imu"]
+        assert (s.reconstruction.mode == "reconstructed") == slower
+        assert ("attitude used: RECONSTRUCTED at the IMU's rate" in text) == slower
+        if slower:
+            assert s.reconstruction.anchors == s.attitude.count
+            assert s.reconstruction.made >= 0.95 * s.imu.count
+        # so the attitude is too slow only where it is as logged, or the IMU itself is
+        assert ("ATTITUDE TOO SLOW" in text) == (not slower and expected["att"] < MIN_RATE
+                                                 and not slow)  # fmt: skip
+        too_slow = s.imu_too_slow or s.attitude_too_slow
+        assert too_slow == (slow or (not slower and expected["att"] < MIN_RATE))
+        if _core_gates_detection() and too_slow:  # no sample of it reached detection
             assert sum(s.not_armed.values()) == s.samples_used
+        elif _core_gates_detection():  # the ≥ 188 Hz PX4 logs: evaluated in the air, no wall
+            assert s.evaluated > 500 and s.detections == []
+            assert f"evaluated by the detector (detection armed: armed, in the air): " \
+                   f"{s.evaluated}" in text
     # every IMU sample is accounted for: used, or dropped with a reason (the last one may still
     # be waiting for its attitude when the log ends)
     accounted = s.samples_used + sum(s.dropped.values())
