@@ -33,8 +33,12 @@ def axis_angle(axis, angle: float) -> np.ndarray:
 def qmul(p, q) -> np.ndarray:
     w1, x1, y1, z1 = p
     w2, x2, y2, z2 = q
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])  # fmt: skip
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])  # fmt: skip
 
 
 def test_a_constant_body_rate_turns_the_attitude_by_rate_times_time():
@@ -117,8 +121,7 @@ def _logged(path):
 
 
 @pytest.mark.parametrize("name", PX4_FAST)
-def test_on_real_200hz_logs_the_reconstruction_matches_the_withheld_logged_attitude(name,
-                                                                                   reallogs):  # fmt: skip
+def test_on_real_200hz_logs_reconstruction_matches_the_withheld_logged_attitude(name, reallogs):
     """Every other logged estimate withheld (100 ms of propagation at ~20 Hz logging): the tilt
     (the part of an error that rotates gravity in (5.1)) within hundredths of a degree at the
     withheld stamps (docs/logs.md has the figures; holding the last estimate is 10-30× worse)."""

@@ -9,6 +9,7 @@ with two collisions checks that each detection's events are timed from that dete
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -122,8 +123,10 @@ def test_every_real_log_replays_to_its_end_with_its_summary(name, reallogs, mani
             assert sum(s.not_armed.values()) == s.samples_used
         elif _core_gates_detection():  # the ≥ 188 Hz PX4 logs: evaluated in the air, no wall
             assert s.evaluated > 500 and s.detections == []
-            assert f"evaluated by the detector (detection armed: armed, in the air): " \
-                   f"{s.evaluated}" in text
+            assert (
+                f"evaluated by the detector (detection armed: armed, in the air): "
+                f"{s.evaluated}" in text
+            )
     # every IMU sample is accounted for: used, or dropped with a reason (the last one may still
     # be waiting for its attitude when the log ends)
     accounted = s.samples_used + sum(s.dropped.values())
@@ -145,13 +148,17 @@ def test_below_rate_samples_are_said_not_used_for_detection(reallogs):
 
 
 # ----- several detections, each timed from itself -------------------------------------------
-def _hover_tlog(path, hits_s, duration_s=9.0):
+def _hover_tlog(path, hits_s, duration_s=9.0, record_clock_us=0):
     """A PX4 vehicle hovering level (armed, in the air) at 200 Hz, with a horizontal 5 g, 30 ms
-    push at each time of ``hits_s``: what a wall contact looks like to the IMU."""
+    push at each time of ``hits_s``: what a wall contact looks like to the IMU. Records are
+    stamped ``record_clock_us`` after the autopilot's boot clock (a ground station or crp's
+    SITL stamps them with the Unix time; the messages carry the autopilot's)."""
     d = load_dialect()
     mav = d.MAVLink(None, srcSystem=1, srcComponent=1)
     w = TlogWriter(path)
     g = 9.80665
+    write = w.write
+    w.write = lambda t, frame: write(t + record_clock_us, frame)
     for i in range(int(duration_s * 200)):
         t = 1_000_000 + i * 5000
         if i % 200 == 0:
@@ -181,6 +188,72 @@ def test_each_detection_is_timed_from_itself(tmp_path):
         assert all(0 <= dt < 3e6 for dt, _ in d.events)
     text = s.text()
     assert "detection 1 at" in text and "detection 2 at" in text and "t_D -" not in text
+
+
+UNIX_2026_US = 1_767_225_600_000_000  # 2026-01-01 00:00 UTC, in µs
+
+
+def test_a_tlog_stamped_by_the_wall_clock_times_detections_on_the_autopilots(tmp_path):
+    """A tlog's record stamps are the recorder's Unix time, its samples the autopilot's boot
+    clock: each detection is timed from the log's start on the autopilot's clock, not "start"."""
+    path = tmp_path / "wall-clock.tlog"
+    _hover_tlog(path, (3.0, 6.5), record_clock_us=UNIX_2026_US)
+    s = _replay(path)
+    assert [round(s.log_seconds(d.t_usec), 2) for d in s.detections] == [3.0, 6.5]
+    text = s.text()
+    assert re.search(r"detection 1 at +3\.00\d s \(t_D\)", text)
+    assert re.search(r"detection 2 at +6\.50\d s \(t_D\)", text)
+    assert s.duration_s == pytest.approx(9.0, abs=0.01)
+    # a log on one clock (crp's SITL from 0, a ULog) gives the same times
+    same = tmp_path / "boot-clock.tlog"
+    _hover_tlog(same, (3.0, 6.5))
+    boot = _replay(same)
+    assert [round(boot.log_seconds(d.t_usec), 2) for d in boot.detections] == [3.0, 6.5]
+
+
+def test_crp_replay_json_writes_the_summary(tmp_path, capsys):
+    log = tmp_path / "hits.tlog"
+    _hover_tlog(log, (3.0, 6.5), record_clock_us=UNIX_2026_US)
+    out = tmp_path / "summary.json"
+    assert crp(["replay", str(log), "--out", str(tmp_path / "o.tlog"), "--json", str(out)]) == 0
+    j = json.loads(out.read_text())
+    assert j["format"] == "tlog" and j["autopilot"] == "PX4"
+    assert j["rates"]["imu"]["rate_hz"] == pytest.approx(200.0)
+    assert j["rates"]["attitude_logged"]["rate_hz"] == pytest.approx(200.0)
+    assert j["attitude_used"]["mode"] == "as logged"  # logged at the IMU's rate already
+    assert j["samples_used"] == 1800 and sum(j["dropped"].values()) == 0
+    assert j["evaluated_in_air"] == j["samples_used"] - sum(j["used_with_detection_off"].values())
+    assert j["evaluated_in_air"] > 1000
+    assert [round(d["t_s"], 2) for d in j["detections"]] == [3.0, 6.5]
+    assert all(d["phase"].startswith("armed, in the air") for d in j["detections"])
+    first = j["detections"][0]["events"][0]
+    assert first["dt_ms"] == 0.0 and "collision" in first["text"]
+    assert j["commands_sent"].get("MAV_CMD_SET_MESSAGE_INTERVAL", 0) > 0
+    assert f"summary -> {out}" in capsys.readouterr().out
+
+
+def test_crp_replay_json_path_is_checked_before_the_work(tmp_path, capsys):
+    log = tmp_path / "hits.tlog"
+    _hover_tlog(log, (3.0,), duration_s=4.0)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        crp(["replay", str(log), "--out", str(tmp_path / "o.tlog"), "--json",
+             f"{blocker}/s.json"])  # fmt: skip
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--json" in err[0] and str(blocker) in err[0]
+    assert not (tmp_path / "o.tlog").exists()  # refused before any work
+
+
+def test_reconstruction_can_be_turned_off(reallogs):
+    pytest.importorskip("pyulog", reason="PX4 ULog needs pyulog (pip install 'crp[logs]')")
+    path = reallogs / "px4_cubeorange_quadx_auto_takeoff_hold_land_highvibe.ulg"
+    off = replay_log(path, None, load_params(), OnboardOptions(quiet=True),
+                     reconstruct=False).summary  # fmt: skip
+    assert off.reconstruction.mode == "as logged" and off.reconstruction.made == 0
+    assert "attitude used: as logged (--no-reconstruct)" in off.text()
+    assert "ATTITUDE TOO SLOW" in off.text() and off.evaluated == 0
 
 
 # ----- the command ------------------------------------------------------------------------------
