@@ -144,6 +144,7 @@ class RobustDetector:
         self.last_time: int | None = None
         self.distance2 = 0.0  # d_hᵀ C_h⁻¹ d_h of the last sample
         self.hold_until = -(2**62)  # µs: no spike before it (after a ground impact)
+        self.impact_usec: int | None = None  # the last ground impact's sample
         self.hold_us = round(p.impact_hold * 1e6)
         self.change = (0.0, 0.0, 0.0)  # d of the last sample, NED m/s²
 
@@ -188,6 +189,7 @@ class RobustDetector:
             )
             if d2 * d2 > self.sigmas2 * var_z:
                 self.hold_until = time_usec + self.hold_us
+                self.impact_usec = time_usec
         spike = (
             self.samples > 0
             and h2 > self.floor2
