@@ -1,4 +1,4 @@
-"""The collision detector judged on a real flight log: false detections in the air and at touchdowns.
+"""The collision detector judged on a real flight log: false detections in the air, at touchdowns.
 
 No log of the real corpus (../shared/reallogs) holds a wall collision, so every detection on
 one is false. :func:`judge_log` reads a log (:func:`bridge.flightlog.open_flight_log`), gives
