@@ -22,12 +22,13 @@ detector:
    vibration at 1×, 2× and 4× the model's amplitudes, in 5-minute runs each from a cold start.
    Detections in a run's first second (the running estimates starting from the prior) are
    reported apart from the steady ones.
-3. **Real corpus** (``--corpus``, default ../shared/reallogs): every log read by
-   ``bridge.flightlog.open_flight_log``, IMU paired with attitude by ``crp_onboard.pairing``,
-   detections counted (every spike, the flag cleared after each), with the landed/armed gate
-   emulated (HEARTBEAT armed and EXTENDED_SYS_STATE in the air) and without it, at the log's own
-   rate. A log below 150 Hz would be refused by the stream-health check; it is run anyway and
-   marked so.
+3. **Real corpus** (``--corpus``, default ../shared/reallogs): every log judged by
+   ``bridge.log_detection.judge_log`` with the gates the log itself gives (in the air: armed
+   and IN_AIR for ``arm_delay``; at touchdowns: armed, 6 s before to 1 s after each landing
+   event, whatever the landed state says), the attitude reconstructed at the IMU's rate
+   (``crp_onboard.gyro_attitude``), for the robust detector as shipped, without its ground
+   impact hold, and the thesis's; a log below 150 Hz is judged at its own rate and marked so.
+   Also the reconstruction's error against the logged attitude at withheld logged stamps.
 
 Usage: python benchmarks/bench_detection.py [--trials 1000] [--seed 1] [--start random|1mm]
        [--hover-hours 10] [--jobs 2 | --scheduler URL] [--corpus DIR] [--json FILE]
@@ -57,7 +58,6 @@ SENSING = ("perfect", "noise", "noise+vibration")
 RATE = 200.0  # Hz
 PRE_ROLL = 600  # samples (3 s) of the steady approach before each trial, of which
 SETTLE = 400  # the first 2 s with the flag suppressed (as the landed gate does on the ground)
-MIN_RATE = 150.0  # Hz, the stream-health refusal
 RUN_SECONDS = 300.0  # one hover run
 STARTUP_SECONDS = 1.0
 
@@ -234,71 +234,87 @@ def hover(hours: dict, seed: int, runner) -> dict:
 
 
 # ----- 3. real corpus --------------------------------------------------------------------------
-def corpus_log(path: Path) -> dict:
-    """Both detectors over one real log: rate, detections with and without the emulated gate."""
+CORPUS_VARIANTS = ("robust", "robust, no impact hold", "thesis")
+
+
+def _variant_params(variant: str):
+    params = load_params()
+    ident = params.identification
+    if variant == "thesis":
+        ident = replace(ident, detector="thesis")
+    elif variant == "robust, no impact hold":
+        ident = replace(ident, impact_hold=0.0)
+    params.identification = ident
+    return params
+
+
+def reconstruction_error(path: Path) -> dict | None:
+    """The attitude reconstruction against the logged attitude at stamps it was not given:
+    every other logged estimate withheld, the reconstruction (and, for comparison, the last
+    estimate held) compared at the withheld ones (degrees: whole rotation and tilt)."""
     from bridge.flightlog import LogError, open_flight_log
     from bridge.tlog import TlogError
-    from crp_onboard.pairing import Pairer
+    from crp_onboard.gyro_attitude import angle_between, reconstruct, tilt_between
 
-    pairer = Pairer()
-    armed, in_air = False, False
-    samples: list[tuple[Sample, bool]] = []
-    imu_times: list[int] = []
-    note = ""
+    imu_t, gyro, att_t, att_q = [], [], [], []
     try:
         for _, m in open_flight_log(path):
             kind = m.get_type()
-            if kind == "HEARTBEAT" and m.autopilot != 8:  # not MAV_AUTOPILOT_INVALID (a GCS)
-                armed = bool(m.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
-                continue
-            if kind == "EXTENDED_SYS_STATE":
-                in_air = m.landed_state == 2  # MAV_LANDED_STATE_IN_AIR
-                continue
             if kind == "HIGHRES_IMU":
-                imu_times.append(m.time_usec)
-                got = pairer.imu(m.time_usec, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro))
+                imu_t.append(m.time_usec)
+                gyro.append((m.xgyro, m.ygyro, m.zgyro))
             elif kind == "ATTITUDE_QUATERNION":
-                got = pairer.attitude_quaternion(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4))
-            elif kind == "ATTITUDE":
-                got = pairer.attitude_euler(m.time_boot_ms, m.roll, m.pitch, m.yaw)
-            else:
-                continue
-            samples += [(s, armed and in_air) for s in got]
-    except (LogError, TlogError) as exc:
-        note = f"read up to the damage: {str(exc).split(': ', 1)[-1]}"
-    row: dict = {"log": path.name, "imu_samples": len(imu_times), "samples": len(samples),
-                 "note": note}  # fmt: skip
-    if len(imu_times) > 1:
-        row["rate_hz"] = 1e6 / float(np.median(np.diff(imu_times)))
-    else:
-        row["rate_hz"] = 0.0
-    if not samples:
-        return row
-    t0 = samples[0][0].time_usec
-    row["gated_seconds"] = sum(1 for _, g in samples if g) / max(row["rate_hz"], 1e-9)
-    for det in DETECTORS:
-        bus = Bus()
-        node = CollisionIdentification(bus, identification(det))
-        hits: list = []
-        bus.subscribe(topics.COLLISION_DETECTED, hits.append)
-        times_all, times_gated = [], []
-        for s, gate in samples:
-            bus.publish(topics.SAMPLE, s)
-            bus.spin()
-            if hits:
-                t = (hits[0].time_usec - t0) * 1e-6
-                times_all.append(t)
-                if gate:
-                    times_gated.append(t)
-                hits.clear()
-                node.clear()  # count every spike, not only the first
-        row[det] = {"all": times_all, "gated": times_gated}
+                att_t.append(m.time_boot_ms * 1000)
+                att_q.append((m.q1, m.q2, m.q3, m.q4))
+    except (LogError, TlogError):
+        pass  # read up to the damage
+    if len(imu_t) < 2 or len(att_t) < 4:
+        return None
+    att_t, att_q = np.array(att_t), np.array(att_q)
+    keep = np.arange(len(att_t)) % 2 == 0
+    rec = reconstruct(att_t[keep], att_q[keep], imu_t, gyro, query_t_us=att_t[~keep])
+    ok = np.isfinite(rec[:, 0])
+    truth = att_q[~keep][ok]
+    held = att_q[keep][np.searchsorted(att_t[keep], att_t[~keep][ok], side="right") - 1]
+    out = {"log": path.name, "withheld": int((~keep).sum()), "compared": int(ok.sum())}
+    for key, q in (("reconstructed", rec[ok]), ("held", held)):
+        for what, f in (("total", angle_between), ("tilt", tilt_between)):
+            e = np.degrees(f(q, truth))
+            out[f"{key}_{what}"] = {
+                "median": float(np.median(e)),
+                "p99": float(np.percentile(e, 99)),
+                "max": float(e.max()),
+            }
+    return out
+
+
+def corpus_log(path: Path) -> dict:
+    """One real log: the detector variants with the log's own gates (bridge.log_detection),
+    and the attitude reconstruction's error."""
+    from bridge.log_detection import judge_log
+
+    row: dict = {"log": path.name}
+    for variant in CORPUS_VARIANTS:
+        j = judge_log(path, _variant_params(variant))
+        row[variant] = {
+            "air_samples": j.air_samples, "touchdown_samples": j.touchdown_samples,
+            "touchdowns": j.touchdowns, "air": j.air_detections,
+            "touchdown": j.touchdown_detections, "held_air_samples": j.held_air_samples,
+            "after_impact_ms": [1e3 * x for x in j.after_impact_s],
+        }  # fmt: skip
+        row.update(imu_hz=j.imu_hz, attitude_hz=j.attitude_hz, design_rate=j.design_rate,
+                   note=j.note, imu_samples=j.imu_samples)  # fmt: skip
+    row["reconstruction"] = reconstruction_error(path)
     return row
 
 
 def corpus(folder: Path, runner) -> list[dict]:
     logs = sorted(p for p in folder.iterdir() if p.suffix in (".ulg", ".bin", ".tlog"))
-    return runner.map(corpus_log, logs, "real corpus", unit="log")
+    rows = runner.map(corpus_log, logs, "real corpus", unit="log")
+    # the logs at the design rate first, fastest IMU first; then the others by name
+    return sorted(rows, key=lambda r: (not r["design_rate"],
+                                       -(r["imu_hz"] if r["imu_hz"] == r["imu_hz"] else 0),
+                                       r["log"]))  # fmt: skip
 
 
 # ----- report ----------------------------------------------------------------------------------
@@ -307,6 +323,86 @@ def _times(ts: list[float]) -> str:
         return "0"
     shown = ", ".join(f"{t:.1f}" for t in ts[:4]) + (" …" if len(ts) > 4 else "")
     return f"{len(ts)} ({shown} s)"
+
+
+def _times_s(ts: list[float]) -> str:
+    if not ts:
+        return "0"
+    shown = ", ".join(f"{t:.2f}" for t in ts[:4]) + (" …" if len(ts) > 4 else "")
+    return f"{len(ts)} ({shown} s)"
+
+
+def _corpus_report(logs: list[dict]) -> list[str]:
+    from bridge.log_detection import TOUCHDOWN_AFTER_S, TOUCHDOWN_BEFORE_S
+
+    lines = [
+        "Real corpus (../shared/reallogs; no wall collision in any log: every detection is "
+        "false). Gates from the log only: in the air = armed and IN_AIR for >= 1 s (the "
+        "companion's arm_delay); at touchdowns = armed, from "
+        f"{TOUCHDOWN_BEFORE_S:g} s before to {TOUCHDOWN_AFTER_S:g} s after each landing event "
+        "(ON_GROUND, a disarm, or the log ending armed) WHATEVER the landed state says. The "
+        "attitude is the logged one carried with the gyro to each IMU stamp. No rate gate: a "
+        "log below 150 Hz is judged at its own rate (marked). Times: s from the log's first "
+        "message.",
+        "",
+        "| log | IMU / att Hz | judged at | evaluated in the air | at touchdowns (events) |"
+        " false in the air | false at touchdowns | held off in the air |"
+        " no impact hold: in the air / at touchdowns | thesis: in the air / at touchdowns |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in logs:
+        rob = r["robust"]
+        if not r["imu_samples"] or rob["air_samples"] + rob["touchdown_samples"] == 0:
+            why = r["note"] if not r["imu_samples"] else "no sample with an attitude"
+            why = "no HIGHRES_IMU (RAW_IMU at 2-3 Hz only)" if not r["imu_samples"] else why
+            lines.append(f"| {r['log']} | - | not judged: {why} | - | - | - | - | - | - | - |")
+            continue
+        rate = ("design rate" if r["design_rate"] else
+                f"its own {r['imu_hz']:.0f} Hz (below 150 Hz)")  # fmt: skip
+        nh, th = r["robust, no impact hold"], r["thesis"]
+        held = 100.0 * rob["held_air_samples"] / max(rob["air_samples"], 1)
+        lines.append(
+            f"| {r['log']} | {r['imu_hz']:.1f} / {r['attitude_hz']:.1f} | {rate} | "
+            f"{rob['air_samples']} | {rob['touchdown_samples']} ({len(rob['touchdowns'])}) | "
+            f"{_times_s(rob['air'])} | {_times_s(rob['touchdown'])} | {held:.1f}% | "
+            f"{_times_s(nh['air'])} / {_times_s(nh['touchdown'])} | "
+            f"{_times_s(th['air'])} / {_times_s(th['touchdown'])} |"
+        )
+    judged = [r for r in logs if r["robust"]["air_samples"]]
+    total = {k: sum(len(r["robust"][k]) for r in judged) for k in ("air", "touchdown")}
+    after = sorted(x for r in judged for x in r["robust, no impact hold"]["after_impact_ms"])
+    lines += [
+        "",
+        f"robust, all judged logs: {sum(r['robust']['air_samples'] for r in judged)} samples "
+        f"evaluated in the air, {sum(r['robust']['touchdown_samples'] for r in judged)} at "
+        f"touchdowns; false detections {total['air']} in the air, {total['touchdown']} at "
+        "touchdowns.",
+        "without the impact hold, its false detections came "
+        + (", ".join(f"{x:.0f}" for x in after) or "-")
+        + " ms after the ground impact before them.",
+    ]
+    recs = [r["reconstruction"] for r in logs if r["reconstruction"]]
+    if recs:
+        lines += [
+            "",
+            "Attitude reconstruction against the logged attitude, every other logged estimate "
+            "withheld and compared at its stamp (degrees; 'held' = the last estimate kept, "
+            "what pairing with the logged attitude gives):",
+            "",
+            "| log | compared | tilt median / p99 / max | total median / p99 / max |"
+            " held: tilt median / p99 / max | held: total median / p99 / max |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
+        order = {r["log"]: i for i, r in enumerate(logs)}
+        for e in sorted(recs, key=lambda e: order[e["log"]]):
+            cells = []
+            for k in ("reconstructed_tilt", "reconstructed_total", "held_tilt", "held_total"):
+                x = e[k]
+                cells.append(f"{x['median']:.3f} / {x['p99']:.3f} / {x['max']:.2f}")
+            lines.append(f"| {e['log']} | {e['compared']} of {e['withheld']} | "
+                         + " | ".join(cells) + " |")  # fmt: skip
+    notes = [f"{r['log']}: {r['note']}" for r in logs if r["note"]]
+    return [*lines, "", *notes]
 
 
 def report(args, rows, hov, logs) -> str:
@@ -356,29 +452,7 @@ def report(args, rows, hov, logs) -> str:
             )
         lines.append("")
     if logs is not None:
-        lines += [
-            "Real corpus (no wall collision in any log): detections (times from log start)",
-            "",
-            "| log | IMU Hz | stream health | in air s | robust, gated | robust, ungated |"
-            " thesis, gated | thesis, ungated |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |",
-        ]
-        for r in logs:
-            if not r["samples"]:
-                why = "no HIGHRES_IMU" if not r["imu_samples"] else "no attitude"
-                lines.append(f"| {r['log']} | - | refused: {why} | - | - | - | - | - |")
-                continue
-            health = (
-                "ok" if r["rate_hz"] >= MIN_RATE else f"refused (< {MIN_RATE:.0f} Hz), run anyway"
-            )
-            cells = [_times(r[d][k]) for d in DETECTORS for k in ("gated", "all")]
-            lines.append(
-                f"| {r['log']} | {r['rate_hz']:.0f} | {health} | {r['gated_seconds']:.0f} | "
-                + " | ".join(cells)
-                + " |"
-            )
-        notes = [f"{r['log']}: {r['note']}" for r in logs if r["note"]]
-        lines += ["", *notes]
+        lines += _corpus_report(logs)
     return "\n".join(lines)
 
 
