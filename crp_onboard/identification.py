@@ -31,6 +31,8 @@ tilted 40° (g tan ζ ≈ 0.84 g of steady horizontal acceleration) on noise bef
     Q̂_k   = Q̂_{k−1} + α_Q (c_k² e eᵀ − Q̂)    running body-frame covariance, e = R̂ᵀ d_k, τ_Q = 2 s
     spike ⇔ ‖d_h‖ > floor (0.9 g)  and  d_hᵀ C_h⁻¹ d_h > n_σ² (5.5²)
             and |d_Z| ≤ r_v ‖d_h‖ (0.6)  and  tilt(q̂) ≤ 60°
+            and no ground impact in the last impact_hold (0.5 s), an impact being a sample with
+            −d_Z > floor, |d_Z| > r_v ‖d_h‖ and d_Z² > n_σ² σ_Z² (σ_Z² = R̂_Z (Q̂ + σ_f² I) R̂_Zᵀ)
 
 with R̂ the rotation of q̂, P the projection on NED X, Y, and c_k ≤ 1 clipping a sample's
 update to 4 σ: an outlier moves the estimates by a bounded step, yet a noise level above the
@@ -60,7 +62,12 @@ than the prior from locking the estimate out. Why each part, with the numbers of
   |d_Z|/‖d_h‖ = 0.75–0.95 at the sample that would fire); at a wall the change is horizontal
   (≤ 0.45 at detection over 1000 noise-free Table 5–2 collisions);
 * the tilt limit 60°: beyond it a flip or crash is under way (the real crash logs fire there),
-  outside the envelope of Table 5–2 (|pitch| ≤ 45°, |roll| ≤ 15°).
+  outside the envelope of Table 5–2 (|pitch| ≤ 45°, |roll| ≤ 15°);
+* the ground-impact hold: a touchdown, a drop or a crash starts with the ground pushing the
+  vehicle up (the change is vertical and upward, beyond the floor and the vertical noise); its
+  bounce and tip-over then give horizontal spikes that pass every other rule. On the real
+  ArduCopter hard landings and crashes they come 19–81 ms after that first vertical sample, so
+  0.5 s holds them all off; a wall gives no such sample before its own horizontal change.
 
 The recent mean starts from the first sample (and again after ``restart_after`` s without one);
 the covariance starts from ``noise_prior`` (Q_acc) weighted as ``prior_samples`` samples. A

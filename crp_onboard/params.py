@@ -126,11 +126,11 @@ class IdentificationParams:
                           "detection)")
     restart_after: float = num(0.25, 0.01, 60.0, "s", doc="'robust': this long without a sample "
                                "and the recent mean starts again from the next one")
-    impact_hold: float = num(0.5, 0.0, 10.0, "s", doc="'robust': after a ground impact (a "
-                             "change whose vertical part exceeds the floor and vertical_ratio × "
-                             "its horizontal part) nothing is detected for this long: real "
-                             "touchdowns and crashes give their horizontal spikes 20-210 ms "
-                             "after it (docs/detection.md)")
+    impact_hold: float = num(0.5, 0.0, 10.0, "s", doc="'robust': after a ground impact (an "
+                             "upward change beyond the floor, more vertical than vertical_ratio "
+                             "× its horizontal part, out of the vertical noise) nothing is "
+                             "detected for this long: real hard landings and crashes give "
+                             "their horizontal spikes 19-81 ms after it (docs/detection.md)")
 
 
 @dataclass

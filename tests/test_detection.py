@@ -162,37 +162,57 @@ def test_robust_learns_a_noise_level_above_its_prior():
     assert np.all(det.noise_std() > 1.5 * np.sqrt(np.diag(ident("robust").noise_prior)))
 
 
-def _real_samples(path):
-    """(sample, armed and in the air) of a real log, paired as crp onboard pairs them."""
-    from bridge.flightlog import open_flight_log
-    from crp_onboard.pairing import Pairer
+@pytest.mark.parametrize(
+    ("gap_ms", "vertical_g", "fires"),
+    [
+        (40, -3.0, False),  # 40 ms after a 3 g upward push (a touchdown): its bounce, no wall
+        (40, +3.0, True),  # a downward change is no ground reaction: no hold
+        (40, -0.5, True),  # under the floor: no ground impact
+        (600, -3.0, True),  # after the 0.5 s hold: a wall again
+        (None, 0.0, True),  # no impact before it
+    ],
+)
+def test_robust_ground_impact_holds_detection_off(gap_ms, vertical_g, fires):
+    """A change pushed up beyond the floor and more vertical than the ratio (a touchdown, a drop)
+    holds detection off for impact_hold (0.5 s): real ArduCopter crashes and hard landings show
+    their horizontal spikes 20-80 ms after such a sample (docs/detection.md)."""
+    f_level = np.array([0.0, 0.0, -G])
+    c = Counter("robust")
+    k_impact = 300
+    k_hit = None if gap_ms is None else k_impact + round(gap_ms / 5)
+    for k in range(500):
+        a = f_level.copy()
+        if k == k_impact and gap_ms is not None:
+            a[2] += vertical_g * G
+        if k_hit is None and k == 450 or k == k_hit:
+            a[0] -= 2.0 * G  # a 2 g horizontal push
+        c.feed(Sample(round(k / RATE * 1e6), a, np.zeros(3), LEVEL))
+    assert bool(c.times) is fires
 
-    pairer, armed, in_air, out = Pairer(), False, False, []
-    for _, m in open_flight_log(path):
-        kind = m.get_type()
-        got = []
-        if kind == "HEARTBEAT" and m.autopilot != 8:
-            armed = bool(m.base_mode & 128)
-        elif kind == "EXTENDED_SYS_STATE":
-            in_air = m.landed_state == 2
-        elif kind == "HIGHRES_IMU":
-            got = pairer.imu(m.time_usec, (m.xacc, m.yacc, m.zacc), (m.xgyro, m.ygyro, m.zgyro))
-        elif kind == "ATTITUDE_QUATERNION":
-            got = pairer.attitude_quaternion(m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4))
-        out += [(s, armed and in_air) for s in got]
-    return out
+
+PX4_FAST = [
+    "px4_fmuv6c_quadx_stabilized_lowhover_takeoff_land.ulg",
+    "px4_fmuv6xrt_x500v2_mission_manual_blindland_hard_touchdown_highvibe.ulg",
+    "px4_cubeorange_quadx_auto_takeoff_hold_land_highvibe.ulg",
+]
 
 
-def test_robust_is_silent_on_the_real_200hz_px4_flight(reallogs):
-    # 92 s: take-off, a low hover at 0.4-2.4 m with touch-and-goes, landing; IMU at 222 Hz.
+@pytest.mark.parametrize("name", PX4_FAST)
+def test_robust_is_silent_in_the_air_and_at_touchdowns_of_the_real_200hz_logs(name, reallogs):
+    """The real ≥ 188 Hz PX4 flights (no wall in any), their attitude carried with the gyro to
+    each IMU stamp, gated only as the log says (armed, in the air), and each touchdown evaluated
+    whatever the landed state says (the fmuv6xrt log's 7.5 g touchdown comes while PX4 still
+    says LANDING): not one detection. The thesis's (5.2) fires 32 times on the fmuv6xrt log."""
     pytest.importorskip("pyulog", reason="PX4 ULog needs pyulog (pip install 'crp[logs]')")
-    samples = _real_samples(reallogs / "px4_fmuv6c_quadx_stabilized_lowhover_takeoff_land.ulg")
-    assert len(samples) > 15000
-    assert sum(g for _, g in samples) > 10000  # most of it armed and in the air
-    robust = Counter("robust")
-    for s, _ in samples:  # no gate at all: on the ground, armed, landing, in the air
-        robust.feed(s)
-    assert robust.times == []
+    from bridge.log_detection import judge_log
+
+    j = judge_log(reallogs / name)
+    assert j.design_rate and j.imu_hz > 180
+    assert j.air_samples > 800 and j.touchdown_samples > 1000 and len(j.touchdowns) == 1
+    assert j.air_detections == [] and j.touchdown_detections == []
+    if "fmuv6xrt" in name:  # the hard touchdown is inside the window judged
+        assert j.touchdowns[0] - 6.0 < 90.97 < j.touchdowns[0]
+        assert len(judge_log(reallogs / name, detector="thesis").air_detections) > 10
 
 
 # ----- Table 5-2 -------------------------------------------------------------------------------
