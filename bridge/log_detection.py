@@ -33,6 +33,7 @@ import numpy as np
 
 from crp_onboard import topics
 from crp_onboard.bus import Bus
+from crp_onboard.frames import G
 from crp_onboard.gyro_attitude import GyroAttitude
 from crp_onboard.identification import CollisionIdentification
 from crp_onboard.messages import Sample
@@ -60,6 +61,7 @@ class LogJudgement:
     air_detections: list[float] = field(default_factory=list)
     touchdown_detections: list[float] = field(default_factory=list)
     held_air_samples: int = 0  # in the air, with detection held off after a ground impact
+    max_air_change_g: float = 0.0  # the largest horizontal change ‖d_h‖ in the air (robust), g
     after_impact_s: list[float] = field(default_factory=list)  # t_D − the last impact (< 1 s)
     note: str = ""  # damage read up to, or why it was not judged
 
@@ -180,6 +182,10 @@ def judge_log(path: str | Path, params: PipelineParams | None = None,
         bus.publish(topics.SAMPLE, s)
         bus.spin()
         held = getattr(node.detector, "hold_until", -(2**62))
+        change = getattr(node.detector, "change", None)
+        if change is not None and not at_touchdown:
+            h = math.hypot(change[0], change[1]) / G
+            j.max_air_change_g = max(j.max_air_change_g, h)
         impact_now = getattr(node.detector, "impact_usec", None)
         if not at_touchdown and t <= held:
             j.held_air_samples += 1

@@ -55,9 +55,11 @@ than the prior from locking the estimate out. Why each part, with the numbers of
   exceeds it with probability exp(−n_σ²/2) = 2.7e-7 per sample, 0.19 per hour at 200 Hz; one
   in 10 simulated hours of hover with Q_acc noise, none in 10 h with our vibration model and in
   5 h each at 2× and 4× it;
-* the floor of 0.9 g: the largest change in the air on the real 200 Hz PX4 logs of
-  ../shared/reallogs is 0.70 g (touch-and-go in a 0.4 m hover: 0.5 g would fire there five
-  times); 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–4.9 ms;
+* the floor of 0.9 g: on the quiet real 222 Hz PX4 hover of ../shared/reallogs the largest
+  change in the air is 0.70 g (touch-and-go in a 0.4 m hover) at up to 14.5 σ of its low noise:
+  there the floor, not the σ test, is what holds (0.5 g would fire five times); on the
+  high-vibration 202 Hz one the change reaches 1.31 g but at most 4.5 σ of its noise: there the
+  σ test holds; 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–4.9 ms;
 * the vertical ratio 0.6: a ground impact is vertical in the level frame (real touchdowns give
   |d_Z|/‖d_h‖ = 0.75–0.95 at the sample that would fire); at a wall the change is horizontal
   (≤ 0.45 at detection over 1000 noise-free Table 5–2 collisions);

@@ -100,8 +100,9 @@ class IdentificationParams:
         doc="r_S: the IMU's position from the CM, FRD, thesis §5.5.1",
     )
     floor_g: float = num(0.9, 0.1, 20.0, "g", doc="'robust': the least horizontal change from "
-                         "the recent mean that detects (real 200 Hz PX4 flights reach 0.70 g at "
-                         "a touch-and-go; 1 g puts the Table 5-2 median delay at 5 ms)")
+                         "the recent mean that detects (a quiet real 222 Hz PX4 hover reaches "
+                         "0.70 g at a touch-and-go, at 14.5 σ of its noise; 1 g puts the "
+                         "Table 5-2 median delay at 5 ms)")
     noise_sigmas: float = num(5.5, 1.0, 50.0, doc="'robust': the change must also exceed this "
                               "many σ of the measured noise (Mahalanobis; a Gaussian exceeds "
                               "5.5 σ 2.7e-7 per sample, 0.2 per hour at 200 Hz)")
