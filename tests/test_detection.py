@@ -184,7 +184,7 @@ def test_robust_ground_impact_holds_detection_off(gap_ms, vertical_g, fires):
         a = f_level.copy()
         if k == k_impact and gap_ms is not None:
             a[2] += vertical_g * G
-        if k_hit is None and k == 450 or k == k_hit:
+        if (k_hit is None and k == 450) or k == k_hit:
             a[0] -= 2.0 * G  # a 2 g horizontal push
         c.feed(Sample(round(k / RATE * 1e6), a, np.zeros(3), LEVEL))
     assert bool(c.times) is fires
