@@ -9,12 +9,19 @@ clock: the same input log gives the same output frames, byte for byte. ``--realt
 input at the log's own time stamps (for watching a ground station), otherwise it runs as fast
 as it can.
 
-At the end it prints a summary of the log (:class:`ReplaySummary`): the autopilot, the IMU and
-attitude streams (median rate, largest gap, number of gaps), the samples the pipeline used and
-those it dropped and why, the samples that reached it while detection was not armed and why
-(e.g. an IMU below the rate detection needs), and each detection with its events timed from
-that detection. A damaged log is replayed up to the damage and its summary printed; then the
-damage is reported (exit status 1).
+A log whose attitude is recorded slower than its IMU (PX4 and ArduPilot logs, 10-20 Hz against
+up to 222 Hz) gives the pipeline, at each IMU stamp, the logged attitude carried there with the
+logged gyro (:class:`AttitudeFeed`, :mod:`crp_onboard.gyro_attitude`; on by default,
+``--no-reconstruct`` turns it off), and the summary says so.
+
+At the end it prints a summary of the log (:class:`ReplaySummary`; ``--json PATH`` also writes it
+as JSON): the autopilot, the IMU and attitude streams (median rate, largest gap, number of gaps),
+the attitude used, the samples the pipeline used and those it dropped and why, the samples that
+reached it while detection was not armed and why (e.g. an IMU below the rate detection needs),
+the samples the detector evaluated, the commands and setpoints sent, and each detection with
+its flight phase and its events timed from that detection, all on the autopilot's clock. A
+damaged log is replayed up to the damage and its summary printed; then the damage is reported
+(exit status 1); corrupt bytes the ULog reader skipped are listed, and the replay goes on.
 """
 
 from __future__ import annotations
@@ -185,7 +192,11 @@ class ReplaySummary:
                          "samples): detections on this log are not valid")  # fmt: skip
         if self.imu.count and self.attitude.count == 0:
             lines.append("  NO ATTITUDE: no IMU sample can be paired with an attitude")
-        elif self.imu.count and self.attitude_too_slow and not self.imu_too_slow:
+        elif (
+            self.imu.count
+            and self.attitude_too_slow
+            and self.reconstruction.mode != ("reconstructed")
+        ):  # (a reconstructed attitude comes at the IMU's rate: the IMU line says it)
             lines.append(f"  ATTITUDE TOO SLOW: {self.attitude.rate_hz:.1f} Hz is below the "
                          f"{self.min_rate_hz:g} Hz detection needs (each sample is rotated by "
                          "(5.1) with the attitude of its time)")  # fmt: skip

@@ -115,8 +115,7 @@ def test_every_real_log_replays_to_its_end_with_its_summary(name, reallogs, mani
             assert s.reconstruction.anchors == s.attitude.count
             assert s.reconstruction.made >= 0.95 * s.imu.count
         # so the attitude is too slow only where it is as logged, or the IMU itself is
-        assert ("ATTITUDE TOO SLOW" in text) == (not slower and expected["att"] < MIN_RATE
-                                                 and not slow)  # fmt: skip
+        assert ("ATTITUDE TOO SLOW" in text) == (not slower and expected["att"] < MIN_RATE)
         too_slow = s.imu_too_slow or s.attitude_too_slow
         assert too_slow == (slow or (not slower and expected["att"] < MIN_RATE))
         if _core_gates_detection() and too_slow:  # no sample of it reached detection
