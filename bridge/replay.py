@@ -493,7 +493,7 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
     finally:
         if writer:
             writer.close()
-    if summary.clock_offset_usec is None and kind != "tlog":
+    if summary.clock_offset_usec is None and summary.format != "tlog":
         summary.clock_offset_usec = 0  # a ULog or DataFlash log is stamped by the autopilot
     _finish(summary, core, imu_times, att_times, detections, _label_kinds(not_armed, variants))
     if error is not None:
