@@ -147,7 +147,8 @@ def test_below_rate_samples_are_said_not_used_for_detection(reallogs):
 
 
 # ----- several detections, each timed from itself -------------------------------------------
-def _hover_tlog(path, hits_s, duration_s=9.0, record_clock_us=0):
+def _hover_tlog(path, hits_s, duration_s=9.0, record_clock_us=0, attitude_every=1,
+                euler=False):  # fmt: skip
     """A PX4 vehicle hovering level (armed, in the air) at 200 Hz, with a horizontal 5 g, 30 ms
     push at each time of ``hits_s``: what a wall contact looks like to the IMU. Records are
     stamped ``record_clock_us`` after the autopilot's boot clock (a ground station or crp's
@@ -170,8 +171,13 @@ def _hover_tlog(path, hits_s, duration_s=9.0, record_clock_us=0):
         ax = -5 * g if hit else 0.0
         w.write(t, d.MAVLink_highres_imu_message(t, ax, 0.0, -g, 0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0,
                                                  0, 0x3F, 0).pack(mav))  # fmt: skip
-        w.write(t, d.MAVLink_attitude_quaternion_message(t // 1000, 1, 0, 0, 0, 0, 0, 0,
-                                                         [0, 0, 0, 0]).pack(mav))  # fmt: skip
+        if i % attitude_every:
+            continue
+        if euler:  # ArduPilot streams ATTITUDE only
+            w.write(t, d.MAVLink_attitude_message(t // 1000, 0, 0, 0, 0, 0, 0).pack(mav))
+        else:
+            w.write(t, d.MAVLink_attitude_quaternion_message(t // 1000, 1, 0, 0, 0, 0, 0, 0,
+                                                             [0, 0, 0, 0]).pack(mav))  # fmt: skip
     w.close()
 
 
@@ -243,6 +249,26 @@ def test_crp_replay_json_path_is_checked_before_the_work(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--json" in err[0] and str(blocker) in err[0]
     assert not (tmp_path / "o.tlog").exists()  # refused before any work
+
+
+@pytest.mark.parametrize("euler", [False, True])
+def test_a_tlog_with_a_20hz_attitude_is_reconstructed_and_detects(tmp_path, euler):
+    """HIGHRES_IMU at 200 Hz, the attitude at 20 Hz (ATTITUDE_QUATERNION, or ATTITUDE as
+    ArduPilot streams it): every IMU sample gets an attitude and the push is detected; paired as
+    logged, half the samples are dropped as stale (older than max_attitude_age, 20 ms) and
+    detection never arms (the attitude is too slow)."""
+    path = tmp_path / "slow-attitude.tlog"
+    _hover_tlog(path, (3.0,), duration_s=5.0, attitude_every=10, euler=euler)
+    s = _replay(path)
+    assert s.reconstruction.mode == "reconstructed" and s.attitude.rate_hz == pytest.approx(20)
+    # (the log's first IMU sample comes before its first attitude: it has none)
+    assert s.reconstruction.anchors == 100 and s.reconstruction.made == 999
+    assert s.samples_used == 999 and dict(s.dropped) == {"before first attitude": 1}
+    assert [round(s.log_seconds(d.t_usec), 2) for d in s.detections] == [3.0]
+    off = replay_log(path, None, load_params(), OnboardOptions(quiet=True),
+                     reconstruct=False).summary  # fmt: skip
+    assert off.dropped["stale attitude"] >= 450 and off.detections == []
+    assert "ATTITUDE TOO SLOW" in off.text()
 
 
 def test_reconstruction_can_be_turned_off(reallogs):
