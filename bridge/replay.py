@@ -459,7 +459,10 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
                 if delay > 0:
                     time.sleep(delay)
             kind = msg.get_type()
-            if src == tuple(core.target):
+            # (the autopilot's ids: None until the core has chosen one, with some cores)
+            target = core.target
+            from_autopilot = target is not None and src == tuple(target)
+            if from_autopilot:
                 stamp = None
                 if kind == "HIGHRES_IMU":
                     imu_times.append(stamp := int(msg.time_usec))
@@ -467,7 +470,6 @@ def replay_log(path_in: str | Path, path_out: str | Path | None, params: Pipelin
                     att_times[kind].append(stamp := int(msg.time_boot_ms) * 1000)
                 if stamp is not None and summary.clock_offset_usec is None:
                     summary.clock_offset_usec = usec - stamp
-            from_autopilot = src == tuple(core.target)
             inputs = feed.feed(msg, src) if feed is not None and from_autopilot else [msg]
             for m in inputs:
                 used_before = _samples_used(core)
