@@ -15,14 +15,11 @@ crp with a one-line error naming the port.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 import time
 from collections import Counter
 from collections.abc import Iterator
 from typing import Protocol
-
-os.environ.setdefault("MAVLINK20", "1")  # speak MAVLink 2 from the first byte (pymavlink)
 
 from bridge.framing import FrameStream, encode, read_frames
 
@@ -238,7 +235,6 @@ def _hold_alone(conn, url: str, host: str, port: int) -> None:
     conn.port.close()
     sock = _exclusive_udp(url, host, port)
     sock.setblocking(False)
-    os.set_inheritable(sock.fileno(), False)
     conn.port = sock
     conn.fd = sock.fileno()
 
