@@ -70,11 +70,27 @@ def _core_gates_detection() -> bool:
     return hasattr(OnboardCore(load_params(), OnboardOptions(quiet=True)), "detection_off")
 
 
-def _replay(path, **kw):
+def _replay(path, params=None, **kw):
+    if params is None:
+        # the detector judged in every flight mode the logs fly (one flies STABILIZED): only the
+        # armed and in-air gates come from the log (the mode gate: test_a_manual_mode_log...)
+        params = load_params()
+        params.vehicle.manual_takeover = True
     try:
-        return replay_log(path, None, load_params(), OnboardOptions(quiet=True), **kw).summary
+        return replay_log(path, None, params, OnboardOptions(quiet=True), **kw).summary
     except (LogError, TlogError) as exc:
         return exc.summary
+
+
+def test_a_manual_mode_log_is_not_evaluated_with_the_default_mode_gate(reallogs):
+    """The companion takes over only in the modes of its allow-list: a PX4 flight in STABILIZED
+    replays with detection off for that reason, in the air as on the ground."""
+    path = reallogs / "px4_fmuv6c_quadx_stabilized_lowhover_takeoff_land.ulg"
+    if not path.exists():
+        pytest.skip(f"{path.name} is not in the real-log corpus here")
+    s = _replay(path, params=load_params())
+    assert s.evaluated == 0 and s.detections == []
+    assert any("flight mode STABILIZED not taken over" in reason for reason in s.not_armed)
 
 
 def test_the_corpus_is_the_manifests(reallogs, manifest):
