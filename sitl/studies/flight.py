@@ -75,17 +75,34 @@ class Flight:
         return sorted({m.phase for m in self.status})
 
 
-def _warm_up(identification, server, seconds: float, rate: float = 200.0) -> None:
-    """Feed ``identification`` ``seconds`` of the server's starting state as IMU samples before
-    its first one (times before it, one IMU-model noise draw each): see :func:`fly`."""
+# scenario kinds that start in the air next to the wall, without the approach
+AT_THE_WALL = ("collision", "state")
+# s a companion process is given of the starting state, held, before such a scenario starts:
+# params/pipeline.toml's detector_settle and rate_window (1 s), and a margin
+PROCESS_HOLD = 1.2
+
+
+def _warm_up(core, server, seconds: float, observe: float, rate: float = 200.0) -> None:
+    """Give the in-process companion ``core`` ``seconds`` of the server's starting state as 200
+    Hz samples before its first one (times before it): their time stamps to its stream health,
+    so that its rate and settling gates see the approach a real companion has followed; and
+    the last ``observe`` s of them, each one IMU-model noise draw, to its detector to learn
+    from (see :func:`fly`'s ``warmup``). Only the observed samples draw noise."""
     from crp_onboard.messages import Sample
 
     q, _ = server.estimate
-    n = round(seconds * rate)
+    n = round(max(seconds, observe) * rate)
+    m = round(observe * rate)
     t0 = round(server.sim.t * 1e6)
-    samples = server.imu.samples_at_rest(server.sim, n)  # the state does not move meanwhile
-    for k, imu in zip(range(n, 0, -1), samples, strict=True):
-        identification.observe(Sample(t0 - round(k * 1e6 / rate), imu.accel, imu.gyro, q))
+    still = np.zeros(3)
+    observed = iter(server.imu.samples_at_rest(server.sim, m))  # the state does not move
+    for k in range(n, 0, -1):
+        t = t0 - round(k * 1e6 / rate)
+        if k <= m:
+            imu = next(observed)
+            core.warm_up(Sample(t, imu.accel, imu.gyro, q), observe=True)
+        else:
+            core.warm_up(Sample(t, still, still, q), observe=False)
 
 
 def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
@@ -106,6 +123,11 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     every message sent and received, in order, as a tlog would hold them (crp gap's logs).
     ``controllers`` (``sitl.control.gains.ControllerParams``) replaces params/controllers.toml.
     ``autopilot``: the SITL's personality, ``"px4"`` or ``"ardupilot"`` (ArduCopter).
+    On a scenario that starts next to the wall (:data:`AT_THE_WALL`), a companion is given the
+    approach it would have followed: an in-process one's stream gates (rate window, settling)
+    see the starting state's time stamps for as long as they need (``_warm_up``; its detector
+    learns from them only with ``warmup``); a process is served :data:`PROCESS_HOLD` s of the
+    starting state, held (``SitlServer.step(hold=True)``), and the flight starts after them.
     ``warmup`` (s, in-process only): before the flight, the companion's collision detector
     observes that long of the starting state's 200 Hz IMU samples (each with its own noise draw
     of the SITL's IMU model) and attitude estimate, through ``CollisionIdentification.observe``
@@ -148,10 +170,26 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
                 link.write(encode(telemetry.build(server.mav, name, server), server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
-        if warmup > 0.0:
-            _warm_up(core.pipeline.identification, server, warmup)
+        # A scenario that starts in the air next to the wall (a collision preset, crp gap's
+        # logged state) skips the approach a companion has followed: its gates are given the
+        # rate window and settling time of samples they need; its detector learns from them
+        # only with ``warmup``. (A hover or ground start flies its own approach.)
+        vp = core.params.vehicle
+        history = max(vp.detector_settle, vp.rate_window) if sc.kind in AT_THE_WALL else 0.0
+        if history > 0.0 or warmup > 0.0:
+            _warm_up(core, server, history, warmup)
         if companion_hook is not None:
             companion_hook(core, server)
+    if companion not in (None, "inprocess") and sc.kind in AT_THE_WALL:
+        # a companion process has followed the approach a preset at the wall leaves out: it
+        # is given PROCESS_HOLD s of the starting state, held, before the flight starts
+        try:
+            server.start_clock()
+            while server.sim.t < PROCESS_HOLD - 1e-9:
+                server.step(hold=True)
+        except BaseException:
+            server.close()
+            raise
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
                     server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)
