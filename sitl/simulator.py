@@ -25,6 +25,8 @@ from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, flatten
 from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
 from sitl.vehicle import Vehicle
 
+_IO_T0, _IO_T1, _IO_TOUCHED = layout.IO_T0, layout.IO_T1, layout.IO_TOUCHED
+
 
 @dataclass(frozen=True)
 class Wall:
@@ -312,7 +314,15 @@ class Simulator:
 
     def step(self, dt: float, rotor_cmd) -> None:
         """Advance by ``dt`` (s) with commanded rotor speeds ``rotor_cmd`` (4, rad/s)."""
-        rates = [e.rate for e in self.effects if e.rate] if self.effects else None
+        if not self.effects:  # one interval, nothing to sample: the loop below without its cost
+            self._cmd[:] = rotor_cmd
+            if self._ideal_motors:
+                rotors = self._rotors
+                np.maximum(self._cmd, self._omega_lo, out=rotors)
+                np.minimum(rotors, self._omega_hi, out=rotors)
+            self._advance(self.t, self.t + dt)
+            return
+        rates = [e.rate for e in self.effects if e.rate]
         n_sub = max(1, math.ceil(dt * max(rates) - 1e-9)) if rates else 1
         t_start = self.t
         for i in range(n_sub):
@@ -327,14 +337,14 @@ class Simulator:
 
     def _advance(self, t0: float, t1: float) -> None:
         io = self._io
-        io[layout.IO_T0] = t0
-        io[layout.IO_T1] = t1
-        kern = self.kernel or kernels.current()
+        io[_IO_T0] = t0
+        io[_IO_T1] = t1
+        kern = self.kernel or kernels.active or kernels.current()
         kern.advance_io(io, self._flat, self._walls, self.stats, self._work, self._piv)
         self.t = t1
         if self._peak_total[0] > 0.0:
             self.force_peaks.append((t0, t1, float(self._peak_total[0])))
-        if self._open or io[layout.IO_TOUCHED]:
+        if self._open or io[_IO_TOUCHED]:
             self._book_contacts()
 
     def _book_contacts(self) -> None:
