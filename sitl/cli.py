@@ -28,6 +28,13 @@ def add_workers(p) -> None:
                    "'crp[cluster]')")  # fmt: skip
 
 
+def add_model(p) -> None:
+    """``--model``: fly a calibrated model (``crp gap``'s OUT/model.toml, docs/gap.md)."""
+    p.add_argument("--model", metavar="FILE", type=in_file,
+                   help="a calibrated model (crp gap's OUT/model.toml): the vehicle file plus "
+                   "the effects the logs showed, at their fitted values [none]")  # fmt: skip
+
+
 def _add_simulate(sub) -> None:
     p = command(
         sub,
@@ -43,6 +50,7 @@ def _add_simulate(sub) -> None:
         "(fig3-4, fig3-5, fig3-6, fig3-7, navi-direct); flags below override it",
     )
     p.add_argument("--vehicle", help="vehicle preset (navi, spiri) or TOML file [navi]")
+    add_model(p)
     p.add_argument("--zeta", type=float, help="inclination ζ, degrees (+ into the wall)")
     p.add_argument("--speed", type=float, help="incoming speed Ẋ_C, m/s")
     p.add_argument("--psi", type=float, help="heading relative to the wall normal, degrees")
@@ -131,6 +139,7 @@ def _add_sitl(sub) -> None:
         "(fig3-4 ...) or a TOML file [ground]",
     )
     p.add_argument("--vehicle", help="vehicle preset or TOML file [the scenario's]")
+    add_model(p)
     p.add_argument(
         "--wall-distance",
         type=float,
@@ -199,6 +208,7 @@ def _add_demo(sub) -> None:
     )
     p.add_argument("--duration", type=float, default=5.0, help="simulated seconds [5]")
     p.add_argument("--seed", type=int, default=0, help="IMU noise seed [0]")
+    add_model(p)
     p.add_argument("--out", default="out/demo", type=out_dir, help="output folder [out/demo]")
 
 
@@ -215,7 +225,8 @@ def _add_montecarlo(sub) -> None:
     p.add_argument("--campaign", choices=("phase", "full", "all"), default="all")
     p.add_argument("--trials", type=int, default=1000, help="trials per campaign [1000]")
     p.add_argument("--seed", type=int, default=1, help="seed of the draws and the IMU noise [1]")
-    p.add_argument("--vehicle", default="navi", help="vehicle preset or TOML file [navi]")
+    p.add_argument("--vehicle", help="vehicle preset or TOML file [the model's, or navi]")
+    add_model(p)
     p.add_argument("--noise", action="store_true", help="our IMU noise (the thesis: perfect)")
     p.add_argument("--detector", choices=("robust", "thesis"),
                    help="collision detector [pipeline.toml's identification.detector: robust]; "
@@ -287,6 +298,12 @@ def _add_gap(sub) -> None:
                    help="import a module that registers more candidate effects (repeatable; "
                    "docs/gap-effects.md)")  # fmt: skip
     p.add_argument("--no-forward", action="store_true", help="rank single effects only")
+    p.add_argument("--campaign", type=int, default=20, metavar="TRIALS",
+                   help="full-pipeline recovery trials flown on the calibrated model and "
+                   "on the nominal (OUT/model.toml beside the vehicle file; 0: none) "
+                   "[20]")  # fmt: skip
+    p.add_argument("--campaign-seed", type=int, default=1,
+                   help="seed of the campaign's Table 5-2 draws and noise [1]")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--vehicle",
@@ -349,6 +366,9 @@ def _add_study(sub) -> None:
     s.add_argument("--trials", type=positive_int, default=8, help="trials [8]")
     s.add_argument("--seed", type=int, default=1, help="seed of the draws and the noise [1]")
     s.add_argument("--no-noise", action="store_true", help="perfect sensing")
+    s.add_argument("--imu-noise", type=floats, metavar="ACCEL,GYRO",
+                   help="the IMU's noise σ as factors on the vehicle file's, accelerometer and "
+                   "gyroscope (a sensor noisier or quieter than its file) [1,1]")  # fmt: skip
     add_workers(s)
 
 

@@ -197,7 +197,7 @@ def test_thrust_loss_family_finds_depth_and_recovery(logs_root):
     rep, _ = diagnose(
         folder,
         effects=["contact-thrust-loss"],
-        replicas=3,
+        replicas=4,
         progress=False,
         forward=False,
     )
@@ -222,7 +222,7 @@ def test_no_effect_needs_no_effect_whole_library(shared_cache, logs_root):
 def test_no_effect_needs_no_effect(logs_root):
     # the status is decided on the nominal gap, before any candidate: one candidate suffices
     folder = generate(logs_root / "none-small", None, n=5, seed=1)
-    rep, _ = diagnose(folder, effects=["airframe-drag"], replicas=3, progress=False)
+    rep, _ = diagnose(folder, effects=["airframe-drag"], replicas=4, progress=False)
     assert rep["status"] == "no effect needed" and rep["verdict"] is None
     from sitl.gap.fit import within_noise
 
@@ -279,7 +279,7 @@ def test_crp_gap_writes_the_report(logs_root, tmp_path, capsys):
                 "rotor-drag",
                 "--quiet",
                 "--replicas",
-                "3",
+                "4",
             ]
         )
         == 0
@@ -316,7 +316,7 @@ def test_user_candidate_from_a_module(library_snapshot, tmp_path):
     folder = generate(
         tmp_path / "wind", None, n=8, seed=1, effects=[lambda: SteadyWind((-3.0, 0.0, 0.0))]
     )
-    rep, _ = diagnose(folder, effects=["steady-wind"], replicas=3, progress=False, forward=False)
+    rep, _ = diagnose(folder, effects=["steady-wind"], replicas=4, progress=False, forward=False)
     top = rep["ranking"][0]
     assert top["effect"] == "steady-wind" and top["shrink"] >= 0.5
     assert top["params"]["speed"]["value"] == pytest.approx(3.0, abs=1.0)

@@ -65,8 +65,24 @@ def format_report(rep: dict) -> str:
     for w in rep.get("warnings", []):
         lines.append(f"warning: {w}")
     lines.append(f"verdict: {rep['verdict']} ({rep['status']}): {rep['explanation']}")
+    lines += _noise_lines(rep.get("noise"))
+    from sitl.gap.campaign import format_campaign
+
+    lines += format_campaign(rep.get("campaign") or {})
     lines.append(f"{rep['simulations']} re-simulations in {rep['elapsed_s']:.0f} s")
     return "\n".join(lines)
+
+
+def _noise_lines(noise: dict | None) -> list[str]:
+    """The noise check's console lines (``sitl.gap.noise``)."""
+    if not noise:
+        return []
+    parts = [
+        f"{s} {r['ratio']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
+        for s, r in noise["sensors"].items()
+    ]
+    return [f"sensor noise, logs / vehicle file (σ, 95 % interval): {'; '.join(parts)}; "
+            f"{noise['explanation']}"]  # fmt: skip
 
 
 def run(args) -> int:
@@ -104,10 +120,24 @@ def run(args) -> int:
     except (ParamError, LogError, ValueError) as exc:
         print(f"crp gap: {exc}", file=sys.stderr)
         return 2
-    paths = write_all(rep, series, Path(args.out))
-    sim_dir = write_simulated_logs(rep, args.logdir, Path(args.out) / "sim")
+    from sitl.gap.campaign import recovery_campaign
+    from sitl.gap.manifest import load_manifest
+    from sitl.gap.model import write_model
+
+    out = Path(args.out)
+    vehicle_ref = load_manifest(args.logdir).vehicle
+    model_path = write_model(rep, out / "model.toml", vehicle_ref)
+    rep["model"]["path"] = str(model_path)
+    if args.campaign:
+        rep["campaign"] = recovery_campaign(model_path, vehicle_ref, args.campaign,
+                                            args.campaign_seed, args.jobs, args.scheduler,
+                                            progress=not args.quiet)  # fmt: skip
+    paths = write_all(rep, series, out)
+    sim_dir = write_simulated_logs(rep, args.logdir, out / "sim")
     print(format_report(rep))
-    print(f"wrote {paths['json']}, {paths['html']} and the simulated tlogs in {sim_dir}")
+    print(f"wrote {paths['json']}, {paths['html']}, {model_path} (the calibrated model: "
+          f"--model in crp simulate, sitl, demo, montecarlo) and the simulated tlogs in "
+          f"{sim_dir}")  # fmt: skip
     return 0
 
 

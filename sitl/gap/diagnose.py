@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from sitl.gap import events, fit, residuals
+from sitl.gap import noise as gap_noise
 from sitl.gap.candidates import LIBRARY
 from sitl.gap.flightlog import SIGNAL_NAMES, SIGNALS, LogError, TrialLog, read_log
 from sitl.gap.manifest import Manifest, load_manifest
@@ -234,6 +235,7 @@ def diagnose(
     calls; the re-simulations run on ``jobs`` local processes or the Dask cluster at ``scheduler``.
     """
     start = time.perf_counter()
+    gap_noise.check_replicas(replicas)
     m = load_manifest(folder)
     names = effects or list(LIBRARY)
     unknown = [n for n in names if n not in LIBRARY]
@@ -249,11 +251,24 @@ def diagnose(
         tasks = [(t.setup, (), None) for t in trials]
         tasks += [(t.setup, (), s) for t in trials for s in seeds[t.name]]
         logs = runner.run(tasks, "nominal + noise replicas")
-        nominal = logs[: len(trials)]
+        n = len(trials)
+        nominal = logs[:n]
+        reps = [logs[n + i * replicas : n + (i + 1) * replicas] for i in range(n)]
+        # the noise model checked before anything is measured against it (sitl.gap.noise)
+        windows = [gap_noise.quiet_window(t.setup, t.t_c) for t in trials]
+        noise = gap_noise.measure(windows, [t.log for t in trials], reps)
+        scale = (noise["used"]["accel"], noise["used"]["gyro"])
+        if scale != (1.0, 1.0):
+            for t in trials:
+                t.setup = replace(t.setup, noise_scale=scale)
+            reps = runner.run([(t.setup, (), s) for t in trials for s in seeds[t.name]],
+                              "noise replicas at the measured levels")  # fmt: skip
+            reps = [reps[i * replicas : (i + 1) * replicas] for i in range(n)]
+            after = gap_noise.measure(windows, [t.log for t in trials], reps)
+            noise["after"] = {s: after["sensors"][s] for s in gap_noise.SENSORS}
         for i, t in enumerate(trials):
-            reps = logs[len(trials) + i * replicas : len(trials) + (i + 1) * replicas]
             t.nominal = _aligned(t, nominal[i])[0]
-            t.deviations = [_aligned(t, r)[0] - t.nominal for r in reps]
+            t.deviations = [_aligned(t, r)[0] - t.nominal for r in reps[i]]
             t.noise, t.expected = residuals.bin_noise(t.al, t.deviations)
             t.null_z2 = residuals.replica_z2(t.al, t.deviations)
             t.null_levels = residuals.replica_levels(t.null_z2)
@@ -386,6 +401,10 @@ def diagnose(
         "verdict": effect,
         "status": status,
         "explanation": explanation,
+        "seed": seed,
+        "replicas": replicas,
+        "noise": noise,
+        "model": {"effects": _model_effects(ranked, selection, effect)},
     }
     return report, series
 
@@ -764,6 +783,8 @@ def _forward(
                 "accepted": ok,
             }
         )
+        steps[-1]["params"] = _fitted_params(best, vehicle)
+        steps[-1]["p"] = best.p
         if not ok:
             break
         chosen.append((best.effect, best.best_values))
@@ -771,6 +792,35 @@ def _forward(
         current = best.heldout_after
         pool.remove(best.effect)
     return steps, selected, chosen
+
+
+def _fitted_params(f: fit.Fit, vehicle) -> dict:
+    """A fit's values with their jackknife spread over the folds and units (the model's)."""
+    return {
+        p.name: {
+            "value": f.best_values[p.name],
+            "std": fit.jackknife([v[p.name] for v in f.fold_values]),
+            "unit": p.unit,
+        }
+        for p in LIBRARY[f.effect].parameters
+    }
+
+
+def _model_effects(ranked: list[dict], selection: list[dict], effect: str | None) -> list[dict]:
+    """The named effects in the order they were chosen, as the calibrated model holds them
+    (``sitl.gap.model``): the verdict's, then every step forward selection accepted."""
+    if effect is None:
+        return []
+    first = next(r for r in ranked if r["effect"] == effect)
+    out = [{"name": effect, "params": {k: {"value": v["value"], "std": v["std"], "unit": v["unit"]}
+                                       for k, v in first["params"].items()},
+            "shrink": first["shrink"], "p": first["p"]}]  # fmt: skip
+    for step in selection[1:]:
+        if step["accepted"] and "params" in step:
+            out.append({"name": step["effects"][-1], "params": step["params"],
+                        "shrink": step.get("gain_over_previous", step["shrink"]),
+                        "p": step["p"]})  # fmt: skip
+    return out
 
 
 def _remainder_within_noise(runner: Resimulations, trials: list[Trial], chosen: list) -> bool:
@@ -827,6 +877,7 @@ def _sensor_remainder(
         "gain_over_previous": best.shrink,
         "p": best.p,
         "accepted": ok,
+        "params": _fitted_params(best, vehicle),
     }
     return {"step": step, "signals": loudest, "group_z": groups}
 

@@ -665,6 +665,61 @@ def _selection_section(selection: list[dict]) -> str:
     return out[0] + _table(header, rows, ["yes" if ok else "" for ok in classes])
 
 
+def _model_section(report: dict) -> str:
+    """The calibrated model (OUT/model.toml) and its recovery campaign beside the nominal."""
+    from sitl.gap.campaign import FIGURES
+
+    out = ["<h2>Calibrated model</h2>"]
+    effects = (report.get("model") or {}).get("effects") or []
+    if not report.get("verdict"):
+        effects = []
+    path = (report.get("model") or {}).get("path")
+    where = f" ({path}; load it with --model)" if path else ""
+    if not effects:
+        out.append(_note(f"No effect named: the calibrated model is the vehicle file{where}."))
+    else:
+        rows = [
+            [_e(e["name"]), _e(k), _e(_f(p["value"])), _e(_f(p["std"])), _e(p["unit"] or DASH)]
+            for e in effects
+            for k, p in e["params"].items()
+        ]
+        out.append(_note(f"The vehicle file plus these effects, in order{where}."))
+        out.append(_table(["effect", "parameter", "value", "± (jackknife)", "unit"], rows))
+    c = report.get("campaign")
+    if c:
+        same = " (nothing named: the same model)" if c.get("same_model") else ""
+        head = (
+            f"Recovery campaign: {c['trials']} full-pipeline trials of Table 5–2 (seed "
+            f"{c['seed']}, IMU noise on), the same draws on both models{same}."
+        )
+        rows = [
+            [_e(label), _e(_f(c["nominal"].get(key))), _e(_f(c["calibrated"].get(key))),
+             _e(unit or DASH)]
+            for key, label, unit in FIGURES
+            if key in c["nominal"] or key in c["calibrated"]
+        ]  # fmt: skip
+        out.append(_note(head))
+        out.append(_table(["figure", "nominal", "calibrated", "unit"], rows))
+    return "".join(out)
+
+
+def _noise_section(report: dict) -> str:
+    """The noise check: the logs' IMU noise against the vehicle file's."""
+    n = report.get("noise")
+    out = ["<h2>Sensor noise: the logs against the vehicle file</h2>"]
+    if not n:
+        return out[0] + _note("Not checked.")
+    rows = [
+        [_e(s), _e(_f(r.get("ratio"))), _e(f"{_f(r['ci95'][0])} – {_f(r['ci95'][1])}"),
+         _e(_f(r.get("shape"))), _e(_f(n.get("used", {}).get(s)))]
+        for s, r in n.get("sensors", {}).items()
+    ]  # fmt: skip
+    out.append(_note(n.get("explanation", "")))
+    out.append(_table(["sensor", "σ ratio (logs / file)", "95 % interval", "shape z",
+                       "used"], rows))  # fmt: skip
+    return "".join(out)
+
+
 def _trials_section(trials: list[dict]) -> str:
     out = ["<h2>Trials</h2>"]
     rows = [
@@ -704,6 +759,8 @@ def write_html(report: dict, series: dict, out_dir: Path) -> Path:
             _features_section(where),
             _ranking_section(report.get("ranking") or []),
             _selection_section(report.get("selection") or []),
+            _model_section(report),
+            _noise_section(report),
             _trials_section(report.get("trials") or []),
         ]
     )

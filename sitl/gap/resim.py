@@ -14,7 +14,7 @@ import functools
 import hashlib
 import math
 import pickle
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -42,10 +42,27 @@ class TrialSetup:
     target: tuple[float, float, float] | None  # m NED, mode "position"
     companion: bool
     pipeline: str | None  # path of the onboard parameters, None: params/pipeline.toml
+    # the IMU noise flown, factors on the vehicle file's σ (accelerometer, gyroscope): the
+    # levels the logs measured (sitl.gap.noise); (1, 1) the file's
+    noise_scale: tuple[float, float] = (1.0, 1.0)
+
+    def __getstate__(self) -> dict:
+        # the file's noise leaves the state (and so every cache key) as it was before the
+        # field existed: stored re-simulations stay valid
+        state = dict(self.__dict__)
+        if state.get("noise_scale") == (1.0, 1.0):
+            del state["noise_scale"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in {"noise_scale": (1.0, 1.0), **state}.items():
+            object.__setattr__(self, k, v)
 
     def key(self, chosen, noise_seed) -> str:
+        # without sensor noise the noise level flies nothing: one key for every level
+        setup = self if noise_seed is not None else replace(self, noise_scale=(1.0, 1.0))
         blob = pickle.dumps(
-            (self, tuple((n, tuple(sorted(v.items()))) for n, v in chosen), noise_seed)
+            (setup, tuple((n, tuple(sorted(v.items()))) for n, v in chosen), noise_seed)
         )
         return hashlib.sha1(blob).hexdigest()
 
@@ -102,6 +119,7 @@ def resimulate(
     also write the flight's tlog there (times from the re-simulation's start)."""
     from crp_onboard.params import load_params
     from sitl.gap.candidates import LIBRARY, Context, apply
+    from sitl.gap.model import with_noise
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.simulator import Wall
     from sitl.studies.flight import fly
@@ -110,7 +128,8 @@ def resimulate(
     if setup.vehicle not in _VEHICLES:
         _VEHICLES[setup.vehicle] = load_vehicle(setup.vehicle)
     wall = Wall.through(setup.wall_point, setup.wall_normal)
-    change = apply(Context(_VEHICLES[setup.vehicle], (wall,)), list(chosen))
+    vehicle = with_noise(_VEHICLES[setup.vehicle], *setup.noise_scale)
+    change = apply(Context(vehicle, (wall,)), list(chosen))
     state = {
         "position": setup.position,
         "velocity": setup.velocity,

@@ -104,12 +104,15 @@ def generate(
     zeta_range: tuple[float, float] = ZETA_RANGE,
     scheduler=None,
     progress: bool = False,
+    noise_scale: tuple[float, float] = (1.0, 1.0),
 ) -> Path:
     """Write ``n`` trial tlogs and ``manifest.toml`` into ``out``; returns the folder.
 
     ``effect``: a library candidate and its values, e.g. ``("rotor-drag", {"coefficient":
     0.05})``; ``effects``: extra ``sitl.effects.Effect`` factories (callables of no argument,
-    so that each trial gets fresh state), e.g. an effect not in the library.
+    so that each trial gets fresh state), e.g. an effect not in the library. ``noise_scale``:
+    the IMU's accelerometer and gyroscope noise σ as factors on the vehicle file's (a real
+    sensor noisier or quieter than its file; the manifest still names the file).
     """
     from sitl.gap.manifest import write_manifest
     from sitl.runner import Workers, run_map
@@ -117,13 +120,16 @@ def generate(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     trials = draw(n, seed, zeta_range)
-    tasks = [(t, effect, vehicle, noise, effects, str(out)) for t in trials]
+    scale = tuple(float(x) for x in noise_scale)
+    tasks = [(t, effect, vehicle, noise, effects, str(out), scale) for t in trials]
     # user factories need not pickle: they run in this process
     workers = Workers(jobs=1) if effects else Workers(jobs, scheduler)
     rows = run_map(_fly, tasks, "synthetic trials", workers, progress)
     note = "no effect" if effect is None else f"{effect[0]} {effect[1]}"
     if effects:
         note += " + user effects"
+    if scale != (1.0, 1.0):
+        note += f"; IMU noise {scale[0]:g}× (accelerometer), {scale[1]:g}× (gyroscope) the file's"
     write_manifest(
         out / "manifest.toml",
         {
@@ -150,6 +156,7 @@ def generate(
 def _fly(task) -> dict:
     from sitl.control.gains import load_controllers
     from sitl.gap.candidates import Context, apply
+    from sitl.gap.model import with_noise
     from sitl.gap.resim import start_error
     from sitl.scenario import CollisionScenario
     from sitl.server.sitl_scenario import SitlScenario
@@ -157,7 +164,7 @@ def _fly(task) -> dict:
     from sitl.studies.flight import fly
     from sitl.vehicle import load_vehicle
 
-    t, effect, vehicle_name, noise, factories, out = task
+    t, effect, vehicle_name, noise, factories, out, scale = task
     sc = CollisionScenario(
         zeta_deg=t.zeta_deg,
         speed=t.speed,
@@ -173,7 +180,7 @@ def _fly(task) -> dict:
         description=t.name,
         collision=sc,
     )
-    vehicle = load_vehicle(vehicle_name)
+    vehicle = with_noise(load_vehicle(vehicle_name), *scale)
     change = apply(Context(vehicle, (Wall.thesis(WALL_DISTANCE),)), [effect] if effect else [])
     effects = change.effects + [make() for make in factories or ()]
     # the vehicle has flown before the scenario's start: with noisy sensing its estimate is off
@@ -224,7 +231,12 @@ def run_cli(args) -> int:
         effect = (args.effect, values)
     elif args.value:
         raise ValueError("--value needs --effect")
+    scale = getattr(args, "imu_noise", None) or (1.0, 1.0)
+    if len(scale) != 2 or not all(0.01 <= x <= 100.0 for x in scale):
+        raise ValueError(f"--imu-noise {','.join(f'{x:g}' for x in scale)}: expected two "
+                         "factors ACCEL,GYRO in [0.01, 100]")  # fmt: skip
     path = generate(args.out, effect, args.trials, args.seed, noise=not args.no_noise,
-                    jobs=args.jobs, scheduler=args.scheduler, progress=True)  # fmt: skip
+                    jobs=args.jobs, scheduler=args.scheduler, progress=True,
+                    noise_scale=tuple(scale))  # fmt: skip
     print(f"wrote {args.trials} trials and {path / 'manifest.toml'}")
     return 0

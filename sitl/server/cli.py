@@ -17,8 +17,11 @@ DEFAULT_ENDPOINTS = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550")
 
 
 def run(args) -> int:
+    from sitl.gap.model import load_for_command
+
+    model, model_vehicle = load_for_command(getattr(args, "model", None), args.vehicle)
     scenario = load_sitl_scenario(args.scenario)
-    vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    vehicle = load_vehicle(model_vehicle or scenario.vehicle)
     if args.wall_distance is not None:
         if not 0.1 <= args.wall_distance <= 1000.0:
             raise ValueError(f"--wall-distance must be in [0.1, 1000] m, got {args.wall_distance}")
@@ -46,7 +49,15 @@ def run(args) -> int:
         signing=signing_from_args(args.signing_key, args.signing_link_id),
         personality=personality(args.autopilot),
     )
-    server = SitlServer(vehicle, load_controllers(), scenario, options)
+    effects = []
+    if model is not None:
+        # the calibrated vehicle and its effects against the scenario's wall
+        from sitl.simulator import Wall
+
+        wall = scenario.wall if scenario.wall is not None else Wall.thesis(scenario.wall_distance)
+        change = model.change([wall], vehicle)
+        vehicle, effects = change.vehicle, change.effects
+    server = SitlServer(vehicle, load_controllers(), scenario, options, effects=effects)
     if not args.quiet and server.warm_up_seconds > 1.0:
         print(f"crp sitl: physics kernel ready in {server.warm_up_seconds:.1f} s (compiled on "
               "a first run, then loaded from the numba cache)", file=sys.stderr)  # fmt: skip
@@ -56,7 +67,8 @@ def run(args) -> int:
             f"{options.clock}, seed {options.seed}, autopilot {args.autopilot}, "
             f"{'flying on the estimate' if options.estimate else 'flying on the true state'}; "
             f"MAVLink on {', '.join(options.endpoints)}"
-            + ("; MAVLink 2 signing on" if options.signing is not None else ""),
+            + ("; MAVLink 2 signing on" if options.signing is not None else "")
+            + (f"; model {model.describe()}" if model is not None else ""),
             file=sys.stderr,
         )
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C is the normal way to stop

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -36,11 +37,15 @@ def _print_summary(summary: dict, title: str) -> None:
 
 
 def simulate(args) -> int:
+    from sitl.gap.model import load_for_command
+
+    # a calibrated model flies its own vehicle file (--vehicle, if given, must be that one)
+    model, model_vehicle = load_for_command(getattr(args, "model", None), args.vehicle)
     vehicle_name, sc, description = "navi", None, ""
     if args.preset:
         vehicle_name, sc, description = load_scenario(args.preset)
-    if args.vehicle:
-        vehicle_name = args.vehicle
+    if model_vehicle:
+        vehicle_name = model_vehicle
     overrides = {
         "zeta_deg": args.zeta,
         "speed": args.speed,
@@ -66,7 +71,14 @@ def simulate(args) -> int:
     vehicle = load_vehicle(vehicle_name)
     if not 0.0 < args.record_dt <= 0.005:
         raise ValueError(f"--record-dt must be within (0, 0.005] s, got {args.record_dt}")
-    result = run_trial(vehicle, sc, record_dt=args.record_dt)
+    effects = []
+    if model is not None:
+        from sitl.simulator import Wall
+
+        change = model.change([Wall.thesis(sc.wall_distance)], vehicle)
+        vehicle, effects = change.vehicle, change.effects
+        print(f"crp simulate: model {model.describe()}", file=sys.stderr)
+    result = run_trial(vehicle, sc, record_dt=args.record_dt, effects=effects)
     out = Path(args.out)
     mu = vehicle.mu_c if sc.friction is None else sc.friction
     stem = (

@@ -109,7 +109,24 @@ def plot(flight: Flight, plain: Flight, path: Path) -> Path:
     return path
 
 
+def _model(args):
+    """(vehicle, effects factory) of ``--model`` against the scenario's wall, or (None, None):
+    each flight gets fresh effects (they keep state, e.g. a decay started at first contact)."""
+    from sitl.gap.model import load_for_command
+    from sitl.server.sitl_scenario import load_sitl_scenario
+    from sitl.simulator import Wall
+
+    model, _ = load_for_command(getattr(args, "model", None), None)
+    if model is None:
+        return None, lambda: None
+    sc = load_sitl_scenario(args.scenario)
+    wall = sc.wall if sc.wall is not None else Wall.thesis(sc.wall_distance)
+    print(f"crp demo: model {model.describe()}")
+    return model.change([wall]).vehicle, lambda: model.change([wall]).effects
+
+
 def run(args) -> int:
+    vehicle, effects = _model(args)  # a bad model file is refused before anything starts
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from bridge.links import free_udp_port
@@ -121,11 +138,12 @@ def run(args) -> int:
         print(f"crp demo: SITL ({args.scenario}, lockstep) and crp onboard (pid {onboard.pid}) "
               f"over UDP 127.0.0.1:{port}")  # fmt: skip
         flight = fly(args.scenario, args.duration, companion=str(port), seed=args.seed,
-                     tlog=str(out / "sitl.tlog"))  # fmt: skip
+                     tlog=str(out / "sitl.tlog"), vehicle=vehicle, effects=effects())  # fmt: skip
     finally:
         onboard.send_signal(signal.SIGINT)  # its normal stop: the tlog is closed cleanly
         onboard.wait(timeout=10)
-    plain = fly(args.scenario, args.duration, companion=None, seed=args.seed)
+    plain = fly(args.scenario, args.duration, companion=None, seed=args.seed, vehicle=vehicle,
+                effects=effects())  # fmt: skip
     print(timeline(flight, plain))
     png = plot(flight, plain, out / "demo.png")
     print(f"wrote {png}, {out / 'sitl.tlog'} (SITL) and {out / 'onboard.tlog'} (companion); "

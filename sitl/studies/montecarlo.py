@@ -64,13 +64,15 @@ class Trial:
     law: str = ""  # recovery law (crp_onboard reorientation.law); "": pipeline.toml's
     detector: str = ""  # collision detector (identification.detector); "": pipeline.toml's
     airmode: int = -1  # the SITL's MC_AIRMODE (0 or 1); -1: params/controllers.toml's
+    model: str = ""  # a calibrated model (crp gap's model.toml, sitl.gap.model); "": the file's
 
 
 def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
                 characterization: bool = True, noise: bool = False, law: str = "",
                 start: str = "approach", detector: str = "",
-                airmode: int = -1) -> list[Trial]:  # fmt: skip
-    """``n`` trials of Table 5–2 from ``seed``."""
+                airmode: int = -1, model: str = "") -> list[Trial]:  # fmt: skip
+    """``n`` trials of Table 5–2 from ``seed`` (``model``: a calibrated model's path, flown
+    instead of the vehicle file alone; the draws are the same with and without it)."""
     if kind not in KINDS:
         raise ValueError(f"campaign kind {kind!r}: allowed {', '.join(KINDS)}")
     if airmode not in (-1, 0, 1):
@@ -97,6 +99,7 @@ def draw_trials(n: int, seed: int, kind: str, vehicle: str = "navi",
             law,
             detector,
             airmode,
+            model,
         )
         for i in range(n)
     ]
@@ -112,6 +115,21 @@ def _vehicle(name: str):
     if name not in _CACHE:
         _CACHE[name] = load_vehicle(name)
     return _CACHE[name]
+
+
+def _flown(t: Trial, wall_distance: float) -> tuple:
+    """(vehicle, fresh effects) of a trial: the vehicle file, or its calibrated model against
+    the thesis wall at ``wall_distance`` (the model file read once per worker process)."""
+    if not t.model:
+        return _vehicle(t.vehicle), []
+    from sitl.gap.model import load_model
+    from sitl.simulator import Wall
+
+    key = ("model", t.model)
+    if key not in _CACHE:
+        _CACHE[key] = load_model(t.model)
+    change = _CACHE[key].change([Wall.thesis(wall_distance)], _vehicle(t.vehicle))
+    return change.vehicle, change.effects
 
 
 def _pipeline_params():
@@ -154,10 +172,11 @@ def run_phase_trial(t: Trial) -> dict:
     from sitl.studies.indicator_study import indicators_of
     from sitl.trial import run_trial
 
-    vehicle = _vehicle(t.vehicle)
     sc = _scenario(t, 1.5)
+    vehicle, effects = _flown(t, sc.wall_distance)
     imu = Imu(vehicle.imu, seed=t.noise_seed, noise=t.noise)
-    r = run_trial(vehicle, sc, record_dt=0.005, imu=imu, imu_warmup=round(WARMUP / SAMPLE_DT))
+    r = run_trial(vehicle, sc, record_dt=0.005, imu=imu, imu_warmup=round(WARMUP / SAMPLE_DT),
+                  effects=effects)  # fmt: skip
     base = _pipeline_params().identification
     identification = replace(base, detector=t.detector or base.detector)
     s = r.summary
@@ -211,9 +230,11 @@ def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None)
             f.t[-1] > f.first_contact + RECOVERY_LIMIT + 0.05
         )
 
+    vehicle, effects = _flown(t, sc.wall_distance)
     f = fly(sitl_sc, RECOVERY_LIMIT + 1.5, companion="inprocess", seed=t.noise_seed,
             noise=t.noise, params=params, ground=False, until=done,
-            controllers=controllers, warmup=WARMUP, companion_hook=companion_hook)  # fmt: skip
+            controllers=controllers, warmup=WARMUP, companion_hook=companion_hook,
+            vehicle=vehicle, effects=effects)  # fmt: skip
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": not math.isnan(f.first_contact)}
     if not row["collided"]:
         return row

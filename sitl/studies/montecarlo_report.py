@@ -207,6 +207,12 @@ def _airmode(args) -> int:
 
 def run(args) -> int:
     """``crp montecarlo`` from parsed arguments."""
+    from sitl.gap.model import load_for_command
+
+    # a bad model file is refused before any trial flies
+    model, vehicle = load_for_command(getattr(args, "model", None), args.vehicle)
+    vehicle = vehicle or "navi"
+    model_path = str(model.path) if model is not None else ""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     plan = {"phase": [("phase", "phase", True)],
@@ -216,11 +222,11 @@ def run(args) -> int:
     summaries: dict[str, dict] = {}
     timings: dict[str, float] = {}
     for name, kind, characterization in chosen:
-        trials = draw_trials(args.trials, args.seed, kind, args.vehicle, characterization,
+        trials = draw_trials(args.trials, args.seed, kind, vehicle, characterization,
                              args.noise, law=getattr(args, "law", None) or "",
                              start=getattr(args, "start", "approach"),
                              detector=getattr(args, "detector", None) or "",
-                             airmode=_airmode(args))  # fmt: skip
+                             airmode=_airmode(args), model=model_path)  # fmt: skip
         t0 = time.perf_counter()
         rows = run_campaign(trials, jobs=args.jobs, scheduler=args.scheduler,
                             progress=not args.quiet)  # fmt: skip
@@ -233,13 +239,15 @@ def run(args) -> int:
     meta = {
         "seed": args.seed,
         "trials": args.trials,
-        "vehicle": args.vehicle,
+        "vehicle": vehicle,
+        "model": model.describe() if model is not None else None,
         "imu_noise": args.noise,
         "workers": args.scheduler or f"{args.jobs or 'all'} local processes",
         "wall_time_s": {k: round(v, 1) for k, v in timings.items()},
         "machine": f"{platform.machine()}, Python {platform.python_version()}",
         "command": f"crp montecarlo --campaign {args.campaign} --trials {args.trials} "
-        f"--seed {args.seed} --vehicle {args.vehicle}"
+        f"--seed {args.seed} --vehicle {vehicle}"
+        + (f" --model {model_path}" if model_path else "")
         + (" --noise" if args.noise else "")
         + (f" --law {args.law}" if getattr(args, "law", None) else "")
         + (f" --detector {args.detector}" if getattr(args, "detector", None) else "")
