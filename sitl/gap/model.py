@@ -237,7 +237,7 @@ def _check_changes(raw, vehicle, change, where: str) -> list[str]:
     for key, entry in raw.items():
         if not isinstance(entry, dict) or "calibrated" not in entry:
             problems.append(f"{where}: vehicle_changes.{key} must be {{ nominal = …, "
-                            "calibrated = … }}")  # fmt: skip
+                            "calibrated = … }")  # fmt: skip
             continue
         if key not in actual:
             problems.append(
@@ -275,6 +275,11 @@ def _toml(v) -> str:
     if isinstance(v, float):
         return repr(v) if math.isfinite(v) else "nan"
     return str(v)
+
+
+def _key(name: str) -> str:
+    """A TOML key: quoted when it holds a dot (``imu.position`` is one key, not a table)."""
+    return _toml(name) if "." in name else name
 
 
 def model_effects(rep: dict) -> list[dict]:
@@ -318,7 +323,7 @@ def write_model(rep: dict, path: Path, vehicle_ref: str) -> Path:
     if changes:
         lines += ["", "# the vehicle file's parameters the effects below change (checked on load)",
                   "[vehicle_changes]"]  # fmt: skip
-        lines += [f"{k} = {_toml({'nominal': a, 'calibrated': b})}"
+        lines += [f"{_key(k)} = {_toml({'nominal': a, 'calibrated': b})}"
                   for k, (a, b) in changes.items()]  # fmt: skip
     for e in effects:
         lines += ["", "[[effect]]", f"name = {_toml(e['name'])}"]
