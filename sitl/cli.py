@@ -8,6 +8,8 @@ implementation is imported when it runs (see :mod:`bridge.cli`).
 
 from __future__ import annotations
 
+import argparse
+
 from bridge.cli import (
     add_signing,
     command,
@@ -285,8 +287,11 @@ def _add_gap(sub) -> None:
         "features-only diagnosis of the thesis's experiments (--vehicle) or of a CSV of "
         "per-trial conditions and features (--features).",
     )
-    p.add_argument("logdir", nargs="?", metavar="LOGDIR|effects",
-                   help="folder with manifest.toml and the trial tlogs, or 'effects'")  # fmt: skip
+    p.add_argument("logdir", nargs="?", metavar="LOGDIR|effects|plan",
+                   help="folder with manifest.toml and the trial tlogs, 'effects' (the "
+                   "library) or 'plan' (crp gap plan LOGDIR: the trials that would decide, "
+                   "from OUT/report.json of an earlier crp gap LOGDIR --out OUT)")  # fmt: skip
+    p.add_argument("plan_logdir", nargs="?", metavar="LOGDIR", help=argparse.SUPPRESS)
     p.add_argument("--out", default="out/gap", type=out_dir, help="output folder [out/gap]")
     add_workers(p)
     p.add_argument("--seed", type=int, default=0,
@@ -302,6 +307,8 @@ def _add_gap(sub) -> None:
                    help="full-pipeline recovery trials flown on the calibrated model and "
                    "on the nominal (OUT/model.toml beside the vehicle file; 0: none) "
                    "[20]")  # fmt: skip
+    p.add_argument("--plan-seed", type=int, default=1,
+                   help="crp gap plan: seed of the proposed trials' draws [1]")  # fmt: skip
     p.add_argument("--campaign-seed", type=int, default=1,
                    help="seed of the campaign's Table 5-2 draws and noise [1]")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -98,6 +98,12 @@ def run(args) -> int:
     if args.logdir == "effects":
         print(list_effects())
         return 0
+    if args.logdir == "plan":
+        return _plan(args)
+    if args.campaign < 0:
+        print(f"crp gap: --campaign {args.campaign}: allowed 0 (none) or more trials",
+              file=sys.stderr)  # fmt: skip
+        return 2
     if args.logdir is None:
         return _features_only(args)
     from sitl.gap.diagnose import diagnose
@@ -160,6 +166,28 @@ def write_simulated_logs(rep: dict, logdir: str, folder: Path) -> Path:
         if fitted:
             resimulate(setup, fitted, None, tlog=str(folder / f"{setup.name}-{effect}.tlog"))
     return folder
+
+
+def _plan(args) -> int:
+    """``crp gap plan LOGDIR``: the trials that would decide (``sitl.gap.plan``)."""
+    from sitl.gap.plan import format_plan, plan
+    from sitl.paramfile import ParamError
+
+    if not args.plan_logdir:
+        print("crp gap plan: give the log folder: crp gap plan LOGDIR [--out OUT, where "
+              "crp gap LOGDIR --out OUT wrote report.json]", file=sys.stderr)  # fmt: skip
+        return 2
+    out = Path(args.out)
+    try:
+        result = plan(args.plan_logdir, out / "report.json", out, jobs=args.jobs,
+                      scheduler=args.scheduler, seed=args.plan_seed,
+                      progress=not args.quiet)  # fmt: skip
+    except (ParamError, ValueError) as exc:
+        print(f"crp gap plan: {exc}".replace("\n", "; "), file=sys.stderr)
+        return 2
+    print(format_plan(result))
+    print(f"wrote {out / 'plan.json'} and {result['manifest']}")
+    return 0
 
 
 def _features_only(args) -> int:

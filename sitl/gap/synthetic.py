@@ -92,6 +92,26 @@ def draw(n: int, seed: int, zeta_range: tuple[float, float] = ZETA_RANGE) -> lis
     ]
 
 
+def _scenario(t: SyntheticTrial):
+    from sitl.scenario import CollisionScenario
+
+    return CollisionScenario(
+        zeta_deg=t.zeta_deg,
+        speed=t.speed,
+        psi_deg=t.psi_deg,
+        wall_distance=WALL_DISTANCE,
+        gap=t.speed * APPROACH_TIME,
+        duration=APPROACH_TIME + AFTER_CONTACT,
+    )
+
+
+def hold_of(t: SyntheticTrial) -> tuple[float, float]:
+    """The roll and pitch (deg) a trial holds into the wall (the attitude of §3.1.2 that meets
+    it at ζ with heading ψ)."""
+    roll, pitch, _ = _scenario(t).attitude()
+    return round(math.degrees(roll), 6), round(math.degrees(pitch), 6)
+
+
 def generate(
     out: str | Path,
     effect: tuple[str, dict] | None = None,
@@ -105,6 +125,7 @@ def generate(
     scheduler=None,
     progress: bool = False,
     noise_scale: tuple[float, float] = (1.0, 1.0),
+    trials: list[SyntheticTrial] | None = None,
 ) -> Path:
     """Write ``n`` trial tlogs and ``manifest.toml`` into ``out``; returns the folder.
 
@@ -112,14 +133,15 @@ def generate(
     0.05})``; ``effects``: extra ``sitl.effects.Effect`` factories (callables of no argument,
     so that each trial gets fresh state), e.g. an effect not in the library. ``noise_scale``:
     the IMU's accelerometer and gyroscope noise σ as factors on the vehicle file's (a real
-    sensor noisier or quieter than its file; the manifest still names the file).
+    sensor noisier or quieter than its file; the manifest still names the file). ``trials``:
+    these conditions instead of ``n`` drawn from ``seed`` (``crp gap plan``'s proposals).
     """
     from sitl.gap.manifest import write_manifest
     from sitl.runner import Workers, run_map
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    trials = draw(n, seed, zeta_range)
+    trials = list(trials) if trials is not None else draw(n, seed, zeta_range)
     scale = tuple(float(x) for x in noise_scale)
     tasks = [(t, effect, vehicle, noise, effects, str(out), scale) for t in trials]
     # user factories need not pickle: they run in this process
@@ -158,21 +180,13 @@ def _fly(task) -> dict:
     from sitl.gap.candidates import Context, apply
     from sitl.gap.model import with_noise
     from sitl.gap.resim import start_error
-    from sitl.scenario import CollisionScenario
     from sitl.server.sitl_scenario import SitlScenario
     from sitl.simulator import Wall
     from sitl.studies.flight import fly
     from sitl.vehicle import load_vehicle
 
     t, effect, vehicle_name, noise, factories, out, scale = task
-    sc = CollisionScenario(
-        zeta_deg=t.zeta_deg,
-        speed=t.speed,
-        psi_deg=t.psi_deg,
-        wall_distance=WALL_DISTANCE,
-        gap=t.speed * APPROACH_TIME,
-        duration=APPROACH_TIME + AFTER_CONTACT,
-    )
+    sc = _scenario(t)
     sitl_sc = SitlScenario(
         kind="collision",
         vehicle=vehicle_name,
@@ -201,9 +215,8 @@ def _fly(task) -> dict:
         vehicle=change.vehicle,
         effects=effects,
     )
-    roll, pitch, _ = sc.attitude()
     return {
-        "hold": (round(math.degrees(roll), 6), round(math.degrees(pitch), 6)),
+        "hold": hold_of(t),
         "altitude": load_controllers().altitude_setpoint,
     }
 
