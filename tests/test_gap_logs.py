@@ -280,11 +280,22 @@ def test_crp_gap_writes_the_report(logs_root, tmp_path, capsys):
                 "--quiet",
                 "--replicas",
                 "4",
+                "--campaign",
+                "2",
             ]
         )
         == 0
     )
     rep = json.loads((out / "report.json").read_text())
+    from sitl.gap.model import load_model
+
+    model = load_model(out / "model.toml")  # the calibrated model, as --model reads it
+    assert [n for n, _ in model.effects] == ["rotor-drag"]
+    fitted = rep["ranking"][0]["params"]["coefficient"]["value"]
+    assert model.effects[0][1]["coefficient"] == pytest.approx(fitted) and fitted > 0.0
+    campaign = rep["campaign"]  # both models flown on the same two draws
+    assert campaign["trials"] == 2 and not campaign["same_model"]
+    assert {"success_rate", "median_recovery_time_s"} <= set(campaign["calibrated"])
     assert {"where", "ranking", "verdict", "status", "selection"} <= set(rep)
     first = rep["ranking"][0]
     assert {"effect", "params", "heldout_gap_before", "heldout_gap_after", "shrink"} <= set(first)
