@@ -711,7 +711,7 @@ def _noise_section(report: dict) -> str:
         return out[0] + _note("Not checked.")
     rows = [
         [_e(s), _e(_f(r.get("ratio"))), _e(f"{_f(r['ci95'][0])} – {_f(r['ci95'][1])}"),
-         _e(_f(r.get("shape"))), _e(_f(n.get("used", {}).get(s)))]
+         _e(_f(r.get("shape_z"))), _e(_f(n.get("used", {}).get(s)))]
         for s, r in n.get("sensors", {}).items()
     ]  # fmt: skip
     out.append(_note(n.get("explanation", "")))
