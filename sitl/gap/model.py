@@ -29,7 +29,8 @@ logs showed it: the vehicle file plus the named effects at their fitted values. 
     p = 0.002                        # one-sided Wilcoxon p of the held-out improvement
     [effect.params.coefficient]      # every parameter of the family
     value = 0.0499                   # within the family's physical bounds
-    std = 0.0012                     # jackknife over the leave-one-out folds
+    std = 0.0012                     # jackknife over the folds' chosen points (0 when every
+                                     # fold chose the same one: a lower bound)
     unit = "s/m"                     # the family's unit of it
 
 Every key is checked by the one validator of crp (``crp_onboard.paramspec``), each parameter
