@@ -150,7 +150,7 @@ def _add_sitl(sub) -> None:
     p = command(
         sub,
         "sitl",
-        "sitl.server.cli:run",
+        "sitl.studies.commands:sitl",
         help="serve the simulator as a PX4-like autopilot over MAVLink",
         description="Start the MAVLink SITL: a PX4-like quadrotor (system 1, component 1) "
         "streaming HIGHRES_IMU and ATTITUDE at 200 Hz, flown by any MAVLink client. "

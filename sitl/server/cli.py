@@ -16,12 +16,12 @@ from sitl.vehicle import load_vehicle
 DEFAULT_ENDPOINTS = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550")
 
 
-def run(args) -> int:
-    from sitl.gap.model import load_for_command
-
-    model, model_vehicle = load_for_command(getattr(args, "model", None), args.vehicle)
+def run(args, model=None) -> int:
+    """``crp sitl``. ``model``: a calibrated model (``sitl.gap.model.CalibratedModel``, loaded
+    by the command above this layer, ``sitl.studies.commands.sitl``): its vehicle and effects
+    are flown."""
     scenario = load_sitl_scenario(args.scenario)
-    vehicle = load_vehicle(model_vehicle or scenario.vehicle)
+    vehicle = load_vehicle(model.vehicle if model is not None else args.vehicle or scenario.vehicle)
     if args.wall_distance is not None:
         scenario.wall_distance = args.wall_distance
     reach = float(np.max(np.linalg.norm(vehicle.bumper_centre, axis=1))) + vehicle.bumper_radius

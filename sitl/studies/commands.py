@@ -40,6 +40,16 @@ def _print_summary(summary: dict, title: str) -> None:
         print(f"  {k:<{width}}  {_fmt(v)} {units.get(k, '')}".rstrip())
 
 
+def sitl(args) -> int:
+    """``crp sitl``: the server (``sitl.server.cli``), with ``--model`` loaded here, above the
+    server's layer, and refused before anything is served."""
+    from sitl.gap.model import load_for_command
+    from sitl.server.cli import run
+
+    model, _ = load_for_command(getattr(args, "model", None), args.vehicle)
+    return run(args, model)
+
+
 def simulate(args) -> int:
     from sitl.gap.model import load_for_command
 
