@@ -61,7 +61,7 @@ TOP = {
         "status": Field("str", choices=STATUSES, description="crp gap's verdict status"),
         "seed": Field("int", low=0, optional=True, default=0, description="replica seed"),
         "replicas": Field("int", low=0, optional=True, default=0, description="per trial"),
-        "gap_before": Field("float", low=0.0, unit="noise σ", optional=True, default=0.0),
+        "gap_before": Field("float", low=0.0, unit="noise σ", optional=True, default=math.nan),
     },
     # the IMU's noise levels as the logs measured them, as factors on the vehicle file's
     # standard deviations (sitl.gap.noise); applied to the vehicle with the effects
@@ -315,8 +315,10 @@ def write_model(rep: dict, path: Path, vehicle_ref: str) -> Path:
         f"status = {_toml(rep['status'])}",
         f"seed = {int(rep.get('seed', 0))}",
         f"replicas = {int(rep.get('replicas', 0))}",
-        f"gap_before = {_toml(float(max(rep['where']['gap'], 0.0)))}",
     ]
+    gap = float(rep["where"]["gap"])
+    if math.isfinite(gap):  # NaN when no trial had a gap to measure: the key is left out
+        lines.append(f"gap_before = {_toml(max(gap, 0.0))}")
     lines += ["", "# the IMU noise the logs measured, factors on the vehicle file's σ (1: the "
               "file's)", "[sensor_noise]", f"accel = {_toml(scale[0])}",
               f"gyro = {_toml(scale[1])}"]  # fmt: skip
