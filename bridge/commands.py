@@ -32,11 +32,12 @@ def _add_onboard(sub) -> None:
     )
     p.add_argument(
         "--connect",
-        required=True,
+        default="udpin:127.0.0.1:14030",
         metavar="URL",
         type=mavlink_url,
-        help="MAVLink connection string: udpin:127.0.0.1:14540 (SITL), /dev/ttySAC0:921600 "
-        "(serial to a Pixhawk), tcp:HOST:PORT ...",
+        help="MAVLink connection string: udpin:127.0.0.1:14030 (crp sitl's and PX4 SITL's "
+        "onboard link; MAVSDK has 14540, a ground station 14550), /dev/ttySAC0:921600 "
+        "(serial to a Pixhawk), tcp:HOST:PORT ... [udpin:127.0.0.1:14030]",
     )
     p.add_argument("--params", type=in_file,
                    help="pipeline parameter file [params/pipeline.toml]")  # fmt: skip
@@ -59,7 +60,8 @@ def _add_onboard(sub) -> None:
                    help="the autopilot's system id; everything from any other system is "
                    "dropped and counted [--system-id]")  # fmt: skip
     p.add_argument("--target-component", type=mavlink_id, metavar="1-255",
-                   help="the autopilot's component id [from its first HEARTBEAT]")  # fmt: skip
+                   help="the autopilot's component id; a HEARTBEAT from any other component "
+                   "is ignored [1, MAV_COMP_ID_AUTOPILOT1]")  # fmt: skip
     p.add_argument("--duration", type=number(0.0, 1e7, "s", low_open=True),
                    help="stop after this many seconds of wall time")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no console messages")
@@ -85,6 +87,11 @@ def _add_replay(sub) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the input at the log's times")
     p.add_argument("--min-rate", type=number(1.0, 1000.0, "Hz"), metavar="HZ",
                    help="slowest IMU/attitude rate detection accepts [pipeline's]")  # fmt: skip
+    p.add_argument("--no-reconstruct", action="store_true",
+                   help="pair each IMU sample with the attitude as logged, not with the logged "
+                   "attitude carried to its stamp by the gyro (docs/logs.md)")  # fmt: skip
+    p.add_argument("--json", type=out_file, metavar="PATH",
+                   help="also write the summary as JSON to PATH")  # fmt: skip
 
 
 def register(sub) -> None:

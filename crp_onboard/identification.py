@@ -31,6 +31,8 @@ tilted 40° (g tan ζ ≈ 0.84 g of steady horizontal acceleration) on noise bef
     Q̂_k   = Q̂_{k−1} + α_Q (c_k² e eᵀ − Q̂)    running body-frame covariance, e = R̂ᵀ d_k, τ_Q = 2 s
     spike ⇔ ‖d_h‖ > floor (0.9 g)  and  d_hᵀ C_h⁻¹ d_h > n_σ² (5.5²)
             and |d_Z| ≤ r_v ‖d_h‖ (0.6)  and  tilt(q̂) ≤ 60°
+            and no ground impact in the last impact_hold (0.5 s), an impact being a sample with
+            −d_Z > floor, |d_Z| > r_v ‖d_h‖ and d_Z² > n_σ² σ_Z² (σ_Z² = R̂_Z (Q̂ + σ_f² I) R̂_Zᵀ)
 
 with R̂ the rotation of q̂, P the projection on NED X, Y, and c_k ≤ 1 clipping a sample's
 update to 4 σ: an outlier moves the estimates by a bounded step, yet a noise level above the
@@ -53,14 +55,21 @@ than the prior from locking the estimate out. Why each part, with the numbers of
   exceeds it with probability exp(−n_σ²/2) = 2.7e-7 per sample, 0.19 per hour at 200 Hz; one
   in 10 simulated hours of hover with Q_acc noise, none in 10 h with our vibration model and in
   5 h each at 2× and 4× it;
-* the floor of 0.9 g: the largest change in the air on the real 200 Hz PX4 logs of
-  ../shared/reallogs is 0.70 g (touch-and-go in a 0.4 m hover: 0.5 g would fire there five
-  times); 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–4.9 ms;
+* the floor of 0.9 g: on the quiet real 222 Hz PX4 hover of ../shared/reallogs the largest
+  change in the air is 0.70 g (touch-and-go in a 0.4 m hover) at up to 14.5 σ of its low noise:
+  there the floor, not the σ test, is what holds (0.5 g would fire five times); on the
+  high-vibration 202 Hz one the change reaches 1.31 g but at most 4.5 σ of its noise: there the
+  σ test holds; 1 g would put the Table 5–2 median delay at 5.0 ms, 0.9 g gives 4.4–4.9 ms;
 * the vertical ratio 0.6: a ground impact is vertical in the level frame (real touchdowns give
   |d_Z|/‖d_h‖ = 0.75–0.95 at the sample that would fire); at a wall the change is horizontal
   (≤ 0.45 at detection over 1000 noise-free Table 5–2 collisions);
 * the tilt limit 60°: beyond it a flip or crash is under way (the real crash logs fire there),
-  outside the envelope of Table 5–2 (|pitch| ≤ 45°, |roll| ≤ 15°).
+  outside the envelope of Table 5–2 (|pitch| ≤ 45°, |roll| ≤ 15°);
+* the ground-impact hold: a touchdown, a drop or a crash starts with the ground pushing the
+  vehicle up (the change is vertical and upward, beyond the floor and the vertical noise); its
+  bounce and tip-over then give horizontal spikes that pass every other rule. On the real
+  ArduCopter hard landings and crashes they come 19–81 ms after that first vertical sample, so
+  0.5 s holds them all off; a wall gives no such sample before its own horizontal change.
 
 The recent mean starts from the first sample (and again after ``restart_after`` s without one);
 the covariance starts from ``noise_prior`` (Q_acc) weighted as ``prior_samples`` samples. A
@@ -143,6 +152,9 @@ class RobustDetector:
         self.noise_samples = 0  # in the covariance (never restarted)
         self.last_time: int | None = None
         self.distance2 = 0.0  # d_hᵀ C_h⁻¹ d_h of the last sample
+        self.hold_until = -(2**62)  # µs: no spike before it (after a ground impact)
+        self.impact_usec: int | None = None  # the last ground impact's sample
+        self.hold_us = round(p.impact_hold * 1e6)
         self.change = (0.0, 0.0, 0.0)  # d of the last sample, NED m/s²
 
     def spike(self, time_usec: int, a_hat, q, rotation=None) -> bool:
@@ -173,12 +185,27 @@ class RobustDetector:
         det = c00 * c11 - c01 * c01
         dist2 = (c11 * d0 * d0 - 2.0 * c01 * d0 * d1 + c00 * d1 * d1) / det
         self.distance2 = dist2
+        vertical = abs(d2) > p.vertical_ratio * math.sqrt(h2)
+        if vertical and d2 < 0.0 and d2 * d2 > self.floor2:
+            # pushed up beyond the floor: a ground impact if it also stands out of the vertical
+            # noise (σ_z² = R_z Q̂ R_zᵀ + σ_f²); its aftermath (bounce, tip-over) is no wall
+            (c00_, c01_, c02_), (c10_, c11_, c12_), (c20_, c21_, c22_) = self.cov
+            r20, r21 = r[2][0], r[2][1]
+            var_z = self.noise_floor2 + (
+                r20 * (c00_ * r20 + c01_ * r21 + c02_ * r22)
+                + r21 * (c10_ * r20 + c11_ * r21 + c12_ * r22)
+                + r22 * (c20_ * r20 + c21_ * r21 + c22_ * r22)
+            )
+            if d2 * d2 > self.sigmas2 * var_z:
+                self.hold_until = time_usec + self.hold_us
+                self.impact_usec = time_usec
         spike = (
             self.samples > 0
             and h2 > self.floor2
             and dist2 > self.sigmas2
-            and abs(d2) <= p.vertical_ratio * math.sqrt(h2)
+            and not vertical
             and r22 >= self.cos_max_tilt  # R_zz = cos(tilt)
+            and time_usec > self.hold_until
         )
         if not spike:
             self._learn(d, dist2, r, dt)

@@ -52,6 +52,8 @@ def allowed(spec: Field) -> str:
         return "one of " + ", ".join(f'"{c}"' for c in spec.choices)
     if spec.kind == "bool":
         return "true or false"
+    if spec.kind == "str":
+        return "text"
     text = spec.describe()
     if spec.kind == "array":
         size = "×".join(str(n) for n in spec.shape or ())
