@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from crp_onboard.vehicle_state import ARDUCOPTER_MODES, ARDUCOPTER_NUMBERS
 from sitl.rotations import euler_from_quat, quat_from_euler
+from sitl.server import ardupilot_guided as guided
 from sitl.server.commander import ACCEPTED, Commander, OffboardSetpoint
 from sitl.server.parameters import REAL32, Param
 from sitl.server.px4 import Mode
@@ -84,6 +85,42 @@ class ArduCopter:
         if result == ACCEPTED and cmd.mode != before:
             cmd.say(6, f"Mode {self.mode_name(cmd.mode)}")
         return result
+
+    # ----- GUIDED (sitl.server.ardupilot_guided) --------------------------------------------
+    def in_guided(self, cmd: Commander) -> bool:
+        """ArduCopter's GUIDED (its take-off included), where position targets are flown."""
+        return cmd.mode in (Mode.HOLD, Mode.TAKEOFF)
+
+    def mode_number(self, cmd: Commander) -> int:
+        """The ArduCopter mode number the vehicle is in."""
+        return _NUMBER[cmd.mode]
+
+    def position_target(self, server, msg) -> None:
+        guided.position_target(server, msg, self.in_guided(server.cmd))
+
+    def mission_item(self, server, msg) -> bool:
+        return guided.mission_item(server, msg, self.in_guided(server.cmd))
+
+    def command_handler(self, command: int):
+        """The commands ArduCopter reads otherwise than PX4: (server, msg, params) → (result,
+        reply); None: the common handler."""
+        return self._commands.get(command)
+
+    def _takeoff(self, server, msg, p):
+        return guided.takeoff(server, msg, p, self.mode_number(server.cmd))
+
+    def _reposition(self, server, msg, p):
+        cmd = server.cmd
+
+        def to_guided() -> int:
+            return self.request_mode(cmd, Mode.HOLD, server.sim.t)
+
+        return guided.reposition(server, msg, p, self.in_guided(cmd), to_guided)
+
+    @property
+    def _commands(self):
+        return {mavlink.MAV_CMD_NAV_TAKEOFF: self._takeoff,
+                mavlink.MAV_CMD_DO_REPOSITION: self._reposition}  # fmt: skip
 
     def takeoff_altitude(self, param7: float, home_amsl: float) -> float:
         """MAV_CMD_NAV_TAKEOFF's param 7: ArduCopter reads it as m above home (PX4: AMSL)."""

@@ -42,9 +42,14 @@ class CommandProtocol:
             p += [msg.x, msg.y, msg.z]
         else:
             p += [msg.param5, msg.param6, msg.param7]
-        handler = self.HANDLERS.get(msg.command)
-        result, reply = (UNSUPPORTED, None) if handler is None else handler(self, msg, p)
         s = self.s
+        own = getattr(s.personality, "command_handler", None)
+        special = own(msg.command) if own is not None else None  # the autopilot's own reading
+        handler = self.HANDLERS.get(msg.command)
+        if special is not None:
+            result, reply = special(s, msg, p)
+        else:
+            result, reply = (UNSUPPORTED, None) if handler is None else handler(self, msg, p)
         s.send(s.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
                                         msg.get_srcComponent()))  # fmt: skip
         if reply is not None:

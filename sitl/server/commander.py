@@ -29,6 +29,7 @@ from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
 from sitl.control.px4_attitude import Px4AttitudeControl
 from sitl.rotations import euler_from_quat, rotation_matrix
+from sitl.server.guided import GuidedTarget
 from sitl.server.navigator import Navigator
 from sitl.server.px4 import Mode
 from sitl.simulator import Simulator
@@ -136,6 +137,11 @@ class Commander:
         self.hold_yaw = 0.0
         self.altctl_setpoint = (0.0, 0.0, 0.0)  # roll (rad), pitch (rad), yaw rate (rad/s)
         self.takeoff_target = np.zeros(3)
+        self.takeoff_then = Mode.HOLD  # the mode a finished take-off holds in
+        # ArduCopter GUIDED's moving target (velocity, acceleration or position + velocity), and
+        # its yaw rate (rad/s, simulated time of arrival); None: none (sitl.server.guided)
+        self.guided: GuidedTarget | None = None
+        self.guided_yaw_rate: tuple[float, float] | None = None
         self._ramp_z = 0.0  # m NED, the moving vertical target of take-off and landing
         self.position_target: np.ndarray | None = None  # scenario-driven target in POSCTL
         self.messages: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) to send
@@ -171,6 +177,8 @@ class Commander:
         if mode != self.mode:
             self.nav.clear()
             self.idle_on_ground = False
+            self.guided = None
+            self.guided_yaw_rate = None
         if mode in (Mode.POSCTL, Mode.HOLD) and mode != self.mode:
             self._capture_hold()
         if mode == Mode.ALTCTL and mode != self.mode:
@@ -255,6 +263,7 @@ class Commander:
             return DENIED
         pos = self.position_now
         self.set_mode(Mode.HOLD)
+        self.guided = None
         end = np.where(np.isnan(target), pos, target)
         self.nav.fly(pos, end, speed=speed if math.isfinite(speed) and speed > 0 else None)
         self.hold_position = end
@@ -265,15 +274,19 @@ class Commander:
     def change_speed(self, kind: float, speed: float) -> int:
         return ACCEPTED if self.nav.change_speed(kind, speed) else UNSUPPORTED
 
-    def takeoff(self, altitude: float, t: float) -> int:
-        """Climb to ``altitude`` (m above home; NaN or below MIS_TAKEOFF_ALT: MIS_TAKEOFF_ALT)."""
+    def takeoff(self, altitude: float, t: float, then: Mode = Mode.HOLD,
+                minimum: bool = True) -> int:  # fmt: skip
+        """Climb to ``altitude`` (m above home; NaN or below MIS_TAKEOFF_ALT: MIS_TAKEOFF_ALT,
+        unless ``minimum`` is False: ArduCopter climbs to what it is given), then hold in
+        ``then``."""
         if not self.armed:
             self.say(4, "Takeoff denied: disarmed")
             return DENIED
         # As PX4's navigator: MIS_TAKEOFF_ALT is both the default and the minimum.
         alt = self.params["MIS_TAKEOFF_ALT"]
-        if math.isfinite(altitude) and altitude > alt:
+        if math.isfinite(altitude) and (altitude > alt or not minimum):
             alt = altitude
+        self.takeoff_then = then
         pos = self.position_now
         self.takeoff_target = np.array([pos[0], pos[1], self.home[2] - alt])
         self._ramp_z = pos[2]
@@ -292,6 +305,24 @@ class Commander:
         self.nav.land_at(self.position_now)
         self.say(6, "Landing")
         return ACCEPTED
+
+    def guided_target(self, target: GuidedTarget | None, yaw: float | None = None,
+                      yaw_rate: float | None = None) -> None:  # fmt: skip
+        """ArduCopter GUIDED (Mode.HOLD here): fly ``target`` (None: stop and hold here), turn to
+        ``yaw`` (rad) or at ``yaw_rate`` (rad/s, until GUID_TIMEOUT passes without a new one)."""
+        if self.mode == Mode.TAKEOFF:  # a target ends the take-off, as in ArduCopter
+            self.set_mode(Mode.HOLD)
+        self.nav.clear()
+        pos, vel = self.state()[0:2]
+        if target is None:
+            self._capture_hold()
+            self.guided = None
+        else:
+            target.start(pos, vel)
+            self.guided = target
+        if yaw is not None:
+            self.hold_yaw = yaw
+        self.guided_yaw_rate = None if yaw_rate is None else (yaw_rate, self.sim.t)
 
     def setpoint(self, sp: OffboardSetpoint) -> None:
         """A validated offboard setpoint: it refreshes the stream whatever the mode."""
@@ -345,9 +376,9 @@ class Commander:
         elif self.mode == Mode.OFFBOARD:
             thrust, moment = self._offboard_control(q, rates, pos, vel)
         else:
-            target, vel_sp, yaw = self._guidance(pos)
+            target, vel_sp, acc_sp, yaw = self._guidance(pos)
             thrust, moment, _ = self.position.update(
-                target, yaw, pos, vel, q, rates, self.dt, vel_sp,
+                target, yaw, pos, vel, q, rates, self.dt, vel_sp, acc_sp,
                 acc_xy_max=self.params["MPC_ACC_HOR_MAX"],
                 acc_z_limits=(self.params["MPC_ACC_UP_MAX"], self.params["MPC_ACC_DOWN_MAX"]),
             )  # fmt: skip
@@ -355,7 +386,8 @@ class Commander:
         return self.mixer.rotor_speeds(thrust, moment)
 
     def _guidance(self, pos):
-        """Position target (NED), velocity feed-forward and yaw for the position-held modes.
+        """Position target (NED), velocity and acceleration feed-forward (None: none) and yaw for
+        the position-held modes.
 
         Take-off and landing move the target vertically at MPC_TKO_SPEED / MPC_LAND_SPEED with
         that speed as feed-forward, as PX4's smooth take-off and landing do.
@@ -369,19 +401,39 @@ class Commander:
             self._ramp_z = max(self.takeoff_target[2], self._ramp_z - speed * self.dt)
             climbing = self._ramp_z > self.takeoff_target[2]
             if not climbing and abs(pos[2] - self.takeoff_target[2]) < 0.1:
-                self.set_mode(Mode.HOLD, "Takeoff complete")
+                self.set_mode(self.takeoff_then, "Takeoff complete")
+                if self.mode == Mode.POSCTL:
+                    self.hold_position = self.takeoff_target.copy()
             target = np.array([self.takeoff_target[0], self.takeoff_target[1], self._ramp_z])
-            return target, np.array([0.0, 0.0, -speed if climbing else 0.0]), self.hold_yaw
+            return target, np.array([0.0, 0.0, -speed if climbing else 0.0]), None, self.hold_yaw
+        if self.mode == Mode.HOLD:
+            self._turn_guided_yaw()
+            if self.guided is not None:
+                target, vel_ff, acc_ff = self.guided.step(
+                    self.sim.t, self.dt, pos, self.params["COM_OF_LOSS_T"],
+                    self.params["MPC_ACC_HOR"], self.params["MPC_ACC_UP_MAX"])  # fmt: skip
+                self.hold_position = target
+                return target, vel_ff, acc_ff, self.hold_yaw
         if self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION, Mode.HOLD):
             step = self.nav.step(self.mode.name, pos, self.sim.t, self.dt)
             if step is not None:
                 target, vel_ff = step
                 if self.mode == Mode.HOLD:
                     self.hold_position = self.nav.leg.end if self.nav.leg else self.hold_position
-                return target, vel_ff, self.hold_yaw
+                return target, vel_ff, None, self.hold_yaw
         if self.position_target is not None:
-            return self.position_target, None, self.hold_yaw
-        return self.hold_position, None, self.hold_yaw
+            return self.position_target, None, None, self.hold_yaw
+        return self.hold_position, None, None, self.hold_yaw
+
+    def _turn_guided_yaw(self) -> None:
+        """A GUIDED yaw rate turns the held heading, until GUID_TIMEOUT without a new one."""
+        if self.guided_yaw_rate is None:
+            return
+        rate, since = self.guided_yaw_rate
+        if self.sim.t - since > self.params["COM_OF_LOSS_T"]:
+            self.guided_yaw_rate = None
+            return
+        self.hold_yaw = (self.hold_yaw + rate * self.dt + math.pi) % (2.0 * math.pi) - math.pi
 
     def _offboard_attitude(self, q, rates):
         """SET_ATTITUDE_TARGET in OFFBOARD: collective (N) and moment (N·m) from PX4's attitude

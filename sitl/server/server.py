@@ -65,7 +65,8 @@ MISSION_MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSIO
                     "MISSION_SET_CURRENT", "MISSION_ACK")  # fmt: skip
 # what changes the vehicle: with signing on, only the companion may send these
 COMMANDING = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_ATTITUDE_TARGET",
-                        "SET_POSITION_TARGET_LOCAL_NED", "PARAM_SET", "MISSION_COUNT",
+                        "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT",
+                        "PARAM_SET", "MISSION_COUNT",
                         "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL",
                         "MISSION_SET_CURRENT"})  # fmt: skip
 
@@ -180,7 +181,8 @@ class SitlServer:
             "COMMAND_INT": self.commands.command,
             "SET_MODE": self.commands.set_mode,
             "SET_ATTITUDE_TARGET": self.setpoints.attitude_target,
-            "SET_POSITION_TARGET_LOCAL_NED": self.setpoints.position_target,
+            "SET_POSITION_TARGET_LOCAL_NED": self._position_target,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._position_target,
             "PARAM_REQUEST_LIST": self.parameters.request_list,
             "PARAM_REQUEST_READ": self.parameters.request_read,
             "PARAM_SET": self.parameters.set,
@@ -317,7 +319,24 @@ class SitlServer:
                                            msg.get_srcComponent()))  # fmt: skip
 
     # ----- protocols kept here ----------------------------------------------------------
+    def _position_target(self, msg) -> None:
+        """SET_POSITION_TARGET_*: the personality's own reading (ArduCopter's GUIDED), else
+        PX4's offboard setpoint (LOCAL_NED only; PX4 SITL ignores GLOBAL_INT outside Offboard
+        too, and this one flies no global offboard setpoints)."""
+        own = getattr(self.personality, "position_target", None)
+        if own is not None:
+            own(self, msg)
+        elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            self.setpoints.position_target(msg)
+        else:
+            self.dropped["SET_POSITION_TARGET_GLOBAL_INT (not flown by PX4 here)"] += 1
+        self.flush_messages()
+
     def _mission(self, msg) -> None:
+        own = getattr(self.personality, "mission_item", None)
+        if own is not None and own(self, msg):  # ArduCopter's "fly to here" (current = 2, 3)
+            self.flush_messages()
+            return
         self.mission.handle(msg)
         if msg.get_type() == "MISSION_SET_CURRENT":
             self.send(telemetry.build(self.mav, "MISSION_CURRENT", self))
