@@ -15,7 +15,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.server import telemetry
-from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED
+from sitl.server.commander import ACCEPTED, DENIED, FAILED, UNSUPPORTED
 from sitl.server.px4 import Mode
 
 FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm/disarm whatever the checks
@@ -46,10 +46,14 @@ class CommandProtocol:
         own = getattr(s.personality, "command_handler", None)
         special = own(msg.command) if own is not None else None  # the autopilot's own reading
         handler = self.HANDLERS.get(msg.command)
-        if special is not None:
-            result, reply = special(s, msg, p)
-        else:
-            result, reply = (UNSUPPORTED, None) if handler is None else handler(self, msg, p)
+        try:
+            if special is not None:
+                result, reply = special(s, msg, p)
+            else:
+                result, reply = (UNSUPPORTED, None) if handler is None else handler(self, msg, p)
+        except Exception as exc:  # a bug: still one answer, and counted in the server's faults
+            s._fault(f"command {msg.command}", exc)
+            result, reply = FAILED, None
         s.send(s.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
                                         msg.get_srcComponent()))  # fmt: skip
         if reply is not None:
@@ -149,7 +153,10 @@ class CommandProtocol:
         return s.cmd.start_mission(), None
 
     def _set_interval(self, msg, p):
-        problem = self.s.rates.set_interval(p[0], p[1])
+        if not math.isfinite(p[0]) or not 0 <= p[0] < 2**24:
+            problem = f"message id {p[0]} is not a message id"
+        else:
+            problem = self.s.rates.set_interval(p[0], p[1])
         if problem is not None:
             self.s.statustext(4, f"Message interval refused: {problem}")
         return (ACCEPTED if problem is None else DENIED), None

@@ -348,6 +348,9 @@ class Commander:
             self.nav.descent = None
             self.last_thrust = 0.0
             return self.mixer.rotor_speeds(0.0, np.zeros(3))
+        if self.mode == Mode.MISSION and self.mission is not None and not self.mission.items:
+            # the plan was cleared under the vehicle: PX4's navigator holds where it is
+            self.set_mode(Mode.HOLD, "Mission cleared")
         if self.mode == Mode.MISSION and self.mission is not None:
             if self._mission_version != self.mission.version:
                 self._fly_mission()
@@ -396,7 +399,7 @@ class Commander:
             # The target climbs at MPC_TKO_SPEED and brakes at TAKEOFF_BRAKE (v² = 2 a d) on
             # the way in, so that the vehicle arrives without overshoot, as PX4's smoothed
             # take-off does; a target that stops dead would leave the controller overshooting.
-            remaining = self._ramp_z - self.takeoff_target[2]
+            remaining = max(self._ramp_z - self.takeoff_target[2], 0.0)  # (0: already above)
             speed = min(self.params["MPC_TKO_SPEED"], math.sqrt(2.0 * TAKEOFF_BRAKE * remaining))
             self._ramp_z = max(self.takeoff_target[2], self._ramp_z - speed * self.dt)
             climbing = self._ramp_z > self.takeoff_target[2]

@@ -2,11 +2,13 @@
 
 Upload: the ground station sends MISSION_COUNT; the vehicle asks for each item in turn with
 MISSION_REQUEST_INT, re-asking after ``RETRY`` s of wall time (up to ``RETRIES`` times), and
-ends with MISSION_ACK (ACCEPTED, or why not). Download: MISSION_REQUEST_LIST is answered with
-MISSION_COUNT, each MISSION_REQUEST_INT (or the older MISSION_REQUEST) with MISSION_ITEM_INT,
-and the client's MISSION_ACK closes it. MISSION_CLEAR_ALL empties the plan. Only the mission
-plan (mission_type 0) is stored: a geofence or rally upload is refused (MAV_MISSION_UNSUPPORTED),
-their downloads and clears are of an empty list, as for a PX4 without either.
+ends with MISSION_ACK (ACCEPTED, or why not). One upload at a time: another client's
+MISSION_COUNT meanwhile is refused (DENIED) and its items ignored. Download:
+MISSION_REQUEST_LIST is answered with MISSION_COUNT, each MISSION_REQUEST_INT (or the older
+MISSION_REQUEST) with MISSION_ITEM_INT, and the client's MISSION_ACK closes it.
+MISSION_CLEAR_ALL empties the plan. Only the mission plan (mission_type 0) is stored: a
+geofence or rally upload is refused (MAV_MISSION_UNSUPPORTED), their downloads and clears are
+of an empty list, as for a PX4 without either.
 
 Items are checked on arrival: the commands the navigator flies (waypoint, take-off, land, loiter,
 return) and applies (DO_CHANGE_SPEED, DO_LAND_START), in the global frames with relative or
@@ -167,7 +169,13 @@ class MissionProtocol:
             self.say(4, f"Mission upload refused: {msg.count} items, at most {MAX_ITEMS}")
             self._ack(msg, NO_SPACE)
             return
-        self._peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        sender = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._upload is not None and sender != self._peer:
+            # one transfer at a time, as PX4's mission manager: another client's waits
+            self.say(4, "Mission upload refused: another upload is in progress")
+            self._ack(msg, DENIED)
+            return
+        self._peer = sender
         if msg.count == 0:
             self._accept([])
             self._ack(msg, ACCEPTED)
@@ -192,6 +200,8 @@ class MissionProtocol:
         if self._upload is None:  # PX4 answers a stray item with an error
             self._ack(msg, ERROR)
             return
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != self._peer:
+            return  # an item from another client than the one uploading: not part of it
         expected = self._next_missing()
         if msg.seq != expected:
             self._ask(expected)  # out of order: ask again for the one we need

@@ -226,7 +226,10 @@ class Navigator:
         """DO_CHANGE_SPEED (param 1 speed type, param 2 m/s; −1 the default, −2 unchanged)."""
         if not math.isfinite(speed) or speed == -2:
             return True
-        if int(kind) not in (0, 1):  # climb and descent speeds stay MPC_Z_V_AUTO_UP/DN
+        if not math.isfinite(kind) or int(kind) not in (
+            0,
+            1,
+        ):  # climb and descent speeds stay MPC_Z_V_AUTO_UP/DN
             return False
         self.cruise = None if speed < 0 else max(0.1, float(speed))
         if self.leg is not None:  # the leg under way continues at the new speed

@@ -160,6 +160,7 @@ class SitlServer:
         self.rates = telemetry.StreamRates(self.dialect)
         self.dropped: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
+        self.faults: Counter[str] = Counter()  # internal errors survived (should stay empty)
         self.sample = 0
         self.epoch_us = int(time.time() * 1e6)  # SYSTEM_TIME's Unix time at boot
         self.rotor_cmd = np.zeros(4)
@@ -247,11 +248,23 @@ class SitlServer:
                 self._flush_batch()
                 self._batch = bytearray()
                 for name in names:
-                    msg = telemetry.build(self.mav, name, self)
+                    try:
+                        msg = telemetry.build(self.mav, name, self)
+                    except Exception as exc:  # one bad message must not end every link
+                        self._fault(f"building {name}", exc)
+                        continue
                     if msg is not None:
                         self.send(msg)
         finally:
             self._flush_batch()
+
+    def _fault(self, where: str, exc: Exception) -> None:
+        """A bug met while serving: counted (``faults``, which the protocol fuzzer checks),
+        said once on the console, and survived."""
+        key = f"{where}: {type(exc).__name__}: {exc}"
+        if not self.faults[key] and not self.opt.quiet:
+            print(f"[sitl {self.sim.t:8.3f} s] internal error {key}", file=sys.stderr)
+        self.faults[key] += 1
 
     def _flush_batch(self) -> None:
         batch, self._batch = self._batch, None
@@ -272,6 +285,7 @@ class SitlServer:
                     self.handle(link, msg)
                 except Exception as exc:  # a bug on one message must not stop the vehicle
                     self.dropped[f"handler error ({type(exc).__name__})"] += 1
+                    self._fault(f"handling {msg.get_type()}", exc)
                 if self.opt.forward and len(self.links) > 1:
                     self._forward(link, msg)
         self.mission.tick()
@@ -389,7 +403,10 @@ class SitlServer:
 
     def _advance(self) -> None:
         """Commander and physics over one sample, on the ground or in the air."""
-        self.rotor_cmd = self.cmd.update(self.sim.t)
+        try:
+            self.rotor_cmd = self.cmd.update(self.sim.t)
+        except Exception as exc:  # a bug must not end every link: the rotors keep their command
+            self._fault("the commander's update", exc)
         self.flush_messages()
         self.ground.advance(DT, self.rotor_cmd)
         self.flush_messages()  # touch-down's messages

@@ -228,7 +228,8 @@ def build(mav, name: str, s) -> object | None:
             state = 2 if m.current == 0 else 4  # NOT_STARTED / PAUSED
         else:
             state = 5 if s.cmd.nav.finished else 3  # COMPLETE / ACTIVE
-        return mav.mission_current_encode(min(m.current, max(total - 1, 0)), total, state, 0)
+        seq = min(max(m.current, 0), max(total - 1, 0))
+        return mav.mission_current_encode(seq, total, state, 0)
     if name == "SERVO_OUTPUT_RAW":
         omega_max = sim.vehicle.omega_max
         pwm = [round(1000 + 1000 * min(max(o / omega_max, 0.0), 1.0)) for o in s.rotor_cmd]
