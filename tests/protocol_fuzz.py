@@ -75,6 +75,8 @@ class Fuzzer:
         self.seed = seed
         self.autopilot = autopilot
         self.server, _ = make_server(endpoints=0, personality=personality(autopilot))
+        # the upload's re-requests on the simulated clock: a run is its seed's, whatever the load
+        self.server.mission.clock = lambda: self.server.sim.t
         self.clients = [Client(250 + i, 190 + i) for i in range(clients)]
         for c in self.clients:
             self.server.attach(c)

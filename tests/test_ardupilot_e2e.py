@@ -109,7 +109,7 @@ def test_set_mode_message_parameters_and_refused_modes_as_arducopter():
             gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0, flag, 1,
                                       0, 0, 0, 0, 0)  # ACRO: not flown by this SITL  # fmt: skip
             ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
-            assert ack.result == mavutil.mavlink.MAV_RESULT_DENIED
+            assert ack.result == mavutil.mavlink.MAV_RESULT_FAILED  # as ArduCopter's set_mode()
             values = {}
             for name in ("MOT_THST_HOVER", "GUID_OPTIONS", "MPC_THR_HOVER"):
                 gcs.mav.param_request_read_send(1, 1, name.encode(), -1)

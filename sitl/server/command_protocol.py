@@ -89,7 +89,7 @@ class CommandProtocol:
 
     def _do_set_mode(self, msg, p):
         base, main, sub = (_finite_int(x) for x in p[:3])
-        if base < 0:
+        if base < 0 or main < 0:
             self.s.statustext(4, f"Mode refused: {main}/{sub} is not a mode here")
             return DENIED, None
         return self._change_mode(base, main, sub), None
@@ -155,6 +155,9 @@ class CommandProtocol:
     def _set_interval(self, msg, p):
         if not math.isfinite(p[0]) or not 0 <= p[0] < 2**24:
             problem = f"message id {p[0]} is not a message id"
+        elif int(p[0]) == mavlink.MAVLINK_MSG_ID_HEARTBEAT and p[1] < 0:
+            # one client stopping it would lose the vehicle for every other one
+            problem = "HEARTBEAT cannot be stopped"
         else:
             problem = self.s.rates.set_interval(p[0], p[1])
         if problem is not None:
@@ -178,6 +181,9 @@ class CommandProtocol:
     def _change_mode(self, base: int, custom: int, sub: int) -> int:
         """A mode change in the personality's numbers; a MAV_RESULT."""
         s = self.s
+        own = getattr(s.personality, "change_mode", None)
+        if own is not None:  # the autopilot's own mode numbers and rules (ArduCopter)
+            return own(s, base, custom, sub)
         mode = s.personality.mode_from_command(base, custom, sub)
         if mode is None:
             s.statustext(4, f"Mode refused: {custom}/{sub} is not a mode here")

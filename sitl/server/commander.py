@@ -147,6 +147,8 @@ class Commander:
         self.messages: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) to send
         # what a stale setpoint stream does in OFFBOARD (an autopilot personality may differ)
         self.on_setpoint_lost = self._offboard_lost
+        # told (old, new) on every mode change (the ArduCopter personality tracks its number)
+        self.on_mode_change = None
         self.last_thrust = 0.0
 
     # ----- helpers -----------------------------------------------------------------------
@@ -185,7 +187,9 @@ class Commander:
             self.altitude.height_sp = -self.position_now[2]
         if mode == Mode.OFFBOARD and mode != self.mode:
             self.px4_attitude.reset()
-        self.mode = mode
+        before, self.mode = self.mode, mode
+        if mode != before and self.on_mode_change is not None:
+            self.on_mode_change(before, mode)
         if reason:
             self.say(6, f"{reason}: {mode.label} mode")
 
@@ -310,7 +314,7 @@ class Commander:
                       yaw_rate: float | None = None) -> None:  # fmt: skip
         """ArduCopter GUIDED (Mode.HOLD here): fly ``target`` (None: stop and hold here), turn to
         ``yaw`` (rad) or at ``yaw_rate`` (rad/s, until GUID_TIMEOUT passes without a new one)."""
-        if self.mode == Mode.TAKEOFF:  # a target ends the take-off, as in ArduCopter
+        if self.mode != Mode.HOLD:  # a target ends a take-off or an attitude target
             self.set_mode(Mode.HOLD)
         self.nav.clear()
         pos, vel = self.state()[0:2]
@@ -334,6 +338,9 @@ class Commander:
         if self.mode == Mode.OFFBOARD and not self.offboard_fresh(t):
             self.offboard_lost_at = t
             self.on_setpoint_lost()
+        if self.mode == Mode.MISSION and self.mission is not None and not self.mission.items:
+            # the plan was cleared under the vehicle: PX4's navigator holds where it is
+            self.set_mode(Mode.HOLD, "Mission cleared")
         if self.armed and t >= self.disarm_at - 1e-9:
             self.armed, self.disarm_at = False, math.inf
             self.auto_disarmed_at = t
@@ -348,9 +355,6 @@ class Commander:
             self.nav.descent = None
             self.last_thrust = 0.0
             return self.mixer.rotor_speeds(0.0, np.zeros(3))
-        if self.mode == Mode.MISSION and self.mission is not None and not self.mission.items:
-            # the plan was cleared under the vehicle: PX4's navigator holds where it is
-            self.set_mode(Mode.HOLD, "Mission cleared")
         if self.mode == Mode.MISSION and self.mission is not None:
             if self._mission_version != self.mission.version:
                 self._fly_mission()
@@ -362,7 +366,15 @@ class Commander:
                 self.mission.current = self.nav.index if self.nav.index < len(
                     self.mission.items) else len(self.mission.items) - 1  # fmt: skip
         pos, vel, q, rates = self.state()
-        if self.mode == Mode.ALTCTL:
+        if self.mode == Mode.STABILIZED:
+            # the pilot's sticks centred: level (the scenario's attitude), the throttle low on
+            # the ground and holding the weight (over the tilt) in the air
+            roll, pitch, yaw_rate = self.altctl_setpoint
+            moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)
+            tilt_cos = max(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]), 0.5)
+            weight = self.sim.vehicle.mass * self.sim.model.gravity
+            thrust = 0.0 if self.landed else weight / tilt_cos
+        elif self.mode == Mode.ALTCTL:
             roll, pitch, yaw_rate = self.altctl_setpoint
             moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])

@@ -134,6 +134,7 @@ class MissionProtocol:
         self._asked_at = 0.0
         self._asked_seq = -1
         self._asks = 0  # requests of ``_asked_seq`` so far
+        self.clock = time.monotonic  # s: wall time (a deterministic run may pass another)
 
     # ----- handlers ----------------------------------------------------------------------
     def handle(self, msg) -> bool:
@@ -185,7 +186,7 @@ class MissionProtocol:
 
     def _ask(self, seq: int) -> None:
         self._asks = self._asks + 1 if seq == self._asked_seq else 1
-        self._asked_seq, self._asked_at = seq, time.monotonic()
+        self._asked_seq, self._asked_at = seq, self.clock()
         self.send(self.mav.mission_request_int_encode(*self._peer, seq, 0))
 
     def _next_missing(self) -> int | None:
@@ -264,7 +265,7 @@ class MissionProtocol:
     # ----- time ------------------------------------------------------------------------
     def tick(self) -> None:
         """Repeat an unanswered item request; give the upload up after RETRIES."""
-        if self._upload is None or time.monotonic() - self._asked_at < RETRY:
+        if self._upload is None or self.clock() - self._asked_at < RETRY:
             return
         if self._asks >= RETRIES:
             self._upload = None

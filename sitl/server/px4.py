@@ -45,6 +45,9 @@ class Mode(Enum):
     RTL = (AUTO, AUTO_RTL)
     LAND = (AUTO, AUTO_LAND)
     OFFBOARD = (OFFBOARD, 0)
+    # attitude from the sticks (level, with none), thrust the pilot's: ArduCopter's STABILIZE.
+    # PX4's Stabilized needs manual control, which this SITL has not, so PX4 refuses it.
+    STABILIZED = (STABILIZED, 0)
 
     @property
     def custom_mode(self) -> int:
@@ -66,9 +69,9 @@ class Mode(Enum):
 
     def base_mode(self, armed: bool) -> int:
         flags = FLAG_CUSTOM_MODE_ENABLED | FLAG_STABILIZE_ENABLED
-        if self in (Mode.ALTCTL, Mode.POSCTL):
+        if self in (Mode.ALTCTL, Mode.POSCTL, Mode.STABILIZED):
             flags |= FLAG_MANUAL_INPUT_ENABLED
-        if self != Mode.ALTCTL:
+        if self not in (Mode.ALTCTL, Mode.STABILIZED):
             flags |= FLAG_GUIDED_ENABLED
         if self.is_auto:
             flags |= FLAG_AUTO_ENABLED
@@ -88,6 +91,7 @@ class Mode(Enum):
             Mode.RTL: "Return",
             Mode.LAND: "Land",
             Mode.OFFBOARD: "Offboard",
+            Mode.STABILIZED: "Stabilized",
         }[self]
 
 
@@ -106,7 +110,8 @@ class Px4Personality:
         """The mode MAV_CMD_DO_SET_MODE (params 1–3) asks for, None if not one of ours."""
         if not base_mode & FLAG_CUSTOM_MODE_ENABLED:
             return None
-        return Mode.from_custom(custom, sub)
+        mode = Mode.from_custom(custom, sub)
+        return None if mode is Mode.STABILIZED else mode  # (no manual control here)
 
     def mode_name(self, mode: Mode) -> str:
         return mode.label

@@ -131,6 +131,9 @@ class SitlServer:
         self.warm_up_seconds = _warm_kernel(vehicle, wall) if options.clock == "realtime" else 0.0
         self.cmd = Commander(self.sim, controllers)
         self.personality = options.personality or PX4
+        attach = getattr(self.personality, "attach", None)
+        if attach is not None:  # the personality follows the vehicle's mode changes
+            attach(self.cmd)
         lost = getattr(self.personality, "setpoint_lost", None)
         if lost is not None:  # what the autopilot does when the setpoint stream stops
             self.cmd.on_setpoint_lost = lambda: lost(self.cmd)
@@ -181,7 +184,7 @@ class SitlServer:
             "COMMAND_LONG": self.commands.command,
             "COMMAND_INT": self.commands.command,
             "SET_MODE": self.commands.set_mode,
-            "SET_ATTITUDE_TARGET": self.setpoints.attitude_target,
+            "SET_ATTITUDE_TARGET": self._attitude_target,
             "SET_POSITION_TARGET_LOCAL_NED": self._position_target,
             "SET_POSITION_TARGET_GLOBAL_INT": self._position_target,
             "PARAM_REQUEST_LIST": self.parameters.request_list,
@@ -333,6 +336,15 @@ class SitlServer:
                                            msg.get_srcComponent()))  # fmt: skip
 
     # ----- protocols kept here ----------------------------------------------------------
+    def _attitude_target(self, msg) -> None:
+        """SET_ATTITUDE_TARGET: the personality's reading (ArduCopter's GUIDED and
+        GUIDED_NOGPS), else PX4's offboard setpoint."""
+        own = getattr(self.personality, "attitude_target", None)
+        if own is not None:
+            own(self, msg)
+        else:
+            self.setpoints.attitude_target(msg)
+
     def _position_target(self, msg) -> None:
         """SET_POSITION_TARGET_*: the personality's own reading (ArduCopter's GUIDED), else
         PX4's offboard setpoint (LOCAL_NED only; PX4 SITL ignores GLOBAL_INT outside Offboard
