@@ -142,3 +142,41 @@ def test_auto_treats_item_zero_as_home_and_needs_a_take_off_on_the_ground():
     assert max(lowest) < -1.5  # never descended towards item 0's altitude
     assert np.linalg.norm(server.cmd.position_now - [-2.0, -1.0, -2.5]) < 0.3
     assert heartbeat_mode(server, gcs) == NUMBERS["AUTO"]
+
+
+def test_arducopter_parameters_names_units_and_c_cast_encoding():
+    """ArduCopter's names and units, live; integers carry float(value) (not PX4's bytes), a
+    PARAM_SET of another type is cast, and PX4's names are absent."""
+    server, (gcs,) = ardu()
+
+    def read(name):
+        gcs.send(gcs.mav.param_request_read_encode(1, 1, name.encode(), -1))
+        server.step()
+        got = [m for m in gcs.take("PARAM_VALUE") if m.param_id == name]
+        return got[-1] if got else None
+
+    speed = read("WPNAV_SPEED")
+    assert speed.param_value == pytest.approx(server.cmd.params["MPC_XY_CRUISE"] * 100.0)
+    assert speed.param_type == 9  # REAL32
+    delay = read("DISARM_DELAY")
+    assert delay.param_type == 4 and delay.param_value == 2.0  # INT16 2 s, as the float 2.0
+    assert read("GUID_OPTIONS").param_value == 8.0 and read("GUID_OPTIONS").param_type == 6
+    assert read("SR0_EXTRA1").param_value == 200.0  # ATTITUDE's stream rate in force, Hz
+    assert read("RTL_ALT").param_value == pytest.approx(300.0)  # cm
+    for px4_name in ("MPC_XY_CRUISE", "MC_AIRMODE", "COM_OF_LOSS_T", "MIS_TAKEOFF_ALT"):
+        assert read(px4_name) is None
+    # WPNAV_SPEED 150 cm/s flies GUIDED legs at 1.5 m/s; DISARM_DELAY set as a REAL32 is cast
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"WPNAV_SPEED", 150.0, 9))
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"DISARM_DELAY", 5.0, 9))
+    server.step()
+    values = {m.param_id: m.param_value for m in gcs.take("PARAM_VALUE")}
+    assert values == {"WPNAV_SPEED": 150.0, "DISARM_DELAY": 5.0}
+    assert server.cmd.params["MPC_XY_CRUISE"] == 1.5 and server.cmd.params["COM_DISARM_LAND"] == 5
+    fly_guided(server, gcs)
+    position_target(gcs, 1, 3576, pos=(-4.0, 0.0, -2.0))
+    fastest = []
+    run(server, 8.0, lambda: fastest.append(float(np.linalg.norm(server.sim.velocity))) and False)
+    # the leg's carrot moves at 1.5 m/s; the position controller following it overshoots that
+    # by up to a quarter (not ArduCopter's jerk-limited S-curve), far below the default 5 m/s
+    assert server.cmd.nav.leg.speed == pytest.approx(1.5)
+    assert 1.3 < max(fastest) < 1.5 * 1.3

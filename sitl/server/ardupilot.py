@@ -42,9 +42,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from crp_onboard.vehicle_state import ARDUCOPTER_MODES, ARDUCOPTER_NUMBERS
 from sitl.rotations import euler_from_quat, quat_from_euler
 from sitl.server import ardupilot_guided as guided
+from sitl.server import ardupilot_params
 from sitl.server.commander import ACCEPTED, FAILED, Commander, OffboardSetpoint
 from sitl.server.navigator import NAV_COMMANDS, NAV_TAKEOFF
-from sitl.server.parameters import REAL32, Param
+from sitl.server.parameters import Param
 from sitl.server.px4 import Mode
 
 N = ARDUCOPTER_NUMBERS
@@ -69,7 +70,6 @@ _DEFAULT = {Mode.STABILIZED: STABILIZE, Mode.ALTCTL: ALT_HOLD, Mode.POSCTL: LOIT
 NOT_ARMABLE = frozenset({AUTO, RTL, LAND, BRAKE})
 # base_mode's GUIDED_ENABLED, as ArduCopter sets it
 _GUIDED_FLAG = frozenset({AUTO, RTL, LOITER, GUIDED, POSHOLD, BRAKE})
-GUID_OPTIONS = 8  # bit 3: SET_ATTITUDE_TARGET's thrust is thrust (not a climb rate)
 FORCE = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param 2: without the checks
 
 
@@ -264,15 +264,6 @@ class ArduCopter:
             kind="attitude", t=t, q=np.asarray(quat_from_euler(0.0, 0.0, yaw)), thrust=None
         )
 
-    def adapt_params(self, table: dict[str, Param], cmd: Commander) -> None:
-        hover = table.pop("MPC_THR_HOVER")
-        table["MOT_THST_HOVER"] = Param("MOT_THST_HOVER", hover.get, None, 0.125, 0.6875)
-        table["GUID_OPTIONS"] = Param("GUID_OPTIONS", lambda: GUID_OPTIONS, None, 0, 255,
-                                      kind=REAL32)  # fmt: skip
-
-        def put_timeout(v):
-            cmd.params["COM_OF_LOSS_T"] = v
-
-        table["GUID_TIMEOUT"] = Param("GUID_TIMEOUT", lambda: cmd.params["COM_OF_LOSS_T"],
-                                      put_timeout, 0.1, 5.0, unit="s")  # fmt: skip
-        cmd.params["COM_OF_LOSS_T"] = 3.0  # GUID_TIMEOUT's default
+    def adapt_params(self, table: dict[str, Param], cmd: Commander, server=None) -> None:
+        """ArduCopter's names, units and C-cast encoding (sitl.server.ardupilot_params)."""
+        ardupilot_params.adapt(table, cmd, server)

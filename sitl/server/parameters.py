@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from sitl.server.commander import Commander
 
 REAL32, INT32 = 9, 6  # MAV_PARAM_TYPE
+INT8, INT16 = 2, 4
+INTEGER_TYPES = frozenset({1, 2, 3, 4, 5, 6, 7, 8})
 TYPE_NAMES = {1: "UINT8", 2: "INT8", 3: "UINT16", 4: "INT16", 5: "UINT32", 6: "INT32",
               7: "UINT64", 8: "INT64", 9: "REAL32", 10: "REAL64"}  # fmt: skip
 
@@ -38,18 +40,27 @@ class Param:
     high: float
     kind: int = REAL32
     unit: str = ""
+    # an integer's encoding in the float field: its bytes (PX4) or float(value) (ArduPilot's
+    # C cast, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+    bytewise: bool = True
+
+    @property
+    def integer(self) -> bool:
+        return self.kind in INTEGER_TYPES
 
     def encode(self) -> float:
         """PARAM_VALUE.param_value: the number, or an INT32's bytes read as a float (PX4's
         byte-wise encoding, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)."""
         value = self.get()
-        if self.kind == INT32:
+        if self.kind == INT32 and self.bytewise:
             return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        return float(value)
+        return float(round(value)) if self.integer else float(value)
 
     def decode(self, raw: float) -> float:
-        if self.kind == INT32:
+        if self.kind == INT32 and self.bytewise:
             return float(struct.unpack("<i", struct.pack("<f", raw))[0])
+        if self.integer:  # ArduPilot: the float's value, cast to the integer
+            return float(int(raw)) if math.isfinite(raw) else math.nan
         return float(raw)
 
 
@@ -154,7 +165,7 @@ def apply_set(
     p = table.get(name)
     if p is None:
         return None, f"Unknown parameter {name!r}: not set"
-    if kind is not None and kind != p.kind:
+    if kind is not None and kind != p.kind and p.bytewise:  # (ArduPilot casts what it gets)
         sent, wanted = TYPE_NAMES.get(kind, str(kind)), TYPE_NAMES[p.kind]
         return p, f"Wrong type for {name}: {sent} sent, it is {wanted}; not set"
     if p.set is None:
@@ -162,7 +173,7 @@ def apply_set(
     value = p.decode(raw)
     if not math.isfinite(value) or not p.low <= value <= p.high:
         rng = f"[{p.low:g}, {p.high:g}]" + (f" {p.unit}" if p.unit else "")
-        shown = int(value) if p.kind == INT32 else value
+        shown = int(value) if p.integer and math.isfinite(value) else value
         return p, f"Out of range, {name} {shown:g} rejected: allowed {rng}"
     p.set(value)
     return p, None

@@ -140,7 +140,7 @@ class SitlServer:
         self.params = build_params(self.cmd)
         adapt = getattr(self.personality, "adapt_params", None)
         if adapt is not None:  # the parameter names this autopilot uses instead (ArduCopter)
-            adapt(self.params, self.cmd)
+            adapt(self.params, self.cmd, self)
         self.imu = Imu(vehicle.imu, seed=options.seed, noise=options.noise)
         self.mav = self.dialect.MAVLink(
             None, srcSystem=options.system_id, srcComponent=options.component_id

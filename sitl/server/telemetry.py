@@ -264,8 +264,15 @@ def build(mav, name: str, s) -> object | None:
         )
     if name == "AUTOPILOT_VERSION":
         caps = 0
-        for cap in ("PARAM_ENCODE_BYTEWISE", "COMMAND_INT", "SET_ATTITUDE_TARGET",
-                    "SET_POSITION_TARGET_LOCAL_NED", "MAVLINK2", "MISSION_INT"):  # fmt: skip
+        # (no MAV_PROTOCOL_CAPABILITY_FTP: MAVProxy and QGroundControl then read parameters
+        # with the parameter protocol at once)
+        names = ["COMMAND_INT", "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
+                 "MAVLINK2", "MISSION_INT"]  # fmt: skip
+        if s.personality.name == "ardupilot":  # C-cast integers, global targets, float items
+            names += ["PARAM_ENCODE_C_CAST", "SET_POSITION_TARGET_GLOBAL_INT", "MISSION_FLOAT"]
+        else:
+            names += ["PARAM_ENCODE_BYTEWISE"]
+        for cap in names:
             caps |= getattr(s.dialect, f"MAV_PROTOCOL_CAPABILITY_{cap}")
         return mav.autopilot_version_encode(
             caps, 1 << 24 | 15 << 16, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
