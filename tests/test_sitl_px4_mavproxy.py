@@ -20,11 +20,11 @@ pytest.importorskip("MAVProxy", reason="MAVProxy is in the test extra")
 class Console:
     """MAVProxy with its console on pipes; every line it prints is kept."""
 
-    def __init__(self, url, tmp_path):
+    def __init__(self, url, tmp_path, modules="param,arm,cmdlong"):
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "MAVProxy.mavproxy", f"--master={url}",
              f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mavproxy.tlog'}",
-             "--default-modules=param,arm,cmdlong", "--streamrate=-1"],
+             f"--default-modules={modules}", "--streamrate=-1"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             cwd=tmp_path,
         )  # fmt: skip

@@ -35,7 +35,7 @@ from sitl.control.gains import ControllerParams
 from sitl.rotations import yaw_from_quat
 from sitl.sensors.estimator import Estimator, load_estimator_params
 from sitl.sensors.imu import Imu, ImuSample
-from sitl.server import telemetry
+from sitl.server import ftp, telemetry
 from sitl.server.command_protocol import CommandProtocol
 from sitl.server.commander import Commander
 from sitl.server.ground import Ground
@@ -190,6 +190,7 @@ class SitlServer:
             "PARAM_REQUEST_LIST": self.parameters.request_list,
             "PARAM_REQUEST_READ": self.parameters.request_read,
             "PARAM_SET": self.parameters.set,
+            "FILE_TRANSFER_PROTOCOL": lambda m: ftp.handle(self, m),
             **{kind: self._mission for kind in MISSION_MESSAGES},
         }
         self._wall_deadline = time.perf_counter() + DT
