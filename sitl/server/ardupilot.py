@@ -92,6 +92,7 @@ class ArduCopter:
             self.number = _DEFAULT[new]
 
         cmd.on_mode_change = changed
+        cmd.mission_first = 1  # item 0 is home
         self._cmd = cmd
 
     def shown(self, mode: Mode) -> int:
@@ -235,6 +236,10 @@ class ArduCopter:
     def _takeoff(self, server, msg, p):
         return guided.takeoff(server, msg, p, self.mode_number(server.cmd))
 
+    def _mission_start(self, server, msg, p):
+        """MAV_CMD_MISSION_START: ArduCopter switches to AUTO (its params are not read)."""
+        return self.change_mode(server, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AUTO, 0), None
+
     def _reposition(self, server, msg, p):
         cmd = server.cmd
 
@@ -246,6 +251,7 @@ class ArduCopter:
     @property
     def _commands(self):
         return {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm,
+                mavlink.MAV_CMD_MISSION_START: self._mission_start,
                 mavlink.MAV_CMD_NAV_TAKEOFF: self._takeoff,
                 mavlink.MAV_CMD_DO_REPOSITION: self._reposition}  # fmt: skip
 

@@ -123,6 +123,7 @@ class Commander:
         self.home = sim.y[0:3].copy()  # m NED: where the vehicle last armed on the ground
         self.disarm_at = math.inf  # s, simulated time of the auto-disarm after landing
         self.mission = None  # the mission plan (sitl.server.mission.MissionProtocol), if any
+        self.mission_first = 0  # the first item a mission flies (ArduCopter: 1, 0 is home)
         # what the controllers fly on: (position m NED, velocity m/s NED, q body→NED, rates
         # rad/s FRD) from the server's estimator, or None for the true state (perfect estimation)
         self.estimated: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -256,6 +257,7 @@ class Commander:
     def _fly_mission(self) -> None:
         m = self.mission
         items = [it.to_local(self.home) for it in m.items]
+        m.current = max(m.current, self.mission_first)
         self.nav.start_mission(items, m.current, self.position_now, self.landed, self.home)
         self._mission_version = m.version
         self.say(6, f"Executing mission from item {m.current}")
