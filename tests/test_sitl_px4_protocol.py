@@ -194,16 +194,17 @@ def test_reposition_change_speed_then_return_lands_at_home_and_disarms_after_the
     assert server.cmd.mode.name == "HOLD"
     speeds = []
     run(server, 3.0, lambda: speeds.append(np.linalg.norm(server.sim.velocity[0:2])) or False)
-    # param 1, the ground speed asked for, not MPC_XY_CRUISE's 5 m/s: cruising at it, with the
-    # position controller's overshoot where it catches up with the moving target
-    cruising = [v for v in speeds if v > 0.1]
-    assert np.median(cruising) == pytest.approx(0.5, abs=0.1) and max(speeds) < 0.8
+    # param 1, the ground speed asked for, not MPC_XY_CRUISE's 5 m/s: up to it on this short
+    # leg, along the jerk-limited profile, without overshoot
+    assert 0.4 < max(speeds) < 0.55
     assert run(server, 15.0, lambda: np.linalg.norm(server.sim.y[0:3] - [1.0, 0.5, -3.0]) < 0.1)
     assert command(server, gcs, 178, 1, 2.0, -1) == 0  # DO_CHANGE_SPEED ground 2 m/s
     assert server.cmd.nav.speed() == 2.0
+    # … for Hold's legs: Return flies MPC_XY_CRUISE again, as PX4
     # Return: RTL_RETURN_ALT (3 m) is already reached, so straight home, then land there
     assert command(server, gcs, 20) == 0
     assert server.cmd.mode.name == "RTL"
+    assert server.cmd.nav.speed() == server.cmd.params["MPC_XY_CRUISE"]
     assert run(server, 30.0, lambda: server.cmd.landed)
     touched = server.sim.t
     assert np.linalg.norm(server.sim.y[0:2] - home[0:2]) < 0.15
@@ -298,13 +299,16 @@ def test_mission_from_the_ground_takes_off_reports_progress_and_lands_at_the_end
     assert command(server, gcs, 400, 1) == 0
     assert command(server, gcs, 300, 0, 0) == 0  # MAV_CMD_MISSION_START
     assert server.cmd.mode.name == "MISSION"
-    assert run(server, 60.0, lambda: server.cmd.landed and not server.cmd.armed)
+    speeds = set()
+    assert run(server, 60.0, lambda: speeds.add(server.cmd.nav.cruise) or (
+        server.cmd.landed and not server.cmd.armed))  # fmt: skip
     reached = [m.seq for m in gcs.take("MISSION_ITEM_REACHED")]
     assert reached == [0, 1, 3]  # the waypoints, in order (DO_CHANGE_SPEED has no place)
     assert np.linalg.norm(server.sim.y[0:2] - [0.2, 0.8]) < 0.15  # landed at the last one
     current = gcs.take("MISSION_CURRENT")
     assert {m.seq for m in current} >= {0, 1, 3, 4} and current[-1].total == 5
-    assert server.cmd.nav.cruise == 0.5  # the plan's DO_CHANGE_SPEED
+    assert 0.5 in speeds  # the plan's DO_CHANGE_SPEED, flown …
+    assert server.cmd.nav.cruise is None  # … and over with the mission
 
 
 # ----- forwarding ----------------------------------------------------------------------------
@@ -381,3 +385,63 @@ def test_pause_and_continue_a_mission_from_its_current_item():
     assert run(server, 30.0, lambda: server.cmd.nav.finished)
     reached = [m.seq for m in gcs.take("MISSION_ITEM_REACHED")]
     assert reached[0] == 0 and reached[-2:] == [1, 2]
+
+
+def test_mission_speed_item_is_kept_to_without_overshoot_and_ends_with_the_mission():
+    """A 2.0 m/s DO_CHANGE_SPEED: the leg peaks at 2.0 m/s (the jerk-limited profile, with its
+    acceleration fed forward; it peaked at 2.48 before), and a goto after the mission flies
+    MPC_XY_CRUISE again (the issue saw the mission's 1.0 m/s persist)."""
+    server, (gcs,) = make_server()
+    take_off(server, gcs)
+    items = [_item(gcs.mav, 0, 178, params=(1, 2.0, -1, 0), frame=2),
+             _item(gcs.mav, 1, 16, north=-10.0, up=2.0)]  # fmt: skip
+    assert upload(server, gcs, items)[-1].type == 0
+    assert command(server, gcs, 300, 0, 1) == 0
+    peak = []
+    assert run(server, 30.0, lambda: peak.append(float(np.linalg.norm(server.sim.velocity[:2])))
+               or server.cmd.nav.finished)  # fmt: skip
+    assert 1.9 < max(peak) <= 2.0 * 1.02
+    assert server.cmd.nav.speed() == 2.0
+    lat, lon = (round(v * 1e7) for v in _latlon(-10.0, 4.0))
+    gcs.send(gcs.mav.command_int_encode(1, 1, 6, 192, 0, 0, -1, 1, 0, math.nan, lat, lon, 2.0))
+    server.step()
+    assert gcs.take("COMMAND_ACK")[-1].result == 0
+    assert server.cmd.nav.leg.speed == server.cmd.params["MPC_XY_CRUISE"]
+
+
+def test_px4_default_streams_and_parameters_mavsdk_examples_read():
+    """ODOMETRY 30 Hz, SCALED_PRESSURE 1 Hz and WIND_COV 10 Hz, as PX4's onboard link sends them
+    by default; ACTUATOR_OUTPUT_STATUS when asked for; MPC_XY_VEL_MAX, COM_RC_LOSS_T and the
+    link-loss actions readable, MPC_XY_VEL_MAX bounding a goto's speed."""
+    server, (gcs,) = make_server()
+    gcs.take()
+    run(server, 2.0)
+    got = gcs.take()
+    seen = Counter(m.get_type() for m in got)
+    # (30 Hz on the 200 Hz clock: every 7th sample, 28.6 Hz)
+    assert abs(seen["ODOMETRY"] - 57) <= 1 and (seen["SCALED_PRESSURE"], seen["WIND_COV"]) == (
+        2,
+        20,
+    )
+    assert seen["ACTUATOR_OUTPUT_STATUS"] == 0
+    odo = [m for m in got if m.get_type() == "ODOMETRY"][-1]
+    assert (odo.frame_id, odo.child_frame_id) == (1, 12)  # LOCAL_NED, BODY_FRD
+    assert command(server, gcs, 511, 375, 1e5) == 0  # ACTUATOR_OUTPUT_STATUS at 10 Hz
+    run(server, 1.0)
+    outputs = gcs.take("ACTUATOR_OUTPUT_STATUS")
+    assert len(outputs) == 10 and outputs[-1].active == 0b1111
+    values = {}
+    for name in ("MPC_XY_VEL_MAX", "COM_RC_LOSS_T", "NAV_RCL_ACT", "NAV_DLL_ACT", "MPC_JERK_AUTO"):
+        gcs.send(gcs.mav.param_request_read_encode(1, 1, name.encode(), -1))
+        server.step()
+        (m,) = gcs.take("PARAM_VALUE")
+        values[name] = m.param_value if m.param_type == 9 else struct.unpack(
+            "<i", struct.pack("<f", m.param_value))[0]  # fmt: skip
+    assert values == {"MPC_XY_VEL_MAX": 12.0, "COM_RC_LOSS_T": 0.5, "NAV_RCL_ACT": 2,
+                      "NAV_DLL_ACT": 0, "MPC_JERK_AUTO": 4.0}  # fmt: skip
+    gcs.send(gcs.mav.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", 1.0, 9))
+    take_off(server, gcs)
+    lat, lon = (round(v * 1e7) for v in _latlon(-6.0, 0.0))
+    gcs.send(gcs.mav.command_int_encode(1, 1, 6, 192, 0, 0, -1, 1, 0, math.nan, lat, lon, 2.0))
+    server.step()
+    assert server.cmd.nav.leg.speed == 1.0  # MPC_XY_CRUISE 5 m/s bounded by MPC_XY_VEL_MAX

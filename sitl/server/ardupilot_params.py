@@ -51,7 +51,9 @@ _PX4_ONLY = ("MPC_THR_HOVER", "MPC_TILTMAX_AIR", "COM_OF_LOSS_T", "COM_OBL_RC_AC
              "MIS_TAKEOFF_ALT", "MPC_TKO_SPEED", "MPC_ACC_HOR_MAX", "MPC_ACC_UP_MAX",
              "MPC_ACC_DOWN_MAX", "MPC_LAND_SPEED", "MC_AIRMODE", "COM_DISARM_LAND",
              "MPC_XY_CRUISE", "MPC_ACC_HOR", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "NAV_ACC_RAD",
-             "RTL_RETURN_ALT")  # fmt: skip
+             "RTL_RETURN_ALT", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
+             "MPC_JERK_AUTO", "COM_RC_LOSS_T", "NAV_RCL_ACT", "NAV_DLL_ACT",
+             "COM_DL_LOSS_T")  # fmt: skip
 # ArduPilot's stream groups (SRn_*) and the message whose rate each reports
 _STREAMS = (("RAW_SENS", "HIGHRES_IMU"), ("EXT_STAT", "SYS_STATUS"),
             ("RC_CHAN", "SERVO_OUTPUT_RAW"), ("POSITION", "GLOBAL_POSITION_INT"),

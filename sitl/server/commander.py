@@ -60,6 +60,17 @@ MPC_Z_V_AUTO_DN = 1.5
 # flies metres from a wall in a lab, so the SITL's defaults are lab sizes.
 NAV_ACC_RAD = 0.25  # m, waypoint acceptance radius (an item's param 2 overrides it)
 RTL_RETURN_ALT = 3.0  # m above home: Return climbs to this first (or stays higher)
+# PX4's limits on every auto leg and its jerk-limited profile (PX4's defaults)
+MPC_XY_VEL_MAX = 12.0  # m/s
+MPC_Z_VEL_MAX_UP = 3.0  # m/s
+MPC_Z_VEL_MAX_DN = 1.5  # m/s
+MPC_JERK_AUTO = 4.0  # m/s³
+# PX4's link-loss settings that MAVSDK's examples read and set. This SITL has no RC link, so
+# COM_RC_LOSS_T and NAV_RCL_ACT never act; NAV_DLL_ACT 0 (PX4's default) is "disabled".
+COM_RC_LOSS_T = 0.5  # s
+NAV_RCL_ACT = 2  # Return
+NAV_DLL_ACT = 0  # disabled
+COM_DL_LOSS_T = 10.0  # s
 
 
 @dataclass
@@ -118,6 +129,14 @@ class Commander:
             "MPC_Z_V_AUTO_DN": MPC_Z_V_AUTO_DN,
             "NAV_ACC_RAD": NAV_ACC_RAD,
             "RTL_RETURN_ALT": RTL_RETURN_ALT,
+            "MPC_XY_VEL_MAX": MPC_XY_VEL_MAX,
+            "MPC_Z_VEL_MAX_UP": MPC_Z_VEL_MAX_UP,
+            "MPC_Z_VEL_MAX_DN": MPC_Z_VEL_MAX_DN,
+            "MPC_JERK_AUTO": MPC_JERK_AUTO,
+            "COM_RC_LOSS_T": COM_RC_LOSS_T,
+            "NAV_RCL_ACT": NAV_RCL_ACT,
+            "NAV_DLL_ACT": NAV_DLL_ACT,
+            "COM_DL_LOSS_T": COM_DL_LOSS_T,
         }
         self.nav = Navigator(self.params, self.say)
         self.home = sim.y[0:3].copy()  # m NED: where the vehicle last armed on the ground
@@ -179,6 +198,8 @@ class Commander:
     def set_mode(self, mode: Mode, reason: str = "") -> None:
         if mode != self.mode:
             self.nav.clear()
+            self.nav.cruise = None  # a speed change lasts for its mode (Hold, goto and Return
+            # fly MPC_XY_CRUISE after a mission's DO_CHANGE_SPEED, as PX4)
             self.idle_on_ground = False
             self.guided = None
             self.guided_yaw_rate = None
@@ -270,6 +291,7 @@ class Commander:
         pos = self.position_now
         self.set_mode(Mode.HOLD)
         self.guided = None
+        self.nav.cruise = None  # a goto flies its own speed or MPC_XY_CRUISE
         end = np.where(np.isnan(target), pos, target)
         self.nav.fly(pos, end, speed=speed if math.isfinite(speed) and speed > 0 else None)
         self.hold_position = end
@@ -437,7 +459,8 @@ class Commander:
                 target, vel_ff = step
                 if self.mode == Mode.HOLD:
                     self.hold_position = self.nav.leg.end if self.nav.leg else self.hold_position
-                return target, vel_ff, None, self.hold_yaw
+                leg = self.nav.leg if self.nav.descent is None else None
+                return target, vel_ff, None if leg is None else leg.acceleration, self.hold_yaw
         if self.position_target is not None:
             return self.position_target, None, None, self.hold_yaw
         return self.hold_position, None, None, self.hold_yaw

@@ -29,8 +29,10 @@ class Leg:
     vz_up: float
     vz_down: float
     accel: float
+    jerk: float = 4.0  # m/s³: PX4's MPC_JERK_AUTO
     travelled: float = 0.0  # m along the leg
     v: float = 0.0  # m/s along the leg, of the target point
+    a: float = 0.0  # m/s² along the leg, of the target point over the last step
 
     def __post_init__(self):
         self.start = np.array(self.start, dtype=float)  # copies: never a view of the state
@@ -50,6 +52,11 @@ class Leg:
         self.v_max = min(limits)
 
     @property
+    def acceleration(self) -> np.ndarray:
+        """m/s² NED of the target point: the position controller's feed-forward."""
+        return self.direction * self.a
+
+    @property
     def arrived(self) -> bool:
         """The target point is at the end (the vehicle may still be on its way)."""
         return self.travelled >= self.length - 1e-9
@@ -57,11 +64,26 @@ class Leg:
     def step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Advance the target point by ``dt`` s: (target m NED, velocity feed-forward m/s)."""
         remaining = self.length - self.travelled
-        v_brake = math.sqrt(2.0 * self.accel * max(remaining, 0.0))
-        self.v = min(self.v_max, self.v + self.accel * dt, v_brake)
-        self.travelled = min(self.length, self.travelled + self.v * dt)
-        if self.arrived:
+        # the braking speed leaves the distance the acceleration needs to build up at the jerk
+        # limit (a²/(2 J) of speed, a v/J of distance)
+        ramp = self.accel / self.jerk
+        v_brake = math.sqrt(2.0 * self.accel * max(remaining - self.v * ramp, 0.0))
+        goal = min(self.v_max, v_brake)
+        # the acceleration that reaches the goal speed with zero acceleration, moved at most by
+        # the jerk limit: PX4's jerk-limited (S-curve) trajectory, in one dimension
+        wanted = min(self.accel, max(-self.accel, (goal - self.v) / ramp))
+        step = self.jerk * dt
+        self.a = min(self.a + step, max(self.a - step, wanted))
+        before = self.v
+        self.v = min(self.v_max, max(0.0, self.v + self.a * dt))
+        if remaining <= self.v * dt or (goal == 0.0 and self.v < 0.05):
             self.v = 0.0
+            self.travelled = self.length
+        else:
+            self.travelled = min(self.length, self.travelled + self.v * dt)
+        self.a = (self.v - before) / dt
+        if self.arrived:
+            self.v, self.a = 0.0, 0.0
         return self.start + self.direction * self.travelled, self.direction * self.v
 
 
@@ -120,9 +142,12 @@ class Navigator:
 
     def fly(self, start, end, speed: float | None = None, vz_up: float | None = None) -> None:
         p = self.params
+        # every leg within PX4's velocity limits (MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN)
         self.leg = Leg(np.asarray(start, dtype=float), np.asarray(end, dtype=float),
-                       speed or self.speed(), vz_up or p["MPC_Z_V_AUTO_UP"], p["MPC_Z_V_AUTO_DN"],
-                       p["MPC_ACC_HOR"])  # fmt: skip
+                       min(speed or self.speed(), p["MPC_XY_VEL_MAX"]),
+                       min(vz_up or p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"]),
+                       min(p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"]), p["MPC_ACC_HOR"],
+                       jerk=p["MPC_JERK_AUTO"])  # fmt: skip
         self.descent = None
 
     def land_at(self, pos) -> None:
@@ -149,6 +174,12 @@ class Navigator:
     def start_mission(self, items: list[NavItem], index: int, pos, landed: bool, home) -> None:
         self.items, self.index, self.finished = items, index, False
         self.reached.clear()
+        # a mission's speed is its own: MPC_XY_CRUISE, then the last DO_CHANGE_SPEED before the
+        # item it starts from (as PX4 replays the cached items when it resumes)
+        self.cruise = None
+        for it in items[:index]:
+            if it.command == DO_CHANGE_SPEED:
+                self.change_speed(it.params[0], it.params[1])
         self.rtl_requested = False
         self._pending = []
         first_nav = next((it for it in items[index:] if it.command in NAV_COMMANDS), None)

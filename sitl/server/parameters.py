@@ -151,9 +151,18 @@ def build_params(cmd: Commander) -> dict[str, Param]:
         ("MPC_Z_V_AUTO_DN", 0.1, 4.0, "m/s"),
         ("NAV_ACC_RAD", 0.05, 200.0, "m"),
         ("RTL_RETURN_ALT", 0.0, 150.0, "m"),
+        ("MPC_XY_VEL_MAX", 0.5, 20.0, "m/s"),
+        ("MPC_Z_VEL_MAX_UP", 0.5, 8.0, "m/s"),
+        ("MPC_Z_VEL_MAX_DN", 0.5, 4.0, "m/s"),
+        ("MPC_JERK_AUTO", 1.0, 80.0, "m/s³"),
+        ("COM_RC_LOSS_T", 0.0, 35.0, "s"),
+        ("COM_DL_LOSS_T", 5.0, 300.0, "s"),
     ):
         table.append(Param(name, lambda n=name: cmd.params[n], failsafe(name), low, high,
                            unit=unit))  # fmt: skip
+    for name, low, high in (("NAV_RCL_ACT", 0, 6), ("NAV_DLL_ACT", 0, 6)):
+        table.append(Param(name, lambda n=name: cmd.params[n], failsafe(name), low, high,
+                           kind=INT32))  # fmt: skip
     return {p.name: p for p in table}
 
 

@@ -6,13 +6,15 @@ the estimator's output when the server runs one, else the true state, the thesis
 estimation, through the effects' ``estimate`` hooks), HIGHRES_IMU the IMU with its noise.
 Position is also given as PX4 SITL gives it outdoors: a GPS with a 3D fix (GPS_RAW_INT),
 GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD, and the SYS_STATUS health bits (GPS, gyro,
-accelerometer, magnetometer, pre-arm check) and ESTIMATOR_STATUS flags that MAVSDK's
-``health`` and QGroundControl read. The battery is not
-modelled: BATTERY_STATUS reports a full 4S pack and an unknown current (−1), as a PX4 without a
-current sensor does. Time stamps follow the simulated clock: ``time_usec``/``time_boot_ms``
-since boot, SYSTEM_TIME's Unix time from a fixed epoch plus simulated time. NED↔geodetic uses a
-flat earth around the local origin (HOME_LAT, HOME_LON, HOME_ALT); HOME_POSITION is where the
-vehicle last armed on the ground (``s.cmd.home``), as PX4 sets it.
+accelerometer, magnetometer, pre-arm check) and ESTIMATOR_STATUS flags that MAVSDK's ``health``
+and QGroundControl read; ODOMETRY, SCALED_PRESSURE and WIND_COV at PX4's onboard-link rates (the
+simulation has no wind, so WIND_COV reports none), ACTUATOR_OUTPUT_STATUS on request. The
+battery is not modelled: BATTERY_STATUS reports a full 4S pack and an unknown current (−1), as a
+PX4 without a current sensor does. Time stamps follow the simulated clock:
+``time_usec``/``time_boot_ms`` since boot, SYSTEM_TIME's Unix time from a fixed epoch plus
+simulated time. NED↔geodetic uses a flat earth around the local origin (HOME_LAT, HOME_LON,
+HOME_ALT); HOME_POSITION is where the vehicle last armed on the ground (``s.cmd.home``), as PX4
+sets it.
 """
 
 from __future__ import annotations
@@ -50,6 +52,12 @@ DEFAULT_RATES = {
     "BATTERY_STATUS": 1.0,
     "ESTIMATOR_STATUS": 1.0,
     "MISSION_CURRENT": 1.0,
+    # PX4's onboard-link defaults (mavlink_main.cpp, MAVLINK_MODE_ONBOARD)
+    "ODOMETRY": 30.0,
+    "SCALED_PRESSURE": 1.0,
+    "WIND_COV": 10.0,
+    # not streamed by PX4 unless asked for (MAVSDK's actuator_output_status asks)
+    "ACTUATOR_OUTPUT_STATUS": 0.0,
 }
 MAX_RATE = SAMPLE_RATE  # Hz: no stream can be faster than the simulated clock
 GPS_SATELLITES = 10  # MAVSDK's fallback check wants ≥ 8 and a 3D fix
@@ -76,7 +84,8 @@ class StreamRates:
             self.set_default(name)
 
     def set_default(self, name: str) -> None:
-        self.every[name] = max(1, round(SAMPLE_RATE / DEFAULT_RATES[name]))
+        rate = DEFAULT_RATES[name]
+        self.every[name] = max(1, round(SAMPLE_RATE / rate)) if rate > 0 else 0  # 0: off
 
     def name_of(self, msg_id: int) -> str | None:
         return self._names.get(msg_id)
@@ -112,6 +121,11 @@ class StreamRates:
         return [n for n, k in self.every.items() if k and sample % k == 0]
 
 
+def _pressure(amsl: float) -> float:
+    """hPa at ``amsl`` m, the ISA's."""
+    return 1013.25 * (1.0 - 2.25577e-5 * amsl) ** 5.25588
+
+
 def ned_to_geodetic(p_ned) -> tuple[int, int, int]:
     """(lat degE7, lon degE7, alt mm AMSL) of a NED point relative to home (flat earth)."""
     lat = HOME_LAT + math.degrees(p_ned[0] / EARTH_RADIUS)
@@ -145,10 +159,28 @@ def build(mav, name: str, s) -> object | None:
         imu = s.imu_sample
         mag = quat_rotate_inv(q, EARTH_FIELD_NED)
         alt = -sim.y[2]
-        pressure = 1013.25 * (1.0 - 2.25577e-5 * (HOME_ALT + alt)) ** 5.25588  # hPa, ISA
+        pressure = _pressure(HOME_ALT + alt)
         return mav.highres_imu_encode(
             t_us, *imu.accel, *imu.gyro, *mag, pressure, 0.0, HOME_ALT + alt, 25.0, 0x1FFF, 0
         )
+    if name == "SCALED_PRESSURE":  # the barometer of HIGHRES_IMU, at 25 °C
+        return mav.scaled_pressure_encode(t_ms, _pressure(HOME_ALT - sim.y[2]), 0.0, 2500, 0)
+    if name == "ODOMETRY":
+        # PX4's: pose in LOCAL_NED, velocity and rates in the body frame (FRD), covariances
+        # unknown (NaN first entry), from what the autopilot believes
+        p, v, q_est, w = s.cmd.state()
+        v_body = quat_rotate_inv(q_est, v)
+        unknown = [math.nan] + [0.0] * 20
+        return mav.odometry_encode(t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                                   *p, list(q_est), *v_body, *w, unknown, unknown, 0,
+                                   mavlink.MAV_ESTIMATOR_TYPE_VIO, 100)  # fmt: skip
+    if name == "WIND_COV":  # the simulation has no wind: PX4's estimate of none, no variance
+        alt = HOME_ALT - sim.y[2]
+        return mav.wind_cov_encode(t_us, 0.0, 0.0, 0.0, 0.0, 0.0, alt, 0.0, 0.0)
+    if name == "ACTUATOR_OUTPUT_STATUS":  # the four motors' outputs, PWM µs
+        omega_max = sim.vehicle.omega_max
+        pwm = [1000.0 + 1000.0 * min(max(o / omega_max, 0.0), 1.0) for o in s.rotor_cmd]
+        return mav.actuator_output_status_encode(t_us, 0b1111, pwm + [0.0] * 28)
     if name == "ATTITUDE":
         q_est, w_est = s.estimate
         roll, pitch, yaw = euler_from_quat(q_est)
