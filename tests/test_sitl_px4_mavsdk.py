@@ -114,6 +114,48 @@ async def test_mavsdk_reads_and_sets_int_and_float_parameters():
             floats = {p.name for p in everything.float_params}
             assert "COM_OBL_RC_ACT" in ints and {"MIS_TAKEOFF_ALT", "MPC_THR_HOVER"} <= floats
             assert len(ints) + len(floats) == len(server.params)
+            # what MAVSDK's examples read (each timed out after 3 s before): the speed limit,
+            # the link-loss settings, and the Return altitude through the action plugin
+            assert await params.get_param_float("MPC_XY_VEL_MAX") == pytest.approx(12.0)
+            await params.set_param_float("MPC_XY_VEL_MAX", 3.0)
+            assert server.cmd.params["MPC_XY_VEL_MAX"] == pytest.approx(3.0)
+            assert await params.get_param_float("COM_RC_LOSS_T") == pytest.approx(0.5)
+            assert await params.get_param_int("NAV_DLL_ACT") == 0
+            action = ActionAsync(drone)
+            assert await action.get_return_to_launch_altitude() == pytest.approx(3.0)
+            assert await action.get_takeoff_altitude() == pytest.approx(3.5)
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_clear_mission_in_mission_mode_holds_and_the_sitl_goes_on():
+    """The issue's clear_mission() in Mission mode (the SITL ended packing MISSION_CURRENT
+    item −1): PX4 drops to Hold, telemetry goes on."""
+    with running_sitl("ground", duration=240.0) as (server, (url,)):
+        async with Mavsdk(sdk_config()) as sdk:
+            drone = await connect(sdk, url)
+            telemetry, action, mission = (
+                TelemetryAsync(drone),
+                ActionAsync(drone),
+                MissionAsync(drone),
+            )
+            await first(telemetry.subscribe_health_all_ok(), bool)
+            items = []
+            for north, east in ((-1.0, 0.0), (-3.0, 1.0)):
+                lat, lon = latlon(north, east)
+                items.append(MissionItem(lat, lon, 2.0, 1.0, True, math.nan, math.nan,
+                                         MissionItem.CameraAction.NONE, math.nan, math.nan,
+                                         0.2, math.nan, math.nan,
+                                         MissionItem.VehicleAction.NONE))  # fmt: skip
+            await mission.set_return_to_launch_after_mission(False)
+            await mission.upload_mission(MissionPlan(items))
+            await action.arm()
+            await mission.start_mission()
+            await first(mission.subscribe_mission_progress(), lambda p: p.current >= 1, 60.0)
+            await mission.clear_mission()  # mid-leg
+            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD)
+            assert not server.mission.items and not server.faults
+            await first(telemetry.subscribe_in_air(), bool)  # still served, still flying
+            assert (await mission.download_mission()).mission_items == []
 
 
 @pytest.mark.asyncio
