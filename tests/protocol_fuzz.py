@@ -179,6 +179,10 @@ class Fuzzer:
             self._answer_mission_requests()
             for c in self.clients:
                 c.take()
+        if samples:  # the last answers are handled now: their replies are not the next tick's
+            self._poll()
+            for c in self.clients:
+                c.take()
         self._invariants()
 
     def _answer_mission_requests(self) -> None:
