@@ -14,7 +14,12 @@ mavsdk = pytest.importorskip("mavsdk.asyncio", reason="MAVSDK 4 is in the test e
 from mavsdk.asyncio import Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan  # noqa: E402
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
+from mavsdk.asyncio.plugins.offboard import (  # noqa: E402
+    OffboardAsync,
+    PositionNedYaw,
+    VelocityNedYaw,
+)
+from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
 from sitl.server import telemetry as tm  # noqa: E402
@@ -59,6 +64,12 @@ async def test_mavsdk_flies_arducopter_takeoff_offboard_brake_goto_mission_and_r
             telemetry, action = TelemetryAsync(drone), ActionAsync(drone)
             offboard, mission = OffboardAsync(drone), MissionAsync(drone)
             await first(telemetry.subscribe_health(), lambda h: h.is_global_position_ok)
+            # ArduCopter's parameters, its integers C-cast (MAVSDK reads ArduPilot's encoding)
+            params = ParamAsync(drone)
+            assert await params.get_param_float("WPNAV_SPEED") == pytest.approx(500.0)
+            assert await params.get_param_int("DISARM_DELAY") == 2
+            await params.set_param_int("DISARM_DELAY", 3)
+            assert server.cmd.params["COM_DISARM_LAND"] == 3
 
             await action.set_takeoff_altitude(2.0)
             await action.arm()
@@ -73,6 +84,11 @@ async def test_mavsdk_flies_arducopter_takeoff_offboard_brake_goto_mission_and_r
             assert mode(server) == "GUIDED"
             start = server.cmd.position_now
             assert await until(lambda: server.cmd.position_now[0] < start[0] - 2.0, 30.0)
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            # offboard position (LOCAL_NED from the origin, yaw given)
+            await offboard.set_position_ned(PositionNedYaw(-3.0, -1.0, -2.0, 0.0))
+            assert await until(lambda: abs(server.cmd.position_now[1] + 1.0) < 0.15
+                               and abs(server.cmd.position_now[0] + 3.0) < 0.15, 30.0)  # fmt: skip
             await offboard.stop()  # MAVSDK asks for BRAKE
             assert await until(lambda: mode(server) == "BRAKE", 10.0)
             assert await until(lambda: math.hypot(*server.sim.velocity[:2]) < 0.05, 20.0)

@@ -289,11 +289,29 @@ class Commander:
             self.say(4, "Reposition refused: not in the air")
             return DENIED
         pos = self.position_now
+        old = self.nav.leg if self.mode == Mode.HOLD and self.guided is None else None
         self.set_mode(Mode.HOLD)
         self.guided = None
         self.nav.cruise = None  # a goto flies its own speed or MPC_XY_CRUISE
         end = np.where(np.isnan(target), pos, target)
-        self.nav.fly(pos, end, speed=speed if math.isfinite(speed) and speed > 0 else None)
+        speed = speed if math.isfinite(speed) and speed > 0 else None
+        if old is not None and not old.arrived:
+            # a new target while under way (a stream of them, as MAVSDK's offboard position or
+            # a GCS's repeated goto): the leg goes on from where its target point is, at its
+            # speed, as the trajectory generators of PX4 and ArduCopter do, instead of
+            # starting again from rest at each one
+            here = old.start + old.direction * old.travelled
+            moving = old.direction * old.v
+            if float(np.linalg.norm(old.end - end)) < 1e-3 and speed in (None, old.speed):
+                self.hold_position = end
+                if math.isfinite(yaw):
+                    self.hold_yaw = yaw
+                return ACCEPTED
+            self.nav.fly(here, end, speed=speed)
+            leg = self.nav.leg
+            leg.v = max(0.0, min(float(moving @ leg.direction), leg.v_max))
+        else:
+            self.nav.fly(pos, end, speed=speed)
         self.hold_position = end
         if math.isfinite(yaw):
             self.hold_yaw = yaw
