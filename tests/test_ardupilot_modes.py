@@ -180,3 +180,15 @@ def test_arducopter_parameters_names_units_and_c_cast_encoding():
     # by up to a quarter (not ArduCopter's jerk-limited S-curve), far below the default 5 m/s
     assert server.cmd.nav.leg.speed == pytest.approx(1.5)
     assert 1.3 < max(fastest) < 1.5 * 1.3
+
+
+def test_loiter_and_mission_start_commands_change_arducopter_modes():
+    server, (gcs,) = ardu()
+    fly_guided(server, gcs)
+    assert ack(server, gcs, 17) == 0  # MAV_CMD_NAV_LOITER_UNLIM: LOITER
+    assert heartbeat_mode(server, gcs) == NUMBERS["LOITER"]
+    assert ack(server, gcs, 300) == FAILED  # MISSION_START is AUTO: no mission here
+    home = _wp(gcs, 0, 0.0, 0.0, 0.0, frame=0)
+    _upload(server, gcs, [home, _wp(gcs, 1, -1.0, 0.0, 2.0)])
+    assert ack(server, gcs, 300) == 0
+    assert heartbeat_mode(server, gcs) == NUMBERS["AUTO"] and server.mission.current >= 1

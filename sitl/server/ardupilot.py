@@ -240,6 +240,10 @@ class ArduCopter:
         """MAV_CMD_MISSION_START: ArduCopter switches to AUTO (its params are not read)."""
         return self.change_mode(server, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AUTO, 0), None
 
+    def _loiter(self, server, msg, p):
+        """MAV_CMD_NAV_LOITER_UNLIM: ArduCopter switches to LOITER."""
+        return self.change_mode(server, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, LOITER, 0), None
+
     def _reposition(self, server, msg, p):
         cmd = server.cmd
 
@@ -252,6 +256,7 @@ class ArduCopter:
     def _commands(self):
         return {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm,
                 mavlink.MAV_CMD_MISSION_START: self._mission_start,
+                mavlink.MAV_CMD_NAV_LOITER_UNLIM: self._loiter,
                 mavlink.MAV_CMD_NAV_TAKEOFF: self._takeoff,
                 mavlink.MAV_CMD_DO_REPOSITION: self._reposition}  # fmt: skip
 
