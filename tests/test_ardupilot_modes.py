@@ -163,6 +163,9 @@ def test_arducopter_parameters_names_units_and_c_cast_encoding():
     assert read("GUID_OPTIONS").param_value == 8.0 and read("GUID_OPTIONS").param_type == 6
     assert read("SR0_EXTRA1").param_value == 200.0  # ATTITUDE's stream rate in force, Hz
     assert read("RTL_ALT").param_value == pytest.approx(300.0)  # cm
+    imu = server.sim.vehicle.imu
+    assert read("INS_GYRO_RATE").param_value == imu.rate
+    assert read("INS_POS1_Z").param_value == pytest.approx(imu.position[2])
     for px4_name in ("MPC_XY_CRUISE", "MC_AIRMODE", "COM_OF_LOSS_T", "MIS_TAKEOFF_ALT"):
         assert read(px4_name) is None
     # WPNAV_SPEED 150 cm/s flies GUIDED legs at 1.5 m/s; DISARM_DELAY set as a REAL32 is cast

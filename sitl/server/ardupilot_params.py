@@ -17,9 +17,12 @@ LAND_SPEED         MPC_LAND_SPEED              cm/s
 DISARM_DELAY       COM_DISARM_LAND             s (INT16; 0: never, PX4's −1)
 ANGLE_MAX          MPC_TILTMAX_AIR             centidegrees (INT16)
 MOT_THST_HOVER     the hover thrust            0..1, read-only
-GUID_OPTIONS       8: attitude thrust is thrust (INT32), read-only
+GUID_OPTIONS       8: thrust is thrust         (INT32), read-only
 GUID_TIMEOUT       COM_OF_LOSS_T               s (3: ArduCopter's default)
 SCHED_LOOP_RATE    the control rate            Hz (INT16), read-only
+INS_GYRO_RATE      the IMU's sample rate       Hz (INT16), read-only
+INS_*_FILTER       0: the model's no low-pass  Hz (INT16), read-only
+INS_POS1_X/Y/Z     the IMU's r_S               m, FRD from the CM, read-only
 SRn_RAW_SENS …     the stream rates in force   Hz (INT16), read-only (n = 0, 1, 2)
 =================  ==========================  ===================================
 
@@ -94,6 +97,7 @@ def adapt(table: dict[str, Param], cmd, server=None) -> None:
         params["COM_OF_LOSS_T"] = v
 
     params["COM_OF_LOSS_T"] = 3.0  # GUID_TIMEOUT's default
+    imu = cmd.sim.vehicle.imu
     table.update({p.name: p for p in (
         Param("DISARM_DELAY", lambda: max(params["COM_DISARM_LAND"], 0.0), put_delay, 0, 127,
               kind=INT16, unit="s"),
@@ -104,6 +108,13 @@ def adapt(table: dict[str, Param], cmd, server=None) -> None:
         Param("GUID_TIMEOUT", lambda: params["COM_OF_LOSS_T"], put_timeout, 0.1, 5.0, unit="s"),
         Param("SCHED_LOOP_RATE", lambda: round(1.0 / cmd.dt), None, 50, 400, kind=INT16,
               unit="Hz"),
+        # the simulated IMU: sampled at its rate, no low-pass (ArduPilot's 0: filter off), at
+        # r_S from the centre of mass (INS_POS1_*, m, body frame as FRD), read-only
+        Param("INS_GYRO_RATE", lambda: imu.rate, None, 0, 8000, kind=INT16, unit="Hz"),
+        Param("INS_GYRO_FILTER", lambda: 0, None, 0, 256, kind=INT16, unit="Hz"),
+        Param("INS_ACCEL_FILTER", lambda: 0, None, 0, 256, kind=INT16, unit="Hz"),
+        *(Param(f"INS_POS1_{axis}", lambda i=i: float(imu.position[i]), None, -5.0, 5.0,
+                unit="m") for i, axis in enumerate("XYZ")),
     )})  # fmt: skip
     if server is not None:
         for n in range(3):
