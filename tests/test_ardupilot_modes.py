@@ -179,10 +179,9 @@ def test_arducopter_parameters_names_units_and_c_cast_encoding():
     position_target(gcs, 1, 3576, pos=(-4.0, 0.0, -2.0))
     fastest = []
     run(server, 8.0, lambda: fastest.append(float(np.linalg.norm(server.sim.velocity))) and False)
-    # the leg's carrot moves at 1.5 m/s; the position controller following it overshoots that
-    # by up to a quarter (not ArduCopter's jerk-limited S-curve), far below the default 5 m/s
+    # the leg's jerk-limited profile cruises at 1.5 m/s (not the default 5), no faster
     assert server.cmd.nav.leg.speed == pytest.approx(1.5)
-    assert 1.3 < max(fastest) < 1.5 * 1.3
+    assert 1.4 < max(fastest) <= 1.5 * 1.02
 
 
 def test_loiter_and_mission_start_commands_change_arducopter_modes():

@@ -21,7 +21,7 @@ GUID_OPTIONS       8: thrust is thrust         (INT32), read-only
 GUID_TIMEOUT       COM_OF_LOSS_T               s (3: ArduCopter's default)
 SCHED_LOOP_RATE    the control rate            Hz (INT16), read-only
 INS_GYRO_RATE      the IMU's sample rate       Hz (INT16), read-only
-INS_*_FILTER       0: the model's no low-pass  Hz (INT16), read-only
+INS_*_FILTER       0: no low-pass modelled     Hz (INT16), read-only
 INS_POS1_X/Y/Z     the IMU's r_S               m, FRD from the CM, read-only
 SRn_RAW_SENS …     the stream rates in force   Hz (INT16), read-only (n = 0, 1, 2)
 =================  ==========================  ===================================
