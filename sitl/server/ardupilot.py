@@ -126,7 +126,7 @@ class ArduCopter:
         STATUSTEXT, where ArduCopter's set_mode() fails)."""
         cmd, t = server.cmd, server.sim.t
         name = ARDUCOPTER_MODES.get(custom, f"mode {custom}")
-        if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or custom not in FLOWN:
+        if base < 0 or not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or custom not in FLOWN:
             server.statustext(4, f"Mode change to {name} failed: not a mode this SITL flies")
             return FAILED
         problem = self._refusal(server, custom)

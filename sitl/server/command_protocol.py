@@ -89,7 +89,7 @@ class CommandProtocol:
 
     def _do_set_mode(self, msg, p):
         base, main, sub = (_finite_int(x) for x in p[:3])
-        if base < 0 or main < 0:
+        if (base < 0 or main < 0) and not hasattr(self.s.personality, "change_mode"):
             self.s.statustext(4, f"Mode refused: {main}/{sub} is not a mode here")
             return DENIED, None
         return self._change_mode(base, main, sub), None
