@@ -15,7 +15,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.server import telemetry
-from sitl.server.commander import ACCEPTED, DENIED, UNSUPPORTED
+from sitl.server.commander import ACCEPTED, DENIED, FAILED, UNSUPPORTED
 from sitl.server.px4 import Mode
 
 FORCE_ARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: arm/disarm whatever the checks
@@ -42,9 +42,18 @@ class CommandProtocol:
             p += [msg.x, msg.y, msg.z]
         else:
             p += [msg.param5, msg.param6, msg.param7]
-        handler = self.HANDLERS.get(msg.command)
-        result, reply = (UNSUPPORTED, None) if handler is None else handler(self, msg, p)
         s = self.s
+        own = getattr(s.personality, "command_handler", None)
+        special = own(msg.command) if own is not None else None  # the autopilot's own reading
+        handler = self.HANDLERS.get(msg.command)
+        try:
+            if special is not None:
+                result, reply = special(s, msg, p)
+            else:
+                result, reply = (UNSUPPORTED, None) if handler is None else handler(self, msg, p)
+        except Exception as exc:  # a bug: still one answer, and counted in the server's faults
+            s._fault(f"command {msg.command}", exc)
+            result, reply = FAILED, None
         s.send(s.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
                                         msg.get_srcComponent()))  # fmt: skip
         if reply is not None:
@@ -80,7 +89,7 @@ class CommandProtocol:
 
     def _do_set_mode(self, msg, p):
         base, main, sub = (_finite_int(x) for x in p[:3])
-        if base < 0:
+        if (base < 0 or main < 0) and not hasattr(self.s.personality, "change_mode"):
             self.s.statustext(4, f"Mode refused: {main}/{sub} is not a mode here")
             return DENIED, None
         return self._change_mode(base, main, sub), None
@@ -145,7 +154,13 @@ class CommandProtocol:
 
     def _set_interval(self, msg, p):
         """MAV_CMD_SET_MESSAGE_INTERVAL, for the link it came on only (as PX4)."""
-        problem = self.s.rates_of(self.s.rx_link, own=True).set_interval(p[0], p[1])
+        if not math.isfinite(p[0]) or not 0 <= p[0] < 2**24:
+            problem = f"message id {p[0]} is not a message id"
+        elif int(p[0]) == mavlink.MAVLINK_MSG_ID_HEARTBEAT and p[1] < 0:
+            # a link without HEARTBEAT loses the vehicle (and a link may serve several clients)
+            problem = "HEARTBEAT cannot be stopped"
+        else:
+            problem = self.s.rates_of(self.s.rx_link, own=True).set_interval(p[0], p[1])
         if problem is not None:
             self.s.statustext(4, f"Message interval refused: {problem}")
         return (ACCEPTED if problem is None else DENIED), None
@@ -168,6 +183,9 @@ class CommandProtocol:
     def _change_mode(self, base: int, custom: int, sub: int) -> int:
         """A mode change in the personality's numbers; a MAV_RESULT."""
         s = self.s
+        own = getattr(s.personality, "change_mode", None)
+        if own is not None:  # the autopilot's own mode numbers and rules (ArduCopter)
+            return own(s, base, custom, sub)
         mode = s.personality.mode_from_command(base, custom, sub)
         if mode is None:
             s.statustext(4, f"Mode refused: {custom}/{sub} is not a mode here")

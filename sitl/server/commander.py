@@ -29,6 +29,7 @@ from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
 from sitl.control.px4_attitude import Px4AttitudeControl
 from sitl.rotations import euler_from_quat, rotation_matrix
+from sitl.server.guided import GuidedTarget
 from sitl.server.navigator import Navigator
 from sitl.server.px4 import Mode
 from sitl.simulator import Simulator
@@ -59,6 +60,17 @@ MPC_Z_V_AUTO_DN = 1.5
 # flies metres from a wall in a lab, so the SITL's defaults are lab sizes.
 NAV_ACC_RAD = 0.25  # m, waypoint acceptance radius (an item's param 2 overrides it)
 RTL_RETURN_ALT = 3.0  # m above home: Return climbs to this first (or stays higher)
+# PX4's limits on every auto leg and its jerk-limited profile (PX4's defaults)
+MPC_XY_VEL_MAX = 12.0  # m/s
+MPC_Z_VEL_MAX_UP = 3.0  # m/s
+MPC_Z_VEL_MAX_DN = 1.5  # m/s
+MPC_JERK_AUTO = 4.0  # m/s³
+# PX4's link-loss settings that MAVSDK's examples read and set. This SITL has no RC link, so
+# COM_RC_LOSS_T and NAV_RCL_ACT never act; NAV_DLL_ACT 0 (PX4's default) is "disabled".
+COM_RC_LOSS_T = 0.5  # s
+NAV_RCL_ACT = 2  # Return
+NAV_DLL_ACT = 0  # disabled
+COM_DL_LOSS_T = 10.0  # s
 
 
 @dataclass
@@ -117,11 +129,20 @@ class Commander:
             "MPC_Z_V_AUTO_DN": MPC_Z_V_AUTO_DN,
             "NAV_ACC_RAD": NAV_ACC_RAD,
             "RTL_RETURN_ALT": RTL_RETURN_ALT,
+            "MPC_XY_VEL_MAX": MPC_XY_VEL_MAX,
+            "MPC_Z_VEL_MAX_UP": MPC_Z_VEL_MAX_UP,
+            "MPC_Z_VEL_MAX_DN": MPC_Z_VEL_MAX_DN,
+            "MPC_JERK_AUTO": MPC_JERK_AUTO,
+            "COM_RC_LOSS_T": COM_RC_LOSS_T,
+            "NAV_RCL_ACT": NAV_RCL_ACT,
+            "NAV_DLL_ACT": NAV_DLL_ACT,
+            "COM_DL_LOSS_T": COM_DL_LOSS_T,
         }
         self.nav = Navigator(self.params, self.say)
         self.home = sim.y[0:3].copy()  # m NED: where the vehicle last armed on the ground
         self.disarm_at = math.inf  # s, simulated time of the auto-disarm after landing
         self.mission = None  # the mission plan (sitl.server.mission.MissionProtocol), if any
+        self.mission_first = 0  # the first item a mission flies (ArduCopter: 1, 0 is home)
         # what the controllers fly on: (position m NED, velocity m/s NED, q body→NED, rates
         # rad/s FRD) from the server's estimator, or None for the true state (perfect estimation)
         self.estimated: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -136,11 +157,18 @@ class Commander:
         self.hold_yaw = 0.0
         self.altctl_setpoint = (0.0, 0.0, 0.0)  # roll (rad), pitch (rad), yaw rate (rad/s)
         self.takeoff_target = np.zeros(3)
+        self.takeoff_then = Mode.HOLD  # the mode a finished take-off holds in
+        # ArduCopter GUIDED's moving target (velocity, acceleration or position + velocity), and
+        # its yaw rate (rad/s, simulated time of arrival); None: none (sitl.server.guided)
+        self.guided: GuidedTarget | None = None
+        self.guided_yaw_rate: tuple[float, float] | None = None
         self._ramp_z = 0.0  # m NED, the moving vertical target of take-off and landing
         self.position_target: np.ndarray | None = None  # scenario-driven target in POSCTL
         self.messages: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) to send
         # what a stale setpoint stream does in OFFBOARD (an autopilot personality may differ)
         self.on_setpoint_lost = self._offboard_lost
+        # told (old, new) on every mode change (the ArduCopter personality tracks its number)
+        self.on_mode_change = None
         self.last_thrust = 0.0
 
     # ----- helpers -----------------------------------------------------------------------
@@ -170,14 +198,20 @@ class Commander:
     def set_mode(self, mode: Mode, reason: str = "") -> None:
         if mode != self.mode:
             self.nav.clear()
+            self.nav.cruise = None  # a speed change lasts for its mode (Hold, goto and Return
+            # fly MPC_XY_CRUISE after a mission's DO_CHANGE_SPEED, as PX4)
             self.idle_on_ground = False
+            self.guided = None
+            self.guided_yaw_rate = None
         if mode in (Mode.POSCTL, Mode.HOLD) and mode != self.mode:
             self._capture_hold()
         if mode == Mode.ALTCTL and mode != self.mode:
             self.altitude.height_sp = -self.position_now[2]
         if mode == Mode.OFFBOARD and mode != self.mode:
             self.px4_attitude.reset()
-        self.mode = mode
+        before, self.mode = self.mode, mode
+        if mode != before and self.on_mode_change is not None:
+            self.on_mode_change(before, mode)
         if reason:
             self.say(6, f"{reason}: {mode.label} mode")
 
@@ -244,6 +278,7 @@ class Commander:
     def _fly_mission(self) -> None:
         m = self.mission
         items = [it.to_local(self.home) for it in m.items]
+        m.current = max(m.current, self.mission_first)
         self.nav.start_mission(items, m.current, self.position_now, self.landed, self.home)
         self._mission_version = m.version
         self.say(6, f"Executing mission from item {m.current}")
@@ -254,9 +289,29 @@ class Commander:
             self.say(4, "Reposition refused: not in the air")
             return DENIED
         pos = self.position_now
+        old = self.nav.leg if self.mode == Mode.HOLD and self.guided is None else None
         self.set_mode(Mode.HOLD)
+        self.guided = None
+        self.nav.cruise = None  # a goto flies its own speed or MPC_XY_CRUISE
         end = np.where(np.isnan(target), pos, target)
-        self.nav.fly(pos, end, speed=speed if math.isfinite(speed) and speed > 0 else None)
+        speed = speed if math.isfinite(speed) and speed > 0 else None
+        if old is not None and not old.arrived:
+            # a new target while under way (a stream of them, as MAVSDK's offboard position or
+            # a GCS's repeated goto): the leg goes on from where its target point is, at its
+            # speed, as the trajectory generators of PX4 and ArduCopter do, instead of
+            # starting again from rest at each one
+            here = old.start + old.direction * old.travelled
+            moving = old.direction * old.v
+            if float(np.linalg.norm(old.end - end)) < 1e-3 and speed in (None, old.speed):
+                self.hold_position = end
+                if math.isfinite(yaw):
+                    self.hold_yaw = yaw
+                return ACCEPTED
+            self.nav.fly(here, end, speed=speed)
+            leg = self.nav.leg
+            leg.v = max(0.0, min(float(moving @ leg.direction), leg.v_max))
+        else:
+            self.nav.fly(pos, end, speed=speed)
         self.hold_position = end
         if math.isfinite(yaw):
             self.hold_yaw = yaw
@@ -265,15 +320,19 @@ class Commander:
     def change_speed(self, kind: float, speed: float) -> int:
         return ACCEPTED if self.nav.change_speed(kind, speed) else UNSUPPORTED
 
-    def takeoff(self, altitude: float, t: float) -> int:
-        """Climb to ``altitude`` (m above home; NaN or below MIS_TAKEOFF_ALT: MIS_TAKEOFF_ALT)."""
+    def takeoff(self, altitude: float, t: float, then: Mode = Mode.HOLD,
+                minimum: bool = True) -> int:  # fmt: skip
+        """Climb to ``altitude`` (m above home; NaN or below MIS_TAKEOFF_ALT: MIS_TAKEOFF_ALT,
+        unless ``minimum`` is False: ArduCopter climbs to what it is given), then hold in
+        ``then``."""
         if not self.armed:
             self.say(4, "Takeoff denied: disarmed")
             return DENIED
         # As PX4's navigator: MIS_TAKEOFF_ALT is both the default and the minimum.
         alt = self.params["MIS_TAKEOFF_ALT"]
-        if math.isfinite(altitude) and altitude > alt:
+        if math.isfinite(altitude) and (altitude > alt or not minimum):
             alt = altitude
+        self.takeoff_then = then
         pos = self.position_now
         self.takeoff_target = np.array([pos[0], pos[1], self.home[2] - alt])
         self._ramp_z = pos[2]
@@ -293,6 +352,24 @@ class Commander:
         self.say(6, "Landing")
         return ACCEPTED
 
+    def guided_target(self, target: GuidedTarget | None, yaw: float | None = None,
+                      yaw_rate: float | None = None) -> None:  # fmt: skip
+        """ArduCopter GUIDED (Mode.HOLD here): fly ``target`` (None: stop and hold here), turn to
+        ``yaw`` (rad) or at ``yaw_rate`` (rad/s, until GUID_TIMEOUT passes without a new one)."""
+        if self.mode != Mode.HOLD:  # a target ends a take-off or an attitude target
+            self.set_mode(Mode.HOLD)
+        self.nav.clear()
+        pos, vel = self.state()[0:2]
+        if target is None:
+            self._capture_hold()
+            self.guided = None
+        else:
+            target.start(pos, vel)
+            self.guided = target
+        if yaw is not None:
+            self.hold_yaw = yaw
+        self.guided_yaw_rate = None if yaw_rate is None else (yaw_rate, self.sim.t)
+
     def setpoint(self, sp: OffboardSetpoint) -> None:
         """A validated offboard setpoint: it refreshes the stream whatever the mode."""
         self.offboard = sp
@@ -303,6 +380,9 @@ class Commander:
         if self.mode == Mode.OFFBOARD and not self.offboard_fresh(t):
             self.offboard_lost_at = t
             self.on_setpoint_lost()
+        if self.mode == Mode.MISSION and self.mission is not None and not self.mission.items:
+            # the plan was cleared under the vehicle: PX4's navigator holds where it is
+            self.set_mode(Mode.HOLD, "Mission cleared")
         if self.armed and t >= self.disarm_at - 1e-9:
             self.armed, self.disarm_at = False, math.inf
             self.auto_disarmed_at = t
@@ -328,7 +408,15 @@ class Commander:
                 self.mission.current = self.nav.index if self.nav.index < len(
                     self.mission.items) else len(self.mission.items) - 1  # fmt: skip
         pos, vel, q, rates = self.state()
-        if self.mode == Mode.ALTCTL:
+        if self.mode == Mode.STABILIZED:
+            # the pilot's sticks centred: level (the scenario's attitude), the throttle low on
+            # the ground and holding the weight (over the tilt) in the air
+            roll, pitch, yaw_rate = self.altctl_setpoint
+            moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)
+            tilt_cos = max(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]), 0.5)
+            weight = self.sim.vehicle.mass * self.sim.model.gravity
+            thrust = 0.0 if self.landed else weight / tilt_cos
+        elif self.mode == Mode.ALTCTL:
             roll, pitch, yaw_rate = self.altctl_setpoint
             moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
@@ -345,9 +433,9 @@ class Commander:
         elif self.mode == Mode.OFFBOARD:
             thrust, moment = self._offboard_control(q, rates, pos, vel)
         else:
-            target, vel_sp, yaw = self._guidance(pos)
+            target, vel_sp, acc_sp, yaw = self._guidance(pos)
             thrust, moment, _ = self.position.update(
-                target, yaw, pos, vel, q, rates, self.dt, vel_sp,
+                target, yaw, pos, vel, q, rates, self.dt, vel_sp, acc_sp,
                 acc_xy_max=self.params["MPC_ACC_HOR_MAX"],
                 acc_z_limits=(self.params["MPC_ACC_UP_MAX"], self.params["MPC_ACC_DOWN_MAX"]),
             )  # fmt: skip
@@ -355,7 +443,8 @@ class Commander:
         return self.mixer.rotor_speeds(thrust, moment)
 
     def _guidance(self, pos):
-        """Position target (NED), velocity feed-forward and yaw for the position-held modes.
+        """Position target (NED), velocity and acceleration feed-forward (None: none) and yaw for
+        the position-held modes.
 
         Take-off and landing move the target vertically at MPC_TKO_SPEED / MPC_LAND_SPEED with
         that speed as feed-forward, as PX4's smooth take-off and landing do.
@@ -364,24 +453,45 @@ class Commander:
             # The target climbs at MPC_TKO_SPEED and brakes at TAKEOFF_BRAKE (v² = 2 a d) on
             # the way in, so that the vehicle arrives without overshoot, as PX4's smoothed
             # take-off does; a target that stops dead would leave the controller overshooting.
-            remaining = self._ramp_z - self.takeoff_target[2]
+            remaining = max(self._ramp_z - self.takeoff_target[2], 0.0)  # (0: already above)
             speed = min(self.params["MPC_TKO_SPEED"], math.sqrt(2.0 * TAKEOFF_BRAKE * remaining))
             self._ramp_z = max(self.takeoff_target[2], self._ramp_z - speed * self.dt)
             climbing = self._ramp_z > self.takeoff_target[2]
             if not climbing and abs(pos[2] - self.takeoff_target[2]) < 0.1:
-                self.set_mode(Mode.HOLD, "Takeoff complete")
+                self.set_mode(self.takeoff_then, "Takeoff complete")
+                if self.mode == Mode.POSCTL:
+                    self.hold_position = self.takeoff_target.copy()
             target = np.array([self.takeoff_target[0], self.takeoff_target[1], self._ramp_z])
-            return target, np.array([0.0, 0.0, -speed if climbing else 0.0]), self.hold_yaw
+            return target, np.array([0.0, 0.0, -speed if climbing else 0.0]), None, self.hold_yaw
+        if self.mode == Mode.HOLD:
+            self._turn_guided_yaw()
+            if self.guided is not None:
+                target, vel_ff, acc_ff = self.guided.step(
+                    self.sim.t, self.dt, pos, self.params["COM_OF_LOSS_T"],
+                    self.params["MPC_ACC_HOR"], self.params["MPC_ACC_UP_MAX"])  # fmt: skip
+                self.hold_position = target
+                return target, vel_ff, acc_ff, self.hold_yaw
         if self.mode in (Mode.LAND, Mode.RTL, Mode.MISSION, Mode.HOLD):
             step = self.nav.step(self.mode.name, pos, self.sim.t, self.dt)
             if step is not None:
                 target, vel_ff = step
                 if self.mode == Mode.HOLD:
                     self.hold_position = self.nav.leg.end if self.nav.leg else self.hold_position
-                return target, vel_ff, self.hold_yaw
+                leg = self.nav.leg if self.nav.descent is None else None
+                return target, vel_ff, None if leg is None else leg.acceleration, self.hold_yaw
         if self.position_target is not None:
-            return self.position_target, None, self.hold_yaw
-        return self.hold_position, None, self.hold_yaw
+            return self.position_target, None, None, self.hold_yaw
+        return self.hold_position, None, None, self.hold_yaw
+
+    def _turn_guided_yaw(self) -> None:
+        """A GUIDED yaw rate turns the held heading, until GUID_TIMEOUT without a new one."""
+        if self.guided_yaw_rate is None:
+            return
+        rate, since = self.guided_yaw_rate
+        if self.sim.t - since > self.params["COM_OF_LOSS_T"]:
+            self.guided_yaw_rate = None
+            return
+        self.hold_yaw = (self.hold_yaw + rate * self.dt + math.pi) % (2.0 * math.pi) - math.pi
 
     def _offboard_attitude(self, q, rates):
         """SET_ATTITUDE_TARGET in OFFBOARD: collective (N) and moment (N·m) from PX4's attitude
