@@ -65,8 +65,24 @@ def format_report(rep: dict) -> str:
     for w in rep.get("warnings", []):
         lines.append(f"warning: {w}")
     lines.append(f"verdict: {rep['verdict']} ({rep['status']}): {rep['explanation']}")
+    lines += _noise_lines(rep.get("noise"))
+    from sitl.gap.campaign import format_campaign
+
+    lines += format_campaign(rep.get("campaign") or {})
     lines.append(f"{rep['simulations']} re-simulations in {rep['elapsed_s']:.0f} s")
     return "\n".join(lines)
+
+
+def _noise_lines(noise: dict | None) -> list[str]:
+    """The noise check's console lines (``sitl.gap.noise``)."""
+    if not noise:
+        return []
+    parts = [
+        f"{s} {r['ratio']:.2f} [{r['ci95'][0]:.2f}, {r['ci95'][1]:.2f}]"
+        for s, r in noise["sensors"].items()
+    ]
+    return [f"sensor noise, logs / vehicle file (σ, 95 % interval): {'; '.join(parts)}; "
+            f"{noise['explanation']}"]  # fmt: skip
 
 
 def run(args) -> int:
@@ -82,6 +98,12 @@ def run(args) -> int:
     if args.logdir == "effects":
         print(list_effects())
         return 0
+    if args.logdir == "plan":
+        return _plan(args)
+    if args.campaign < 0:
+        print(f"crp gap: --campaign {args.campaign}: allowed 0 (none) or more trials",
+              file=sys.stderr)  # fmt: skip
+        return 2
     if args.logdir is None:
         return _features_only(args)
     from sitl.gap.diagnose import diagnose
@@ -104,10 +126,24 @@ def run(args) -> int:
     except (ParamError, LogError, ValueError) as exc:
         print(f"crp gap: {exc}", file=sys.stderr)
         return 2
-    paths = write_all(rep, series, Path(args.out))
-    sim_dir = write_simulated_logs(rep, args.logdir, Path(args.out) / "sim")
+    from sitl.gap.campaign import recovery_campaign
+    from sitl.gap.manifest import load_manifest
+    from sitl.gap.model import write_model
+
+    out = Path(args.out)
+    vehicle_ref = load_manifest(args.logdir).vehicle
+    model_path = write_model(rep, out / "model.toml", vehicle_ref)
+    rep["model"]["path"] = str(model_path)
+    if args.campaign:
+        rep["campaign"] = recovery_campaign(model_path, vehicle_ref, args.campaign,
+                                            args.campaign_seed, args.jobs, args.scheduler,
+                                            progress=not args.quiet)  # fmt: skip
+    paths = write_all(rep, series, out)
+    sim_dir = write_simulated_logs(rep, args.logdir, out / "sim")
     print(format_report(rep))
-    print(f"wrote {paths['json']}, {paths['html']} and the simulated tlogs in {sim_dir}")
+    print(f"wrote {paths['json']}, {paths['html']}, {model_path} (the calibrated model: "
+          f"--model in crp simulate, sitl, demo, montecarlo) and the simulated tlogs in "
+          f"{sim_dir}")  # fmt: skip
     return 0
 
 
@@ -130,6 +166,28 @@ def write_simulated_logs(rep: dict, logdir: str, folder: Path) -> Path:
         if fitted:
             resimulate(setup, fitted, None, tlog=str(folder / f"{setup.name}-{effect}.tlog"))
     return folder
+
+
+def _plan(args) -> int:
+    """``crp gap plan LOGDIR``: the trials that would decide (``sitl.gap.plan``)."""
+    from sitl.gap.plan import format_plan, plan
+    from sitl.paramfile import ParamError
+
+    if not args.plan_logdir:
+        print("crp gap plan: give the log folder: crp gap plan LOGDIR [--out OUT, where "
+              "crp gap LOGDIR --out OUT wrote report.json]", file=sys.stderr)  # fmt: skip
+        return 2
+    out = Path(args.out)
+    try:
+        result = plan(args.plan_logdir, out / "report.json", out, jobs=args.jobs,
+                      scheduler=args.scheduler, seed=args.plan_seed,
+                      progress=not args.quiet)  # fmt: skip
+    except (ParamError, ValueError) as exc:
+        print(f"crp gap plan: {exc}".replace("\n", "; "), file=sys.stderr)
+        return 2
+    print(format_plan(result))
+    print(f"wrote {out / 'plan.json'} and {result['manifest']}")
+    return 0
 
 
 def _features_only(args) -> int:

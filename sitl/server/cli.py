@@ -18,9 +18,12 @@ from sitl.vehicle import load_vehicle
 DEFAULT_ENDPOINTS = tuple(f"udpout:127.0.0.1:{p}" for p in (MAVSDK_PORT, GCS_PORT, COMPANION_PORT))
 
 
-def run(args) -> int:
+def run(args, model=None) -> int:
+    """``crp sitl``. ``model``: a calibrated model (``sitl.gap.model.CalibratedModel``, loaded
+    by the command above this layer, ``sitl.studies.commands.sitl``): its vehicle and effects
+    are flown."""
     scenario = load_sitl_scenario(args.scenario)
-    vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    vehicle = load_vehicle(model.vehicle if model is not None else args.vehicle or scenario.vehicle)
     if args.wall_distance is not None:
         scenario.wall_distance = args.wall_distance
     reach = float(np.max(np.linalg.norm(vehicle.bumper_centre, axis=1))) + vehicle.bumper_radius
@@ -42,7 +45,15 @@ def run(args) -> int:
         signing=signing_from_args(args.signing_key, args.signing_link_id),
         personality=personality(args.autopilot),
     )
-    server = SitlServer(vehicle, load_controllers(), scenario, options)
+    effects = []
+    if model is not None:
+        # the calibrated vehicle and its effects against the scenario's wall
+        from sitl.simulator import Wall
+
+        wall = scenario.wall if scenario.wall is not None else Wall.thesis(scenario.wall_distance)
+        change = model.change([wall], vehicle)
+        vehicle, effects = change.vehicle, change.effects
+    server = SitlServer(vehicle, load_controllers(), scenario, options, effects=effects)
     if not args.quiet and server.compile is not None:
         print("crp sitl: serving on the interpreted physics kernel while it compiles in the "
               "background (then loaded from the numba cache)", file=sys.stderr)  # fmt: skip
@@ -55,7 +66,8 @@ def run(args) -> int:
             f"{options.clock}, seed {options.seed}, autopilot {args.autopilot}, "
             f"{'flying on the estimate' if options.estimate else 'flying on the true state'}; "
             f"MAVLink on {', '.join(options.endpoints)}"
-            + ("; MAVLink 2 signing on" if options.signing is not None else ""),
+            + ("; MAVLink 2 signing on" if options.signing is not None else "")
+            + (f"; model {model.describe()}" if model is not None else ""),
             file=sys.stderr,
         )
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C is the normal way to stop

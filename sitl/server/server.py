@@ -38,7 +38,7 @@ from sitl.kernel import BackgroundCompile
 from sitl.rotations import yaw_from_quat
 from sitl.sensors.estimator import Estimator, load_estimator_params
 from sitl.sensors.imu import Imu, ImuSample
-from sitl.server import telemetry
+from sitl.server import ftp, telemetry
 from sitl.server.command_protocol import CommandProtocol
 from sitl.server.commander import Commander
 from sitl.server.ground import Ground
@@ -67,7 +67,8 @@ MISSION_MESSAGES = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSIO
                     "MISSION_SET_CURRENT", "MISSION_ACK")  # fmt: skip
 # what changes the vehicle: with signing on, only the companion may send these
 COMMANDING = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_ATTITUDE_TARGET",
-                        "SET_POSITION_TARGET_LOCAL_NED", "PARAM_SET", "MISSION_COUNT",
+                        "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT",
+                        "PARAM_SET", "MISSION_COUNT",
                         "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL",
                         "MISSION_SET_CURRENT"})  # fmt: skip
 
@@ -144,13 +145,16 @@ class SitlServer:
                 self.warm_up_seconds = _warm_kernel(vehicle, wall)
         self.cmd = Commander(self.sim, controllers)
         self.personality = options.personality or PX4
+        attach = getattr(self.personality, "attach", None)
+        if attach is not None:  # the personality follows the vehicle's mode changes
+            attach(self.cmd)
         lost = getattr(self.personality, "setpoint_lost", None)
         if lost is not None:  # what the autopilot does when the setpoint stream stops
             self.cmd.on_setpoint_lost = lambda: lost(self.cmd)
         self.params = build_params(self.cmd)
         adapt = getattr(self.personality, "adapt_params", None)
         if adapt is not None:  # the parameter names this autopilot uses instead (ArduCopter)
-            adapt(self.params, self.cmd)
+            adapt(self.params, self.cmd, self)
         self.imu = Imu(vehicle.imu, seed=options.seed, noise=options.noise)
         self.mav = self.dialect.MAVLink(
             None, srcSystem=options.system_id, srcComponent=options.component_id
@@ -180,6 +184,7 @@ class SitlServer:
         self._sending: str | None = None  # the telemetry message being batched
         self.dropped: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
+        self.faults: Counter[str] = Counter()  # internal errors survived (should stay empty)
         self.sample = 0
         self.epoch_us = int(time.time() * 1e6)  # SYSTEM_TIME's Unix time at boot
         self.rotor_cmd = np.zeros(4)
@@ -199,11 +204,13 @@ class SitlServer:
             "COMMAND_LONG": self.commands.command,
             "COMMAND_INT": self.commands.command,
             "SET_MODE": self.commands.set_mode,
-            "SET_ATTITUDE_TARGET": self.setpoints.attitude_target,
-            "SET_POSITION_TARGET_LOCAL_NED": self.setpoints.position_target,
+            "SET_ATTITUDE_TARGET": self._attitude_target,
+            "SET_POSITION_TARGET_LOCAL_NED": self._position_target,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._position_target,
             "PARAM_REQUEST_LIST": self.parameters.request_list,
             "PARAM_REQUEST_READ": self.parameters.request_read,
             "PARAM_SET": self.parameters.set,
+            "FILE_TRANSFER_PROTOCOL": lambda m: ftp.handle(self, m),
             **{kind: self._mission for kind in MISSION_MESSAGES},
         }
         self._wall_deadline = time.perf_counter() + DT
@@ -289,11 +296,23 @@ class SitlServer:
                 self._batches = [(links, d, bytearray()) for links, d in dues]
                 for name in names:
                     self._sending = name
-                    msg = telemetry.build(self.mav, name, self)
+                    try:
+                        msg = telemetry.build(self.mav, name, self)
+                    except Exception as exc:  # one bad message must not end every link
+                        self._fault(f"building {name}", exc)
+                        continue
                     if msg is not None:
                         self.send(msg)
         finally:
             self._flush_batches()
+
+    def _fault(self, where: str, exc: Exception) -> None:
+        """A bug met while serving: counted (``faults``, which the protocol fuzzer checks),
+        said once on the console, and survived."""
+        key = f"{where}: {type(exc).__name__}: {exc}"
+        if not self.faults[key] and not self.opt.quiet:
+            print(f"[sitl {self.sim.t:8.3f} s] internal error {key}", file=sys.stderr)
+        self.faults[key] += 1
 
     def _flush_batches(self) -> None:
         batches, self._batches, self._sending = self._batches, None, None
@@ -315,6 +334,7 @@ class SitlServer:
                     self.handle(link, msg)
                 except Exception as exc:  # a bug on one message must not stop the vehicle
                     self.dropped[f"handler error ({type(exc).__name__})"] += 1
+                    self._fault(f"handling {msg.get_type()}", exc)
                 if self.opt.forward and len(self.links) > 1:
                     self._forward(link, msg)
         self.mission.tick()
@@ -363,7 +383,33 @@ class SitlServer:
                                            msg.get_srcComponent()))  # fmt: skip
 
     # ----- protocols kept here ----------------------------------------------------------
+    def _attitude_target(self, msg) -> None:
+        """SET_ATTITUDE_TARGET: the personality's reading (ArduCopter's GUIDED and
+        GUIDED_NOGPS), else PX4's offboard setpoint."""
+        own = getattr(self.personality, "attitude_target", None)
+        if own is not None:
+            own(self, msg)
+        else:
+            self.setpoints.attitude_target(msg)
+
+    def _position_target(self, msg) -> None:
+        """SET_POSITION_TARGET_*: the personality's own reading (ArduCopter's GUIDED), else
+        PX4's offboard setpoint (LOCAL_NED only; PX4 SITL ignores GLOBAL_INT outside Offboard
+        too, and this one flies no global offboard setpoints)."""
+        own = getattr(self.personality, "position_target", None)
+        if own is not None:
+            own(self, msg)
+        elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            self.setpoints.position_target(msg)
+        else:
+            self.dropped["SET_POSITION_TARGET_GLOBAL_INT (not flown by PX4 here)"] += 1
+        self.flush_messages()
+
     def _mission(self, msg) -> None:
+        own = getattr(self.personality, "mission_item", None)
+        if own is not None and own(self, msg):  # ArduCopter's "fly to here" (current = 2, 3)
+            self.flush_messages()
+            return
         self.mission.handle(msg)
         if msg.get_type() == "MISSION_SET_CURRENT":
             self.send(telemetry.build(self.mav, "MISSION_CURRENT", self))
@@ -416,7 +462,10 @@ class SitlServer:
 
     def _advance(self) -> None:
         """Commander and physics over one sample, on the ground or in the air."""
-        self.rotor_cmd = self.cmd.update(self.sim.t)
+        try:
+            self.rotor_cmd = self.cmd.update(self.sim.t)
+        except Exception as exc:  # a bug must not end every link: the rotors keep their command
+            self._fault("the commander's update", exc)
         self.flush_messages()
         self.ground.advance(DT, self.rotor_cmd)
         self.flush_messages()  # touch-down's messages
