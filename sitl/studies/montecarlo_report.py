@@ -222,33 +222,24 @@ def run(args) -> int:
     summaries: dict[str, dict] = {}
     timings: dict[str, float] = {}
     # one pool of workers for every campaign of the run: their start-up is paid once
-    runner = campaign_runner(args.jobs, args.scheduler, not args.quiet, args.vehicle)
+    runner = campaign_runner(args.jobs, args.scheduler, not args.quiet, vehicle)
     try:
-        _run_campaigns(args, chosen, runner, out, campaigns, summaries, timings)
+        for name, kind, characterization in chosen:
+            trials = draw_trials(args.trials, args.seed, kind, vehicle, characterization,
+                                 args.noise, law=getattr(args, "law", None) or "",
+                                 start=getattr(args, "start", "approach"),
+                                 detector=getattr(args, "detector", None) or "",
+                                 airmode=_airmode(args), model=model_path)  # fmt: skip
+            t0 = time.perf_counter()
+            rows = run_campaign(trials, runner=runner)
+            timings[name] = time.perf_counter() - t0
+            campaigns[name] = rows
+            summaries[name] = summarize(rows)
+            write_csv(rows, out / f"{name}.csv")
+            if not args.quiet:
+                print(f"{name}: {len(rows)} trials in {timings[name]:.1f} s")
     finally:
         runner.close()
-    _report(args, out, campaigns, summaries, timings)
-    return 0
-
-
-def _run_campaigns(args, chosen, runner, out, campaigns, summaries, timings) -> None:
-    for name, kind, characterization in chosen:
-        trials = draw_trials(args.trials, args.seed, kind, vehicle, characterization,
-                             args.noise, law=getattr(args, "law", None) or "",
-                             start=getattr(args, "start", "approach"),
-                             detector=getattr(args, "detector", None) or "",
-                             airmode=_airmode(args), model=model_path)  # fmt: skip
-        t0 = time.perf_counter()
-        rows = run_campaign(trials, runner=runner)
-        timings[name] = time.perf_counter() - t0
-        campaigns[name] = rows
-        summaries[name] = summarize(rows)
-        write_csv(rows, out / f"{name}.csv")
-        if not args.quiet:
-            print(f"{name}: {len(rows)} trials in {timings[name]:.1f} s")
-
-
-def _report(args, out, campaigns, summaries, timings) -> None:
     meta = {
         "seed": args.seed,
         "trials": args.trials,
@@ -279,3 +270,4 @@ def _report(args, out, campaigns, summaries, timings) -> None:
         write_html(summaries, images, meta, out / "report.html")
     print(summary_table(summaries))
     print(f"wrote {out}/: " + ", ".join(sorted(p.name for p in out.iterdir())))
+    return 0
