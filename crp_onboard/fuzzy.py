@@ -588,6 +588,19 @@ class MamdaniSystem:
             no_fire_output=self.no_fire_output,
         )
 
+    def fresh(self) -> MamdaniSystem:
+        """A copy that shares this system's read-only tables (sets, rules, grid, weights) and
+        has its own scratch buffers and a zero :attr:`no_fire_count`: the same numbers as a
+        system built anew, without the construction's cost (sampling every output set on the
+        grid in Python, ~2 ms)."""
+        twin = object.__new__(MamdaniSystem)
+        twin.__dict__.update(self.__dict__)
+        twin.no_fire_count = 0
+        twin._levels_col = np.zeros_like(self._levels_col)
+        twin._clip_buf = np.empty_like(self._clip_buf)
+        twin._agg_buf = np.empty_like(self._agg_buf)
+        return twin
+
     def with_rule_sets(self, names: Iterable[str]) -> MamdaniSystem:
         """A new system with only the rules whose ``rule_set`` label is in ``names``."""
         wanted = [str(n) for n in names]
@@ -765,6 +778,12 @@ def _variable_from_dict(name: str, d: Any, where: str, allowed: set[str]) -> Fuz
     return FuzzyVariable(name, (uni[0], uni[1]), sets, unit)
 
 
+# Systems built from plain-data specs, by the spec's repr: a campaign builds the same system
+# for every trial's pipeline; each caller gets its own :meth:`MamdaniSystem.fresh` copy.
+_BUILT: dict[str, MamdaniSystem] = {}
+_BUILT_MAX = 16
+
+
 def from_dict(
     d: Mapping[str, Any],
     *,
@@ -795,6 +814,33 @@ def from_dict(
     ``rule_sets`` restricts the system to those labels (e.g. ``["1"]``), for the thesis's
     §5.5.4 comparison; None keeps all.
     """
+    selected = None if rule_sets is None else tuple(str(r) for r in rule_sets)
+    # only plain data (dicts, lists, numbers, strings) has a repr that is its value
+    key = repr((d, selected, resolution, no_fire_output)) if _plain(d) else None
+    built = _BUILT.get(key) if key is not None else None
+    if built is None:
+        built = _from_dict(d, selected, resolution, no_fire_output)
+        if key is not None:
+            if len(_BUILT) >= _BUILT_MAX:
+                _BUILT.clear()
+            _BUILT[key] = built
+    return built.fresh()
+
+
+def _plain(obj: Any) -> bool:
+    if type(obj) is dict:
+        return all(type(k) is str and _plain(v) for k, v in obj.items())
+    if type(obj) in (list, tuple):
+        return all(_plain(v) for v in obj)
+    return type(obj) in (str, int, float, bool)
+
+
+def _from_dict(
+    d: Mapping[str, Any],
+    rule_sets: tuple[str, ...] | None,
+    resolution: int,
+    no_fire_output: float,
+) -> MamdaniSystem:
     d = _require_mapping(d, "fuzzy system")
     _check_keys(d, _TOP_KEYS, {"inputs", "output", "rule_sets"}, "fuzzy system")
     in_d = _require_mapping(d["inputs"], "inputs")
@@ -813,7 +859,7 @@ def from_dict(
     rs_d = _require_mapping(d["rule_sets"], "rule_sets")
     if not rs_d:
         raise ValueError("rule_sets: needs at least one rule set")
-    selected = None if rule_sets is None else [str(r) for r in rule_sets]
+    selected = None if rule_sets is None else list(rule_sets)
     if selected is not None:
         unknown = [r for r in selected if r not in rs_d]
         if unknown:

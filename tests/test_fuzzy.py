@@ -689,3 +689,24 @@ def test_skfuzzy_rule_weights_agree(skf: None) -> None:
     assert max(abs(d) for d in diffs) < SKFUZZY_TOL
     plain = from_dict(CRI_SPEC)
     assert max(abs(ours.evaluate(x) - plain.evaluate(x)) for x in xs) > 0.05
+
+
+def test_from_dict_systems_of_one_spec_are_independent_and_equal_a_new_build() -> None:
+    """from_dict builds a spec once per process and hands out copies: each gives the numbers
+    of a system constructed anew, and has its own buffers and no-fire count."""
+    from crp_onboard.fuzzy import _from_dict
+
+    a, b = from_dict(CRI_SPEC), from_dict(copy.deepcopy(CRI_SPEC))
+    built = _from_dict(CRI_SPEC, None, DEFAULT_RESOLUTION, 0.0)
+    assert a is not b and a._agg_buf is not b._agg_buf and a._clip_buf is not b._clip_buf
+    xs = np.vstack([random_inputs(300, seed=11), grid_inputs()[:300]])
+    got_a = [a.evaluate(x) for x in xs]
+    got_b = [b.evaluate(x) for x in xs[::-1]][::-1]  # another order: no state carried over
+    want = [built.evaluate(x) for x in xs]
+    assert got_a == want and got_b == want
+    # a rule subset of the same spec is its own system, not the full one
+    rs1 = from_dict(CRI_SPEC, rule_sets=["1"])
+    assert len(rs1.rules) < len(a.rules) and len(from_dict(CRI_SPEC).rules) == len(a.rules)
+    before = b.no_fire_count
+    a.no_fire_count += 3
+    assert b.no_fire_count == before and from_dict(CRI_SPEC).no_fire_count == 0
