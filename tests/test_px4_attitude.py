@@ -96,3 +96,61 @@ def test_allocation_without_airmode_never_raises_the_collective(navi):
     got_on = on.achieved(on.forces(low, [0.0, 1.0, 0.0]))
     assert got_off[0] == pytest.approx(low, rel=1e-6) and 0.0 < got_off[2] < 1.0
     assert got_on[0] > low and got_on[2] > got_off[2]
+
+
+def _forces_numpy(a: SequentialDesaturation, thrust: float, moment) -> np.ndarray:
+    """The desaturation as numpy array expressions (the steps of sitl.control.allocation's
+    docstring), the reference its plain-float version must match bit for bit."""
+    from sitl.control.allocation import _fit_gain
+
+    lo, hi, inv = a.f_min, a.f_max, a.inverse
+    col = inv[:, 0]
+    f_rp = inv[:, 1] * moment[0] + inv[:, 2] * moment[1]
+    f = col * thrust + f_rp
+    k = _fit_gain(f, col, lo, hi)
+    if a.airmode:
+        f = f + k * col
+        spread = f_rp.max() - f_rp.min()
+        if spread > hi - lo:
+            f_rp = f_rp * (hi - lo) / spread
+            f = col * (0.5 * (hi + lo) / col.mean()) + f_rp - f_rp.mean()
+    else:
+        base = col * thrust + min(k, 0.0) * col
+        share = 1.0
+        for b, r in zip(base, f_rp, strict=True):
+            if b + r > hi and r > 0.0:
+                share = min(share, max(0.0, (hi - b) / r))
+            elif b + r < lo and r < 0.0:
+                share = min(share, max(0.0, (lo - b) / r))
+        f = base + share * f_rp
+    f_yaw = inv[:, 3] * moment[2]
+    trial = f + f_yaw
+    if trial.min() < lo or trial.max() > hi:
+        k = _fit_gain(trial, col, lo, hi)
+        margin = a.yaw_thrust_margin * (hi - lo) / max(col.mean(), 1e-12)
+        k = min(max(k, -margin), margin if a.airmode else 0.0)
+        f = f + k * col
+        share = 1.0
+        for fb, fy in zip(f, f_yaw, strict=True):
+            if fy > 0.0 and fb + fy > hi:
+                share = min(share, max(0.0, (hi - fb) / fy))
+            elif fy < 0.0 and fb + fy < lo:
+                share = min(share, max(0.0, (lo - fb) / fy))
+        trial = f + share * f_yaw
+    return np.clip(trial, lo, hi)
+
+
+@pytest.mark.parametrize("airmode", [True, False])
+def test_allocation_in_floats_is_the_array_expressions_bit_for_bit(navi, airmode):
+    """Demands from hover to far beyond the rotors' range, either way, with zero moments:
+    every rotor thrust and speed is the same double as the array expressions give."""
+    a = SequentialDesaturation(navi, airmode=airmode)
+    rng = np.random.default_rng(5)
+    for i in range(4000):
+        thrust = float(rng.uniform(-0.5, 4.5) * a.f_max) if i % 7 else [0.0, 4 * a.f_max][i % 2]
+        moment = rng.normal(0.0, [0.01, 0.1, 1.0, 3.0, 10.0][i % 5], 3)
+        if i % 11 == 0:
+            moment[i % 3] = 0.0
+        want = _forces_numpy(a, thrust, moment)
+        assert a.forces(thrust, moment).tobytes() == want.tobytes()
+        assert a.rotor_speeds(thrust, moment).tobytes() == np.sqrt(want / a.k_t).tobytes()
