@@ -138,6 +138,34 @@ def read_frames(parser, dialect, data: bytes, wanted: Container[int]) -> list:
     return out
 
 
+class _Everything:
+    """A ``wanted`` that holds every id."""
+
+    def __contains__(self, item: object) -> bool:
+        return True
+
+
+_EVERYTHING = _Everything()
+_by_pymavlink: dict[int, tuple] = {}
+
+
+def decode_frames(parser, dialect, data: bytes) -> list:
+    """Every message of ``data`` (whole frames, as a datagram or an in-process write holds)
+    decoded by pymavlink's own ``decode``, as ``parser.parse_buffer`` returns them, without
+    its byte-at-a-time state machine; anything unusual goes to the robust parser from there on,
+    as in :func:`read_frames`."""
+    if parser.signing.secret_key is not None or parser.buf_len() > 0:
+        return parser.parse_buffer(data) or []
+    key = id(dialect)
+    if key not in _by_pymavlink:
+        frames, _hot, crc16 = _tables(dialect)
+        _by_pymavlink[key] = (frames, {}, crc16)  # no id decoded here: all go to pymavlink
+    out, i, _incomplete = _walk(parser, _by_pymavlink[key], data, _EVERYTHING)
+    if i < len(data):
+        out += parser.parse_buffer(data[i:]) or []
+    return out
+
+
 class FrameStream:
     """:func:`read_frames` for a byte stream (a serial port), where reads end anywhere: a frame
     split between two reads waits here for its end, so that every whole frame takes the fast

@@ -21,7 +21,7 @@ from collections import Counter
 from collections.abc import Iterator
 from typing import Protocol
 
-from bridge.framing import FrameStream, encode, read_frames
+from bridge.framing import FrameStream, decode_frames, encode, read_frames
 
 LOOPBACK = ("127.", "localhost", "[::1]", "::1")
 # PX4 SITL's UDP ports (its px4-rc.mavlink): the offboard API link (MAVSDK, MAVROS) sends to
@@ -300,7 +300,7 @@ class InProcessLink:
         data, self._inbox = bytes(self._inbox), bytearray()
         if not data:
             return
-        for m in self._from_peer.parse_buffer(data) or []:
+        for m in decode_frames(self._from_peer, self._dialect, data):
             if m.get_type() == "BAD_DATA":
                 dropped[_bad_data_reason(m)] += 1
             else:

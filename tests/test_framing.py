@@ -192,3 +192,29 @@ def test_after_bad_bytes_the_stream_takes_its_partial_frame_back():
     got = reader.read(frames[1][7:] + frames[2], wanted)
     assert [m.time_usec for m in got] == [2, 3] and all(type(m) is not Frame for m in got)
     assert all(m.__class__.__name__ == "Decoded" for m in got)  # decoded here, not by pymavlink
+
+
+def test_decode_frames_gives_pymavlinks_own_messages_and_falls_back_on_damage(tmp_path):
+    """decode_frames (an in-process link's replies): pymavlink's message objects, field for
+    field and byte for byte as parse_buffer gives them; damage goes to the robust parser."""
+    from bridge.framing import decode_frames
+
+    tlog = tmp_path / "f.tlog"
+    fly("fig3-5", 0.3, companion="inprocess", tlog=str(tlog), noise=True)
+    frames = [bytes(m.get_msgbuf()) for _, m in read_tlog(tlog, DIALECT)][:300]
+    bad = bytearray(frames[5])
+    bad[-1] ^= 0xFF  # CRC
+    for data in (b"".join(frames), b"".join(frames[:5]) + bytes(bad) + b"".join(frames[6:])):
+        ref_parser, parser = DIALECT.MAVLink(None), DIALECT.MAVLink(None)
+        ref_parser.robust_parsing = parser.robust_parsing = True
+        ours = decode_frames(parser, DIALECT, data)
+        reference = ref_parser.parse_buffer(data)
+        assert [type(m) for m in ours] == [type(r) for r in reference]
+        assert len(ours) == len(reference) >= 299
+        for m, r in zip(ours, reference, strict=True):
+            assert bytes(m.get_msgbuf()) == bytes(r.get_msgbuf())
+            if r.get_type() != "BAD_DATA":
+                assert m.to_dict() == r.to_dict() or _same(
+                    [getattr(m, n) for n in r.get_fieldnames()],
+                    [getattr(r, n) for n in r.get_fieldnames()],
+                )
