@@ -154,3 +154,22 @@ def test_allocation_in_floats_is_the_array_expressions_bit_for_bit(navi, airmode
         want = _forces_numpy(a, thrust, moment)
         assert a.forces(thrust, moment).tobytes() == want.tobytes()
         assert a.rotor_speeds(thrust, moment).tobytes() == np.sqrt(want / a.k_t).tobytes()
+
+
+def test_mixer_inverts_the_allocation_and_gives_up_yaw_first(navi):
+    """sitl.control.mixer in plain floats: inside the rotor range the speeds produce the
+    demanded thrust and moments (P A = I); beyond it, roll and pitch are kept and yaw shrinks."""
+    from sitl.control.mixer import Mixer, allocation_matrix
+
+    mixer, alloc = Mixer(navi), allocation_matrix(navi)
+    rng = np.random.default_rng(3)
+    hover = 4.0 * navi.k_t * navi.hover_speed**2
+    for _ in range(500):
+        demand = np.array([hover * rng.uniform(0.8, 1.2), *rng.normal(0.0, 0.01, 3)])
+        omega = mixer.rotor_speeds(demand[0], demand[1:])
+        if np.all((omega > navi.omega_min) & (omega < navi.omega_max)):
+            assert np.allclose(alloc @ (navi.k_t * omega**2), demand, rtol=0, atol=1e-9)
+    big_yaw = np.array([0.0, 0.0, 50.0])
+    got = alloc @ (navi.k_t * mixer.rotor_speeds(hover, big_yaw) ** 2)
+    assert got[0] == pytest.approx(hover, rel=1e-9) and abs(got[1]) < 1e-9 and abs(got[2]) < 1e-9
+    assert 0.0 < got[3] < 50.0

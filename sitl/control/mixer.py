@@ -27,6 +27,7 @@ class Mixer:
     def __init__(self, vehicle: Vehicle):
         self.allocation = allocation_matrix(vehicle)
         self.inverse = np.linalg.inv(self.allocation)
+        self._rows = tuple(tuple(r) for r in self.inverse.tolist())
         self._yaw_column = self.inverse[:, 3].tolist()
         self.k_t = vehicle.k_t
         self.f_min = vehicle.k_t * vehicle.omega_min**2
@@ -36,8 +37,9 @@ class Mixer:
         """Rotor speed commands (rad/s) for collective thrust (N) and body moment (N·m, FRD)."""
         # Four numbers: Python floats cost a fraction of numpy's per-call overhead, and give
         # the same values (the same IEEE operations in the same order).
-        f_base = (self.inverse @ np.array([thrust, moment[0], moment[1], 0.0])).tolist()
-        m_z = float(moment[2])
+        t, m_x, m_y, m_z = float(thrust), float(moment[0]), float(moment[1]), float(moment[2])
+        # P [T, M_x, M_y, 0] as numpy's matrix-vector product adds it, (a + c) + (b + d)
+        f_base = [(a * t + c * m_y) + (b * m_x + d * 0.0) for a, b, c, d in self._rows]
         f_yaw = [c * m_z for c in self._yaw_column]
         f = [fb + fy for fb, fy in zip(f_base, f_yaw, strict=True)]
         lo, hi = self.f_min, self.f_max
