@@ -43,7 +43,11 @@ class AltitudeHold:
         h_ddot = 0.0 if self._last_climb is None else (h_dot - self._last_climb) / dt
         self._last_climb = h_dot
         climb_sp = self.outer.update(self.height_sp - h, -h_dot, dt)
-        climb_sp = min(max(climb_sp, -self.g.max_climb_rate), self.g.max_climb_rate)
+        top = self.g.max_climb_rate
+        if -top > climb_sp:  # min(max(climb_sp, -top), top), as comparisons
+            climb_sp = -top
+        if top < climb_sp:
+            climb_sp = top
         accel_up = self.inner.update(climb_sp - h_dot, -h_ddot, dt)
         c0 = self.g.min_tilt_cos
         gain = 1.0 / tilt_cos if tilt_cos >= c0 else max(tilt_cos, 0.0) / (c0 * c0)

@@ -20,8 +20,16 @@ class Pid:
     integral: float = 0.0
 
     def update(self, error: float, error_rate: float, dt: float) -> float:
-        self.integral = min(max(self.integral + error * dt, -self.i_limit), self.i_limit)
-        return self.kp * error + self.ki * self.integral + self.kd * error_rate
+        # min(max(v, -lim), lim) as comparisons (the same value in every case, NaN and signed
+        # zeros included: each keeps v unless the bound is strictly beyond it)
+        v = self.integral + error * dt
+        lim = self.i_limit
+        if -lim > v:
+            v = -lim
+        if lim < v:
+            v = lim
+        self.integral = v
+        return self.kp * error + self.ki * v + self.kd * error_rate
 
     def reset(self) -> None:
         self.integral = 0.0
