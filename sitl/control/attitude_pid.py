@@ -39,10 +39,14 @@ class AttitudePid:
         self._inertia = self.inertia_diag.tolist()
 
     def update(self, roll_sp, pitch_sp, yaw_rate_sp, euler, rates, dt) -> np.ndarray:
+        return np.array(self.moment(roll_sp, pitch_sp, yaw_rate_sp, euler, rates, dt))
+
+    def moment(self, roll_sp, pitch_sp, yaw_rate_sp, euler, rates, dt) -> tuple:
+        """:meth:`update`'s moment as three floats (for a caller that reads them one by one)."""
         roll, pitch, _ = euler
         p, q, r = rates
         ax = self.roll.update(wrap_pi(roll_sp - roll), -p, dt)
         ay = self.pitch.update(wrap_pi(pitch_sp - pitch), -q, dt)
         az = self.yaw_rate.update(yaw_rate_sp - r, 0.0, dt)
         i_x, i_y, i_z = self._inertia
-        return np.array([i_x * ax, i_y * ay, i_z * az])
+        return i_x * ax, i_y * ay, i_z * az

@@ -60,7 +60,7 @@ class Autopilot:
             y = sim.y.tolist()
             q = y[6:10]
             euler = euler_from_quat(q)
-            moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, y[10:13], self.dt)
+            moment = self.attitude.moment(sp.roll, sp.pitch, sp.yaw_rate, euler, y[10:13], self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # cos φ cos θ = R_zz
             thrust = self.altitude.update(y[2], _vertical_velocity(q, y[3:6]), tilt_cos, self.dt)
         elif sp.mode == "position":
