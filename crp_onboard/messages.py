@@ -45,6 +45,8 @@ class Phase(IntEnum):
     REORIENT_UPRIGHT = 4
     RECOVERED = 5
     ABORTED = 6
+    HANDBACK = 7  # after RECOVERED: flying to the hold point off the wall (crp_onboard.handback)
+    HELD = 8  # handed back: the autopilot flies the policy's mode
 
 
 # between a detection and the end of its recovery
@@ -148,10 +150,49 @@ class PhaseChange:
 
 @dataclass(frozen=True)
 class ModeRequest:
-    """Ask the autopilot for a flight mode: ``offboard`` at detection, ``hold`` at the end."""
+    """Ask the autopilot for a flight mode: ``offboard`` at detection (attitude setpoints: PX4
+    Offboard, ArduCopter GUIDED_NOGPS), ``guided`` for the hand-back's position setpoints (PX4
+    Offboard, ArduCopter GUIDED), then the policy's: ``hold`` or ``position`` (PX4 Hold or
+    Position; ArduCopter the mode flown before or its fallback), ``land``, ``rtl``, ``resume``
+    (the mode flown before the collision)."""
 
     time_usec: int
-    mode: str  # "offboard", "hold" or "position"
+    mode: str  # "offboard", "guided", "hold", "position", "land", "rtl" or "resume"
+
+
+@dataclass(frozen=True)
+class PositionEstimate:
+    """The autopilot's position estimate (LOCAL_POSITION_NED): m and m/s NED from its local
+    origin, at ``time_usec`` (its ``time_boot_ms`` in µs, the IMU's clock)."""
+
+    time_usec: int
+    position: np.ndarray
+    velocity: np.ndarray
+
+
+@dataclass(frozen=True)
+class PositionSetpoint:
+    """What SET_POSITION_TARGET_LOCAL_NED carries for the hand-back: a position (m NED, from the
+    autopilot's local origin) and a heading (rad)."""
+
+    time_usec: int
+    position: np.ndarray
+    yaw: float
+
+
+@dataclass(frozen=True)
+class CollisionReport:
+    """One collision, for the ground station, sent when its recovery ends (the CRP_COLLISION
+    message and a STATUSTEXT). Position and hold point are NaN without a valid estimate."""
+
+    time_usec: int  # when the recovery ended (the sample that reports it)
+    detect_usec: int  # t_D
+    position: np.ndarray  # p_C: the position estimate at t_D, m NED
+    wall_normal: np.ndarray  # ê_N (5.3), horizontal unit vector, NED
+    cri: float  # the CRI (NaN: not characterized)
+    outcome: Phase  # RECOVERED or ABORTED
+    hold: np.ndarray  # the hold point, m NED
+    policy: str  # what the autopilot flies after the hand-back
 
 
 @dataclass

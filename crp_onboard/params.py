@@ -1,10 +1,10 @@
 """Pipeline parameters: dataclasses with the thesis's values as defaults, and their loader.
 
 ``params/pipeline.toml`` holds them (sections ``identification``, ``characterization``,
-``reorientation``, ``vehicle`` and ``fuzzy``). Loading checks every key: an unknown key, a wrong
-type or a value out of range raises :class:`PipelineParamError` naming the file, the key, the
-value and what is allowed (every problem of the file at once), and nothing is loaded. The
-validator is ``crp_onboard.paramspec``, the one the simulator's files use too.
+``reorientation``, ``handback``, ``vehicle`` and ``fuzzy``). Loading checks every key: an
+unknown key, a wrong type or a value out of range raises :class:`PipelineParamError` naming the
+file, the key, the value and what is allowed (every problem of the file at once), and nothing is
+loaded. The validator is ``crp_onboard.paramspec``, the one the simulator's files use too.
 """
 
 from __future__ import annotations
@@ -93,6 +93,22 @@ class ReorientationParams:
 
 
 @dataclass
+class HandbackParams:
+    """The hand-back after a recovery (crp_onboard.handback): where the autopilot takes over."""
+
+    hold_distance: float = 0.15  # m off the contact point along ê_N (0: hand back where it is)
+    reach: float = 0.32  # m, the bumpers' horizontal extent from the CM, level (tilt margin)
+    policy: str = "hold"  # after the hand-back: "hold", "land", "rtl" or "resume" (the mode
+    # flown before the collision, a mission included)
+    arrive_tolerance: float = 0.05  # m from the hold point: arrived
+    arrive_speed: float = 0.2  # m/s: and slower than this
+    handback_timeout: float = 5.0  # s flying to the hold point before handing back anyway
+    position_timeout: float = 0.2  # s: a LOCAL_POSITION_NED older than this is not valid
+    fallback_tilt: float = 0.25  # rad toward ê_N while short of hold_distance (IMU-only)
+    fallback_timeout: float = 1.5  # s of the IMU-only fallback before handing back anyway
+
+
+@dataclass
 class VehicleParams:
     """Vehicle-state gating and stream health (crp_onboard.vehicle_state, .stream_health)."""
 
@@ -112,6 +128,7 @@ class PipelineParams:
     characterization: CharacterizationParams = field(default_factory=CharacterizationParams)
     reorientation: ReorientationParams = field(default_factory=ReorientationParams)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
+    handback: HandbackParams = field(default_factory=HandbackParams)
     fuzzy: dict = field(default_factory=dict)  # the Mamdani system, see crp_onboard.fuzzy
     source: str = ""
 
@@ -173,6 +190,15 @@ SPEC: dict[str, Field] = {
     "away_tilt": _num(0.0, 0.8, "rad"),
     "away_contact_g": _num(0.05, 5.0, "g"),
     "away_rebound": _num(0.0, 1.0),
+    "hold_distance": _num(0.0, 5.0, "m"),
+    "reach": _num(0.0, 3.0, "m"),
+    "policy": _one_of("hold", "land", "rtl", "resume"),
+    "arrive_tolerance": _num(0.01, 2.0, "m"),
+    "arrive_speed": _num(0.01, 5.0, "m/s"),
+    "handback_timeout": _num(0.5, 120.0, "s"),
+    "position_timeout": _num(0.01, 5.0, "s"),
+    "fallback_tilt": _num(0.0, 0.5, "rad"),
+    "fallback_timeout": _num(0.1, 10.0, "s"),
     "require_armed": Field("bool"),
     "require_in_air": Field("bool"),
     "arm_delay": _num(0.0, 30.0, "s"),
@@ -187,6 +213,7 @@ _SECTIONS = {
     "characterization": CharacterizationParams,
     "reorientation": ReorientationParams,
     "vehicle": VehicleParams,
+    "handback": HandbackParams,
 }
 
 

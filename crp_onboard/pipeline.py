@@ -24,15 +24,19 @@ from crp_onboard import topics
 from crp_onboard.bus import Bus
 from crp_onboard.characterization import CollisionCharacterization
 from crp_onboard.fuzzy import from_dict
+from crp_onboard.handback import HandBack
 from crp_onboard.identification import CollisionIdentification
 from crp_onboard.messages import (
     FINISHED,
     AttitudeSetpoint,
     Characterized,
     CollisionDetected,
+    CollisionReport,
     DetectionFlag,
     ModeRequest,
     PhaseChange,
+    PositionEstimate,
+    PositionSetpoint,
     Sample,
     Status,
 )
@@ -50,10 +54,14 @@ class StepOutput:
     modes: list[ModeRequest] = field(default_factory=list)
     detected: CollisionDetected | None = None
     characterized: Characterized | None = None
+    position_setpoint: PositionSetpoint | None = None  # the hand-back's hold point
+    report: CollisionReport | None = None  # a collision's report, at its recovery's end
 
 
 class Pipeline:
-    """Identification → Characterization → Re-orientation, each a node on one :class:`Bus`."""
+    """Identification → Characterization → Re-orientation → Hand-back, each a node on one
+    :class:`Bus`. The autopilot's position estimate comes in apart (:meth:`position`): only the
+    hand-back uses it."""
 
     def __init__(self, params: PipelineParams | None = None, keep_log: bool = False):
         self.params = params if params is not None else load_params()
@@ -73,6 +81,8 @@ class Pipeline:
             self.bus, p.reorientation, characterization=p.characterization.enabled,
             imu_position=p.identification.imu_position,
         )  # fmt: skip
+        self.handback = HandBack(self.bus, p.handback, p.reorientation,
+                                 imu_position=p.identification.imu_position)  # fmt: skip
         self.bus.subscribe(topics.RECOVERED, self.identification.clear)
         self.status = Status()
         # What one step returns is collected as the pipeline's own subscriptions, in bus order.
@@ -83,6 +93,8 @@ class Pipeline:
         self.bus.subscribe(topics.COLLISION_DETECTED, self._on_detected)
         self.bus.subscribe(topics.CHARACTERIZED, self._on_characterized)
         self.bus.subscribe(topics.DETECTION_FLAG, self._on_flag)
+        self.bus.subscribe(topics.POSITION_SETPOINT, self._on_position_setpoint)
+        self.bus.subscribe(topics.COLLISION_REPORT, self._on_report)
 
     @property
     def hover_thrust(self) -> float:
@@ -97,7 +109,14 @@ class Pipeline:
         self.reorientation.p.hover_thrust = value
 
     def _on_setpoint(self, m: AttitudeSetpoint) -> None:
-        self._out.setpoint = m
+        if m.recovery or not self.handback.active:  # the hand-back's replace the benign stream
+            self._out.setpoint = m
+
+    def _on_position_setpoint(self, m: PositionSetpoint) -> None:
+        self._out.position_setpoint = m
+
+    def _on_report(self, m: CollisionReport) -> None:
+        self._out.report = m
 
     def _on_phase(self, m: PhaseChange) -> None:
         self._out.phases.append(m)
@@ -116,11 +135,19 @@ class Pipeline:
     def _on_flag(self, m: DetectionFlag) -> None:
         self.status.collision = m.collision
 
+    def position(self, m: PositionEstimate) -> None:
+        """The autopilot's position estimate (LOCAL_POSITION_NED), whenever one arrives; nothing
+        is sent on it (the hand-back reads the newest on its samples)."""
+        self.bus.publish(topics.POSITION, m)
+        self.bus.spin()
+
     def step(self, sample: Sample, abort: str | None = None) -> StepOutput:
         """Run every node on one sample; returns what it produced, in bus order. ``abort``
-        (a reason) ends a recovery under way first: the vehicle can no longer be commanded."""
+        (a reason) ends a recovery or hand-back under way first: the vehicle can no longer be
+        commanded."""
         if abort is not None:
             self.reorientation.abort(sample.time_usec, abort)
+            self.handback.abort(sample.time_usec, abort)
         self.bus.publish(topics.SAMPLE, sample)
         if self.detection_armed:
             self.bus.publish(topics.DETECTION_SAMPLE, sample)
@@ -131,6 +158,8 @@ class Pipeline:
         st = self.status
         st.time_usec = sample.time_usec
         st.phase = self.reorientation.phase
+        if self.handback.phase is not None:  # after RECOVERED: HANDBACK, then HELD
+            st.phase = self.handback.phase
         out.status = Status(st.time_usec, st.collision, st.cri, st.wall_normal.copy(), st.phase)
         if st.phase in FINISHED and out.phases:
             # The collision is over: the next status starts clean (the phase says how it ended).

@@ -18,8 +18,8 @@ phase 3 hands to the rate controller.
 Completion (ours, after Dicker's recovery simulation, see ../shared/thesis-notes.md): stage 1
 ends when the thrust axis is within ``stage1_tolerance`` of f; stage 2 ends (recovered) when the
 tilt has stayed within ``upright_tolerance`` and every body rate below ``rate_tolerance`` for
-``settle_time``; then
-control goes back to the autopilot's position hold. If recovery has not completed
+``settle_time``; then the hand-back (``crp_onboard.handback``) gives control back to the
+autopilot at a hold point off the wall. If recovery has not completed
 ``timeout`` s after t_D the pipeline aborts and hands back all the same (the thesis counts a
 recovery not done within 3 s as failed). Without characterization (the thesis's comparison)
 stage 1 is skipped and stage 2 starts at detection.
@@ -272,6 +272,7 @@ class ReorientationControl:
             self._finish(t, Phase.ABORTED, text, severity=2)
 
     def _finish(self, t: int, phase: Phase, text: str, severity: int = 6) -> None:
+        # which mode the autopilot flies next, and where, is the hand-back's
+        # (crp_onboard.handback), on ``recovered``
         self._enter(t, phase, text, severity)
-        self.bus.publish(topics.MODE, ModeRequest(t, self.p.handback_mode))
         self.bus.publish(topics.RECOVERED, phase)

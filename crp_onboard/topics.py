@@ -15,10 +15,13 @@ from crp_onboard.messages import (
     AttitudeSetpoint,
     Characterized,
     CollisionDetected,
+    CollisionReport,
     DetectionFlag,
     ModeRequest,
     Phase,
     PhaseChange,
+    PositionEstimate,
+    PositionSetpoint,
     Sample,
 )
 
@@ -63,6 +66,15 @@ MODE: Topic[ModeRequest] = Topic(
 RECOVERED: Topic[Phase] = Topic(
     "recovered", Phase, "how a recovery ended (RECOVERED or ABORTED): detection re-arms"
 )
+POSITION: Topic[PositionEstimate] = Topic(
+    "position", PositionEstimate, "the autopilot's position estimate (LOCAL_POSITION_NED), NED"
+)
+POSITION_SETPOINT: Topic[PositionSetpoint] = Topic(
+    "position_setpoint", PositionSetpoint, "the hand-back's hold point to fly (NED, heading)"
+)
+COLLISION_REPORT: Topic[CollisionReport] = Topic(
+    "collision_report", CollisionReport, "a collision for the ground station, once, at its end"
+)
 
 TOPICS: tuple[Topic, ...] = (
     SAMPLE,
@@ -74,4 +86,7 @@ TOPICS: tuple[Topic, ...] = (
     PHASE,
     MODE,
     RECOVERED,
+    POSITION,
+    POSITION_SETPOINT,
+    COLLISION_REPORT,
 )

@@ -14,15 +14,16 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from bridge.companion.intake import SampleIntake
 from bridge.companion.modes import ModeHandshake
 from bridge.companion.parameters import ParameterReader
-from bridge.companion.publisher import Publisher
+from bridge.companion.publisher import Publisher, report_text
 from bridge.dialect import load as load_dialect
 from bridge.statustext import StatusTextSender
-from crp_onboard.messages import RECOVERING, AttitudeSetpoint, Sample
+from crp_onboard.messages import RECOVERING, AttitudeSetpoint, PositionEstimate, Sample
 from crp_onboard.params import PipelineParams
 from crp_onboard.pipeline import Pipeline, StepOutput
 from crp_onboard.stream_health import WRONG_SOURCE, StreamHealth
@@ -34,6 +35,7 @@ INPUT_STREAMS = (
     (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, SAMPLE_INTERVAL_US),
     (mavlink.MAVLINK_MSG_ID_ATTITUDE, SAMPLE_INTERVAL_US),
     (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000),  # the landed state, 5 Hz
+    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000),  # the hand-back's hold point, 50 Hz
 )
 _SAMPLES = frozenset({"HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE"})
 # the vehicle can no longer be commanded through a recovery
@@ -112,6 +114,7 @@ class OnboardCore:
             "SYS_STATUS": self._sys_status,
             "COMMAND_ACK": self.modes.ack,
             "PARAM_VALUE": self._param_value,
+            "LOCAL_POSITION_NED": self._local_position,
         }
         self.wanted_ids.update(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in self._dispatch)
 
@@ -174,6 +177,13 @@ class OnboardCore:
     def intake_attitude(self, msg) -> list:
         return self._samples(self.intake.attitude(msg))
 
+    def _local_position(self, m) -> None:
+        """The autopilot's position estimate, for the hand-back's hold point (PX4 and ArduPilot
+        send LOCAL_POSITION_NED only while their estimate is valid)."""
+        self.pipeline.position(PositionEstimate(
+            int(m.time_boot_ms) * 1000, np.array([m.x, m.y, m.z], dtype=float),
+            np.array([m.vx, m.vy, m.vz], dtype=float)))  # fmt: skip
+
     def _sys_status(self, m) -> None:
         self.vehicle.sys_status(m.onboard_control_sensors_present,
                                 m.onboard_control_sensors_enabled,
@@ -233,7 +243,8 @@ class OnboardCore:
         self.pipeline.detection_armed = reason is None
         v = self.vehicle
         abort = None
-        if self.recovering and (v.armed is False or v.landed_state in _GROUNDED):
+        busy = self.recovering or self.pipeline.handback.active
+        if busy and (v.armed is False or v.landed_state in _GROUNDED):
             abort = "CRP: aborted, vehicle " + ("disarmed" if v.armed is False else "landed")
         self.stream.samples_used += 1
         out += self.parameters.retry(t)
@@ -279,6 +290,12 @@ class OnboardCore:
             if sp.recovery and tl.first_recovery_setpoint_usec is None:
                 tl.first_recovery_setpoint_usec = t
             out.append(self.publisher.setpoint(sp, t, self.target))
+        if o.position_setpoint is not None and commanding:
+            out.append(self.publisher.position_target(o.position_setpoint, t, self.target))
+        if o.report is not None:
+            tl.events.append((t, report_text(o.report)))
+            out.extend(self.texts.messages(5, report_text(o.report)))  # MAV_SEVERITY_NOTICE
+            out.append(self.publisher.collision(o.report))
         # The mode request goes after the setpoint of the same sample: PX4 enters offboard only
         # with a live setpoint stream, and this one may be the first.
         for m in o.modes:

@@ -10,7 +10,10 @@ mirrors and SET_ATTITUDE_TARGET, as MAVLink messages addressed to the autopilot.
   together would make one sample in twenty three messages heavier, and the change of flag or
   phase comes with a detection or a phase change, the heaviest samples already;
 * SET_ATTITUDE_TARGET: the attitude quaternion (FRD → NED, as MAVLink's ``q``) and normalized
-  thrust, or body rates (rad/s, FRD) when the setpoint has no attitude.
+  thrust, or body rates (rad/s, FRD) when the setpoint has no attitude;
+* SET_POSITION_TARGET_LOCAL_NED: the hand-back's hold point (MAV_FRAME_LOCAL_NED, position and
+  yaw only), as PX4's Offboard and ArduCopter's GUIDED fly it;
+* a collision's report: CRP_COLLISION (crp dialect) and a STATUSTEXT saying the same.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from crp_onboard.messages import AttitudeSetpoint, Status
+from crp_onboard.messages import AttitudeSetpoint, CollisionReport, PositionSetpoint, Status
 
 HEARTBEAT_INTERVAL_US = 1_000_000
 MIRROR_INTERVAL_US = 100_000
@@ -27,6 +30,14 @@ IGNORE_RATES = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
                 | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
                 | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)  # fmt: skip
 IGNORE_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+# SET_POSITION_TARGET_LOCAL_NED type_mask: position and yaw only
+POSITION_AND_YAW = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+                    | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                    | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                    | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)  # fmt: skip
 _LEVEL = (1.0, 0.0, 0.0, 0.0)
 _NO_RATES = (0.0, 0.0, 0.0)
 
@@ -82,3 +93,50 @@ class Publisher:
             q.tolist() if isinstance(q, np.ndarray) else [float(c) for c in q],
             *(rates.tolist() if isinstance(rates, np.ndarray) else map(float, rates)),
             float(sp.thrust))  # fmt: skip
+
+    def position_target(self, sp: PositionSetpoint, t_usec: int, target: tuple[int, int]):
+        """SET_POSITION_TARGET_LOCAL_NED (position m NED and yaw rad) for ``target``."""
+        x, y, z = (float(c) for c in sp.position)
+        return self.mav.set_position_target_local_ned_encode(
+            (t_usec // 1000) & 0xFFFFFFFF,
+            target[0],
+            target[1],
+            mavlink.MAV_FRAME_LOCAL_NED,
+            POSITION_AND_YAW,
+            x,
+            y,
+            z,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            float(sp.yaw),
+            0.0,
+        )
+
+    def collision(self, r: CollisionReport):
+        """CRP_COLLISION: the collision's report."""
+        return self.mav.crp_collision_encode(
+            r.detect_usec,
+            [float(c) for c in r.position],
+            [float(c) for c in r.wall_normal],
+            float(r.cri),
+            [float(c) for c in r.hold],
+            int(r.outcome),
+        )
+
+
+def report_text(r: CollisionReport) -> str:
+    """The report as a STATUSTEXT (chunked if long): time, position, wall normal, CRI, hold."""
+    p, e, h = r.position, r.wall_normal, r.hold
+    where = (f"N {p[0]:+.2f} E {p[1]:+.2f} D {p[2]:+.2f} m" if np.all(np.isfinite(p))
+             else "no position estimate")  # fmt: skip
+    held = (f"hold N {h[0]:+.2f} E {h[1]:+.2f} D {h[2]:+.2f}" if np.all(np.isfinite(h))
+            else "no hold point")  # fmt: skip
+    how = "recovered" if r.outcome == 5 else "aborted"
+    return (
+        f"CRP: collision at {r.detect_usec * 1e-6:.3f} s, {where}, wall e_N "
+        f"{e[0]:+.2f} {e[1]:+.2f}, CRI {r.cri:+.2f}, {how}, {held}, then {r.policy}"
+    )

@@ -13,6 +13,9 @@ any number of workers. Both campaigns sense as §5.5.1 does (the accelerometer a
 * **full** (§5.6.2): the same collisions flown by the SITL with the onboard process in this
   process (``sitl.studies.flight``, in-process link), with or without characterization, no ground
   ("infinite height"); a trial fails if the pipeline has not completed within 3 s of first contact.
+  A successful trial flies on ``HANDBACK_WATCH`` s past the hand-back (``crp_onboard.handback``:
+  the autopilot flying the hold point, then holding): how far off the wall it is then, and
+  whether it touched the wall again after the recovery.
 
 Trials that never touch the wall are counted and left out of the statistics, as the thesis does.
 Trials run in worker processes (``jobs``), or on a Dask cluster given its scheduler address
@@ -28,6 +31,8 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from crp_onboard.messages import FINISHED, Phase
+
+HANDED_BACK = (Phase.HANDBACK, Phase.HELD)  # the phases after "recovered" (crp_onboard.handback)
 from sitl.runner import Workers, run_map
 
 TABLE_5_2 = {"roll": (-15.0, 15.0), "pitch": (-45.0, 45.0), "yaw": (-45.0, 45.0),
@@ -43,6 +48,10 @@ KINDS = ("phase", "full")
 # flight code observes (gated: learning, unable to flag) this long of the starting state's IMU
 # samples first, each with its own noise draw (sitl.studies.flight.fly's ``warmup``)
 WARMUP = 2.0  # s
+# How long a successful trial flies on after the hand-back starts (issue 24: ≥ 2 s), and how far
+# from the wall (m, its nearest bumper) it must be then to count as "off the wall"
+HANDBACK_WATCH = 2.0  # s
+OFF_WALL = 0.10  # m
 
 
 @dataclass(frozen=True)
@@ -203,16 +212,26 @@ def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None)
 
         controllers = replace(load_controllers(), airmode=bool(t.airmode))
 
+    # after the recovery: when the hand-back started (s), the nearest the vehicle came to the
+    # wall since (m, its bumpers' clearance), and that clearance now
+    after = {"handback": math.nan, "min_gap": math.inf, "gap": math.nan}
+
     def done(f) -> bool:
         if math.isnan(f.first_contact):
             return f.t[-1] > 1.0  # no contact within 1 s: this trial does not collide
         last = f.status[-1] if f.status else None
-        return (last is not None and last.phase in FINISHED) or (
+        if last is not None and last.phase in HANDED_BACK and math.isnan(after["handback"]):
+            after["handback"] = last.time_usec * 1e-6
+        if math.isfinite(after["handback"]):
+            gap = -float(f.server.sim.contact_state()[:, :, 0].max())  # δ > 0: inside
+            after["gap"], after["min_gap"] = gap, min(after["min_gap"], gap)
+            return f.t[-1] >= after["handback"] + HANDBACK_WATCH - 1e-9
+        return (last is not None and last.phase == Phase.ABORTED) or (
             f.t[-1] > f.first_contact + RECOVERY_LIMIT + 0.05
         )
 
-    f = fly(sitl_sc, RECOVERY_LIMIT + 1.5, companion="inprocess", seed=t.noise_seed,
-            noise=t.noise, params=params, ground=False, until=done,
+    f = fly(sitl_sc, RECOVERY_LIMIT + HANDBACK_WATCH + 1.5, companion="inprocess",
+            seed=t.noise_seed, noise=t.noise, params=params, ground=False, until=done,
             controllers=controllers, warmup=WARMUP, companion_hook=companion_hook)  # fmt: skip
     row = asdict(t) | {"zeta_deg": sc.zeta_deg, "collided": not math.isnan(f.first_contact)}
     if not row["collided"]:
@@ -240,6 +259,19 @@ def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None)
         "drift_away_from_wall": float(moved @ e_n) if success else math.nan,
         "height_loss": float(moved[2]) if success else math.nan,  # NED: > 0 fell
     }
+    if success:
+        watched = f.t[-1] - after["handback"]
+        row |= {
+            "handback_time": after["handback"] - t_c,  # s after first contact
+            # the wall clearance of the nearest bumper HANDBACK_WATCH s after the hand-back
+            # started (NaN if the flight did not last that long) and the least since then
+            "wall_gap_after_handback": after["gap"] if watched >= HANDBACK_WATCH - 1e-9
+            else math.nan,
+            "min_wall_gap_after_handback": after["min_gap"],
+            "mode_after_handback": f.mode[-1],
+            # contacts that began after the recovery completed: the wall hit again
+            "second_contact": any(c.t_start > t_end for c in f.server.sim.contacts),
+        }  # fmt: skip
     return row
 
 
@@ -313,4 +345,14 @@ def summarize(rows: list[dict]) -> dict:
     away = [r["drift_away_from_wall"] for r in ok]
     out["min_drift_away_from_wall_m"] = float(min(away)) if away else math.nan
     out["median_height_loss_m"] = _median(r["height_loss"] for r in ok)
+    # after the hand-back (crp_onboard.handback): the share of successful recoveries at least
+    # OFF_WALL from the wall HANDBACK_WATCH s after it, and the trials that hit the wall again
+    gaps = [r.get("wall_gap_after_handback", math.nan) for r in ok]
+    out["off_wall_after_handback_rate"] = (
+        sum(g >= OFF_WALL for g in gaps if math.isfinite(g)) / len(ok) if ok else math.nan
+    )
+    out["median_wall_gap_after_handback_m"] = _median(gaps)
+    least = [r["min_wall_gap_after_handback"] for r in ok if "min_wall_gap_after_handback" in r]
+    out["min_wall_gap_after_handback_m"] = float(min(least)) if least else math.nan
+    out["second_contact_trials"] = sum(bool(r.get("second_contact")) for r in ok)
     return out
