@@ -402,7 +402,7 @@ def test_cache_key_follows_the_xml_content(tmp_path: Path, monkeypatch: pytest.M
     text = XML.read_text(encoding="utf-8")
     marker = '<entry value="6" name="CRP_PHASE_ABORTED">'
     assert marker in text
-    extra = '<entry value="7" name="CRP_PHASE_TESTING"><description>t</description></entry>'
+    extra = '<entry value="99" name="CRP_PHASE_TESTING"><description>t</description></entry>'
     edited.write_text(text.replace(marker, extra + marker), encoding="utf-8")
 
     monkeypatch.setattr(dialect, "XML", same)
@@ -422,7 +422,7 @@ def test_load_builds_a_new_module_for_an_edited_xml(
     edited = tmp_path / "crp.xml"
     text = XML.read_text(encoding="utf-8")
     marker = '<entry value="6" name="CRP_PHASE_ABORTED">'
-    extra = '<entry value="7" name="CRP_PHASE_TESTING"><description>t</description></entry>'
+    extra = '<entry value="99" name="CRP_PHASE_TESTING"><description>t</description></entry>'
     edited.write_text(text.replace(marker, extra + marker), encoding="utf-8")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     monkeypatch.setattr(dialect, "XML", edited)
@@ -432,7 +432,7 @@ def test_load_builds_a_new_module_for_an_edited_xml(
     module = dialect.load.__wrapped__()  # past functools.cache, which holds the real one
     assert Path(module.__file__).parent == dialect._cache_dir()
     assert dialect.built_is_current(Path(module.__file__))  # it records the edited XML's hash
-    assert module.CRP_PHASE_TESTING == 7
+    assert module.CRP_PHASE_TESTING == 99
     assert not hasattr(loaded, "CRP_PHASE_TESTING")
     assert Path(loaded.__file__).parent.name != dialect._cache_dir().name
 
