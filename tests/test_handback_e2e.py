@@ -1,0 +1,93 @@
+"""End to end, as a user flies it: MAVSDK on the SITL's offboard-API link, ``crp onboard`` as a
+separate process on its own port, and a mission whose last leg crosses the wall. After the
+collision the companion recovers, hands back at a hold point off the wall and the vehicle stays
+there in Hold: the mission is not resumed into the wall, and the ground station is told.
+
+Waiting is on the simulated clock and on the vehicle's state, with generous wall-clock
+time-outs (a loaded machine runs the real-time SITL late).
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+pytest.importorskip("mavsdk.asyncio", reason="MAVSDK 4 is in the test extra")
+from mavsdk.asyncio import Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+
+from sitl.server.px4 import Mode
+from tests.sitl_harness import onboard_process, running_sitl
+from tests.test_onboard_e2e import _patient_params
+from tests.test_sitl_px4_mavsdk import connect, first, latlon, sdk_config
+
+NAN = float("nan")
+WALL_LEG = [(0.0, 0.0, 2.0, 1.0), (0.5, 0.5, 2.0, 1.0), (2.5, 0.5, 2.0, 1.0)]  # N, E, up, m/s
+
+
+def _clearance(server) -> float:
+    """The nearest bumper's distance from the wall (m)."""
+    return -float(server.sim.contact_state()[:, :, 0].max())
+
+
+async def _until(cond, timeout: float, what: str) -> None:
+    """Poll ``cond()`` every 50 ms of wall time until it holds (fails after ``timeout`` s)."""
+    for _ in range(int(timeout / 0.05)):
+        if cond():
+            return
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_mission_into_the_wall_ends_held_off_it_not_resumed_and_reported(tmp_path):
+    params = _patient_params(tmp_path)
+    with running_sitl("ground", duration=300.0, noise=False, links=2) as (server, urls):
+        api, companion = urls
+        with onboard_process(companion, "--params", params):
+            async with Mavsdk(sdk_config()) as sdk:
+                drone = await connect(sdk, api)
+                telemetry, action = TelemetryAsync(drone), ActionAsync(drone)
+                mission = MissionAsync(drone)
+                texts: list[str] = []
+
+                async def collect():
+                    async for status in telemetry.subscribe_status_text():
+                        texts.append(status.text)
+
+                collector = asyncio.create_task(collect())
+                await first(telemetry.subscribe_health_all_ok(), bool)
+                items = []
+                for north, east, up, speed in WALL_LEG:
+                    lat, lon = latlon(north, east)
+                    items.append(MissionItem(lat, lon, up, speed, True, NAN, NAN,
+                                             MissionItem.CameraAction.NONE, NAN, NAN, 0.2, NAN,
+                                             NAN, MissionItem.VehicleAction.NONE))  # fmt: skip
+                await mission.set_return_to_launch_after_mission(False)
+                await mission.upload_mission(MissionPlan(items))
+                await action.arm()
+                await mission.start_mission()
+                await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.MISSION)
+                await _until(lambda: server.sim.contacts, 120.0, "the wall leg's contact")
+                hit = server.sim.contacts[0]
+                # the companion took over (Offboard), recovered, flew the hold point and handed
+                # back in Hold
+                await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD,
+                            30.0)  # fmt: skip
+                await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD,
+                            60.0)  # fmt: skip
+                t_held = server.sim.t
+                await _until(lambda: server.sim.t >= t_held + 3.0, 60.0, "3 s held")
+                await _until(lambda: any("CRP: collision at" in t for t in texts), 10.0,
+                             "the collision's report")  # fmt: skip
+                collector.cancel()
+                assert server.cmd.mode == Mode.HOLD  # not resumed: the mission's leg is not flown
+                assert not await mission.is_mission_finished()
+                assert _clearance(server) >= 0.10
+                again = [c for c in server.sim.contacts if c.t_start > hit.t_start + 0.5]
+                assert not again, "the wall was hit again after the recovery"
+    report = next(t for t in texts if "CRP: collision at" in t)
+    assert "wall e_N -1.00" in report and "then hold" in report
