@@ -54,6 +54,8 @@ RECOVERING = frozenset({Phase.IDENTIFIED, Phase.CHARACTERIZED, Phase.REORIENT_TH
                         Phase.REORIENT_UPRIGHT})  # fmt: skip
 # how a recovery ends: upright (RECOVERED) or handed back (ABORTED)
 FINISHED = frozenset({Phase.RECOVERED, Phase.ABORTED})
+# after a RECOVERED (shown for its one sample): the hand-back, then handed back
+HANDED_BACK = frozenset({Phase.HANDBACK, Phase.HELD})
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from crp_onboard.messages import FINISHED, Phase
+from crp_onboard.messages import FINISHED, HANDED_BACK, Phase
 
 CASES = {
     "clean": {},
@@ -38,20 +38,23 @@ def one(trial, faults: dict, seed: int) -> dict:
                       wall_distance=sc.wall_distance, collision=sc)  # fmt: skip
     params = load_params()
 
+    # RECOVERED is one sample's status (the hand-back follows): a lost one is told by the next
+    ended = FINISHED | HANDED_BACK
+
     def done(f) -> bool:
         last = f.status[-1] if f.status else None
-        return (last is not None and last.phase in FINISHED) or f.t[-1] > RECOVERY_LIMIT + 0.5
+        return (last is not None and last.phase in ended) or f.t[-1] > RECOVERY_LIMIT + 0.5
 
     link = dict(faults, seed=seed) if faults else None
     f = fly(ss, RECOVERY_LIMIT + 1.0, companion="inprocess", noise=False, params=params,
             ground=False, until=done, faults=link)  # fmt: skip
     t_c, t_d = f.first_contact, f.detection_time()
-    end = next((m for m in f.status if m.phase in FINISHED), None)
+    end = next((m for m in f.status if m.phase in ended), None)
     return {
         "collided": not math.isnan(t_c),
         "detected": not math.isnan(t_d) and t_d - t_c <= WINDOW,
         "delay_ms": 1e3 * (t_d - t_c) if not math.isnan(t_d) else math.nan,
-        "recovered": end is not None and end.phase == Phase.RECOVERED,
+        "recovered": end is not None and end.phase != Phase.ABORTED,
     }
 
 

@@ -30,9 +30,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from crp_onboard.messages import FINISHED, Phase
-
-HANDED_BACK = (Phase.HANDBACK, Phase.HELD)  # the phases after "recovered" (crp_onboard.handback)
+from crp_onboard.messages import FINISHED, HANDED_BACK, Phase
 from sitl.runner import Workers, run_map
 
 TABLE_5_2 = {"roll": (-15.0, 15.0), "pitch": (-45.0, 45.0), "yaw": (-45.0, 45.0),
