@@ -17,9 +17,10 @@ pytest.importorskip("mavsdk.asyncio", reason="MAVSDK 4 is in the test extra")
 from mavsdk.asyncio import Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
-from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from sitl.server.px4 import Mode
+from sitl.server.server import personality
 from tests.sitl_harness import onboard_process, running_sitl
 from tests.test_onboard_e2e import _patient_params
 from tests.test_sitl_px4_mavsdk import connect, first, latlon, sdk_config
@@ -42,10 +43,20 @@ async def _until(cond, timeout: float, what: str) -> None:
     raise AssertionError(f"timed out waiting for {what}")
 
 
+# the mode the vehicle is held in after the hand-back: PX4 Hold; ArduCopter LOITER (the policy
+# "hold" does not go back to AUTO, which would fly the leg into the wall again)
+HELD_IN = {"px4": (Mode.HOLD, "Hold"), "ardupilot": (Mode.POSCTL, "LOITER")}
+
+
 @pytest.mark.asyncio
-async def test_mavsdk_mission_into_the_wall_ends_held_off_it_not_resumed_and_reported(tmp_path):
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_mavsdk_mission_into_the_wall_ends_held_off_it_not_resumed_and_reported(
+    tmp_path, autopilot
+):
     params = _patient_params(tmp_path)
-    with running_sitl("ground", duration=300.0, noise=False, links=2) as (server, urls):
+    held_in, name = HELD_IN[autopilot]
+    with running_sitl("ground", duration=300.0, noise=False, links=2,
+                      personality=personality(autopilot)) as (server, urls):  # fmt: skip
         api, companion = urls
         with onboard_process(companion, "--params", params):
             async with Mavsdk(sdk_config()) as sdk:
@@ -70,22 +81,21 @@ async def test_mavsdk_mission_into_the_wall_ends_held_off_it_not_resumed_and_rep
                 await mission.upload_mission(MissionPlan(items))
                 await action.arm()
                 await mission.start_mission()
-                await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.MISSION)
+                await _until(lambda: server.cmd.mode == Mode.MISSION, 30.0, "the mission")
                 await _until(lambda: server.sim.contacts, 120.0, "the wall leg's contact")
                 hit = server.sim.contacts[0]
-                # the companion took over (Offboard), recovered, flew the hold point and handed
-                # back in Hold
-                await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD,
-                            30.0)  # fmt: skip
-                await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD,
-                            60.0)  # fmt: skip
+                # the companion takes over (PX4 Offboard, ArduCopter GUIDED_NOGPS), recovers,
+                # flies the hold point (Offboard; GUIDED) and hands back
+                await _until(lambda: server.cmd.mode == Mode.OFFBOARD, 30.0, "the takeover")
+                await _until(lambda: server.cmd.mode == held_in, 60.0, f"{name} after it")
                 t_held = server.sim.t
                 await _until(lambda: server.sim.t >= t_held + 3.0, 60.0, "3 s held")
                 await _until(lambda: any("CRP: collision at" in t for t in texts), 10.0,
                              "the collision's report")  # fmt: skip
                 collector.cancel()
-                assert server.cmd.mode == Mode.HOLD  # not resumed: the mission's leg is not flown
-                assert not await mission.is_mission_finished()
+                # not resumed: the mission's wall leg is not flown again
+                assert server.cmd.mode == held_in
+                assert server.personality.mode_name(server.cmd.mode) == name
                 assert _clearance(server) >= 0.10
                 again = [c for c in server.sim.contacts if c.t_start > hit.t_start + 0.5]
                 assert not again, "the wall was hit again after the recovery"

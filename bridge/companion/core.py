@@ -38,6 +38,8 @@ INPUT_STREAMS = (
     (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000),  # the hand-back's hold point, 50 Hz
 )
 _SAMPLES = frozenset({"HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE"})
+# the same hold point again after (µs): PX4 (Offboard's stream, 50 Hz), ArduCopter (1 Hz)
+POSITION_TARGET_INTERVAL_US = {True: 20_000, False: 1_000_000}
 # the vehicle can no longer be commanded through a recovery
 _GROUNDED = (mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_LANDING)
 # detection switched off for these reasons is routine, said at INFO; any other at WARNING
@@ -104,6 +106,7 @@ class OnboardCore:
         self.publisher = Publisher(self.mav, self.opt.named_value_float)
         self.texts = StatusTextSender(self.mav)  # long texts in MAVLink 2 chunks, whole
         self.detection_off: str | None = "no autopilot HEARTBEAT yet"
+        self._position_sent: tuple | None = None  # (µs, hold point) last sent
         self._new_pipeline()
         self._dispatch = {
             "HEARTBEAT": self._heartbeat,
@@ -250,6 +253,19 @@ class OnboardCore:
         out += self.parameters.retry(t)
         return out + self._on_output(self.pipeline.step(s, abort), s.q)
 
+    def _position_due(self, o: StepOutput, t: int) -> bool:
+        """Whether this sample's hold point goes out: a new one at once; the same again every
+        ``POSITION_TARGET_INTERVAL_US`` of the autopilot's (PX4's Offboard needs a stream;
+        ArduCopter flies a position target until the next, and starts a new leg on each)."""
+        sp = o.position_setpoint
+        key = (*sp.position.tolist(), sp.yaw)
+        interval = POSITION_TARGET_INTERVAL_US[self.vehicle.autopilot is Autopilot.PX4]
+        last = self._position_sent
+        if last is not None and last[1] == key and t - last[0] < interval:
+            return False
+        self._position_sent = (t, key)
+        return True
+
     def _say(self, notices: list[Notice], t: int) -> list:
         out = []
         for n in notices:
@@ -290,7 +306,7 @@ class OnboardCore:
             if sp.recovery and tl.first_recovery_setpoint_usec is None:
                 tl.first_recovery_setpoint_usec = t
             out.append(self.publisher.setpoint(sp, t, self.target))
-        if o.position_setpoint is not None and commanding:
+        if o.position_setpoint is not None and commanding and self._position_due(o, t):
             out.append(self.publisher.position_target(o.position_setpoint, t, self.target))
         if o.report is not None:
             tl.events.append((t, report_text(o.report)))
