@@ -13,18 +13,25 @@ leg into the wall again. This node is the phase after it (CRP_PHASE_HANDBACK):
 
       p_C  = the estimate at t_D                 (the CM at the contact)
       off  = (p − p_C) · ê_N                     (how far it is off the contact already, m)
-      m_ζ  = reach (1 − √(1 − (ê_N · b_z)²))     (b_z: the body z axis at t_D, NED)
-      hold = p + max(0, d + m_ζ − off) ê_N,  hold_Z = p_C,Z,  yaw = the heading before it
+      m_ζ  = reach − reach_min √(1 − (ê_N · b_z)²)   (b_z: the body z axis at t_D, NED)
+      hold = p + max(0, d + m_ζ − off) ê_N          (at the altitude it is at: a vehicle that
+                                                    fell is not flown back up along the wall)
 
   with ``d = hold_distance`` and ê_N the identified wall normal (5.3), horizontal: at least
-  ``d`` off the contact point along ê_N and never back toward it. m_ζ is what a level vehicle
-  reaches further toward the wall than the tilted one that touched it: the bumpers lie in the
-  body x–y plane, so their extent along ê_N shrinks by √(1 − (ê_N · b_z)²) with the tilt
-  (``reach``: their extent level, CM to the bumpers' outer edge; Navi's 0.32 m gives 9 cm at
-  45° of pitch, where the hold point would otherwise leave 6 cm). It is flown as a position
-  setpoint (PX4: Offboard; ArduCopter: GUIDED, the ``"guided"`` mode request) until the vehicle
-  is within ``arrive_tolerance`` of it and slower than ``arrive_speed`` (or ``handback_timeout``
-  has passed, said at WARNING); then the policy's mode, which holds there;
+  ``d`` off the contact point along ê_N and never back toward it. m_ζ bounds what the level
+  vehicle, at whatever heading, reaches further toward the wall than the tilted one that
+  touched it: the bumpers lie in the body x–y plane, so their extent along ê_N is between
+  ``reach_min`` and ``reach`` (CM to the bumpers' outer edge along a body axis and along a
+  diagonal; Navi 0.26 and 0.32 m) level and shrinks by √(1 − (ê_N · b_z)²) with the tilt
+  (m_ζ = 6 cm level, 14 cm at 45° of pitch). The heading is kept as it is at the hand-back:
+  turning a vehicle whose bumper is millimetres from the wall swings another into it. It is
+  flown as a position
+  setpoint (PX4: Offboard, a position and velocity reference that starts where the vehicle is
+  and approaches the point at ``approach_speed`` and ``approach_accel``, turning to the heading
+  before the collision; ArduCopter: GUIDED, the point itself, which its waypoint controller
+  approaches smoothly; the ``"guided"`` mode request) until the vehicle is within
+  ``arrive_tolerance`` of it and slower than ``arrive_speed`` (or ``handback_timeout`` has
+  passed, said at WARNING); then the policy's mode, which holds there;
 * **IMU-only fallback** without a valid estimate (said so at WARNING): the attitude setpoint
   keeps the thrust tilted ``fallback_tilt`` toward ê_N until the IMU's lower bound of the
   distance moved off the wall (:class:`crp_onboard.away.AwayFromWall`, tracked from t_D) reaches
@@ -99,6 +106,10 @@ class HandBack:
         self.yaw = 0.0
         self.margin = 0.0  # m_ζ, m
         self.hold: np.ndarray | None = None  # the hold point, m NED (None: IMU-only / none)
+        # what the position setpoint follows to it: m, m/s NED, rad (_advance_reference)
+        self.reference, self.reference_v = np.zeros(3), np.zeros(3)
+        self.reference_yaw = 0.0
+        self._last_time: int | None = None
         self._started = 0  # µs: the hand-back's start
 
     @property
@@ -138,7 +149,7 @@ class HandBack:
             self.yaw = yaw_of(self._last.q)
             b_z = -self._last.thrust_axis  # the body z axis at t_D, NED
             c = min(1.0, abs(float(b_z @ self.e_n))) if np.all(np.isfinite(self.e_n)) else 0.0
-            self.margin = self.p.reach * (1.0 - math.sqrt(1.0 - c * c))
+            self.margin = max(0.0, self.p.reach - self.p.reach_min * math.sqrt(1.0 - c * c))
         self.away.reset(self._last, self.e_n)
         self._tracking = True
 
@@ -183,9 +194,15 @@ class HandBack:
             return
         if p is not None and np.all(np.isfinite(self.contact)):
             off = float((p - self.contact) @ self.e_n)
-            hold = p + max(0.0, d + self.margin - off) * self.e_n
-            hold[2] = self.contact[2]
-            self.hold = hold
+            self.hold = p + max(0.0, d + self.margin - off) * self.e_n  # at today's altitude
+            v = self._position.velocity if self._position is not None else np.zeros(3)
+            # the reference starts where the vehicle is, with its velocity but none toward the
+            # wall: the autopilot brakes that at once (at its own acceleration limit); braking
+            # the rest at once as well asks for a tilt step the re-armed detector takes for a
+            # wall (and its ê_N is then wrong)
+            v = v - min(0.0, float(v @ self.e_n)) * self.e_n
+            self.reference, self.reference_v = p.copy(), v
+            self.reference_yaw = yaw_of(s.q)  # kept: turning near the wall swings a bumper in
             self._say(t, Phase.HANDBACK, f"CRP: hand-back, holding {max(d + self.margin, off):.2f}"
                       " m off the contact (position estimate)")  # fmt: skip
             self._report(t, Phase.RECOVERED)
@@ -211,7 +228,10 @@ class HandBack:
                 self._hand_over(t, f"CRP: hold point not reached in {self.p.handback_timeout:g} "
                                 "s, handed back", severity=4)  # fmt: skip
                 return
-            self.bus.publish(topics.POSITION_SETPOINT, PositionSetpoint(t, self.hold, self.yaw))
+            self._advance_reference(s)
+            self.bus.publish(topics.POSITION_SETPOINT, PositionSetpoint(
+                t, self.reference.copy(), self.reference_v.copy(), self.reference_yaw,
+                self.hold))  # fmt: skip
             return
         # IMU-only: tilted toward ê_N until surely hold_distance off (crp_onboard.away)
         if self.away.x >= self.p.hold_distance:
@@ -226,6 +246,30 @@ class HandBack:
         thrust = min(self.r.max_thrust, self.r.hover_thrust / math.cos(tilt))
         q = attitude_with_thrust_along(f, self.yaw)
         self.bus.publish(topics.SETPOINT, AttitudeSetpoint(t, q, None, thrust, recovery=True))
+
+    def _advance_reference(self, s: Sample) -> None:
+        """One sample of the reference the position setpoint follows: from where the vehicle
+        was (and its velocity) to the hold point, its velocity turned toward the braking curve
+        v = min(approach_speed, √(2 a d)) at no more than a = approach_accel. A setpoint that
+        starts where the vehicle is asks the autopilot for no sudden acceleration (a step to
+        the hold point would: the collision detector, re-armed, takes that for a wall)."""
+        dt = 1.0 / 200.0
+        if self._last_time is not None and s.time_usec > self._last_time:
+            dt = (s.time_usec - self._last_time) * 1e-6
+        self._last_time = s.time_usec
+        a_max, v_max = self.p.approach_accel, self.p.approach_speed
+        to_go = self.hold - self.reference
+        dist = float(np.linalg.norm(to_go))
+        speed = min(v_max, math.sqrt(2.0 * a_max * dist))
+        v_des = to_go * (speed / dist) if dist > 1e-9 else np.zeros(3)
+        dv = v_des - self.reference_v
+        step = float(np.linalg.norm(dv))
+        if step > a_max * dt:
+            dv *= a_max * dt / step
+        self.reference_v = self.reference_v + dv
+        self.reference = self.reference + self.reference_v * dt
+        if dist < 1e-3 and float(np.linalg.norm(self.reference_v)) < a_max * dt:
+            self.reference, self.reference_v = self.hold.copy(), np.zeros(3)
 
     def _hand_over(self, t: int, text: str, severity: int = 6) -> None:
         self._tracking = False

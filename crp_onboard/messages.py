@@ -174,12 +174,15 @@ class PositionEstimate:
 
 @dataclass(frozen=True)
 class PositionSetpoint:
-    """What SET_POSITION_TARGET_LOCAL_NED carries for the hand-back: a position (m NED, from the
-    autopilot's local origin) and a heading (rad)."""
+    """What SET_POSITION_TARGET_LOCAL_NED carries for the hand-back (NED from the autopilot's
+    local origin): the reference to follow now (position m, velocity m/s, heading rad) and the
+    hold point it leads to (m)."""
 
     time_usec: int
     position: np.ndarray
+    velocity: np.ndarray
     yaw: float
+    hold: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -97,9 +97,12 @@ class HandbackParams:
     """The hand-back after a recovery (crp_onboard.handback): where the autopilot takes over."""
 
     hold_distance: float = 0.15  # m off the contact point along ê_N (0: hand back where it is)
-    reach: float = 0.32  # m, the bumpers' horizontal extent from the CM, level (tilt margin)
+    reach: float = 0.32  # m, the bumpers' largest horizontal extent from the CM, level
+    reach_min: float = 0.26  # m, and their smallest (along a body axis): the margin's bounds
     policy: str = "hold"  # after the hand-back: "hold", "land", "rtl" or "resume" (the mode
     # flown before the collision, a mission included)
+    approach_speed: float = 0.5  # m/s: the reference's speed toward the hold point (PX4)
+    approach_accel: float = 3.0  # m/s²: and its acceleration (0.3 g: below the detector's floor)
     arrive_tolerance: float = 0.05  # m from the hold point: arrived
     arrive_speed: float = 0.2  # m/s: and slower than this
     handback_timeout: float = 5.0  # s flying to the hold point before handing back anyway
@@ -192,7 +195,10 @@ SPEC: dict[str, Field] = {
     "away_rebound": _num(0.0, 1.0),
     "hold_distance": _num(0.0, 5.0, "m"),
     "reach": _num(0.0, 3.0, "m"),
+    "reach_min": _num(0.0, 3.0, "m"),
     "policy": _one_of("hold", "land", "rtl", "resume"),
+    "approach_speed": _num(0.05, 5.0, "m/s"),
+    "approach_accel": _num(0.1, 10.0, "m/s²"),
     "arrive_tolerance": _num(0.01, 2.0, "m"),
     "arrive_speed": _num(0.01, 5.0, "m/s"),
     "handback_timeout": _num(0.5, 120.0, "s"),

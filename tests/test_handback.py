@@ -71,40 +71,52 @@ class _Node:
 
 
 def test_the_hold_point_is_hold_distance_off_the_contact_along_the_wall_normal():
-    """Level at the contact (no tilt margin): the hold point is 0.15 m off p_C along ê_N, at the
-    contact's altitude, wherever the vehicle drifted back to (toward the wall here); flown as a
-    position setpoint with the pre-collision heading until it is there and slow, then Hold."""
-    n = _Node(hold_distance=0.15)
+    """Level at the contact: the hold point is hold_distance + (reach − reach_min) off p_C along
+    ê_N (any heading's bumpers clear the wall by hold_distance), at the altitude the vehicle is
+    at, wherever it drifted back to (toward the wall here). The position setpoint is a reference
+    that starts where the vehicle is, with none of its velocity toward the wall, and leads to the
+    point; there and slow, the policy's mode (Hold)."""
+    n = _Node(hold_distance=0.15, reach=0.32, reach_min=0.26)
     p_c = np.array([1.20, 0.30, -2.00])
     n.collide(10, p_c)
     for k in range(11, 60):  # recovering: the vehicle bounces off and drifts back to 2 cm
         n.send(topics.SAMPLE, _sample(k))
-    n.send(topics.POSITION, _position(60, p_c + np.array([-0.02, 0.05, 0.10])))
+    p = p_c + np.array([-0.02, 0.05, 0.10])
+    n.send(topics.POSITION, _position(60, p, v=(0.4, -0.3, 0.0)))  # 0.4 m/s toward the wall
     n.send(topics.RECOVERED, Phase.RECOVERED)
     assert n.node.phase is None  # the recovery's own sample stays RECOVERED
-    n.send(topics.SAMPLE, _sample(61))
+    n.send(topics.SAMPLE, _sample(60))
     assert n.node.phase is Phase.HANDBACK
-    hold = n.got[topics.POSITION_SETPOINT][-1]
-    np.testing.assert_allclose(hold.position, [1.05, 0.35, -2.00], atol=1e-9)
-    assert hold.yaw == pytest.approx(0.0)
+    sp = n.got[topics.POSITION_SETPOINT][-1]
+    np.testing.assert_allclose(sp.hold, [1.20 - 0.21, 0.35, -1.90], atol=1e-9)
+    np.testing.assert_allclose(sp.position, p, atol=2e-3)  # the reference starts where it is
+    assert -3.0 / 200.0 <= sp.velocity[0] < 0.0  # braked, then toward the point at 3 m/s²
+    assert sp.velocity[1] == pytest.approx(-0.3, abs=0.01)  # along the wall: kept, then braked
+    assert sp.yaw == pytest.approx(0.0)
     assert n.modes() == ["guided"]  # PX4: Offboard (already); ArduCopter: GUIDED
     report = n.got[topics.COLLISION_REPORT][-1]
     np.testing.assert_allclose(report.position, p_c)
-    np.testing.assert_allclose(report.hold, hold.position)
+    np.testing.assert_allclose(report.hold, sp.hold)
     assert report.cri == pytest.approx(0.3) and report.outcome is Phase.RECOVERED
-    # still 10 cm short: it keeps flying the point
-    n.send(topics.POSITION, _position(62, [1.15, 0.35, -2.0], v=(-0.3, 0.0, 0.0)))
-    n.send(topics.SAMPLE, _sample(62))
-    assert n.node.phase is Phase.HANDBACK and len(n.got[topics.POSITION_SETPOINT]) == 2
-    # there but still moving: not yet
-    n.send(topics.POSITION, _position(63, [1.06, 0.35, -2.0], v=(-0.3, 0.0, 0.0)))
-    n.send(topics.SAMPLE, _sample(63))
+    # the reference reaches the point at approach_accel and approach_speed, and stops there
+    for k in range(61, 400):
+        n.send(topics.SAMPLE, _sample(k))
+    sp = n.got[topics.POSITION_SETPOINT][-1]
+    np.testing.assert_allclose(sp.position, sp.hold, atol=1e-3)
+    assert np.linalg.norm(sp.velocity) < 0.02
+    speeds = [np.linalg.norm(m.velocity) for m in n.got[topics.POSITION_SETPOINT]]
+    assert max(speeds) <= 0.5 + 1e-9
+    assert n.node.phase is Phase.HANDBACK  # the vehicle has not come: still flying it
+    # there but still moving: not yet; there and slow: handed back
+    near = sp.hold + np.array([0.01, 0.0, 0.0])
+    n.send(topics.POSITION, _position(400, near, v=(-0.3, 0.0, 0.0)))
+    n.send(topics.SAMPLE, _sample(400))
     assert n.node.phase is Phase.HANDBACK
-    n.send(topics.POSITION, _position(64, [1.06, 0.35, -2.0], v=(-0.05, 0.0, 0.0)))
-    n.send(topics.SAMPLE, _sample(64))
+    n.send(topics.POSITION, _position(401, near, v=(-0.05, 0.0, 0.0)))
+    n.send(topics.SAMPLE, _sample(401))
     assert n.node.phase is Phase.HELD and n.modes() == ["guided", "hold"]
     count = len(n.got[topics.POSITION_SETPOINT])
-    n.send(topics.SAMPLE, _sample(65))
+    n.send(topics.SAMPLE, _sample(402))
     assert len(n.got[topics.POSITION_SETPOINT]) == count  # handed back: no more setpoints
 
 
@@ -112,26 +124,27 @@ def test_a_vehicle_already_far_enough_off_is_held_where_it_is_not_flown_back():
     n = _Node(hold_distance=0.15)
     p_c = np.array([1.2, 0.0, -2.0])
     n.collide(10, p_c)
-    n.send(topics.POSITION, _position(50, [0.9, 0.1, -1.9]))  # 0.30 m off already
+    n.send(topics.POSITION, _position(50, [0.8, 0.1, -1.9]))  # 0.40 m off already
     n.send(topics.RECOVERED, Phase.RECOVERED)
-    n.send(topics.SAMPLE, _sample(51))
-    np.testing.assert_allclose(n.got[topics.POSITION_SETPOINT][-1].position,
-                               [0.9, 0.1, -2.0], atol=1e-9)  # fmt: skip
+    n.send(topics.SAMPLE, _sample(50))
+    np.testing.assert_allclose(n.got[topics.COLLISION_REPORT][-1].hold, [0.8, 0.1, -1.9],
+                               atol=1e-9)  # fmt: skip
+    assert n.node.phase is Phase.HELD  # there already, at rest: handed back at once
 
 
 def test_a_tilted_contact_adds_what_the_level_vehicle_reaches_further():
-    """Pitched 45° at the contact, the bumpers' extent along ê_N is reach · cos 45°: level, the
-    vehicle reaches reach (1 − cos 45°) further toward the wall, added to the hold distance."""
-    n = _Node(hold_distance=0.15, reach=0.32)
+    """Pitched 45° at the contact, the bumpers' extent along ê_N was at least reach_min · cos 45°:
+    level, at any heading, at most reach: the difference is added to the hold distance."""
+    n = _Node(hold_distance=0.15, reach=0.32, reach_min=0.26)
     q = from_euler(0.0, math.radians(45.0), 0.0)
     p_c = np.array([1.2, 0.0, -2.0])
     n.collide(10, p_c, q=q)
     n.send(topics.POSITION, _position(50, p_c))
     n.send(topics.RECOVERED, Phase.RECOVERED)
     n.send(topics.SAMPLE, _sample(51))
-    margin = 0.32 * (1.0 - math.cos(math.radians(45.0)))
+    margin = 0.32 - 0.26 * math.cos(math.radians(45.0))
     assert n.node.margin == pytest.approx(margin)
-    hold = n.got[topics.POSITION_SETPOINT][-1].position
+    hold = n.got[topics.POSITION_SETPOINT][-1].hold
     assert hold[0] == pytest.approx(1.2 - 0.15 - margin)
 
 
@@ -242,9 +255,10 @@ def test_ardupilot_mode_numbers_of_the_hand_back_and_the_policies(prior, mode, e
 
 
 def test_the_companion_sends_the_hold_point_and_the_report():
-    """Through OnboardCore's output: SET_POSITION_TARGET_LOCAL_NED (LOCAL_NED, position and yaw
-    only) to the autopilot, and the report as CRP_COLLISION and a STATUSTEXT."""
-    from bridge.companion.publisher import POSITION_AND_YAW
+    """Through OnboardCore's output: SET_POSITION_TARGET_LOCAL_NED (LOCAL_NED; PX4: the reference's
+    position, velocity and yaw) to the autopilot, and the report as CRP_COLLISION and a
+    STATUSTEXT."""
+    from bridge.companion.publisher import POSITION_VELOCITY_YAW
     from crp_onboard.messages import CollisionReport, Status
     from crp_onboard.pipeline import StepOutput
 
@@ -254,14 +268,17 @@ def test_the_companion_sends_the_hold_point_and_the_report():
     report = CollisionReport(2_000_000, 1_500_000, np.array([1.2, 0.3, -2.0]), E_N, 0.41,
                              Phase.RECOVERED, np.array([1.05, 0.3, -2.0]), "hold")  # fmt: skip
     out = StepOutput(status=Status(time_usec=2_000_000), report=report,
-                     position_setpoint=PositionSetpoint(2_000_000, report.hold, 0.5),
+                     position_setpoint=PositionSetpoint(2_000_000, np.array([1.1, 0.3, -2.0]),
+                                                        np.array([-0.2, 0.0, 0.0]), 0.5,
+                                                        report.hold),
                      modes=[ModeRequest(2_000_000, "guided")])  # fmt: skip
     sent = core._on_output(out)
     kinds = [m.get_type() for m in sent]
     target = next(m for m in sent if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED")
     assert target.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
-    assert target.type_mask == POSITION_AND_YAW
-    assert (target.x, target.y, target.z, target.yaw) == pytest.approx((1.05, 0.3, -2.0, 0.5))
+    assert target.type_mask == POSITION_VELOCITY_YAW  # PX4: the reference, with velocity
+    assert (target.x, target.y, target.z, target.yaw) == pytest.approx((1.1, 0.3, -2.0, 0.5))
+    assert (target.vx, target.vy, target.vz) == pytest.approx((-0.2, 0.0, 0.0))
     collision = next(m for m in sent if m.get_type() == "CRP_COLLISION")
     assert collision.time_usec == 1_500_000 and collision.outcome == 5
     assert collision.position == pytest.approx([1.2, 0.3, -2.0])
@@ -304,7 +321,7 @@ def _fly_experiment(drop_position: bool = False):
         handed_back = st is not None and st.phase in (Phase.HANDBACK, Phase.HELD)
         if handed_back and not hasattr(until, "t0"):
             until.t0 = st.time_usec * 1e-6
-        return hasattr(until, "t0") and f.t[-1] >= until.t0 + 2.0
+        return hasattr(until, "t0") and f.t[-1] >= until.t0 + 4.0
 
     flight = fly("experiment", 10.0, companion="inprocess", noise=False, until=until,
                  companion_hook=hook)  # fmt: skip
@@ -320,7 +337,7 @@ def test_flown_the_hand_back_holds_the_vehicle_off_the_wall_and_tells_the_ground
     assert Phase.HELD in phases[k_rec:]
     modes = [m for i, m in enumerate(flight.mode) if i == 0 or m != flight.mode[i - 1]]
     assert modes[-2:] == ["OFFBOARD", "HOLD"]  # the hold point in Offboard, then Hold there
-    assert _clearance(server) >= 0.10  # 2 s after the hand-back started
+    assert _clearance(server) >= 0.10  # 4 s after the hand-back started
     assert len(server.sim.contacts) >= 1
     t_rec = flight.status[k_rec].time_usec * 1e-6
     assert not [c for c in server.sim.contacts if c.t_start > t_rec]  # not hit again

@@ -254,14 +254,15 @@ class OnboardCore:
         return out + self._on_output(self.pipeline.step(s, abort), s.q)
 
     def _position_due(self, o: StepOutput, t: int) -> bool:
-        """Whether this sample's hold point goes out: a new one at once; the same again every
-        ``POSITION_TARGET_INTERVAL_US`` of the autopilot's (PX4's Offboard needs a stream;
-        ArduCopter flies a position target until the next, and starts a new leg on each)."""
+        """Whether this sample's position target goes out: PX4 the moving reference every
+        ``POSITION_TARGET_INTERVAL_US`` (Offboard needs a stream); ArduCopter a new hold point
+        at once and the same again every second (it flies a position target until the next,
+        and starts a new leg on each)."""
         sp = o.position_setpoint
-        key = (*sp.position.tolist(), sp.yaw)
-        interval = POSITION_TARGET_INTERVAL_US[self.vehicle.autopilot is Autopilot.PX4]
+        px4 = self.vehicle.autopilot is Autopilot.PX4
+        key = None if px4 else (*sp.hold.tolist(), sp.yaw)
         last = self._position_sent
-        if last is not None and last[1] == key and t - last[0] < interval:
+        if last is not None and last[1] == key and t - last[0] < POSITION_TARGET_INTERVAL_US[px4]:
             return False
         self._position_sent = (t, key)
         return True
@@ -307,7 +308,8 @@ class OnboardCore:
                 tl.first_recovery_setpoint_usec = t
             out.append(self.publisher.setpoint(sp, t, self.target))
         if o.position_setpoint is not None and commanding and self._position_due(o, t):
-            out.append(self.publisher.position_target(o.position_setpoint, t, self.target))
+            out.append(self.publisher.position_target(o.position_setpoint, t, self.target,
+                                                      reference=px4))  # fmt: skip
         if o.report is not None:
             tl.events.append((t, report_text(o.report)))
             out.extend(self.texts.messages(5, report_text(o.report)))  # MAV_SEVERITY_NOTICE

@@ -11,8 +11,9 @@ mirrors and SET_ATTITUDE_TARGET, as MAVLink messages addressed to the autopilot.
   phase comes with a detection or a phase change, the heaviest samples already;
 * SET_ATTITUDE_TARGET: the attitude quaternion (FRD → NED, as MAVLink's ``q``) and normalized
   thrust, or body rates (rad/s, FRD) when the setpoint has no attitude;
-* SET_POSITION_TARGET_LOCAL_NED: the hand-back's hold point (MAV_FRAME_LOCAL_NED, position and
-  yaw only), as PX4's Offboard and ArduCopter's GUIDED fly it;
+* SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED): the hand-back's reference to the hold
+  point (position, velocity and yaw: PX4's Offboard), or the hold point and yaw alone
+  (ArduCopter's GUIDED, whose waypoint controller approaches it);
 * a collision's report: CRP_COLLISION (crp dialect) and a STATUSTEXT saying the same.
 """
 
@@ -38,6 +39,11 @@ POSITION_AND_YAW = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
                     | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
                     | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
                     | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)  # fmt: skip
+# and position, velocity (feed-forward) and yaw
+POSITION_VELOCITY_YAW = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                         | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                         | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                         | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)  # fmt: skip
 _LEVEL = (1.0, 0.0, 0.0, 0.0)
 _NO_RATES = (0.0, 0.0, 0.0)
 
@@ -94,27 +100,19 @@ class Publisher:
             *(rates.tolist() if isinstance(rates, np.ndarray) else map(float, rates)),
             float(sp.thrust))  # fmt: skip
 
-    def position_target(self, sp: PositionSetpoint, t_usec: int, target: tuple[int, int]):
-        """SET_POSITION_TARGET_LOCAL_NED (position m NED and yaw rad) for ``target``."""
-        x, y, z = (float(c) for c in sp.position)
+    def position_target(self, sp: PositionSetpoint, t_usec: int, target: tuple[int, int],
+                        reference: bool = True):  # fmt: skip
+        """SET_POSITION_TARGET_LOCAL_NED for ``target``: the reference (position m NED, velocity
+        m/s NED and yaw rad), or with ``reference`` False the hold point and yaw alone."""
+        t_ms = (t_usec // 1000) & 0xFFFFFFFF
+        if reference:
+            mask, pos, vel = POSITION_VELOCITY_YAW, sp.position, sp.velocity
+        else:
+            mask, pos, vel = POSITION_AND_YAW, sp.hold, (0.0, 0.0, 0.0)
         return self.mav.set_position_target_local_ned_encode(
-            (t_usec // 1000) & 0xFFFFFFFF,
-            target[0],
-            target[1],
-            mavlink.MAV_FRAME_LOCAL_NED,
-            POSITION_AND_YAW,
-            x,
-            y,
-            z,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            float(sp.yaw),
-            0.0,
-        )
+            t_ms, target[0], target[1], mavlink.MAV_FRAME_LOCAL_NED, mask,
+            *(float(c) for c in pos), *(float(c) for c in vel), 0.0, 0.0, 0.0, float(sp.yaw),
+            0.0)  # fmt: skip
 
     def collision(self, r: CollisionReport):
         """CRP_COLLISION: the collision's report."""
