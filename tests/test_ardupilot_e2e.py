@@ -4,7 +4,8 @@ ArduCopter's mode names.
 
 The §4.2.2 experiment (hover in LOITER, a position target inside the wall, 2 m/s at contact):
 the companion must read ArduCopter's parameters, detect the collision within 2 samples, take
-GUIDED_NOGPS (not a PX4 mode number), bring the vehicle upright and restore LOITER.
+GUIDED_NOGPS (not a PX4 mode number), bring the vehicle upright, fly it to a hold point off the
+wall in GUIDED and restore LOITER.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def flight(tmp_path_factory):
     port = free_udp_port()
     folder = tmp_path_factory.mktemp("ardupilot")
     with onboard_process(f"udpin:127.0.0.1:{port}", "--tlog", str(folder / "onboard.tlog")):
-        return fly("experiment", 4.5, companion=str(port), tlog=str(folder / "sitl.tlog"),
+        return fly("experiment", 7.0, companion=str(port), tlog=str(folder / "sitl.tlog"),
                    noise=False, autopilot="ardupilot")  # fmt: skip
 
 
@@ -40,9 +41,12 @@ def test_ardupilot_collision_is_detected_guided_nogps_taken_and_loiter_restored(
     assert 0.0 <= t_d - t_c <= 2 * SAMPLE + 1e-9
     # the companion asked for ArduCopter's parameters, not PX4's
     assert server.received["PARAM_REQUEST_READ"] == 2
-    # GUIDED_NOGPS at detection, LOITER (the mode it flew in) after recovery
+    # GUIDED_NOGPS at detection, GUIDED to the hold point off the wall after recovery
+    # (crp_onboard.handback), then LOITER (the mode it flew in)
     modes = [m for i, m in enumerate(flight.mode) if i == 0 or m != flight.mode[i - 1]]
-    assert modes == ["POSCTL", "OFFBOARD", "POSCTL"]  # LOITER, GUIDED_NOGPS, LOITER
+    assert modes == ["POSCTL", "OFFBOARD", "HOLD", "POSCTL"]  # LOITER, GUIDED_NOGPS, GUIDED, LOITER
+    assert server.received["SET_POSITION_TARGET_LOCAL_NED"] >= 1
+    assert -float(server.sim.contact_state()[:, :, 0].max()) >= 0.10  # held off the wall
     assert server.personality.mode_name(server.cmd.mode) == "LOITER"
     t_rec = next(m.time_usec * 1e-6 for m in flight.status if m.phase == 5)  # RECOVERED
     tilt = flight.tilt()
