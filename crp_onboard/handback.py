@@ -12,23 +12,25 @@ leg into the wall again. This node is the phase after it (CRP_PHASE_HANDBACK):
   clock), each extrapolated to the sample's time with its own velocity::
 
       p_C  = the estimate at t_D                 (the CM at the contact)
-      off  = (p − p_C) · ê_N                     (how far it is off the contact already, m)
+      v'   = v − min(0, v · ê_N) ê_N              (its velocity, none toward the wall)
+      p'   = p + v' ‖v'‖ / (2 a)                  (where that stops it, braking at a, m)
+      off  = (p' − p_C) · ê_N                     (how far off the contact that is, m)
       m_ζ  = reach − reach_min √(1 − (ê_N · b_z)²)   (b_z: the body z axis at t_D, NED)
-      hold = p + max(0, d + m_ζ − off) ê_N          (at the altitude it is at: a vehicle that
-                                                    fell is not flown back up along the wall)
+      hold = p' + max(0, d + m_ζ − off) ê_N         (where it stops: a vehicle that fell is
+                                                    not flown back up along the wall, nor one
+                                                    leaving the wall back to it)
 
-  with ``d = hold_distance`` and ê_N the identified wall normal (5.3), horizontal: at least
-  ``d`` off the contact point along ê_N and never back toward it. m_ζ bounds what the level
-  vehicle, at whatever heading, reaches further toward the wall than the tilted one that
-  touched it: the bumpers lie in the body x–y plane, so their extent along ê_N is between
-  ``reach_min`` and ``reach`` (CM to the bumpers' outer edge along a body axis and along a
-  diagonal; Navi 0.26 and 0.32 m) level and shrinks by √(1 − (ê_N · b_z)²) with the tilt
-  (m_ζ = 6 cm level, 14 cm at 45° of pitch). The heading is kept as it is at the hand-back:
-  turning a vehicle whose bumper is millimetres from the wall swings another into it. It is
-  flown as a position
-  setpoint (PX4: Offboard, a position and velocity reference that starts where the vehicle is
-  and approaches the point at ``approach_speed`` and ``approach_accel``, turning to the heading
-  before the collision; ArduCopter: GUIDED, the point itself, which its waypoint controller
+  with ``d = hold_distance``, ``a = approach_accel`` and ê_N the identified wall normal (5.3),
+  horizontal: at least ``d`` off the contact point along ê_N and never back toward it. m_ζ
+  bounds what the level vehicle, at whatever heading, reaches further toward the wall than the
+  tilted one that touched it: the bumpers lie in the body x–y plane, so their extent along ê_N
+  is between ``reach_min`` and ``reach`` (CM to the bumpers' outer edge along a body axis and
+  along a diagonal; Navi 0.26 and 0.32 m) level and shrinks by √(1 − (ê_N · b_z)²) with the
+  tilt (m_ζ = 6 cm level, 14 cm at 45° of pitch). The heading is kept as it is at the
+  hand-back: turning a vehicle whose bumper is millimetres from the wall swings another into
+  it. It is flown as a position setpoint (PX4: Offboard, a position and velocity reference
+  that starts where the vehicle is, with v', and approaches the point at ``approach_speed``
+  and ``approach_accel``; ArduCopter: GUIDED, the point itself, which its waypoint controller
   approaches smoothly; the ``"guided"`` mode request) until the vehicle is within
   ``arrive_tolerance`` of it and slower than ``arrive_speed`` (or ``handback_timeout`` has
   passed, said at WARNING); then the policy's mode, which holds there;
@@ -193,14 +195,16 @@ class HandBack:
             self._hand_over(t, "CRP: handed back (no hold distance)")
             return
         if p is not None and np.all(np.isfinite(self.contact)):
-            off = float((p - self.contact) @ self.e_n)
-            self.hold = p + max(0.0, d + self.margin - off) * self.e_n  # at today's altitude
             v = self._position.velocity if self._position is not None else np.zeros(3)
             # the reference starts where the vehicle is, with its velocity but none toward the
             # wall: the autopilot brakes that at once (at its own acceleration limit); braking
             # the rest at once as well asks for a tilt step the re-armed detector takes for a
-            # wall (and its ê_N is then wrong)
+            # wall (and its ê_N is then wrong). Where that velocity would stop it, braking at
+            # approach_accel, is where it holds (not flown back), if far enough off the wall.
             v = v - min(0.0, float(v @ self.e_n)) * self.e_n
+            stop = p + v * float(np.linalg.norm(v)) / (2.0 * self.p.approach_accel)
+            off = float((stop - self.contact) @ self.e_n)
+            self.hold = stop + max(0.0, d + self.margin - off) * self.e_n
             self.reference, self.reference_v = p.copy(), v
             self.reference_yaw = yaw_of(s.q)  # kept: turning near the wall swings a bumper in
             self._say(t, Phase.HANDBACK, f"CRP: hand-back, holding {max(d + self.margin, off):.2f}"

@@ -88,7 +88,8 @@ def test_the_hold_point_is_hold_distance_off_the_contact_along_the_wall_normal()
     n.send(topics.SAMPLE, _sample(60))
     assert n.node.phase is Phase.HANDBACK
     sp = n.got[topics.POSITION_SETPOINT][-1]
-    np.testing.assert_allclose(sp.hold, [1.20 - 0.21, 0.35, -1.90], atol=1e-9)
+    # where its velocity along the wall stops it at 3 m/s², 0.21 m off the contact
+    np.testing.assert_allclose(sp.hold, [1.20 - 0.21, 0.35 - 0.3**2 / 6.0, -1.90], atol=1e-9)
     np.testing.assert_allclose(sp.position, p, atol=2e-3)  # the reference starts where it is
     assert -3.0 / 200.0 <= sp.velocity[0] < 0.0  # braked, then toward the point at 3 m/s²
     assert sp.velocity[1] == pytest.approx(-0.3, abs=0.01)  # along the wall: kept, then braked

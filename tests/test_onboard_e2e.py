@@ -28,10 +28,11 @@ SAMPLE = 0.005  # s
 # noise at 200 Hz the 1 g threshold (5.2) also fires on noise now and then (once per ~33 s of
 # hover, more while PX4's Hold brakes after a recovery): a hardening matter, not this test's.
 NOISE = False
-CASES = {  # scenario: (flight duration s, expected CRI sign, the uncontrolled category)
-    "experiment": (4.5, -1, ("AB", "AS")),
-    "fig3-5": (1.5, +1, ("TB", "TS")),
-    "fig3-4": (1.5, -1, ("AB", "AS")),
+CASES = {  # scenario: (flight duration s, expected CRI sign, the uncontrolled category); long
+    # enough for the hand-back to the hold point off the wall (crp_onboard.handback) to end
+    "experiment": (7.0, -1, ("AB", "AS")),
+    "fig3-5": (4.0, +1, ("TB", "TS")),
+    "fig3-4": (4.0, -1, ("AB", "AS")),
 }
 
 
@@ -85,10 +86,12 @@ def test_collision_is_detected_characterized_and_recovered(flights, scenario):
     uncontrolled = fly(scenario, CASES[scenario][0], companion=None, noise=NOISE)
     assert uncontrolled.category() in categories
     assert math.copysign(1.0, flight.cri()) == sign
-    # the companion took over in offboard, and handed back in Hold when upright
+    # the companion took over in offboard, flew the hold point off the wall when upright
+    # (still Offboard) and handed back in Hold there
     modes = [m for i, m in enumerate(flight.mode) if i == 0 or m != flight.mode[i - 1]]
     assert modes[-2:] == ["OFFBOARD", "HOLD"]
-    assert 5 in flight.phases()  # CRP_PHASE_RECOVERED
+    assert {5, 7, 8} <= set(flight.phases())  # CRP_PHASE_RECOVERED, _HANDBACK, _HELD
+    assert -float(server.sim.contact_state()[:, :, 0].max()) >= 0.10  # held off the wall
     tilt = flight.tilt()
     t_rec = next(m.time_usec * 1e-6 for m in flight.status if m.phase == 5)
     k_rec = int(np.searchsorted(flight.t, t_rec))
