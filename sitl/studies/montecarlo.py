@@ -267,8 +267,12 @@ def run_full_trial(t: Trial, params=None, controllers=None, companion_hook=None)
             else math.nan,
             "min_wall_gap_after_handback": after["min_gap"],
             "mode_after_handback": f.mode[-1],
-            # contacts that began after the recovery completed: the wall hit again
+            # contacts that began after the recovery completed: the wall hit again (and the
+            # fastest of them, m/s: a recovery completed millimetres from the wall may end in a
+            # touch at a few cm/s)
             "second_contact": any(c.t_start > t_end for c in f.server.sim.contacts),
+            "second_contact_speed": max((c.v_i for c in f.server.sim.contacts
+                                         if c.t_start > t_end), default=0.0),
         }  # fmt: skip
     return row
 
@@ -353,4 +357,7 @@ def summarize(rows: list[dict]) -> dict:
     least = [r["min_wall_gap_after_handback"] for r in ok if "min_wall_gap_after_handback" in r]
     out["min_wall_gap_after_handback_m"] = float(min(least)) if least else math.nan
     out["second_contact_trials"] = sum(bool(r.get("second_contact")) for r in ok)
+    speeds = [r["second_contact_speed"] for r in ok if r.get("second_contact")]
+    out["median_second_contact_speed_mps"] = _median(speeds)
+    out["max_second_contact_speed_mps"] = float(max(speeds)) if speeds else 0.0
     return out
