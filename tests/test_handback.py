@@ -357,3 +357,23 @@ def test_flown_without_a_position_estimate_the_imu_fallback_still_leaves_the_wal
     assert any("from the IMU alone" in text for _, text in core.timeline.events)
     assert flight.mode[-1] == "HOLD"
     assert _clearance(flight.server) >= 0.10
+
+
+def test_the_monte_carlo_flies_on_past_the_hand_back_and_counts_it():
+    """A full-pipeline trial goes on HANDBACK_WATCH s past the hand-back with the autopilot
+    flying the hold point, and its row and the summary say how far off the wall it ended."""
+    from sitl.studies.montecarlo import HANDBACK_WATCH, draw_trials, run_full_trial, summarize
+
+    rows = [run_full_trial(t) for t in draw_trials(3, 1, "full", noise=True)]
+    ok = [r for r in rows if r.get("success")]
+    assert ok
+    for r in ok:
+        assert r["handback_time"] > r["recovery_time"]  # the phase after "recovered"
+        assert math.isfinite(r["wall_gap_after_handback"])
+        assert r["min_wall_gap_after_handback"] <= r["wall_gap_after_handback"]
+        assert r["mode_after_handback"] in ("OFFBOARD", "HOLD")
+    s = summarize(rows)
+    gaps = [r["wall_gap_after_handback"] for r in ok]
+    assert s["off_wall_after_handback_rate"] == sum(g >= 0.10 for g in gaps) / len(ok)
+    assert s["second_contact_trials"] == sum(r["second_contact"] for r in ok)
+    assert HANDBACK_WATCH >= 2.0
