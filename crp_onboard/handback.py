@@ -13,7 +13,8 @@ leg into the wall again. This node is the phase after it (CRP_PHASE_HANDBACK):
 
       p_C  = the estimate at t_D                 (the CM at the contact)
       v'   = v − min(0, v · ê_N) ê_N              (its velocity, none toward the wall)
-      p'   = p + v' ‖v'‖ / (2 a)                  (where that stops it, braking at a, m)
+      p'   = p + v' ‖v'‖ / (2 a)                  (where that stops it, braking at a, m;
+                                                    horizontally and vertically apart)
       off  = (p' − p_C) · ê_N                     (how far off the contact that is, m)
       m_ζ  = reach − reach_min √(1 − (ê_N · b_z)²)   (b_z: the body z axis at t_D, NED)
       hold = p' + max(0, d + m_ζ − off) ê_N         (where it stops: a vehicle that fell is
@@ -202,7 +203,7 @@ class HandBack:
             # wall (and its ê_N is then wrong). Where that velocity would stop it, braking at
             # approach_accel, is where it holds (not flown back), if far enough off the wall.
             v = v - min(0.0, float(v @ self.e_n)) * self.e_n
-            stop = p + v * float(np.linalg.norm(v)) / (2.0 * self.p.approach_accel)
+            stop = p + _stopping(v, self.p.approach_accel)
             off = float((stop - self.contact) @ self.e_n)
             self.hold = stop + max(0.0, d + self.margin - off) * self.e_n
             self.reference, self.reference_v = p.copy(), v
@@ -254,7 +255,8 @@ class HandBack:
     def _advance_reference(self, s: Sample) -> None:
         """One sample of the reference the position setpoint follows: from where the vehicle
         was (and its velocity) to the hold point, its velocity turned toward the braking curve
-        v = min(approach_speed, √(2 a d)) at no more than a = approach_accel. A setpoint that
+        v = min(approach_speed, √(2 a d)) at no more than a = approach_accel, horizontally and
+        vertically apart. A setpoint that
         starts where the vehicle is asks the autopilot for no sudden acceleration (a step to
         the hold point would: the collision detector, re-armed, takes that for a wall)."""
         dt = 1.0 / 200.0
@@ -262,18 +264,22 @@ class HandBack:
             dt = (s.time_usec - self._last_time) * 1e-6
         self._last_time = s.time_usec
         a_max, v_max = self.p.approach_accel, self.p.approach_speed
-        to_go = self.hold - self.reference
-        dist = float(np.linalg.norm(to_go))
-        speed = min(v_max, math.sqrt(2.0 * a_max * dist))
-        v_des = to_go * (speed / dist) if dist > 1e-9 else np.zeros(3)
-        dv = v_des - self.reference_v
-        step = float(np.linalg.norm(dv))
-        if step > a_max * dt:
-            dv *= a_max * dt / step
-        self.reference_v = self.reference_v + dv
-        self.reference = self.reference + self.reference_v * dt
-        if dist < 1e-3 and float(np.linalg.norm(self.reference_v)) < a_max * dt:
-            self.reference, self.reference_v = self.hold.copy(), np.zeros(3)
+        # horizontally and vertically apart: a vehicle still falling fast is not held back
+        # from leaving the wall while the reference brakes its fall
+        for axes in (slice(0, 2), slice(2, 3)):
+            to_go = self.hold[axes] - self.reference[axes]
+            dist = float(np.linalg.norm(to_go))
+            speed = min(v_max, math.sqrt(2.0 * a_max * dist))
+            v_des = to_go * (speed / dist) if dist > 1e-9 else np.zeros_like(to_go)
+            dv = v_des - self.reference_v[axes]
+            step = float(np.linalg.norm(dv))
+            if step > a_max * dt:
+                dv *= a_max * dt / step
+            v = self.reference_v[axes] + dv
+            if dist < 1e-3 and float(np.linalg.norm(v)) < a_max * dt:
+                self.reference[axes], v = self.hold[axes], np.zeros_like(to_go)
+            self.reference_v[axes] = v
+            self.reference[axes] = self.reference[axes] + v * dt
 
     def _hand_over(self, t: int, text: str, severity: int = 6) -> None:
         self._tracking = False
@@ -295,6 +301,15 @@ class HandBack:
         self.bus.publish(topics.COLLISION_REPORT, CollisionReport(
             t, self.t_detect, self.contact.copy(), self.e_n.copy(), self.cri, how,
             hold.copy(), self.p.policy))  # fmt: skip
+
+
+def _stopping(v: np.ndarray, a: float) -> np.ndarray:
+    """How far (m) velocity ``v`` (m/s NED) carries a reference braking at ``a`` (m/s²),
+    horizontally and vertically apart (as it flies: :meth:`HandBack._advance_reference`)."""
+    out = np.zeros(3)
+    for axes in (slice(0, 2), slice(2, 3)):
+        out[axes] = v[axes] * float(np.linalg.norm(v[axes])) / (2.0 * a)
+    return out
 
 
 def _horizontal(e_n) -> np.ndarray:
