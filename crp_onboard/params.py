@@ -71,6 +71,11 @@ def choice(default: str, *choices: str, doc: str) -> Any:
     return _declare(default, Field("str", choices=choices, description=doc))
 
 
+def text(default: str, *, doc: str) -> Any:
+    """A string whose form the loader checks itself (e.g. a list of flight-mode names)."""
+    return _declare(str(default), Field("str", description=doc))
+
+
 def array(default, shape: tuple[int, ...], low: float, high: float, unit: str = "", *,
           doc: str) -> Any:  # fmt: skip
     """An array of the given shape, every element in [low, high]."""
@@ -100,8 +105,9 @@ class IdentificationParams:
         doc="r_S: the IMU's position from the CM, FRD, thesis §5.5.1",
     )
     floor_g: float = num(0.9, 0.1, 20.0, "g", doc="'robust': the least horizontal change from "
-                         "the recent mean that detects (real 200 Hz PX4 flights reach 0.70 g at "
-                         "a touch-and-go; 1 g puts the Table 5-2 median delay at 5 ms)")
+                         "the recent mean that detects (a quiet real 222 Hz PX4 hover reaches "
+                         "0.70 g at a touch-and-go, at 14.5 σ of its noise; 1 g puts the "
+                         "Table 5-2 median delay at 5 ms)")
     noise_sigmas: float = num(5.5, 1.0, 50.0, doc="'robust': the change must also exceed this "
                               "many σ of the measured noise (Mahalanobis; a Gaussian exceeds "
                               "5.5 σ 2.7e-7 per sample, 0.2 per hour at 200 Hz)")
@@ -126,6 +132,11 @@ class IdentificationParams:
                           "detection)")
     restart_after: float = num(0.25, 0.01, 60.0, "s", doc="'robust': this long without a sample "
                                "and the recent mean starts again from the next one")
+    impact_hold: float = num(0.5, 0.0, 10.0, "s", doc="'robust': after a ground impact (an "
+                             "upward change beyond the floor, more vertical than vertical_ratio "
+                             "× its horizontal part, out of the vertical noise) nothing is "
+                             "detected for this long: real hard landings and crashes give "
+                             "their horizontal spikes 19-81 ms after it (docs/detection.md)")
 
 
 @dataclass
@@ -275,6 +286,29 @@ class VehicleParams:
     min_rate: float = num(150.0, 1.0, 1000.0, "Hz", doc="slowest HIGHRES_IMU and attitude "
                           "stream detection accepts: (5.2) and the 8/12 ms indicators of "
                           "§5.3.1 assume 200 Hz")
+    rate_window: float = num(1.0, 0.1, 10.0, "s", doc="a stream's rate is one over its median "
+                             "interval over this window (a 20 Hz stream with one 5 ms pair in 20 "
+                             "stays 20 Hz; lost datagrams stay gaps), and detection arms only "
+                             "once a window is full")
+    rate_hysteresis: float = num(0.2, 0.0, 0.9, doc="a stream that passed min_rate fails only "
+                                 "below min_rate × (1 − this) (120 Hz): a stream at the limit "
+                                 "does not flap detection on and off")
+    detector_settle: float = num(1.0, 0.0, 60.0, "s", doc="unbroken IMU samples this long "
+                                 "before detection may arm (a gap over "
+                                 "identification.restart_after starts it again): a companion "
+                                 "started in flight does not arm on its first sample")
+    px4_takeover_modes: str = text("POSCTL, ALTCTL, HOLD, MISSION, RTL, OFFBOARD", doc="PX4 "
+                                   "flight modes a collision is taken over in, comma-separated "
+                                   "(PX4's names: HOLD is AUTO_LOITER, MISSION and RTL "
+                                   "AUTO_MISSION and AUTO_RTL)")
+    ardupilot_takeover_modes: str = text("ALT_HOLD, LOITER, POSHOLD, GUIDED, AUTO, RTL",
+                                         doc="ArduCopter flight modes a collision is taken "
+                                         "over in, comma-separated")
+    manual_takeover: bool = flag(False, doc="also take over in the manual modes (PX4 MANUAL, "
+                                 "STABILIZED, ACRO; ArduCopter STABILIZE, ACRO), where the pilot "
+                                 "flies the attitude; said at start-up")
+    text_repeat: float = num(10.0, 0.0, 3600.0, "s", doc="the same STATUSTEXT goes out at most "
+                             "once in this time (slow streams sent 311 in a 335 s flight)")
     max_attitude_age: float = num(0.02, 0.001, 1.0, "s", doc="an IMU sample paired with an "
                                   "older attitude is dropped (4 samples)")
     ardupilot_handback: str = choice("prior", "prior", "loiter", "alt_hold", doc="ArduCopter's "
@@ -354,6 +388,11 @@ def params_from_dict(data: dict, source: str = "<dict>") -> PipelineParams:
             f"{source}: [identification].noise_prior = {q.tolist()}: must be a covariance "
             "(symmetric, no negative eigenvalue)"
         )
+    from crp_onboard.vehicle_state import check_takeover_modes  # (it imports this module)
+
+    problems = check_takeover_modes(out.vehicle, source)
+    if problems:
+        raise PipelineParamError("\n".join(problems))
     out.fuzzy = data["fuzzy"]
     return out
 

@@ -7,18 +7,23 @@ import sys
 
 import numpy as np
 
+from bridge.links import COMPANION_PORT, GCS_PORT, MAVSDK_PORT
 from bridge.signing import signing_from_args
 from sitl.control.gains import load_controllers
 from sitl.server.server import ServerOptions, SitlServer, personality
 from sitl.server.sitl_scenario import load_sitl_scenario
 from sitl.vehicle import load_vehicle
 
-DEFAULT_ENDPOINTS = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550")
+# as PX4 SITL: the offboard API (MAVSDK), the ground station, the onboard companion
+DEFAULT_ENDPOINTS = tuple(f"udpout:127.0.0.1:{p}" for p in (MAVSDK_PORT, GCS_PORT, COMPANION_PORT))
 
 
-def run(args) -> int:
+def run(args, model=None) -> int:
+    """``crp sitl``. ``model``: a calibrated model (``sitl.gap.model.CalibratedModel``, loaded
+    by the command above this layer, ``sitl.studies.commands.sitl``): its vehicle and effects
+    are flown."""
     scenario = load_sitl_scenario(args.scenario)
-    vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    vehicle = load_vehicle(model.vehicle if model is not None else args.vehicle or scenario.vehicle)
     if args.wall_distance is not None:
         scenario.wall_distance = args.wall_distance
     reach = float(np.max(np.linalg.norm(vehicle.bumper_centre, axis=1))) + vehicle.bumper_radius
@@ -40,7 +45,15 @@ def run(args) -> int:
         signing=signing_from_args(args.signing_key, args.signing_link_id),
         personality=personality(args.autopilot),
     )
-    server = SitlServer(vehicle, load_controllers(), scenario, options)
+    effects = []
+    if model is not None:
+        # the calibrated vehicle and its effects against the scenario's wall
+        from sitl.simulator import Wall
+
+        wall = scenario.wall if scenario.wall is not None else Wall.thesis(scenario.wall_distance)
+        change = model.change([wall], vehicle)
+        vehicle, effects = change.vehicle, change.effects
+    server = SitlServer(vehicle, load_controllers(), scenario, options, effects=effects)
     if not args.quiet and server.warm_up_seconds > 1.0:
         print(f"crp sitl: physics kernel ready in {server.warm_up_seconds:.1f} s (compiled on "
               "a first run, then loaded from the numba cache)", file=sys.stderr)  # fmt: skip
@@ -50,7 +63,8 @@ def run(args) -> int:
             f"{options.clock}, seed {options.seed}, autopilot {args.autopilot}, "
             f"{'flying on the estimate' if options.estimate else 'flying on the true state'}; "
             f"MAVLink on {', '.join(options.endpoints)}"
-            + ("; MAVLink 2 signing on" if options.signing is not None else ""),
+            + ("; MAVLink 2 signing on" if options.signing is not None else "")
+            + (f"; model {model.describe()}" if model is not None else ""),
             file=sys.stderr,
         )
     with contextlib.suppress(KeyboardInterrupt):  # Ctrl-C is the normal way to stop

@@ -60,6 +60,17 @@ MPC_Z_V_AUTO_DN = 1.5
 # flies metres from a wall in a lab, so the SITL's defaults are lab sizes.
 NAV_ACC_RAD = 0.25  # m, waypoint acceptance radius (an item's param 2 overrides it)
 RTL_RETURN_ALT = 3.0  # m above home: Return climbs to this first (or stays higher)
+# PX4's limits on every auto leg and its jerk-limited profile (PX4's defaults)
+MPC_XY_VEL_MAX = 12.0  # m/s
+MPC_Z_VEL_MAX_UP = 3.0  # m/s
+MPC_Z_VEL_MAX_DN = 1.5  # m/s
+MPC_JERK_AUTO = 4.0  # m/s³
+# PX4's link-loss settings that MAVSDK's examples read and set. This SITL has no RC link, so
+# COM_RC_LOSS_T and NAV_RCL_ACT never act; NAV_DLL_ACT 0 (PX4's default) is "disabled".
+COM_RC_LOSS_T = 0.5  # s
+NAV_RCL_ACT = 2  # Return
+NAV_DLL_ACT = 0  # disabled
+COM_DL_LOSS_T = 10.0  # s
 
 
 @dataclass
@@ -118,11 +129,20 @@ class Commander:
             "MPC_Z_V_AUTO_DN": MPC_Z_V_AUTO_DN,
             "NAV_ACC_RAD": NAV_ACC_RAD,
             "RTL_RETURN_ALT": RTL_RETURN_ALT,
+            "MPC_XY_VEL_MAX": MPC_XY_VEL_MAX,
+            "MPC_Z_VEL_MAX_UP": MPC_Z_VEL_MAX_UP,
+            "MPC_Z_VEL_MAX_DN": MPC_Z_VEL_MAX_DN,
+            "MPC_JERK_AUTO": MPC_JERK_AUTO,
+            "COM_RC_LOSS_T": COM_RC_LOSS_T,
+            "NAV_RCL_ACT": NAV_RCL_ACT,
+            "NAV_DLL_ACT": NAV_DLL_ACT,
+            "COM_DL_LOSS_T": COM_DL_LOSS_T,
         }
         self.nav = Navigator(self.params, self.say)
         self.home = sim.y[0:3].copy()  # m NED: where the vehicle last armed on the ground
         self.disarm_at = math.inf  # s, simulated time of the auto-disarm after landing
         self.mission = None  # the mission plan (sitl.server.mission.MissionProtocol), if any
+        self.mission_first = 0  # the first item a mission flies (ArduCopter: 1, 0 is home)
         # what the controllers fly on: (position m NED, velocity m/s NED, q body→NED, rates
         # rad/s FRD) from the server's estimator, or None for the true state (perfect estimation)
         self.estimated: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -147,6 +167,8 @@ class Commander:
         self.messages: list[tuple[int, str]] = []  # (MAV_SEVERITY, text) to send
         # what a stale setpoint stream does in OFFBOARD (an autopilot personality may differ)
         self.on_setpoint_lost = self._offboard_lost
+        # told (old, new) on every mode change (the ArduCopter personality tracks its number)
+        self.on_mode_change = None
         self.last_thrust = 0.0
 
     # ----- helpers -----------------------------------------------------------------------
@@ -176,6 +198,8 @@ class Commander:
     def set_mode(self, mode: Mode, reason: str = "") -> None:
         if mode != self.mode:
             self.nav.clear()
+            self.nav.cruise = None  # a speed change lasts for its mode (Hold, goto and Return
+            # fly MPC_XY_CRUISE after a mission's DO_CHANGE_SPEED, as PX4)
             self.idle_on_ground = False
             self.guided = None
             self.guided_yaw_rate = None
@@ -185,7 +209,9 @@ class Commander:
             self.altitude.height_sp = -self.position_now[2]
         if mode == Mode.OFFBOARD and mode != self.mode:
             self.px4_attitude.reset()
-        self.mode = mode
+        before, self.mode = self.mode, mode
+        if mode != before and self.on_mode_change is not None:
+            self.on_mode_change(before, mode)
         if reason:
             self.say(6, f"{reason}: {mode.label} mode")
 
@@ -252,6 +278,7 @@ class Commander:
     def _fly_mission(self) -> None:
         m = self.mission
         items = [it.to_local(self.home) for it in m.items]
+        m.current = max(m.current, self.mission_first)
         self.nav.start_mission(items, m.current, self.position_now, self.landed, self.home)
         self._mission_version = m.version
         self.say(6, f"Executing mission from item {m.current}")
@@ -262,10 +289,29 @@ class Commander:
             self.say(4, "Reposition refused: not in the air")
             return DENIED
         pos = self.position_now
+        old = self.nav.leg if self.mode == Mode.HOLD and self.guided is None else None
         self.set_mode(Mode.HOLD)
         self.guided = None
+        self.nav.cruise = None  # a goto flies its own speed or MPC_XY_CRUISE
         end = np.where(np.isnan(target), pos, target)
-        self.nav.fly(pos, end, speed=speed if math.isfinite(speed) and speed > 0 else None)
+        speed = speed if math.isfinite(speed) and speed > 0 else None
+        if old is not None and not old.arrived:
+            # a new target while under way (a stream of them, as MAVSDK's offboard position or
+            # a GCS's repeated goto): the leg goes on from where its target point is, at its
+            # speed, as the trajectory generators of PX4 and ArduCopter do, instead of
+            # starting again from rest at each one
+            here = old.start + old.direction * old.travelled
+            moving = old.direction * old.v
+            if float(np.linalg.norm(old.end - end)) < 1e-3 and speed in (None, old.speed):
+                self.hold_position = end
+                if math.isfinite(yaw):
+                    self.hold_yaw = yaw
+                return ACCEPTED
+            self.nav.fly(here, end, speed=speed)
+            leg = self.nav.leg
+            leg.v = max(0.0, min(float(moving @ leg.direction), leg.v_max))
+        else:
+            self.nav.fly(pos, end, speed=speed)
         self.hold_position = end
         if math.isfinite(yaw):
             self.hold_yaw = yaw
@@ -310,7 +356,7 @@ class Commander:
                       yaw_rate: float | None = None) -> None:  # fmt: skip
         """ArduCopter GUIDED (Mode.HOLD here): fly ``target`` (None: stop and hold here), turn to
         ``yaw`` (rad) or at ``yaw_rate`` (rad/s, until GUID_TIMEOUT passes without a new one)."""
-        if self.mode == Mode.TAKEOFF:  # a target ends the take-off, as in ArduCopter
+        if self.mode != Mode.HOLD:  # a target ends a take-off or an attitude target
             self.set_mode(Mode.HOLD)
         self.nav.clear()
         pos, vel = self.state()[0:2]
@@ -334,6 +380,9 @@ class Commander:
         if self.mode == Mode.OFFBOARD and not self.offboard_fresh(t):
             self.offboard_lost_at = t
             self.on_setpoint_lost()
+        if self.mode == Mode.MISSION and self.mission is not None and not self.mission.items:
+            # the plan was cleared under the vehicle: PX4's navigator holds where it is
+            self.set_mode(Mode.HOLD, "Mission cleared")
         if self.armed and t >= self.disarm_at - 1e-9:
             self.armed, self.disarm_at = False, math.inf
             self.auto_disarmed_at = t
@@ -359,7 +408,15 @@ class Commander:
                 self.mission.current = self.nav.index if self.nav.index < len(
                     self.mission.items) else len(self.mission.items) - 1  # fmt: skip
         pos, vel, q, rates = self.state()
-        if self.mode == Mode.ALTCTL:
+        if self.mode == Mode.STABILIZED:
+            # the pilot's sticks centred: level (the scenario's attitude), the throttle low on
+            # the ground and holding the weight (over the tilt) in the air
+            roll, pitch, yaw_rate = self.altctl_setpoint
+            moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)
+            tilt_cos = max(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]), 0.5)
+            weight = self.sim.vehicle.mass * self.sim.model.gravity
+            thrust = 0.0 if self.landed else weight / tilt_cos
+        elif self.mode == Mode.ALTCTL:
             roll, pitch, yaw_rate = self.altctl_setpoint
             moment = self.attitude.update(roll, pitch, yaw_rate, euler_from_quat(q), rates, self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
@@ -396,7 +453,7 @@ class Commander:
             # The target climbs at MPC_TKO_SPEED and brakes at TAKEOFF_BRAKE (v² = 2 a d) on
             # the way in, so that the vehicle arrives without overshoot, as PX4's smoothed
             # take-off does; a target that stops dead would leave the controller overshooting.
-            remaining = self._ramp_z - self.takeoff_target[2]
+            remaining = max(self._ramp_z - self.takeoff_target[2], 0.0)  # (0: already above)
             speed = min(self.params["MPC_TKO_SPEED"], math.sqrt(2.0 * TAKEOFF_BRAKE * remaining))
             self._ramp_z = max(self.takeoff_target[2], self._ramp_z - speed * self.dt)
             climbing = self._ramp_z > self.takeoff_target[2]
@@ -420,7 +477,8 @@ class Commander:
                 target, vel_ff = step
                 if self.mode == Mode.HOLD:
                     self.hold_position = self.nav.leg.end if self.nav.leg else self.hold_position
-                return target, vel_ff, None, self.hold_yaw
+                leg = self.nav.leg if self.nav.descent is None else None
+                return target, vel_ff, None if leg is None else leg.acceleration, self.hold_yaw
         if self.position_target is not None:
             return self.position_target, None, None, self.hold_yaw
         return self.hold_position, None, None, self.hold_yaw
