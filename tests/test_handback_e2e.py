@@ -80,6 +80,10 @@ async def test_mavsdk_mission_into_the_wall_ends_held_off_it_not_resumed_and_rep
                 await mission.set_return_to_launch_after_mission(False)
                 await mission.upload_mission(MissionPlan(items))
                 await action.arm()
+                if autopilot == "ardupilot":  # AUTO from the ground needs a take-off item
+                    await action.set_takeoff_altitude(2.0)
+                    await action.takeoff()
+                    await _until(lambda: server.cmd.position_now[2] < -1.8, 60.0, "the take-off")
                 await mission.start_mission()
                 await _until(lambda: server.cmd.mode == Mode.MISSION, 30.0, "the mission")
                 await _until(lambda: server.sim.contacts, 120.0, "the wall leg's contact")
