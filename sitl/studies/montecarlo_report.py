@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.studies.montecarlo import draw_trials, run_campaign, summarize
+from sitl.studies.montecarlo import campaign_runner, draw_trials, run_campaign, summarize
 from sitl.studies.tables import write_csv
 
 # The thesis's figures for the same campaigns (§5.5.3–5.5.4, §5.6.2–5.6.6)
@@ -221,21 +221,25 @@ def run(args) -> int:
     campaigns: dict[str, list[dict]] = {}
     summaries: dict[str, dict] = {}
     timings: dict[str, float] = {}
-    for name, kind, characterization in chosen:
-        trials = draw_trials(args.trials, args.seed, kind, vehicle, characterization,
-                             args.noise, law=getattr(args, "law", None) or "",
-                             start=getattr(args, "start", "approach"),
-                             detector=getattr(args, "detector", None) or "",
-                             airmode=_airmode(args), model=model_path)  # fmt: skip
-        t0 = time.perf_counter()
-        rows = run_campaign(trials, jobs=args.jobs, scheduler=args.scheduler,
-                            progress=not args.quiet)  # fmt: skip
-        timings[name] = time.perf_counter() - t0
-        campaigns[name] = rows
-        summaries[name] = summarize(rows)
-        write_csv(rows, out / f"{name}.csv")
-        if not args.quiet:
-            print(f"{name}: {len(rows)} trials in {timings[name]:.1f} s")
+    # one pool of workers for every campaign of the run: their start-up is paid once
+    runner = campaign_runner(args.jobs, args.scheduler, not args.quiet, vehicle)
+    try:
+        for name, kind, characterization in chosen:
+            trials = draw_trials(args.trials, args.seed, kind, vehicle, characterization,
+                                 args.noise, law=getattr(args, "law", None) or "",
+                                 start=getattr(args, "start", "approach"),
+                                 detector=getattr(args, "detector", None) or "",
+                                 airmode=_airmode(args), model=model_path)  # fmt: skip
+            t0 = time.perf_counter()
+            rows = run_campaign(trials, runner=runner)
+            timings[name] = time.perf_counter() - t0
+            campaigns[name] = rows
+            summaries[name] = summarize(rows)
+            write_csv(rows, out / f"{name}.csv")
+            if not args.quiet:
+                print(f"{name}: {len(rows)} trials in {timings[name]:.1f} s")
+    finally:
+        runner.close()
     meta = {
         "seed": args.seed,
         "trials": args.trials,
