@@ -186,9 +186,9 @@ class ReorientationParams:
                              "drift)")
     timeout: float = num(3.0, 0.1, 60.0, "s", doc="after t_D; the thesis counts a recovery not "
                          "done in 3 s as failed")
-    handback_mode: str = choice("hold", "hold", "position", doc="PX4 mode after recovery: "
-                                "'hold' (Hold, holds position without RC sticks) or 'position' "
-                                "(Position)")
+    handback_mode: str = choice("hold", "hold", "position", doc="PX4's mode of the policy "
+                                "'hold' after the hand-back: 'hold' (Hold, holds position "
+                                "without RC sticks) or 'position' (Position)")
     benign_every: int = integer(4, 1, 200, "samples", doc="benign setpoints every this many "
                                 "samples while idle: 50 Hz at 200 Hz (PX4 needs > 2 Hz)")
     setpoint_kind: str = choice("attitude", "attitude", "rates", doc="'attitude' (PX4's "
@@ -221,6 +221,52 @@ class ReorientationParams:
     away_rebound: float = num(0.5, 0.0, 1.0, doc="the velocity leaving the wall: this share of "
                               "what the contact gave after its peak acceleration (0: none, a "
                               "strict lower bound)")
+
+
+@dataclass
+class HandbackParams:
+    """The hand-back after a recovery (ours, crp_onboard/handback.py): a hold point off the wall
+    from the autopilot's position estimate (an IMU-only fallback without one), then the
+    post-collision policy's mode. Hold and LOITER capture the position 65-80 ms after the
+    recovery ends, 1-3 cm from the wall while the vehicle still drifts back toward it."""
+
+    hold_distance: float = num(0.15, 0.0, 5.0, "m", doc="the hold point's distance off the "
+                               "contact point along ê_N, plus the margin of reach and reach_min "
+                               "(0: hand back where it is); the Monte Carlo asks ≥ 0.10 m off "
+                               "the wall 2 s later")
+    reach: float = num(0.32, 0.0, 3.0, "m", doc="the bumpers' largest horizontal extent from "
+                       "the CM, level (Navi: bumper centre 0.135 m × √2 + R_b 0.125 m, along a "
+                       "diagonal)")
+    reach_min: float = num(0.26, 0.0, 3.0, "m", doc="and their smallest (0.135 + 0.125 m, "
+                           "along a body axis): reach - reach_min cos(tilt at contact) is added "
+                           "to hold_distance, what the level vehicle at any heading may reach "
+                           "further toward the wall than the tilted one that hit it (6 cm level, "
+                           "14 cm at 45° of pitch)")
+    policy: str = choice("hold", "hold", "land", "rtl", "resume", doc="what the autopilot flies "
+                         "after the hand-back: 'hold' (PX4 Hold or Position, handback_mode; "
+                         "ArduCopter its prior mode unless it flies back into the wall), "
+                         "'land', 'rtl', or 'resume' (the mode flown before, a mission "
+                         "included: it may fly the leg into the wall again)")
+    approach_speed: float = num(0.5, 0.05, 5.0, "m/s", doc="PX4 flies a reference from where "
+                                "the vehicle is to the hold point at this speed")
+    approach_accel: float = num(3.0, 0.1, 10.0, "m/s²", doc="and this acceleration (0.3 g, "
+                                "below the detector's 0.9 g floor: a step to the point asked for "
+                                "more, and the re-armed detector took it for a wall); it also "
+                                "sets where the vehicle's velocity stops it, the hold point if "
+                                "that is far enough off the wall")
+    arrive_tolerance: float = num(0.05, 0.01, 2.0, "m", doc="this close to the hold point: "
+                                  "arrived (then the policy's mode holds there)")
+    arrive_speed: float = num(0.2, 0.01, 5.0, "m/s", doc="and slower than this")
+    handback_timeout: float = num(5.0, 0.5, 120.0, "s", doc="flying to the hold point this long "
+                                  "before handing back anyway (WARNING)")
+    position_timeout: float = num(0.2, 0.01, 5.0, "s", doc="a LOCAL_POSITION_NED older than "
+                                  "this (IMU clock) is not valid: then the IMU-only fallback "
+                                  "(10 messages at the 50 Hz requested)")
+    fallback_tilt: float = num(0.25, 0.0, 0.5, "rad", doc="IMU-only fallback: this tilt toward "
+                               "ê_N (14°) while the IMU's lower bound of the distance off the "
+                               "wall (crp_onboard/away.py) is short of hold_distance")
+    fallback_timeout: float = num(1.5, 0.1, 10.0, "s", doc="IMU-only fallback: this long before "
+                                  "handing back anyway (WARNING)")
 
 
 @dataclass
@@ -281,6 +327,7 @@ class PipelineParams:
     characterization: CharacterizationParams = field(default_factory=CharacterizationParams)
     reorientation: ReorientationParams = field(default_factory=ReorientationParams)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
+    handback: HandbackParams = field(default_factory=HandbackParams)
     fuzzy: dict = field(default_factory=dict)  # the Mamdani system, see crp_onboard.fuzzy
     source: str = ""
 
@@ -290,6 +337,7 @@ SECTIONS: dict[str, type] = {
     "characterization": CharacterizationParams,
     "reorientation": ReorientationParams,
     "vehicle": VehicleParams,
+    "handback": HandbackParams,
 }
 
 
