@@ -15,6 +15,7 @@ from mavsdk.asyncio import Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import (  # noqa: E402
+    Attitude,
     OffboardAsync,
     PositionNedYaw,
     VelocityNedYaw,
@@ -22,6 +23,7 @@ from mavsdk.asyncio.plugins.offboard import (  # noqa: E402
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
+from sitl.rotations import euler_from_quat  # noqa: E402
 from sitl.server import telemetry as tm  # noqa: E402
 from sitl.server.server import personality  # noqa: E402
 from tests.sitl_harness import running_sitl  # noqa: E402
@@ -32,6 +34,11 @@ MAVSDK_ARDUPILOT = 2  # mavsdk.Autopilot.ARDUPILOT
 
 def mode(server) -> str:
     return server.personality.mode_name(server.cmd.mode)
+
+
+def server_euler_deg(server) -> tuple[float, ...]:
+    """(roll, pitch, yaw) in degrees of the attitude the autopilot flies on."""
+    return tuple(math.degrees(a) for a in euler_from_quat(server.cmd.state()[2]))
 
 
 async def until(cond, timeout=60.0):
@@ -125,3 +132,80 @@ async def test_mavsdk_flies_arducopter_takeoff_offboard_brake_goto_mission_and_r
             await action.return_to_launch()
             assert await until(lambda: mode(server) == "RTL", 10.0)
             assert await until(lambda: server.cmd.landed and not server.cmd.armed, 120.0)
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_lands_arducopter_and_it_disarms_after_disarm_delay():
+    """MAVSDK's takeoff_and_land example against ArduCopter: land() takes LAND, the vehicle
+    touches down and disarms DISARM_DELAY (2 s) later, staying in LAND."""
+    with running_sitl("ground", duration=240.0, personality=personality("ardupilot")) as (
+        server,
+        (url,),
+    ):
+        async with Mavsdk(sdk_config()) as sdk:
+            drone = await connect(sdk, url)
+            telemetry, action = TelemetryAsync(drone), ActionAsync(drone)
+            await first(telemetry.subscribe_health(), lambda h: h.is_global_position_ok)
+            assert await ParamAsync(drone).get_param_int("DISARM_DELAY") == 2
+            await action.set_takeoff_altitude(1.5)
+            await action.arm()
+            await action.takeoff()
+            assert await until(lambda: server.cmd.position_now[2] < -1.35)
+            await first(telemetry.subscribe_in_air(), bool)
+
+            await action.land()
+            assert await until(lambda: mode(server) == "LAND", 10.0)
+            await first(telemetry.subscribe_in_air(), lambda air: not air, 60.0)
+            await first(telemetry.subscribe_armed(), lambda armed: not armed, 60.0)
+            assert mode(server) == "LAND"  # ArduCopter stays in LAND, disarmed
+            assert abs(server.cmd.position_now[2]) < 0.1
+    # disarmed DISARM_DELAY after touching down, to the 5 ms sample
+    assert server.cmd.auto_disarmed_at - server.cmd.landed_at == pytest.approx(2.0, abs=0.006)
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_offboard_attitude_on_arducopter_flies_in_guided():
+    """MAVSDK's offboard attitude against ArduCopter: offboard.start() takes GUIDED and the
+    SET_ATTITUDE_TARGET stream (thrust as thrust: GUID_OPTIONS 8) holds the commanded roll,
+    pitch and yaw; at MOT_THST_HOVER the height holds and the tilt moves it sideways."""
+    with running_sitl("ground", duration=240.0, personality=personality("ardupilot")) as (
+        server,
+        (url,),
+    ):
+        async with Mavsdk(sdk_config()) as sdk:
+            drone = await connect(sdk, url)
+            telemetry, action = TelemetryAsync(drone), ActionAsync(drone)
+            offboard, params = OffboardAsync(drone), ParamAsync(drone)
+            await first(telemetry.subscribe_health(), lambda h: h.is_global_position_ok)
+            assert await params.get_param_int("GUID_OPTIONS") == 8
+            hover = await params.get_param_float("MOT_THST_HOVER")
+            assert 0.125 <= hover <= 0.6875
+            await action.set_takeoff_altitude(2.0)
+            await action.arm()
+            await action.takeoff()
+            assert await until(lambda: server.cmd.position_now[2] < -1.85)
+            assert await until(lambda: server.cmd.mode.name != "TAKEOFF")
+
+            received = server.received["SET_ATTITUDE_TARGET"]
+            await offboard.set_attitude(Attitude(3.0, -2.0, 30.0, hover))
+            await offboard.start()
+            assert mode(server) == "GUIDED"
+            start = server.cmd.position_now
+
+            def held():
+                euler = server_euler_deg(server)
+                yaw_error = (euler[2] - 30.0 + 180.0) % 360.0 - 180.0
+                return (abs(euler[0] - 3.0) < 0.5 and abs(euler[1] + 2.0) < 0.5
+                        and abs(yaw_error) < 1.0)  # fmt: skip
+
+            assert await until(held, 20.0)
+            assert server.received["SET_ATTITUDE_TARGET"] > received
+            assert await until(
+                lambda: math.hypot(server.cmd.position_now[0] - start[0],
+                                   server.cmd.position_now[1] - start[1]) > 0.2, 20.0
+            )  # fmt: skip
+            assert held()
+            assert abs(server.cmd.position_now[2] - start[2]) < 0.3
+
+            await offboard.stop()  # MAVSDK asks for BRAKE
+            assert await until(lambda: mode(server) == "BRAKE", 10.0)
