@@ -12,6 +12,7 @@ import time
 
 import pytest
 
+from sitl.server import telemetry as tm
 from tests.sitl_harness import running_sitl
 
 pytest.importorskip("MAVProxy", reason="MAVProxy is in the test extra")
@@ -104,3 +105,50 @@ def test_mavproxy_params_long_text_takeoff_return_and_auto_disarm(tmp_path):
         finally:
             console = mp.close()
     assert "Landing detected" in console
+
+
+def test_mavproxy_wp_load_then_mission_start_flies_the_px4_mission(tmp_path):
+    """MAVProxy's `wp load` of a QGC WPL 110 file against PX4: every row is a mission item
+    (PX4 keeps home apart, so item 0 is the first waypoint), uploaded whole; MISSION_START
+    (MAVProxy's `mode` cannot encode PX4's Mission mode) takes Mission and flies the items in
+    order to the last, where PX4 holds."""
+    with running_sitl("ground", duration=300.0) as (server, (url,)):
+        for name in ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "SERVO_OUTPUT_RAW"):
+            server.rates.every[name] = 0  # MAVProxy's console is not what is measured
+        server.rates.every["ATTITUDE"] = 20
+        mp = Console(url, tmp_path, "param,arm,cmdlong,wp")
+        try:
+            mp.wait_for("Detected vehicle 1:1")
+            legs = ((-1.0, 0.0), (-2.0, 1.0), (-1.0, 1.5))  # N, E (m), 2.5 m above home
+            plan = tmp_path / "plan.txt"
+            rows = ["QGC WPL 110"]
+            for seq, (n, e) in enumerate(legs):
+                la, lo, _ = tm.ned_to_geodetic((n, e, 0.0))
+                rows.append(f"{seq}\t{int(seq == 0)}\t3\t16\t0\t0\t0\t0\t"
+                            f"{la * 1e-7:.8f}\t{lo * 1e-7:.8f}\t2.5\t1")  # fmt: skip
+            plan.write_text("\n".join(rows) + "\n")
+            mp.type(f"wp load {plan}")
+            mp.wait_for("Sent all 3 waypoints", 30.0)
+            assert len(server.mission.items) == 3
+            for item, (n, e) in zip(server.mission.items, legs, strict=True):
+                la, lo, _ = tm.ned_to_geodetic((n, e, 0.0))
+                assert (item.x, item.y, item.z) == (pytest.approx(la, abs=2),
+                                                    pytest.approx(lo, abs=2), 2.5)  # fmt: skip
+            mp.type("arm throttle")
+            assert wait_until(lambda: server.cmd.armed)
+            mp.type("long MISSION_START 0 0")
+            mp.wait_for("MISSION_START: ACCEPTED")
+            assert wait_until(lambda: server.cmd.mode.name == "MISSION", 20.0)
+            # every leg flown in order: the current item walks 0, 1, 2
+            seen = []
+            assert wait_until(lambda: (seen.append(server.mission.current)
+                                       or server.cmd.nav.finished), 120.0)  # fmt: skip
+            assert sorted(set(seen)) == [0, 1, 2] and seen == sorted(seen)
+            n, e = legs[-1]
+            assert wait_until(lambda: abs(server.cmd.position_now[0] - n) < 0.2
+                              and abs(server.cmd.position_now[1] - e) < 0.2, 30.0)  # fmt: skip
+            assert server.cmd.position_now[2] == pytest.approx(-2.5, abs=0.2)
+            assert not server.cmd.landed and not server.faults
+        finally:
+            console = mp.close()
+    assert "Sent all 3 waypoints" in console
