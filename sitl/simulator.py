@@ -22,6 +22,7 @@ from sitl.physics.dynamics import contact_outputs_packed, derivatives_packed
 from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, advance_packed
 from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, pack
 from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
+from sitl.state import StateView
 from sitl.vehicle import Vehicle
 
 
@@ -129,6 +130,7 @@ class Simulator:
         nw = self._walls.shape[0]
         self.y = np.zeros(N_STATE)
         self.y[6] = 1.0
+        self.state = StateView(self.y)  # what readers read (named, read-only)
         self.t = 0.0
         self.latch = np.zeros((4, nw))
         self._atol = self.settings.atol()

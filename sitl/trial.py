@@ -105,7 +105,7 @@ def run_trial(
         states[i] = sim.y
         sim.contact_state(out=contact_rec[i])
         first = sim.contacts[0].t_start if sim.contacts else math.nan
-        if not math.isnan(first) and sim.y[2] >= 0.0 and sim.t - first <= CRASH_WINDOW:
+        if not math.isnan(first) and sim.state.position[2] >= 0.0 and sim.t - first <= CRASH_WINDOW:
             crash_time = sim.t
             last = i
             break
@@ -116,7 +116,7 @@ def run_trial(
                 imu_rec.append(imu.sample(sim))
             if sc.after_contact == "position" and sim.contacts and not switched:
                 switched = True
-                target = sim.y[0:3] - sc.target_depth * e_n
+                target = sim.state.position - sc.target_depth * e_n
                 pilot.setpoint = Setpoint(mode="position", position=target, yaw=yaw)
             cmd = pilot.update()
         sim.step(record_dt, cmd)

@@ -22,7 +22,7 @@ from sitl.control.gains import ControllerParams
 from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
 from sitl.rotations import euler_from_quat
-from sitl.simulator import Simulator
+from sitl.state import SimulatedVehicle
 
 
 @dataclass
@@ -38,7 +38,7 @@ class Setpoint:
 
 
 class Autopilot:
-    def __init__(self, sim: Simulator, params: ControllerParams):
+    def __init__(self, sim: SimulatedVehicle, params: ControllerParams):
         v = sim.vehicle
         self.sim = sim
         self.params = params
@@ -54,17 +54,18 @@ class Autopilot:
     def update(self) -> np.ndarray:
         """One control period: rotor speed commands (rad/s) from the current state."""
         sim = self.sim
-        q = sim.y[6:10]
-        rates = sim.y[10:13]
+        x = sim.state
+        q = x.quaternion
+        rates = x.body_rates
         sp = self.setpoint
         if sp.mode == "attitude":
             euler = euler_from_quat(q)
             moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, rates, self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # cos φ cos θ = R_zz
-            thrust = self.altitude.update(sim.y[2], sim.velocity[2], tilt_cos, self.dt)
+            thrust = self.altitude.update(x.position[2], x.velocity[2], tilt_cos, self.dt)
         elif sp.mode == "position":
             thrust, moment, _ = self.position.update(
-                sp.position, sp.yaw, sim.y[0:3], sim.velocity, q, rates, self.dt
+                sp.position, sp.yaw, x.position, x.velocity, q, rates, self.dt
             )
         else:
             raise ValueError(f"unknown autopilot mode {sp.mode!r} (use 'attitude' or 'position')")

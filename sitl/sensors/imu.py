@@ -18,8 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sitl.physics.model import V, W
 from sitl.rotations import cross3, quat_rotate_inv
-from sitl.simulator import Simulator
+from sitl.state import SimulatedVehicle
 from sitl.vehicle import ImuParams
 
 
@@ -42,7 +43,7 @@ class Imu:
         self.rng = np.random.default_rng(seed)
         self._chol = np.linalg.cholesky(params.accel_covariance)
 
-    def true_specific_force(self, sim: Simulator) -> np.ndarray:
+    def true_specific_force(self, sim: SimulatedVehicle) -> np.ndarray:
         """Noise-free accelerometer reading (m/s², FRD) by (5.7)–(5.8).
 
         Evaluated in body axes: q⁻¹ ⊙ (a × b) = (q⁻¹ ⊙ a) × (q⁻¹ ⊙ b), so (5.8) applied to
@@ -50,17 +51,17 @@ class Imu:
         velocity and rate (v̇ + ω × v is the CM's inertial acceleration in body axes); the same
         value with one rotation instead of four.
         """
-        y = sim.y
+        x = sim.state
         dy = sim.state_derivative()
-        w, r_s = y[10:13], self.params.position
-        a_cm = dy[3:6] + cross3(w, y[3:6])
-        a_s = a_cm + cross3(dy[10:13], r_s) + cross3(w, cross3(w, r_s))  # (5.7), body axes
-        return a_s - quat_rotate_inv(y[6:10], (0.0, 0.0, sim.model.gravity))  # (5.8)
+        w, r_s = x.body_rates, self.params.position
+        a_cm = dy[V] + cross3(w, x.body_velocity)
+        a_s = a_cm + cross3(dy[W], r_s) + cross3(w, cross3(w, r_s))  # (5.7), body axes
+        return a_s - quat_rotate_inv(x.quaternion, (0.0, 0.0, sim.model.gravity))  # (5.8)
 
-    def sample(self, sim: Simulator) -> ImuSample:
+    def sample(self, sim: SimulatedVehicle) -> ImuSample:
         """Sample now, then pass the sample through the simulator's effects' ``imu`` hooks."""
         accel = self.true_specific_force(sim)
-        gyro = sim.y[10:13].copy()
+        gyro = sim.state.body_rates.copy()
         if self.noise:
             accel = accel + self._chol @ self.rng.standard_normal(3)
             gyro = (

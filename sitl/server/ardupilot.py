@@ -270,7 +270,7 @@ class ArduCopter:
 
     @staticmethod
     def _hold_level(cmd: Commander, t: float) -> None:
-        yaw = euler_from_quat(cmd.sim.y[6:10])[2]
+        yaw = euler_from_quat(cmd.sim.state.quaternion)[2]
         cmd.offboard = OffboardSetpoint(
             kind="attitude", t=t, q=np.asarray(quat_from_euler(0.0, 0.0, yaw)), thrust=None
         )

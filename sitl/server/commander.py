@@ -139,7 +139,7 @@ class Commander:
             "COM_DL_LOSS_T": COM_DL_LOSS_T,
         }
         self.nav = Navigator(self.params, self.say)
-        self.home = sim.y[0:3].copy()  # m NED: where the vehicle last armed on the ground
+        self.home = sim.state.position.copy()  # m NED: where the vehicle last armed on the ground
         self.disarm_at = math.inf  # s, simulated time of the auto-disarm after landing
         self.mission = None  # the mission plan (sitl.server.mission.MissionProtocol), if any
         self.mission_first = 0  # the first item a mission flies (ArduCopter: 1, 0 is home)
@@ -180,8 +180,8 @@ class Commander:
         """(position, velocity, q, rates) the autopilot believes: its estimate, or the truth."""
         if self.estimated is not None:
             return self.estimated
-        y = self.sim.y
-        return y[0:3], self.sim.velocity, y[6:10], y[10:13]
+        x = self.sim.state
+        return x.position, self.sim.velocity, x.quaternion, x.body_rates
 
     @property
     def position_now(self) -> np.ndarray:

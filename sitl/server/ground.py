@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sitl.physics.model import ROTOR
 from sitl.rotations import quat_from_euler, quat_rotate_inv, yaw_from_quat
 from sitl.sensors.imu import Imu, ImuSample
 from sitl.server.commander import Commander
@@ -36,7 +37,7 @@ class Ground:
         s = imu.sample(sim)
         if not self.on_ground:
             return s
-        accel = quat_rotate_inv(sim.y[6:10], [0.0, 0.0, -sim.model.gravity])
+        accel = quat_rotate_inv(sim.state.quaternion, [0.0, 0.0, -sim.model.gravity])
         if imu.noise:
             accel = accel + (s.accel - imu.true_specific_force(sim))
         return ImuSample(s.t, accel, s.gyro)
@@ -47,18 +48,19 @@ class Ground:
         v = sim.vehicle
         if self.on_ground and self.cmd.last_thrust <= v.mass * sim.model.gravity:
             sim.t += dt  # resting: the ground holds the vehicle still
-            sim.y[13:17] = np.clip(rotor_cmd, v.omega_min, v.omega_max)
+            sim.y[ROTOR] = np.clip(rotor_cmd, v.omega_min, v.omega_max)
             return
         if self.on_ground:
             self.on_ground = False
             self.cmd.lifted_off()
         sim.step(dt, rotor_cmd)
-        if self.enabled and sim.y[2] >= 0.0 and sim.velocity[2] >= 0.0:
+        if self.enabled and sim.state.position[2] >= 0.0 and sim.velocity[2] >= 0.0:
             speed = float(np.linalg.norm(sim.velocity))
             if speed > IMPACT_SPEED:
                 self.statustext(2, f"ground impact at {speed:.1f} m/s")
-            level = quat_from_euler(0.0, 0.0, yaw_from_quat(sim.y[6:10]))
-            sim.reset(position=(sim.y[0], sim.y[1], 0.0), quaternion=level,
-                      rotor_speeds=sim.y[13:17], t=sim.t)  # fmt: skip
+            level = quat_from_euler(0.0, 0.0, yaw_from_quat(sim.state.quaternion))
+            x = sim.state
+            sim.reset(position=(x.position[0], x.position[1], 0.0), quaternion=level,
+                      rotor_speeds=x.rotor_speeds, t=sim.t)  # fmt: skip
             self.on_ground = True
             self.cmd.touched_down()

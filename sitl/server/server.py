@@ -206,10 +206,10 @@ class SitlServer:
         if options.estimate:
             self.estimator = Estimator(load_estimator_params(), self.sim.model.gravity, DT,
                                        seed=options.seed, noise=options.noise)  # fmt: skip
-            p, v = self.sim.y[0:3], self.sim.velocity
+            p, v = self.sim.state.position, self.sim.velocity
             if options.estimate_error is not None:
                 p, v = p + np.asarray(options.estimate_error[0]), v + options.estimate_error[1]
-            self.estimator.reset(p, v, self.sim.y[6:10])
+            self.estimator.reset(p, v, self.sim.state.quaternion)
         self.imu_sample = self._sample_imu()
         est = self.estimator
         if est is not None:
@@ -430,8 +430,9 @@ class SitlServer:
         est = self.estimator
         if est is None:
             return
-        y = self.sim.y
-        est.update(self.imu_sample.gyro, self.imu_sample.accel, y[0:3], yaw_from_quat(y[6:10]))
+        x = self.sim.state
+        est.update(self.imu_sample.gyro, self.imu_sample.accel, x.position,
+                   yaw_from_quat(x.quaternion))  # fmt: skip
         self.cmd.estimated = (est.position, est.velocity, est.q, est.rates)
 
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
@@ -440,7 +441,7 @@ class SitlServer:
         if self.estimator is not None:
             q, w = self.estimator.q.copy(), self.estimator.rates.copy()
         else:
-            q, w = self.sim.y[6:10].copy(), self.sim.y[10:13].copy()
+            q, w = self.sim.state.quaternion.copy(), self.sim.state.body_rates.copy()
         if self.sim.effects:
             snap = self.sim.snapshot()
             for eff in self.sim.effects:

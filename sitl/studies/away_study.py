@@ -40,7 +40,7 @@ class TrueAway(AwayFromWall):
         def step_and_note_contact(*args, **kwargs):
             out = step(*args, **kwargs)
             if self.start is None and server.sim.contacts:
-                self.start = np.array(server.sim.y[0:3], dtype=float)
+                self.start = np.array(server.sim.state.position, dtype=float)
             return out
 
         server.step = step_and_note_contact
@@ -51,7 +51,7 @@ class TrueAway(AwayFromWall):
     def update(self, s) -> float:
         if self.start is not None:
             normal = np.asarray(self.server.sim.walls[0].normal, dtype=float)
-            self.x = float((np.array(self.server.sim.y[0:3]) - self.start) @ normal)
+            self.x = float((np.array(self.server.sim.state.position) - self.start) @ normal)
         return self.x
 
 
