@@ -210,14 +210,12 @@ def test_companion_killed_mid_recovery_falls_back_and_a_restart_resumes_cleanly(
                          lockstep_timeout=0.02, quiet=True, noise=False)  # fmt: skip
     server = SitlServer(load_vehicle(sc.vehicle), load_controllers(), sc, opts)
     status: list = []
-    handle = server.handle
 
     def record(link, msg):
         if msg.get_type() == "CRP_STATUS":
             status.append(msg)
-        handle(link, msg)
 
-    server.handle = record
+    server.on_receive.append(record)
     with onboard_process(f"udpin:127.0.0.1:{port}", "--tlog", str(tlog)) as first:
         while not (status and status[-1].phase in (3, 4)) and server.sim.t < 5.0:
             server.step()

@@ -14,6 +14,11 @@ One loop iteration is one 200 Hz sample of the simulated clock:
 Every frame sent and every message received goes into the tlog. Input that is malformed, for
 another system, or invalid (NaN, out of range) is dropped and counted by reason; it never
 reaches the dynamics and never stops the server.
+
+Studies and tests watch the server through three hook lists, called in the order appended:
+``on_receive`` (link, msg) with every message received, before it is handled; ``on_send`` (msg)
+with every message sent, as the tlog records it; ``after_step`` (server) at the end of every
+:meth:`SitlServer.step`. A hook observes; what it raises is not caught (a study's bug shows).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import select
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,6 +126,10 @@ class SitlServer:
                 f"clock must be 'realtime', 'lockstep' or 'free', got {options.clock!r}"
             )
         self.opt = options
+        # the observers of the module docstring (a study's recorder, a test's probe)
+        self.on_receive: list[Callable[[MavlinkLink, object], None]] = []
+        self.on_send: list[Callable[[object], None]] = []
+        self.after_step: list[Callable[[SitlServer], None]] = []
         self.dialect = load_dialect()
         self.scenario = scenario
         if scenario.collision is not None and scenario.collision.friction is not None:
@@ -228,6 +238,8 @@ class SitlServer:
         buf = encode(msg, self.mav)
         if self.tlog:
             self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), buf)
+        for hook in self.on_send:
+            hook(msg)
         if self._batches is None:
             self._write(buf)
             return
@@ -317,6 +329,8 @@ class SitlServer:
             for msg in link.receive(self.dropped):
                 if self.tlog:
                     self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), msg.get_msgbuf())
+                for hook in self.on_receive:
+                    hook(link, msg)
                 try:
                     self.handle(link, msg)
                 except Exception as exc:  # a bug on one message must not stop the vehicle
@@ -507,6 +521,8 @@ class SitlServer:
         self.sample += 1
         if self.sample % DROP_REPORT_SAMPLES == 0 and self.dropped != self._reported:
             self._report_drops()
+        for hook in self.after_step:
+            hook(self)
 
     def _resync(self, lag: float) -> None:
         """Fallen ``lag`` s behind the wall clock: go on at real pace from now, and say so."""

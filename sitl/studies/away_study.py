@@ -35,15 +35,11 @@ class TrueAway(AwayFromWall):
         super().__init__(imu_position)
         self.server = server
         self.start: np.ndarray | None = None  # the CM (NED, m) at the first contact's sample
-        step = server.step
+        server.after_step.append(self._note_contact)
 
-        def step_and_note_contact(*args, **kwargs):
-            out = step(*args, **kwargs)
-            if self.start is None and server.sim.contacts:
-                self.start = np.array(server.sim.state.position, dtype=float)
-            return out
-
-        server.step = step_and_note_contact
+    def _note_contact(self, server) -> None:
+        if self.start is None and server.sim.contacts:
+            self.start = np.array(server.sim.state.position, dtype=float)
 
     def reset(self, s, e_n) -> None:
         self.e_n = np.asarray(e_n, dtype=float)  # the setpoint's tilt still goes along ê_N

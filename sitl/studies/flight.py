@@ -192,16 +192,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
                     server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)
-    handle = server.handle
-
     if messages is not None:
-        send = server.send
-
-        def send_recorded(msg):
-            send(msg)
-            messages.append(msg)
-
-        server.send = send_recorded
+        server.on_send.append(messages.append)
 
     def record(link, msg):
         if messages is not None:
@@ -211,9 +203,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
             flight.status.append(msg)
         elif kind == "SET_ATTITUDE_TARGET":
             flight.setpoints.append(msg)
-        handle(link, msg)
 
-    server.handle = record
+    server.on_receive.append(record)
     flight.t.append(server.sim.t)  # the starting state is sample 0 of the record
     flight.state.append(server.sim.y.copy())
     flight.mode.append(server.cmd.mode.name)
