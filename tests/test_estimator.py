@@ -88,7 +88,7 @@ def test_estimator_status_reports_the_estimators_own_innovations():
         ratios = []
         for _ in range(200):
             server.step()
-            m = telemetry.build(server.mav, "ESTIMATOR_STATUS", server)
+            m = telemetry.build(server.mav, "ESTIMATOR_STATUS", server.view)
             ratios.append((m.pos_horiz_ratio, m.pos_vert_ratio, m.mag_ratio))
         if estimate:  # a consistent filter: its innovations pass their 5σ gates
             assert 0.0 < np.max(ratios) < 1.0 and 0.0 < m.pos_horiz_accuracy < 0.005

@@ -48,7 +48,7 @@ def test_clear_mission_in_mission_mode_holds_as_px4():
     assert server.cmd.mode.name == "MISSION" and not server.cmd.landed
     fuzzer._tick([(client, M.MAVLink_mission_clear_all_message(1, 1, 0))])
     assert server.cmd.mode.name == "HOLD" and not server.mission.items
-    current = telemetry.build(server.mav, "MISSION_CURRENT", server)
+    current = telemetry.build(server.mav, "MISSION_CURRENT", server.view)
     assert (current.seq, current.total, current.mission_state) == (0, 0, 1)  # NO_MISSION
     fuzzer._fly(400)  # (the fuzzer checks HEARTBEAT keeps coming and nothing faults)
     assert not server.faults and server.cmd.mode.name == "HOLD"

@@ -140,7 +140,7 @@ class CommandProtocol:
             return DENIED, None
         s.mission.current = seq
         s.mission.version += 1
-        return ACCEPTED, telemetry.build(s.mav, "MISSION_CURRENT", s)
+        return ACCEPTED, telemetry.build(s.mav, "MISSION_CURRENT", s.view)
 
     def _land_start(self, msg, p):
         s = self.s
@@ -177,7 +177,7 @@ class CommandProtocol:
         s = self.s
         cls = s.dialect.mavlink_map.get(_finite_int(p[0]))
         name = _REQUESTED.get(msg.command) or (cls.msgname if cls is not None else None)
-        reply = telemetry.build(s.mav, name, s) if name else None
+        reply = telemetry.build(s.mav, name, s.view) if name else None
         return (ACCEPTED if reply is not None else DENIED), reply
 
     def _change_mode(self, base: int, custom: int, sub: int) -> int:

@@ -130,6 +130,7 @@ class SitlServer:
         self.on_receive: list[Callable[[MavlinkLink, object], None]] = []
         self.on_send: list[Callable[[object], None]] = []
         self.after_step: list[Callable[[SitlServer], None]] = []
+        self.view = telemetry.TelemetryView(self)  # all that telemetry's encoders read
         self.dialect = load_dialect()
         self.scenario = scenario
         if scenario.collision is not None and scenario.collision.friction is not None:
@@ -296,7 +297,7 @@ class SitlServer:
                 for name in names:
                     self._sending = name
                     try:
-                        msg = telemetry.build(self.mav, name, self)
+                        msg = telemetry.build(self.mav, name, self.view)
                     except Exception as exc:  # one bad message must not end every link
                         self._fault(f"building {name}", exc)
                         continue
@@ -413,7 +414,7 @@ class SitlServer:
             return
         self.mission.handle(msg)
         if msg.get_type() == "MISSION_SET_CURRENT":
-            self.send(telemetry.build(self.mav, "MISSION_CURRENT", self))
+            self.send(telemetry.build(self.mav, "MISSION_CURRENT", self.view))
         self.flush_messages()
 
     def flush_messages(self) -> None:
@@ -496,7 +497,7 @@ class SitlServer:
                     self.lockstep_timeouts += 1
                     break
                 if now >= resend_at:
-                    self.send(telemetry.build(self.mav, "HIGHRES_IMU", self))
+                    self.send(telemetry.build(self.mav, "HIGHRES_IMU", self.view))
                     self.lockstep_resends += 1
                     resend_at = now + RESEND_INTERVAL
                 if now - start < LOCKSTEP_SPIN:

@@ -1,7 +1,12 @@
 """Telemetry messages from the simulated state, and the per-message stream rates.
 
+:data:`STREAMS` is the table of every message built here: name → default rate → encoder, one
+encoder per stream as PX4's mavlink module has one class per stream. An encoder is handed the
+server's read-only :class:`TelemetryView`, never the server.
+
 Values are what PX4's estimator would publish: ATTITUDE*, LOCAL_POSITION_NED and
-GLOBAL_POSITION_INT report what the autopilot believes (``s.cmd.state()`` and ``s.estimate``:
+GLOBAL_POSITION_INT report what the autopilot believes (``TelemetryView.believed`` and
+``.estimate``:
 the estimator's output when the server runs one, else the true state, the thesis's perfect
 estimation, through the effects' ``estimate`` hooks), HIGHRES_IMU the IMU with its noise.
 Position is also given as PX4 SITL gives it outdoors: a GPS with a 3D fix (GPS_RAW_INT),
@@ -13,18 +18,21 @@ battery is not modelled: BATTERY_STATUS reports a full 4S pack and an unknown cu
 PX4 without a current sensor does. Time stamps follow the simulated clock:
 ``time_usec``/``time_boot_ms`` since boot, SYSTEM_TIME's Unix time from a fixed epoch plus
 simulated time. NED↔geodetic uses a flat earth around the local origin (HOME_LAT, HOME_LON,
-HOME_ALT); HOME_POSITION is where the vehicle last armed on the ground (``s.cmd.home``), as PX4
-sets it.
+HOME_ALT); HOME_POSITION is where the vehicle last armed on the ground
+(``TelemetryView.home``), as PX4 sets it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.rotations import euler_from_quat, quat_rotate_inv
+from sitl.state import StateView
 
 # Home: McGill University's Macdonald Engineering Building, where Navi flew (lat, lon deg; m AMSL)
 HOME_LAT, HOME_LON, HOME_ALT = 45.50564, -73.57742, 60.0
@@ -32,33 +40,6 @@ EARTH_RADIUS = 6_371_000.0  # m
 EARTH_FIELD_NED = np.array([0.171, -0.046, 0.522])  # gauss, Montreal (WMM, rounded)
 SAMPLE_RATE = 200.0  # Hz: the simulated clock's tick
 
-# Default stream rates (Hz), as PX4's onboard/offboard link streams them, with the IMU and
-# attitude at the 200 Hz the pipeline needs.
-DEFAULT_RATES = {
-    "HEARTBEAT": 1.0,
-    "HIGHRES_IMU": 200.0,
-    "ATTITUDE": 200.0,
-    "ATTITUDE_QUATERNION": 200.0,
-    "LOCAL_POSITION_NED": 50.0,
-    "GLOBAL_POSITION_INT": 10.0,
-    "SERVO_OUTPUT_RAW": 50.0,
-    "SYS_STATUS": 1.0,
-    "EXTENDED_SYS_STATE": 5.0,
-    "SYSTEM_TIME": 1.0,
-    "HOME_POSITION": 0.5,
-    "GPS_RAW_INT": 5.0,
-    "ALTITUDE": 10.0,
-    "VFR_HUD": 4.0,
-    "BATTERY_STATUS": 1.0,
-    "ESTIMATOR_STATUS": 1.0,
-    "MISSION_CURRENT": 1.0,
-    # PX4's onboard-link defaults (mavlink_main.cpp, MAVLINK_MODE_ONBOARD)
-    "ODOMETRY": 30.0,
-    "SCALED_PRESSURE": 1.0,
-    "WIND_COV": 10.0,
-    # not streamed by PX4 unless asked for (MAVSDK's actuator_output_status asks)
-    "ACTUATOR_OUTPUT_STATUS": 0.0,
-}
 MAX_RATE = SAMPLE_RATE  # Hz: no stream can be faster than the simulated clock
 GPS_SATELLITES = 10  # MAVSDK's fallback check wants ≥ 8 and a 3D fix
 GPS_EPH, GPS_EPV = 0.7, 1.1  # HDOP, VDOP of PX4 SITL's simulated GPS
@@ -140,173 +121,403 @@ def geodetic_to_ne(lat: float, lon: float) -> tuple[float, float]:
     return north, east
 
 
-def build(mav, name: str, s) -> object | None:
-    """Encode telemetry message ``name`` from the server state ``s`` (see SitlServer)."""
-    sim = s.sim
-    t_us = round(sim.t * 1e6)
-    t_ms = t_us // 1000
-    q = sim.y[6:10]
-    if name == "HEARTBEAT":
-        base_mode, custom_mode = s.personality.heartbeat(s.cmd.mode, s.cmd.armed)
-        return mav.heartbeat_encode(
-            type=mavlink.MAV_TYPE_QUADROTOR,
-            autopilot=s.personality.autopilot,  # MAV_AUTOPILOT_PX4 or _ARDUPILOTMEGA
-            base_mode=base_mode,
-            custom_mode=custom_mode,
-            system_status=mavlink.MAV_STATE_ACTIVE if s.cmd.armed else mavlink.MAV_STATE_STANDBY,
-        )
-    if name == "HIGHRES_IMU":
-        imu = s.imu_sample
-        mag = quat_rotate_inv(q, EARTH_FIELD_NED)
-        alt = -sim.y[2]
-        pressure = _pressure(HOME_ALT + alt)
-        return mav.highres_imu_encode(
-            t_us, *imu.accel, *imu.gyro, *mag, pressure, 0.0, HOME_ALT + alt, 25.0, 0x1FFF, 0
-        )
-    if name == "SCALED_PRESSURE":  # the barometer of HIGHRES_IMU, at 25 °C
-        return mav.scaled_pressure_encode(t_ms, _pressure(HOME_ALT - sim.y[2]), 0.0, 2500, 0)
-    if name == "ODOMETRY":
-        # PX4's: pose in LOCAL_NED, velocity and rates in the body frame (FRD), covariances
-        # unknown (NaN first entry), from what the autopilot believes
-        p, v, q_est, w = s.cmd.state()
-        v_body = quat_rotate_inv(q_est, v)
-        unknown = [math.nan] + [0.0] * 20
-        return mav.odometry_encode(t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                                   *p, list(q_est), *v_body, *w, unknown, unknown, 0,
-                                   mavlink.MAV_ESTIMATOR_TYPE_VIO, 100)  # fmt: skip
-    if name == "WIND_COV":  # the simulation has no wind: PX4's estimate of none, no variance
-        alt = HOME_ALT - sim.y[2]
-        return mav.wind_cov_encode(t_us, 0.0, 0.0, 0.0, 0.0, 0.0, alt, 0.0, 0.0)
-    if name == "ACTUATOR_OUTPUT_STATUS":  # the four motors' outputs, PWM µs
-        omega_max = sim.vehicle.omega_max
-        pwm = [1000.0 + 1000.0 * min(max(o / omega_max, 0.0), 1.0) for o in s.rotor_cmd]
-        return mav.actuator_output_status_encode(t_us, 0b1111, pwm + [0.0] * 28)
-    if name == "ATTITUDE":
-        q_est, w_est = s.estimate
-        roll, pitch, yaw = euler_from_quat(q_est)
-        return mav.attitude_encode(t_ms, roll, pitch, yaw, *w_est)
-    if name == "ATTITUDE_QUATERNION":
-        q_est, w_est = s.estimate
-        return mav.attitude_quaternion_encode(t_ms, *q_est, *w_est, [0.0, 0.0, 0.0, 0.0])
-    if name == "LOCAL_POSITION_NED":
-        p, v, _, _ = s.cmd.state()  # what the autopilot believes
-        return mav.local_position_ned_encode(t_ms, *p, *v)
-    if name == "GLOBAL_POSITION_INT":
-        p, v, q_est, _ = s.cmd.state()
-        lat, lon, alt = ned_to_geodetic(p)
-        hdg = round(math.degrees(euler_from_quat(q_est)[2]) % 360.0 * 100) % 36000
-        rel = round((s.cmd.home[2] - p[2]) * 1000)  # mm above home
-        return mav.global_position_int_encode(
-            t_ms, lat, lon, alt, rel, *(round(x * 100) for x in v), hdg
-        )
-    if name == "GPS_RAW_INT":
-        lat, lon, alt = ned_to_geodetic(sim.y[0:3])
-        v = sim.velocity
-        ground = math.hypot(v[0], v[1])
-        cog = (
-            round(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) % 36000
-            if ground > 0.1
-            else 65535
-        )
-        fix = s.dialect.GPS_FIX_TYPE_3D_FIX
-        return mav.gps_raw_int_encode(
-            t_us, fix, lat, lon, alt, round(GPS_EPH * 100), round(GPS_EPV * 100),
-            round(ground * 100), cog, GPS_SATELLITES, alt, 500, 800, 200, 0, 0,
-        )  # fmt: skip
-    if name == "ALTITUDE":
-        amsl = HOME_ALT - sim.y[2]
-        rel = s.cmd.home[2] - sim.y[2]
-        clearance = -sim.y[2] if s.opt.ground else math.nan
-        return mav.altitude_encode(t_us, amsl, amsl, -sim.y[2], rel, math.nan, clearance)
-    if name == "VFR_HUD":
-        v = sim.velocity
-        ground = math.hypot(v[0], v[1])
-        hdg = round(math.degrees(euler_from_quat(q)[2]) % 360.0) % 360
-        throttle = round(100.0 * min(max(s.cmd.last_thrust / s.cmd.thrust_max, 0.0), 1.0))
-        return mav.vfr_hud_encode(ground, ground, hdg, throttle, HOME_ALT - sim.y[2], -v[2])
-    if name == "BATTERY_STATUS":
-        cells = [round(CELL_FULL * 1000)] * CELLS + [65535] * (10 - CELLS)
-        # id 0, temperature unknown (INT16_MAX), current and consumption unknown (-1), full
-        d = s.dialect
-        return mav.battery_status_encode(0, d.MAV_BATTERY_FUNCTION_ALL, d.MAV_BATTERY_TYPE_LIPO,
-                                         32767, cells, -1, -1, -1, 100)  # fmt: skip
-    if name == "ESTIMATOR_STATUS":
-        flags = 0
-        for f in (
-            "ATTITUDE",
-            "VELOCITY_HORIZ",
-            "VELOCITY_VERT",
-            "POS_HORIZ_REL",
-            "POS_HORIZ_ABS",
-            "POS_VERT_ABS",
-            "PRED_POS_HORIZ_REL",
-            "PRED_POS_HORIZ_ABS",
-        ):
-            flags |= getattr(s.dialect, f"ESTIMATOR_{f}")  # fmt: skip
-        est = s.estimator
-        if est is None:  # perfect estimation: nothing to reject, no error
-            return mav.estimator_status_encode(t_us, flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        # the estimator's innovation test ratios (< 1 passes) and 1σ accuracies (m)
-        acc = est.position_accuracy
-        return mav.estimator_status_encode(t_us, flags, 0.0, est.pos_horiz_ratio,
-                                           est.pos_vert_ratio, est.yaw_ratio, 0.0, 0.0,
-                                           acc * math.sqrt(2.0), acc)  # fmt: skip
-    if name == "MISSION_CURRENT":
-        m = s.mission
-        total = len(m.items)
-        if total == 0:
-            state = 1  # MISSION_STATE_NO_MISSION
-        elif s.cmd.mode.name != "MISSION":
-            state = 2 if m.current == 0 else 4  # NOT_STARTED / PAUSED
-        else:
-            state = 5 if s.cmd.nav.finished else 3  # COMPLETE / ACTIVE
-        seq = min(max(m.current, 0), max(total - 1, 0))
-        return mav.mission_current_encode(seq, total, state, 0)
-    if name == "SERVO_OUTPUT_RAW":
-        omega_max = sim.vehicle.omega_max
-        pwm = [round(1000 + 1000 * min(max(o / omega_max, 0.0), 1.0)) for o in s.rotor_cmd]
-        return mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
-    if name == "SYS_STATUS":
-        mod = s.dialect
-        bits = 0
-        for sensor in _SENSORS:
-            bits |= getattr(mod, f"MAV_SYS_STATUS_{sensor}")
-        # load 25%, a full 4S battery, and the count of dropped input as communication errors
-        dropped = min(sum(s.dropped.values()), 0xFFFF)
-        return mav.sys_status_encode(bits, bits, bits, 250, 16_800, -1, 100, 0, dropped, 0, 0, 0, 0)
-    if name == "EXTENDED_SYS_STATE":
-        from sitl.server.px4 import Mode
+class TelemetryView:
+    """What the encoders read of the server: read-only, one property per fact they report.
 
-        if s.cmd.landed:
-            landed = 1  # MAV_LANDED_STATE_ON_GROUND
-        elif s.cmd.mode == Mode.TAKEOFF:
-            landed = 3
-        elif s.cmd.mode == Mode.LAND or s.cmd.nav.descent is not None:
-            landed = 4
-        else:
-            landed = 2  # IN_AIR
-        return mav.extended_sys_state_encode(0, landed)
-    if name == "SYSTEM_TIME":
-        return mav.system_time_encode(s.epoch_us + t_us, t_ms)
-    if name == "HOME_POSITION":
-        home = s.cmd.home
-        lat, lon, alt = ned_to_geodetic(home)
-        return mav.home_position_encode(
-            lat, lon, alt, *home, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, t_us
-        )
-    if name == "AUTOPILOT_VERSION":
-        caps = 0
-        # (no MAV_PROTOCOL_CAPABILITY_FTP: MAVProxy and QGroundControl then read parameters
-        # with the parameter protocol at once)
-        names = ["COMMAND_INT", "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
-                 "MAVLINK2", "MISSION_INT"]  # fmt: skip
-        if s.personality.name == "ardupilot":  # C-cast integers, global targets, float items
-            names += ["PARAM_ENCODE_C_CAST", "SET_POSITION_TARGET_GLOBAL_INT", "MISSION_FLOAT"]
-        else:
-            names += ["PARAM_ENCODE_BYTEWISE"]
-        for cap in names:
-            caps |= getattr(s.dialect, f"MAV_PROTOCOL_CAPABILITY_{cap}")
-        return mav.autopilot_version_encode(
-            caps, 1 << 24 | 15 << 16, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
-        )
-    return None
+    The server builds one (``SitlServer.view``); an encoder gets it and nothing else, so what
+    telemetry can see of the server is this list. Arrays of the vehicle's state are the
+    simulator's read-only :class:`~sitl.state.StateView`; the rest are values or copies.
+    """
+
+    __slots__ = ("_s",)
+
+    def __init__(self, server):
+        self._s = server
+
+    # the true vehicle (what a GPS, a barometer and a magnetometer sense)
+    @property
+    def t(self) -> float:
+        """Simulated time (s)."""
+        return self._s.sim.t
+
+    @property
+    def state(self) -> StateView:
+        return self._s.sim.state
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """True CM velocity, NED (m/s)."""
+        return self._s.sim.velocity
+
+    @property
+    def omega_max(self) -> float:
+        """The rotors' full speed (rad/s): PWM 2000 µs."""
+        return self._s.sim.vehicle.omega_max
+
+    # what the autopilot senses and believes
+    @property
+    def imu(self):
+        """This sample's IMU reading (``sitl.sensors.imu.ImuSample``)."""
+        return self._s.imu_sample
+
+    @property
+    def believed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position m NED, velocity m/s NED, q body→NED, rates rad/s FRD) the autopilot flies
+        on (``Commander.state``)."""
+        return self._s.cmd.state()
+
+    @property
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """The attitude estimate ATTITUDE* report: (q body→NED, rates FRD rad/s)."""
+        return self._s.estimate
+
+    @property
+    def estimator_status(self) -> tuple[float, float, float, float] | None:
+        """(horizontal position, vertical position, yaw test ratios, position 1σ m) of the
+        server's estimator; None with perfect estimation."""
+        est = self._s.estimator
+        if est is None:
+            return None
+        acc = est.position_accuracy
+        return est.pos_horiz_ratio, est.pos_vert_ratio, est.yaw_ratio, acc
+
+    @property
+    def rotor_cmd(self) -> tuple:
+        """The rotor speed commands (rad/s) of this sample."""
+        return tuple(self._s.rotor_cmd)
+
+    # the commander
+    @property
+    def heartbeat(self) -> tuple[int, int]:
+        """(base_mode, custom_mode) as the personality's HEARTBEAT gives them."""
+        s = self._s
+        return s.personality.heartbeat(s.cmd.mode, s.cmd.armed)
+
+    @property
+    def autopilot(self) -> int:
+        """MAV_AUTOPILOT of the personality."""
+        return self._s.personality.autopilot
+
+    @property
+    def personality(self) -> str:
+        """ "px4" or "ardupilot"."""
+        return self._s.personality.name
+
+    @property
+    def armed(self) -> bool:
+        return self._s.cmd.armed
+
+    @property
+    def landed(self) -> bool:
+        return self._s.cmd.landed
+
+    @property
+    def mode(self):
+        """The flight mode (``sitl.server.px4.Mode``)."""
+        return self._s.cmd.mode
+
+    @property
+    def descending(self) -> bool:
+        """Landing (the navigator flies a descent)."""
+        return self._s.cmd.nav.descent is not None
+
+    @property
+    def home(self) -> np.ndarray:
+        """Where the vehicle last armed on the ground (m NED; a copy)."""
+        return self._s.cmd.home.copy()
+
+    @property
+    def throttle(self) -> float:
+        """The last thrust command over full thrust (not clipped)."""
+        return self._s.cmd.last_thrust / self._s.cmd.thrust_max
+
+    # the mission
+    @property
+    def mission(self) -> tuple[int, int, bool]:
+        """(items, current item, the navigator has finished it)."""
+        s = self._s
+        return len(s.mission.items), s.mission.current, s.cmd.nav.finished
+
+    # the server
+    @property
+    def dialect(self):
+        """The MAVLink dialect module (its enums)."""
+        return self._s.dialect
+
+    @property
+    def ground(self) -> bool:
+        """The ground is simulated (ALTITUDE reports a clearance)."""
+        return self._s.opt.ground
+
+    @property
+    def dropped(self) -> int:
+        """Input dropped so far (all reasons)."""
+        return sum(self._s.dropped.values())
+
+    @property
+    def epoch_us(self) -> int:
+        """SYSTEM_TIME's Unix time (µs) at simulated time 0."""
+        return self._s.epoch_us
+
+
+# ----- one encoder per stream (v: the server's TelemetryView) ----------------------------------
+def _heartbeat(mav, v: TelemetryView):
+    base_mode, custom_mode = v.heartbeat
+    return mav.heartbeat_encode(
+        type=mavlink.MAV_TYPE_QUADROTOR,
+        autopilot=v.autopilot,  # MAV_AUTOPILOT_PX4 or _ARDUPILOTMEGA
+        base_mode=base_mode,
+        custom_mode=custom_mode,
+        system_status=mavlink.MAV_STATE_ACTIVE if v.armed else mavlink.MAV_STATE_STANDBY,
+    )
+
+
+def _highres_imu(mav, v: TelemetryView):
+    imu = v.imu
+    mag = quat_rotate_inv(v.state.quaternion, EARTH_FIELD_NED)
+    alt = -v.state.position[2]
+    pressure = _pressure(HOME_ALT + alt)
+    return mav.highres_imu_encode(
+        _usec(v), *imu.accel, *imu.gyro, *mag, pressure, 0.0, HOME_ALT + alt, 25.0, 0x1FFF, 0
+    )
+
+
+def _scaled_pressure(mav, v: TelemetryView):  # the barometer of HIGHRES_IMU, at 25 °C
+    return mav.scaled_pressure_encode(
+        _msec(v), _pressure(HOME_ALT - v.state.position[2]), 0.0, 2500, 0
+    )
+
+
+def _odometry(mav, v: TelemetryView):
+    # PX4's: pose in LOCAL_NED, velocity and rates in the body frame (FRD), covariances
+    # unknown (NaN first entry), from what the autopilot believes
+    p, vel, q_est, w = v.believed
+    v_body = quat_rotate_inv(q_est, vel)
+    unknown = [math.nan] + [0.0] * 20
+    return mav.odometry_encode(_usec(v), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                               *p, list(q_est), *v_body, *w, unknown, unknown, 0,
+                               mavlink.MAV_ESTIMATOR_TYPE_VIO, 100)  # fmt: skip
+
+
+def _wind_cov(mav, v: TelemetryView):  # the simulation has no wind: none, with no variance
+    alt = HOME_ALT - v.state.position[2]
+    return mav.wind_cov_encode(_usec(v), 0.0, 0.0, 0.0, 0.0, 0.0, alt, 0.0, 0.0)
+
+
+def _actuator_output_status(mav, v: TelemetryView):  # the four motors' outputs, PWM µs
+    omega_max = v.omega_max
+    pwm = [1000.0 + 1000.0 * min(max(o / omega_max, 0.0), 1.0) for o in v.rotor_cmd]
+    return mav.actuator_output_status_encode(_usec(v), 0b1111, pwm + [0.0] * 28)
+
+
+def _attitude(mav, v: TelemetryView):
+    q_est, w_est = v.estimate
+    roll, pitch, yaw = euler_from_quat(q_est)
+    return mav.attitude_encode(_msec(v), roll, pitch, yaw, *w_est)
+
+
+def _attitude_quaternion(mav, v: TelemetryView):
+    q_est, w_est = v.estimate
+    return mav.attitude_quaternion_encode(_msec(v), *q_est, *w_est, [0.0, 0.0, 0.0, 0.0])
+
+
+def _local_position_ned(mav, v: TelemetryView):
+    p, vel, _, _ = v.believed  # what the autopilot believes
+    return mav.local_position_ned_encode(_msec(v), *p, *vel)
+
+
+def _global_position_int(mav, v: TelemetryView):
+    p, vel, q_est, _ = v.believed
+    lat, lon, alt = ned_to_geodetic(p)
+    hdg = round(math.degrees(euler_from_quat(q_est)[2]) % 360.0 * 100) % 36000
+    rel = round((v.home[2] - p[2]) * 1000)  # mm above home
+    return mav.global_position_int_encode(
+        _msec(v), lat, lon, alt, rel, *(round(x * 100) for x in vel), hdg
+    )
+
+
+def _gps_raw_int(mav, v: TelemetryView):
+    lat, lon, alt = ned_to_geodetic(v.state.position)
+    vel = v.velocity
+    ground = math.hypot(vel[0], vel[1])
+    cog = (
+        round(math.degrees(math.atan2(vel[1], vel[0])) % 360.0 * 100) % 36000
+        if ground > 0.1
+        else 65535
+    )
+    fix = v.dialect.GPS_FIX_TYPE_3D_FIX
+    return mav.gps_raw_int_encode(
+        _usec(v), fix, lat, lon, alt, round(GPS_EPH * 100), round(GPS_EPV * 100),
+        round(ground * 100), cog, GPS_SATELLITES, alt, 500, 800, 200, 0, 0,
+    )  # fmt: skip
+
+
+def _altitude(mav, v: TelemetryView):
+    down = v.state.position[2]
+    amsl = HOME_ALT - down
+    rel = v.home[2] - down
+    clearance = -down if v.ground else math.nan
+    return mav.altitude_encode(_usec(v), amsl, amsl, -down, rel, math.nan, clearance)
+
+
+def _vfr_hud(mav, v: TelemetryView):
+    vel = v.velocity
+    ground = math.hypot(vel[0], vel[1])
+    hdg = round(math.degrees(euler_from_quat(v.state.quaternion)[2]) % 360.0) % 360
+    throttle = round(100.0 * min(max(v.throttle, 0.0), 1.0))
+    return mav.vfr_hud_encode(ground, ground, hdg, throttle, HOME_ALT - v.state.position[2],
+                              -vel[2])  # fmt: skip
+
+
+def _battery_status(mav, v: TelemetryView):
+    cells = [round(CELL_FULL * 1000)] * CELLS + [65535] * (10 - CELLS)
+    # id 0, temperature unknown (INT16_MAX), current and consumption unknown (-1), full
+    d = v.dialect
+    return mav.battery_status_encode(0, d.MAV_BATTERY_FUNCTION_ALL, d.MAV_BATTERY_TYPE_LIPO,
+                                     32767, cells, -1, -1, -1, 100)  # fmt: skip
+
+
+_ESTIMATOR_FLAGS = ("ATTITUDE", "VELOCITY_HORIZ", "VELOCITY_VERT", "POS_HORIZ_REL",
+                    "POS_HORIZ_ABS", "POS_VERT_ABS", "PRED_POS_HORIZ_REL",
+                    "PRED_POS_HORIZ_ABS")  # fmt: skip
+
+
+def _estimator_status(mav, v: TelemetryView):
+    flags = 0
+    for f in _ESTIMATOR_FLAGS:
+        flags |= getattr(v.dialect, f"ESTIMATOR_{f}")
+    status = v.estimator_status
+    if status is None:  # perfect estimation: nothing to reject, no error
+        return mav.estimator_status_encode(_usec(v), flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # the estimator's innovation test ratios (< 1 passes) and 1σ accuracies (m)
+    horiz, vert, yaw, acc = status
+    return mav.estimator_status_encode(_usec(v), flags, 0.0, horiz, vert, yaw, 0.0, 0.0,
+                                       acc * math.sqrt(2.0), acc)  # fmt: skip
+
+
+def _mission_current(mav, v: TelemetryView):
+    total, current, finished = v.mission
+    if total == 0:
+        state = 1  # MISSION_STATE_NO_MISSION
+    elif v.mode.name != "MISSION":
+        state = 2 if current == 0 else 4  # NOT_STARTED / PAUSED
+    else:
+        state = 5 if finished else 3  # COMPLETE / ACTIVE
+    seq = min(max(current, 0), max(total - 1, 0))
+    return mav.mission_current_encode(seq, total, state, 0)
+
+
+def _servo_output_raw(mav, v: TelemetryView):
+    omega_max = v.omega_max
+    pwm = [round(1000 + 1000 * min(max(o / omega_max, 0.0), 1.0)) for o in v.rotor_cmd]
+    return mav.servo_output_raw_encode(_usec(v) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+
+
+def _sys_status(mav, v: TelemetryView):
+    mod = v.dialect
+    bits = 0
+    for sensor in _SENSORS:
+        bits |= getattr(mod, f"MAV_SYS_STATUS_{sensor}")
+    # load 25%, a full 4S battery, and the count of dropped input as communication errors
+    dropped = min(v.dropped, 0xFFFF)
+    return mav.sys_status_encode(bits, bits, bits, 250, 16_800, -1, 100, 0, dropped, 0, 0, 0, 0)
+
+
+def _extended_sys_state(mav, v: TelemetryView):
+    from sitl.server.px4 import Mode
+
+    if v.landed:
+        landed = 1  # MAV_LANDED_STATE_ON_GROUND
+    elif v.mode == Mode.TAKEOFF:
+        landed = 3
+    elif v.mode == Mode.LAND or v.descending:
+        landed = 4
+    else:
+        landed = 2  # IN_AIR
+    return mav.extended_sys_state_encode(0, landed)
+
+
+def _system_time(mav, v: TelemetryView):
+    t_us = _usec(v)
+    return mav.system_time_encode(v.epoch_us + t_us, t_us // 1000)
+
+
+def _home_position(mav, v: TelemetryView):
+    home = v.home
+    lat, lon, alt = ned_to_geodetic(home)
+    return mav.home_position_encode(
+        lat, lon, alt, *home, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, _usec(v)
+    )
+
+
+def _autopilot_version(mav, v: TelemetryView):
+    caps = 0
+    # (no MAV_PROTOCOL_CAPABILITY_FTP: MAVProxy and QGroundControl then read parameters
+    # with the parameter protocol at once)
+    names = ["COMMAND_INT", "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
+             "MAVLINK2", "MISSION_INT"]  # fmt: skip
+    if v.personality == "ardupilot":  # C-cast integers, global targets, float items
+        names += ["PARAM_ENCODE_C_CAST", "SET_POSITION_TARGET_GLOBAL_INT", "MISSION_FLOAT"]
+    else:
+        names += ["PARAM_ENCODE_BYTEWISE"]
+    for cap in names:
+        caps |= getattr(v.dialect, f"MAV_PROTOCOL_CAPABILITY_{cap}")
+    return mav.autopilot_version_encode(
+        caps, 1 << 24 | 15 << 16, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18
+    )
+
+
+def _usec(v: TelemetryView) -> int:
+    return round(v.t * 1e6)
+
+
+def _msec(v: TelemetryView) -> int:
+    return round(v.t * 1e6) // 1000
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One message the server streams: its default rate and its encoder."""
+
+    rate: float | None  # Hz by default; 0: off until asked for; None: only ever on request
+    encode: Callable[[object, TelemetryView], object]
+
+
+# Every message telemetry builds, in the order a sample sends those due. Default rates (Hz) as
+# PX4's onboard/offboard link streams them, with the IMU and attitude at the 200 Hz the
+# pipeline needs.
+STREAMS: dict[str, Stream] = {
+    "HEARTBEAT": Stream(1.0, _heartbeat),
+    "HIGHRES_IMU": Stream(200.0, _highres_imu),
+    "ATTITUDE": Stream(200.0, _attitude),
+    "ATTITUDE_QUATERNION": Stream(200.0, _attitude_quaternion),
+    "LOCAL_POSITION_NED": Stream(50.0, _local_position_ned),
+    "GLOBAL_POSITION_INT": Stream(10.0, _global_position_int),
+    "SERVO_OUTPUT_RAW": Stream(50.0, _servo_output_raw),
+    "SYS_STATUS": Stream(1.0, _sys_status),
+    "EXTENDED_SYS_STATE": Stream(5.0, _extended_sys_state),
+    "SYSTEM_TIME": Stream(1.0, _system_time),
+    "HOME_POSITION": Stream(0.5, _home_position),
+    "GPS_RAW_INT": Stream(5.0, _gps_raw_int),
+    "ALTITUDE": Stream(10.0, _altitude),
+    "VFR_HUD": Stream(4.0, _vfr_hud),
+    "BATTERY_STATUS": Stream(1.0, _battery_status),
+    "ESTIMATOR_STATUS": Stream(1.0, _estimator_status),
+    "MISSION_CURRENT": Stream(1.0, _mission_current),
+    # PX4's onboard-link defaults (mavlink_main.cpp, MAVLINK_MODE_ONBOARD)
+    "ODOMETRY": Stream(30.0, _odometry),
+    "SCALED_PRESSURE": Stream(1.0, _scaled_pressure),
+    "WIND_COV": Stream(10.0, _wind_cov),
+    # not streamed by PX4 unless asked for (MAVSDK's actuator_output_status asks)
+    "ACTUATOR_OUTPUT_STATUS": Stream(0.0, _actuator_output_status),
+    # MAV_CMD_REQUEST_MESSAGE / REQUEST_AUTOPILOT_CAPABILITIES only
+    "AUTOPILOT_VERSION": Stream(None, _autopilot_version),
+}
+# the streams (every message above but the on-request ones) and their default rates (Hz)
+DEFAULT_RATES = {name: s.rate for name, s in STREAMS.items() if s.rate is not None}
+
+
+def build(mav, name: str, view: TelemetryView) -> object | None:
+    """Encode telemetry message ``name`` (None: not one of :data:`STREAMS`)."""
+    stream = STREAMS.get(name)
+    return None if stream is None else stream.encode(mav, view)

@@ -166,7 +166,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
             # for the whole approach; a collision preset starts at the wall): it knows the
             # autopilot, armed and in the air, so only the collision's samples cross the faults.
             for name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS"):
-                link.write(encode(telemetry.build(server.mav, name, server), server.mav))
+                link.write(encode(telemetry.build(server.mav, name, server.view), server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
         # A scenario that starts in the air next to the wall (a collision preset, crp gap's
