@@ -14,6 +14,7 @@ scheduler is Dask's ``distributed.comm.timeouts.connect``.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 from collections.abc import Callable, Sequence
@@ -53,14 +54,28 @@ def _ignore_interrupt() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _start_worker(prepare: Callable[[], Any] | None) -> None:
+    """A spawned worker's start: Ctrl-C left to the parent, then ``prepare`` if given."""
+    _ignore_interrupt()
+    if prepare is not None:
+        prepare()
+
+
 class Runner:
     """Runs maps of tasks; keeps its worker pool (or cluster connection) between maps, so a
     study that maps many times (the gap diagnosis) starts its workers once. Use as a context
     manager, or call :meth:`close`."""
 
-    def __init__(self, workers: Workers | None = None, progress: bool = True):
+    def __init__(self, workers: Workers | None = None, progress: bool = True,
+                 prepare: Callable[[], Any] | None = None):  # fmt: skip
+        """``prepare``, if given, readies a process for the tasks (loads the compiled kernel,
+        reads parameter files into its caches): it runs once here before the local workers
+        start, so that workers forked from this process inherit what it loaded and a campaign
+        pays its start-up once, not once per worker (where workers are spawned instead, each
+        runs it as it starts)."""
         self.workers = workers or Workers()
         self.progress = progress
+        self.prepare = prepare
         self._pool: Executor | None = None
         self._client = None
         self._own_client = False
@@ -103,9 +118,7 @@ class Runner:
                     bar.update(1)
                 return out
             if self._pool is None:
-                self._pool = ProcessPoolExecutor(
-                    max_workers=min(self.jobs, len(tasks)), initializer=_ignore_interrupt
-                )
+                self._pool = self._start_pool(min(self.jobs, len(tasks)))
             # chunks amortise the pickling; small enough that every worker stays busy
             chunk = max(1, min(8, len(tasks) // (4 * self.jobs)))
             out = []
@@ -115,6 +128,13 @@ class Runner:
             return out
         finally:
             bar.close()
+
+    def _start_pool(self, workers: int) -> ProcessPoolExecutor:
+        if self.prepare is not None and multiprocessing.get_start_method() == "fork":
+            self.prepare()  # the workers fork from this process with what it loaded
+            return ProcessPoolExecutor(max_workers=workers, initializer=_ignore_interrupt)
+        return ProcessPoolExecutor(max_workers=workers, initializer=_start_worker,
+                                   initargs=(self.prepare,))  # fmt: skip
 
     def _map_dask(self, fn: Callable[[T], R], tasks: list[T], tick: Callable[[int], Any]):
         try:
@@ -148,7 +168,7 @@ class Runner:
 
 def run_map(fn: Callable[[T], R], tasks: Sequence[T], desc: str,
             workers: Workers | None = None, progress: bool = True,
-            unit: str = "trial") -> list[R]:  # fmt: skip
+            unit: str = "trial", prepare: Callable[[], Any] | None = None) -> list[R]:  # fmt: skip
     """One map on a fresh :class:`Runner` (see there)."""
-    with Runner(workers, progress) as runner:
+    with Runner(workers, progress, prepare) as runner:
         return runner.map(fn, tasks, desc, unit=unit)

@@ -37,6 +37,11 @@ class StateView:
         ro.flags.writeable = False
         self._y = ro
 
+    def tolist(self) -> list[float]:
+        """The whole state as Python floats (index it with P, V, Q, W, ROTOR): the same values,
+        for a reader whose per-element arithmetic numpy's scalars would slow down."""
+        return self._y.tolist()
+
     @property
     def position(self) -> np.ndarray:
         """CM position, NED (m)."""

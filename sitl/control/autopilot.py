@@ -21,6 +21,7 @@ from sitl.control.attitude_pid import AttitudePid
 from sitl.control.gains import ControllerParams
 from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
+from sitl.physics.model import P, Q, V, W
 from sitl.rotations import euler_from_quat
 from sitl.state import SimulatedVehicle
 
@@ -53,20 +54,28 @@ class Autopilot:
 
     def update(self) -> np.ndarray:
         """One control period: rotor speed commands (rad/s) from the current state."""
-        sim = self.sim
-        x = sim.state
-        q = x.quaternion
-        rates = x.body_rates
+        x = self.sim.state
         sp = self.setpoint
         if sp.mode == "attitude":
+            # the state as Python floats: the same values, without numpy's per-element cost
+            y = x.tolist()
+            q = y[Q]
             euler = euler_from_quat(q)
-            moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, rates, self.dt)
+            moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, y[W], self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # cos φ cos θ = R_zz
-            thrust = self.altitude.update(x.position[2], x.velocity[2], tilt_cos, self.dt)
+            thrust = self.altitude.update(y[P][2], _vertical_velocity(q, y[V]), tilt_cos, self.dt)
         elif sp.mode == "position":
             thrust, moment, _ = self.position.update(
-                sp.position, sp.yaw, x.position, x.velocity, q, rates, self.dt
+                sp.position, sp.yaw, x.position, x.velocity, x.quaternion, x.body_rates, self.dt
             )
         else:
             raise ValueError(f"unknown autopilot mode {sp.mode!r} (use 'attitude' or 'position')")
         return self.mixer.rotor_speeds(thrust, moment)
+
+
+def _vertical_velocity(q, v) -> float:
+    """The NED z component of q ⊙ v (sitl.rotations.quat_rotate's third, the same operations)."""
+    w, x, y, z = q
+    v0, v1, v2 = v
+    t0, t1, t2 = 2.0 * (y * v2 - z * v1), 2.0 * (z * v0 - x * v2), 2.0 * (x * v1 - y * v0)
+    return v2 + w * t2 + (x * t1 - y * t0)

@@ -58,9 +58,12 @@ class Imu:
         a_s = a_cm + cross3(dy[W], r_s) + cross3(w, cross3(w, r_s))  # (5.7), body axes
         return a_s - quat_rotate_inv(x.quaternion, (0.0, 0.0, sim.model.gravity))  # (5.8)
 
-    def sample(self, sim: SimulatedVehicle) -> ImuSample:
-        """Sample now, then pass the sample through the simulator's effects' ``imu`` hooks."""
-        accel = self.true_specific_force(sim)
+    def sample(self, sim: SimulatedVehicle, specific_force: np.ndarray | None = None) -> ImuSample:
+        """Sample now, then pass the sample through the simulator's effects' ``imu`` hooks.
+
+        ``specific_force``, if given, is :meth:`true_specific_force` of this same state (for
+        many samples of a state that does not change: see :meth:`samples_at_rest`)."""
+        accel = self.true_specific_force(sim) if specific_force is None else specific_force.copy()
         gyro = sim.state.body_rates.copy()
         if self.noise:
             accel = accel + self._chol @ self.rng.standard_normal(3)
@@ -75,3 +78,18 @@ class Imu:
             for eff in sim.effects:
                 sample = eff.imu(snap, sample, self.rng)
         return sample
+
+    def samples_at_rest(self, sim: SimulatedVehicle, n: int) -> list[ImuSample]:
+        """``n`` samples of the simulator's present state, which stays as it is (each with its
+        own noise draws, in the order ``n`` calls of :meth:`sample` make them): the noise-free
+        reading is computed once."""
+        force = self.true_specific_force(sim)
+        if sim.effects or not self.noise:  # an effect's imu hook may draw from the rng too
+            return [self.sample(sim, force) for _ in range(n)]
+        # all the draws at once: the generator gives the same numbers in the same order as
+        # n calls of sample() (accelerometer three, then gyroscope three, per sample)
+        z = self.rng.standard_normal((n, 2, 3))
+        gyro = sim.state.body_rates.copy()
+        bias, std, chol, t = self.params.gyro_bias, self.params.gyro_noise_std, self._chol, sim.t
+        return [ImuSample(t=t, accel=force + chol @ z[i, 0], gyro=gyro + bias + std * z[i, 1])
+                for i in range(n)]  # fmt: skip

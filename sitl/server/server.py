@@ -38,7 +38,9 @@ from bridge.framing import encode
 from bridge.links import MavlinkLink, open_link
 from bridge.statustext import StatusTextSender
 from bridge.tlog import TlogWriter
+from sitl import kernel as kernels
 from sitl.control.gains import ControllerParams
+from sitl.kernel import BackgroundCompile
 from sitl.rotations import yaw_from_quat
 from sitl.sensors.estimator import Estimator, load_estimator_params
 from sitl.sensors.imu import Imu, ImuSample
@@ -58,7 +60,6 @@ from sitl.vehicle import Vehicle
 
 DT = 1.0 / telemetry.SAMPLE_RATE
 RESEND_INTERVAL = 0.1  # s of wall time: lockstep re-sends an unanswered sample's HIGHRES_IMU
-LOCKSTEP_SPIN = 0.002  # s of wall time that lockstep polls without sleeping for an answer
 DROP_REPORT_SAMPLES = 200  # report dropped input at most once per simulated second
 BATCH_BYTES = 1200  # largest datagram of batched telemetry: below a 1500-byte Ethernet MTU
 # Real time: a sample this late (s of wall time) is not caught up by running fast; the clock is
@@ -110,6 +111,10 @@ class ServerOptions:
     forward: bool = True
     # the autopilot on the wire (sitl.server.px4.Px4Personality's methods); None: PX4
     personality: object | None = None
+    # real time: serve at once on the interpreted kernel while another process compiles it
+    # (sitl.kernel.BackgroundCompile); False: compile (or load the cache) before the first
+    # HEARTBEAT
+    compile_in_background: bool = True
 
 
 class SitlServer:
@@ -138,9 +143,17 @@ class SitlServer:
         wall = scenario.wall if scenario.wall is not None else Wall.thesis(scenario.wall_distance)
         # effects (sitl.effects): what the thesis model leaves out, e.g. for crp gap's library
         self.sim = Simulator(vehicle, walls=[wall], effects=list(effects or []))
-        # real time cannot wait for numba: compile before the first HEARTBEAT (lockstep and free
-        # runs have no wall-clock deadline to miss)
-        self.warm_up_seconds = _warm_kernel(vehicle, wall) if options.clock == "realtime" else 0.0
+        # Real time cannot wait for numba's first compile (20-30 s on a fresh install): it
+        # flies the interpreted kernel while another process compiles, and changes over when
+        # that is done (sitl.kernel). Lockstep and free runs have no wall-clock deadline to miss
+        # and compile here, at their first step.
+        self.compile: BackgroundCompile | None = None
+        self.warm_up_seconds = 0.0
+        if options.clock == "realtime":
+            if options.compile_in_background and not kernels.cache_is_warm():
+                self.compile = BackgroundCompile()
+            else:
+                self.warm_up_seconds = _warm_kernel(vehicle, wall)
         self.cmd = Commander(self.sim, controllers)
         self.personality = options.personality or PX4
         attach = getattr(self.personality, "attach", None)
@@ -500,13 +513,14 @@ class SitlServer:
                     self.send(telemetry.build(self.mav, "HIGHRES_IMU", self.view))
                     self.lockstep_resends += 1
                     resend_at = now + RESEND_INTERVAL
-                if now - start < LOCKSTEP_SPIN:
-                    self.poll(0.0)  # the answer is usually µs away: a sleep costs more
-                else:
-                    self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
+                # blocked in select until the answer's datagram arrives: a wake-up costs tens of
+                # µs, while polling in a loop would take the core the companion needs
+                self.poll(min(resend_at - now, start + self.opt.lockstep_timeout - now))
         elif self.opt.clock == "free":
             self.poll(0.0)
         else:
+            if self.compile is not None:
+                self._poll_compile()
             self.poll(max(0.0, self._wall_deadline - time.perf_counter()))
             while time.perf_counter() < self._wall_deadline:  # the last sub-millisecond
                 pass
@@ -524,6 +538,19 @@ class SitlServer:
             self._report_drops()
         for hook in self.after_step:
             hook(self)
+
+    def _poll_compile(self) -> None:
+        """Change over to the compiled kernel once it is ready (sitl.kernel), and say so."""
+        compile_ = self.compile
+        state = compile_.poll()
+        if state == "compiled":
+            self.compile = None
+            self.statustext(6, "Physics kernel compiled: changed over from the interpreted one")
+        elif state == "failed":
+            self.compile = None
+            self.statustext(4, "Physics kernel did not compile: running interpreted (slow)")
+            print(f"crp sitl: the physics kernel did not compile ({compile_.error}); "
+                  "running the interpreted kernel", file=sys.stderr)  # fmt: skip
 
     def _resync(self, lag: float) -> None:
         """Fallen ``lag`` s behind the wall clock: go on at real pace from now, and say so."""
@@ -566,18 +593,21 @@ class SitlServer:
             self.close()
 
     def close(self) -> None:
+        if self.compile is not None:
+            self.compile.close()
         if self.tlog:
             self.tlog.close()
         for link in self.links:
             link.close()
 
 
-def _warm_kernel(vehicle: Vehicle, wall: Wall) -> float:
-    """Run every entry point of the compiled kernel once on a throw-away simulator, so that
-    numba compiles (or loads from its cache) now, before the first HEARTBEAT, and not at
-    lift-off in real time. Returns the seconds it took (long only with a cold cache)."""
+def _warm_kernel(vehicle: Vehicle, wall: Wall, kernel=None) -> float:
+    """Run every entry point of the compiled kernel (or ``kernel``) once on a throw-away
+    simulator, so that numba compiles (or loads from its cache) now, and not at lift-off in
+    real time. Returns the seconds it took (long only with a cold cache)."""
     start = time.perf_counter()
     sim = Simulator(vehicle, walls=[wall])
+    sim.kernel = kernel if kernel is not None else kernels.compiled()
     sim.reset(position=(0.0, 0.0, -1.0))
     sim.state_derivative()
     sim.contact_state()

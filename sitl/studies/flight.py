@@ -95,10 +95,11 @@ def _warm_up(core, server, seconds: float, observe: float, rate: float = 200.0) 
     m = round(observe * rate)
     t0 = round(server.sim.t * 1e6)
     still = np.zeros(3)
+    observed = iter(server.imu.samples_at_rest(server.sim, m))  # the state does not move
     for k in range(n, 0, -1):
         t = t0 - round(k * 1e6 / rate)
         if k <= m:
-            imu = server.imu.sample(server.sim)
+            imu = next(observed)
             core.warm_up(Sample(t, imu.accel, imu.gyro, q), observe=True)
         else:
             core.warm_up(Sample(t, still, still, q), observe=False)
