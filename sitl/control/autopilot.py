@@ -61,7 +61,7 @@ class Autopilot:
             y = x.tolist()
             q = y[Q]
             euler = euler_from_quat(q)
-            moment = self.attitude.update(sp.roll, sp.pitch, sp.yaw_rate, euler, y[W], self.dt)
+            moment = self.attitude.moment(sp.roll, sp.pitch, sp.yaw_rate, euler, y[W], self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # cos φ cos θ = R_zz
             thrust = self.altitude.update(y[P][2], _vertical_velocity(q, y[V]), tilt_cos, self.dt)
         elif sp.mode == "position":
