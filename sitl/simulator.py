@@ -23,6 +23,7 @@ from sitl.physics.contact import WALL_COLUMNS
 from sitl.physics.integrator import STAT_REJECTED, STAT_RHS, STAT_STEPS, work_size
 from sitl.physics.model import N_STATE, ROTOR, ModelArrays, P, Q, V, W, flatten
 from sitl.rotations import cross3, quat_rotate, quat_rotate_inv
+from sitl.state import StateView
 from sitl.vehicle import Vehicle
 
 _IO_T0, _IO_T1, _IO_TOUCHED = layout.IO_T0, layout.IO_T1, layout.IO_TOUCHED
@@ -137,6 +138,7 @@ class Simulator:
         self.y = io[layout.IO_Y : layout.IO_Y + N_STATE]
         self.y[6] = 1.0
         self._rotors = self.y[ROTOR]
+        self.state = StateView(self.y)  # what readers read (named, read-only)
         self.t = 0.0
         self._cmd = io[layout.IO_CMD : layout.IO_CMD + 4]
         self._gain = io[layout.IO_GAIN : layout.IO_GAIN + 4]

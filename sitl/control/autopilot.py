@@ -21,8 +21,9 @@ from sitl.control.attitude_pid import AttitudePid
 from sitl.control.gains import ControllerParams
 from sitl.control.mellinger_kumar import MellingerKumar
 from sitl.control.mixer import Mixer
+from sitl.physics.model import P, Q, V, W
 from sitl.rotations import euler_from_quat
-from sitl.simulator import Simulator
+from sitl.state import SimulatedVehicle
 
 
 @dataclass
@@ -38,7 +39,7 @@ class Setpoint:
 
 
 class Autopilot:
-    def __init__(self, sim: Simulator, params: ControllerParams):
+    def __init__(self, sim: SimulatedVehicle, params: ControllerParams):
         v = sim.vehicle
         self.sim = sim
         self.params = params
@@ -53,21 +54,19 @@ class Autopilot:
 
     def update(self) -> np.ndarray:
         """One control period: rotor speed commands (rad/s) from the current state."""
-        sim = self.sim
+        x = self.sim.state
         sp = self.setpoint
         if sp.mode == "attitude":
             # the state as Python floats: the same values, without numpy's per-element cost
-            y = sim.y.tolist()
-            q = y[6:10]
+            y = x.tolist()
+            q = y[Q]
             euler = euler_from_quat(q)
-            moment = self.attitude.moment(sp.roll, sp.pitch, sp.yaw_rate, euler, y[10:13], self.dt)
+            moment = self.attitude.moment(sp.roll, sp.pitch, sp.yaw_rate, euler, y[W], self.dt)
             tilt_cos = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])  # cos φ cos θ = R_zz
-            thrust = self.altitude.update(y[2], _vertical_velocity(q, y[3:6]), tilt_cos, self.dt)
+            thrust = self.altitude.update(y[P][2], _vertical_velocity(q, y[V]), tilt_cos, self.dt)
         elif sp.mode == "position":
-            q = sim.y[6:10]
-            rates = sim.y[10:13]
             thrust, moment, _ = self.position.update(
-                sp.position, sp.yaw, sim.y[0:3], sim.velocity, q, rates, self.dt
+                sp.position, sp.yaw, x.position, x.velocity, x.quaternion, x.body_rates, self.dt
             )
         else:
             raise ValueError(f"unknown autopilot mode {sp.mode!r} (use 'attitude' or 'position')")
