@@ -14,6 +14,11 @@ One loop iteration is one 200 Hz sample of the simulated clock:
 Every frame sent and every message received goes into the tlog. Input that is malformed, for
 another system, or invalid (NaN, out of range) is dropped and counted by reason; it never
 reaches the dynamics and never stops the server.
+
+Studies and tests watch the server through three hook lists, called in the order appended:
+``on_receive`` (link, msg) with every message received, before it is handled; ``on_send`` (msg)
+with every message sent, as the tlog records it; ``after_step`` (server) at the end of every
+:meth:`SitlServer.step`. A hook observes; what it raises is not caught (a study's bug shows).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import select
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -125,6 +131,11 @@ class SitlServer:
                 f"clock must be 'realtime', 'lockstep' or 'free', got {options.clock!r}"
             )
         self.opt = options
+        # the observers of the module docstring (a study's recorder, a test's probe)
+        self.on_receive: list[Callable[[MavlinkLink, object], None]] = []
+        self.on_send: list[Callable[[object], None]] = []
+        self.after_step: list[Callable[[SitlServer], None]] = []
+        self.view = telemetry.TelemetryView(self)  # all that telemetry's encoders read
         self.dialect = load_dialect()
         self.scenario = scenario
         if scenario.collision is not None and scenario.collision.friction is not None:
@@ -219,10 +230,10 @@ class SitlServer:
         if options.estimate:
             self.estimator = Estimator(load_estimator_params(), self.sim.model.gravity, DT,
                                        seed=options.seed, noise=options.noise)  # fmt: skip
-            p, v = self.sim.y[0:3], self.sim.velocity
+            p, v = self.sim.state.position, self.sim.velocity
             if options.estimate_error is not None:
                 p, v = p + np.asarray(options.estimate_error[0]), v + options.estimate_error[1]
-            self.estimator.reset(p, v, self.sim.y[6:10])
+            self.estimator.reset(p, v, self.sim.state.quaternion)
         self.imu_sample = self._sample_imu()
         est = self.estimator
         if est is not None:
@@ -241,6 +252,8 @@ class SitlServer:
         buf = encode(msg, self.mav)
         if self.tlog:
             self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), buf)
+        for hook in self.on_send:
+            hook(msg)
         if self._batches is None:
             self._write(buf)
             return
@@ -297,7 +310,7 @@ class SitlServer:
                 for name in names:
                     self._sending = name
                     try:
-                        msg = telemetry.build(self.mav, name, self)
+                        msg = telemetry.build(self.mav, name, self.view)
                     except Exception as exc:  # one bad message must not end every link
                         self._fault(f"building {name}", exc)
                         continue
@@ -330,6 +343,8 @@ class SitlServer:
             for msg in link.receive(self.dropped):
                 if self.tlog:
                     self.tlog.write(self.epoch_us + round(self.sim.t * 1e6), msg.get_msgbuf())
+                for hook in self.on_receive:
+                    hook(link, msg)
                 try:
                     self.handle(link, msg)
                 except Exception as exc:  # a bug on one message must not stop the vehicle
@@ -412,7 +427,7 @@ class SitlServer:
             return
         self.mission.handle(msg)
         if msg.get_type() == "MISSION_SET_CURRENT":
-            self.send(telemetry.build(self.mav, "MISSION_CURRENT", self))
+            self.send(telemetry.build(self.mav, "MISSION_CURRENT", self.view))
         self.flush_messages()
 
     def flush_messages(self) -> None:
@@ -443,8 +458,9 @@ class SitlServer:
         est = self.estimator
         if est is None:
             return
-        y = self.sim.y
-        est.update(self.imu_sample.gyro, self.imu_sample.accel, y[0:3], yaw_from_quat(y[6:10]))
+        x = self.sim.state
+        est.update(self.imu_sample.gyro, self.imu_sample.accel, x.position,
+                   yaw_from_quat(x.quaternion))  # fmt: skip
         self.cmd.estimated = (est.position, est.velocity, est.q, est.rates)
 
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
@@ -453,7 +469,7 @@ class SitlServer:
         if self.estimator is not None:
             q, w = self.estimator.q.copy(), self.estimator.rates.copy()
         else:
-            q, w = self.sim.y[6:10].copy(), self.sim.y[10:13].copy()
+            q, w = self.sim.state.quaternion.copy(), self.sim.state.body_rates.copy()
         if self.sim.effects:
             snap = self.sim.snapshot()
             for eff in self.sim.effects:
@@ -494,7 +510,7 @@ class SitlServer:
                     self.lockstep_timeouts += 1
                     break
                 if now >= resend_at:
-                    self.send(telemetry.build(self.mav, "HIGHRES_IMU", self))
+                    self.send(telemetry.build(self.mav, "HIGHRES_IMU", self.view))
                     self.lockstep_resends += 1
                     resend_at = now + RESEND_INTERVAL
                 # blocked in select until the answer's datagram arrives: a wake-up costs tens of
@@ -520,6 +536,8 @@ class SitlServer:
         self.sample += 1
         if self.sample % DROP_REPORT_SAMPLES == 0 and self.dropped != self._reported:
             self._report_drops()
+        for hook in self.after_step:
+            hook(self)
 
     def _poll_compile(self) -> None:
         """Change over to the compiled kernel once it is ready (sitl.kernel), and say so."""

@@ -167,7 +167,7 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
             # for the whole approach; a collision preset starts at the wall): it knows the
             # autopilot, armed and in the air, so only the collision's samples cross the faults.
             for name in ("HEARTBEAT", "EXTENDED_SYS_STATE", "SYS_STATUS"):
-                link.write(encode(telemetry.build(server.mav, name, server), server.mav))
+                link.write(encode(telemetry.build(server.mav, name, server.view), server.mav))
             link = FaultyLink(link, lambda: server.sample, **faults)
         server.attach(link)
         # A scenario that starts in the air next to the wall (a collision preset, crp gap's
@@ -193,16 +193,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
     flight = Flight(scenario=scenario if isinstance(scenario, str) else sc.description,
                     server=server)  # fmt: skip
     flight.wall_normal = np.asarray(server.sim.walls[0].normal, dtype=float)
-    handle = server.handle
-
     if messages is not None:
-        send = server.send
-
-        def send_recorded(msg):
-            send(msg)
-            messages.append(msg)
-
-        server.send = send_recorded
+        server.on_send.append(messages.append)
 
     def record(link, msg):
         if messages is not None:
@@ -212,9 +204,8 @@ def fly(scenario, duration: float, companion: str | None = None, seed: int = 0,
             flight.status.append(msg)
         elif kind == "SET_ATTITUDE_TARGET":
             flight.setpoints.append(msg)
-        handle(link, msg)
 
-    server.handle = record
+    server.on_receive.append(record)
     flight.t.append(server.sim.t)  # the starting state is sample 0 of the record
     flight.state.append(server.sim.y.copy())
     flight.mode.append(server.cmd.mode.name)
