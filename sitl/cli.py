@@ -232,8 +232,8 @@ def _add_demo(sub) -> None:
         default="experiment",
         help="params/sitl or Chapter 3 preset, or a file [experiment: §4.2.2]",
     )
-    p.add_argument("--duration", type=number(0.0, MAX_DEMO_S, "s", low_open=True), default=5.0,
-                   help="simulated seconds [5]")  # fmt: skip
+    p.add_argument("--duration", type=number(0.0, MAX_DEMO_S, "s", low_open=True), default=7.0,
+                   help="simulated seconds (the hit at 2.8 s, then the hand-back) [7]")  # fmt: skip
     p.add_argument("--seed", type=seed, default=0, help="IMU noise seed [0]")
     add_model(p)
     p.add_argument("--out", default="out/demo", type=out_dir, help="output folder [out/demo]")

@@ -19,7 +19,8 @@ from crp_onboard.messages import FINISHED
 from sitl.studies.flight import Flight, fly
 
 PHASES = {1: "identified", 2: "characterized", 3: "stage 1: thrust along a_ref - g",
-          4: "stage 2: upright", 5: "recovered", 6: "aborted"}  # fmt: skip
+          4: "stage 2: upright", 5: "recovered", 6: "aborted",
+          7: "hand-back: to the hold point off the wall", 8: "held: handed back"}  # fmt: skip
 
 
 def timeline(flight: Flight, plain: Flight) -> str:
@@ -74,7 +75,7 @@ def timeline(flight: Flight, plain: Flight) -> str:
 
 # CRP_STATUS phases as the plot names them (0: idle, before any collision)
 PHASE_NAMES = {0: "idle", 1: "identified", 2: "characterized", 3: "stage 1", 4: "stage 2",
-               5: "recovered", 6: "aborted"}  # fmt: skip
+               5: "recovered", 6: "aborted", 7: "hand-back", 8: "held"}  # fmt: skip
 _MODE_COLOURS = ("#dbe9f6", "#fde2c8", "#d9f0d3", "#f3d9ec", "#fff3bf", "#e0e0e0")
 
 
@@ -134,7 +135,7 @@ def plot(flight: Flight, plain: Flight, path: Path) -> Path:
     t_d = flight.detection_time() - t0
     t_r = next((m.time_usec * 1e-6 - t0 for m in st if m.phase in FINISHED), math.nan)
     lo = max(float(t[0]), -1.0)
-    hi = min(float(t[-1]), (t_r if not math.isnan(t_r) else 1.0) + 1.5)
+    hi = float(t[-1])  # to the end: the hand-back and the autopilot's hold after it
     # the autopilot's modes as bands on every panel, named on the top one
     colours: dict[str, str] = {}
     for a, b, mode in _spans(t, list(flight.mode)):
