@@ -84,12 +84,19 @@ def _resim_task(task) -> TrialLog:
 
 
 class Resimulations:
-    """Re-simulations through a cache, on the study runner's workers (:mod:`sitl.runner`)."""
+    """Re-simulations through a cache, on the study runner's workers (:mod:`sitl.runner`).
+
+    An effect at its family's nominal values is no change (every library family's nominal point
+    flies bit for bit as the vehicle without it: ``tests/test_gap_speed.py``), so it is left
+    out of the task and its key: every family's nominal grid point, and on top of a selection
+    the selection alone, is the one shared re-simulation."""
 
     def __init__(self, workers: Workers, cache: Cache | None, progress: bool):
         self.runner = Runner(workers, progress)
         self.cache = cache if cache is not None else Cache()
         self.simulated = 0
+        self.by_stage: dict[str, int] = {}  # re-simulations per ``desc`` of :meth:`run`
+        self._nominal: dict[tuple[str, str], dict[str, float]] = {}
 
     def __enter__(self) -> Resimulations:
         return self
@@ -97,17 +104,44 @@ class Resimulations:
     def __exit__(self, *exc) -> None:
         self.runner.close()
 
+    def _at_nominal(self, vehicle: str, name: str, values: dict[str, float]) -> bool:
+        from sitl.vehicle import load_vehicle
+
+        if name not in LIBRARY:
+            return False
+        key = (vehicle, name)
+        if key not in self._nominal:
+            self._nominal[key] = LIBRARY[name].nominal(load_vehicle(vehicle))
+        return dict(values) == self._nominal[key]
+
+    def canonical(self, task: tuple) -> tuple:
+        """The task with every effect at its nominal values left out."""
+        setup, chosen, seed = task
+        kept = tuple((n, v) for n, v in chosen if not self._at_nominal(setup.vehicle, n, v))
+        return setup, kept, seed
+
     def run(self, tasks: list[tuple], desc: str) -> list[TrialLog]:
+        tasks = [self.canonical(t) for t in tasks]
         keys = [setup.key(chosen, seed) for setup, chosen, seed in tasks]
         out: list[TrialLog | None] = [self.cache.get(k) for k in keys]
         todo = [i for i, log in enumerate(out) if log is None]
-        if todo:
-            results = self.runner.map(_resim_task, [tasks[i] for i in todo], desc, unit="sim",
+        # a point asked twice in one call flies once
+        first: dict[str, int] = {}
+        for i in todo:
+            first.setdefault(keys[i], i)
+        unique = sorted(first.values())
+        if unique:
+            results = self.runner.map(_resim_task, [tasks[i] for i in unique], desc, unit="sim",
                                       leave=False)  # fmt: skip
-            for i, log in zip(todo, results, strict=True):
-                out[i] = log
-                self.cache.put(keys[i], log)
-            self.simulated += len(todo)
+            done = {keys[i]: log for i, log in zip(unique, results, strict=True)}
+            for k, log in done.items():
+                self.cache.put(k, log)
+            for i in todo:
+                out[i] = done[keys[i]]
+            self.simulated += len(unique)
+            label = desc.removesuffix(" fit")
+            stage = "fits" if desc.endswith(" fit") else ("screen" if label in LIBRARY else desc)
+            self.by_stage[stage] = self.by_stage.get(stage, 0) + len(unique)
         return out  # type: ignore[return-value]
 
 
@@ -366,6 +400,7 @@ def diagnose(
         where = _where(trials, nominal, after_logs, m, effect, baseline)
         series = _series(trials, after_logs)
         simulated = runner.simulated
+        by_stage = dict(runner.by_stage)
         hits = runner.cache.hits
     report = {
         "mode": "logs",
@@ -379,6 +414,7 @@ def diagnose(
         },
         "elapsed_s": time.perf_counter() - start,
         "simulations": simulated,
+        "simulations_by_stage": by_stage,
         "cache_hits": hits,
         "trials": [
             {
@@ -538,6 +574,8 @@ def _ranked(f: fit.Fit, vehicle, search: fit.Search | None) -> dict:
                 "method": "least squares (scipy.optimize, trf), bounded, from the best grid point",
                 "evaluations": search.evaluations,
                 "converged": search.converged,
+                # hopeless after the first stage (fit.HOPELESS_SHRINK): the later ones not run
+                "stopped_early": search.stopped_early,
             }
             if search
             else {"method": "grid only (not among the leaders)"}

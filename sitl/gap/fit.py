@@ -179,6 +179,7 @@ class Search:
     widened: list[str]
     evaluations: int
     converged: bool
+    stopped_early: bool = False  # hopeless after the first stage (``HOPELESS_SHRINK``)
 
 
 Evaluation = tuple[np.ndarray, list[np.ndarray]]
@@ -201,31 +202,35 @@ class _SpentError(Exception):
     """The stage's evaluations are used up."""
 
 
-def optimize(
-    f: Fit,
-    evaluate: Callable[[dict[str, float]], Evaluation],
-    limits: dict[str, tuple[float, float]],
-    budget: int,
-    bin_tau: list[np.ndarray] | None = None,
-    probes: bool = False,
-) -> tuple[Fit, Search]:
-    """Fit the candidate's parameters continuously within a bounded box: trust-region least
-    squares (``scipy.optimize.least_squares``, method "trf", Jacobian by forward differences
-    of FD_STEP of the box)
-    of the residuals z of every bin and signal of every trial, each trial's weighted by
-    1/√(n_i w_i), n_i its count of finite residuals and w_i its misfit (mean z², floored at 1)
-    where the run starts: the sum of squares is then, to first order about the start, the
-    fits' log loss Σ_i log(1 + gap_i) (``relative``; without it w_i = 1, the gaps' sum).
-    Each evaluation is a closed-loop re-simulation of every trial
-    (``evaluate(values)`` → :data:`Evaluation`), from the best grid point of ``f``.
+# a candidate is hopeless, and its continuous fit ends after the first stage, when the folds'
+# held-out shrink over the grid and that stage's end is below this: far below NAME_SHRINK
+# (and ADD_SHRINK), which the later stages, refining a valley the first one found, do not
+# bridge (docs/gap.md, "Speed", has the measurements)
+HOPELESS_SHRINK = 0.1
+
+
+class Optimizer:
+    """The continuous fit of one candidate (:func:`optimize` runs it): bounded trust-region
+    least squares (``scipy.optimize.least_squares``, method "trf", Jacobian by forward
+    differences of FD_STEP of the box) of the residuals z of every bin and signal of every
+    trial, each trial's weighted by 1/√(n_i w_i), n_i its count of finite residuals and w_i its
+    misfit (mean z², floored at 1) where the run starts: the sum of squares is then, to first
+    order about the start, the fits' log loss Σ_i log(1 + gap_i) (``relative``; without it
+    w_i = 1, the gaps' sum). Each evaluation is a closed-loop re-simulation of every trial
+    (``evaluate(values)`` → :data:`Evaluation`).
 
     Least squares, not a direct search on the loss: the residuals say in which direction every
     bin moves with each parameter, so a family of five parameters (the mass properties) is
     fitted in a few Jacobians, where a simplex search on the one number spends its evaluations
-    learning the shape of the valley. With ``bin_tau`` (each trial's bins' start, s from first
-    contact) the fit first runs on the bins up to each of HORIZONS in turn, half the budget
-    each (the first from two starts, going on from the one that ends with the less log loss
-    there), and then on all bins; every run weighs each trial by its misfit where it starts.
+    learning the shape of the valley.
+
+    Stages (:meth:`run`): with ``bin_tau`` (each trial's bins' start, s from first contact),
+    :meth:`first_horizon` (the bins up to HORIZONS[0], from two starts), :meth:`horizons` (the
+    later HORIZONS), then :meth:`final` (all bins), and :meth:`union` (the folds' choice among
+    the simulated points). A candidate whose held-out shrink is still below HOPELESS_SHRINK
+    after the first stage stops there (``early_stop``). Each stage is a :meth:`stage`: a
+    least-squares run (:meth:`fit_box`) in the current search box, again from where it ended
+    in a box widened towards the physical bounds (:meth:`widen`) while it ends on an edge.
 
     The box starts as the grid's span; a fit that ends on an edge of the box that is not a
     physical bound (``limits``) widens the box on that side (doubling its span there, up to the
@@ -236,29 +241,72 @@ def optimize(
     trials', is one that was simulated, and the held-out gap is that simulation's.
     ``budget``: evaluations of the final stage per box (a Jacobian costs one per parameter).
     """
-    from scipy.optimize import least_squares
 
-    names = list(limits)
-    points = [dict(pt) for pt in f.grid]
-    gaps = [np.asarray(row, dtype=float) for row in f.gaps]
-    zs: dict[int, list[np.ndarray]] = {}  # residuals of each point evaluated here
-    ends: set[int] = set()  # the points each least-squares run ended on
-    norm = np.ones(f.gaps.shape[1])  # the plain sum's trial weights (features mode)
-    box = {a: (min(pt[a] for pt in points), max(pt[a] for pt in points)) for a in names}
-    box = {a: (max(lo, limits[a][0]), min(hi, limits[a][1])) for a, (lo, hi) in box.items()}
-    free = [a for a in names if box[a][1] > box[a][0]]
-    start = dict(f.grid[f.best])
-    widened: list[str] = []
-    n_eval, converged = 0, False
+    def __init__(
+        self,
+        f: Fit,
+        evaluate: Callable[[dict[str, float]], Evaluation],
+        limits: dict[str, tuple[float, float]],
+        budget: int,
+        bin_tau: list[np.ndarray] | None = None,
+        probes: bool = False,
+        early_stop: bool = True,
+    ) -> None:
+        self.f = f
+        self.evaluate = evaluate
+        self.limits = dict(limits)
+        self.budget = budget
+        self.bin_tau = bin_tau
+        self.probes = probes
+        self.early_stop = early_stop
+        names = list(limits)
+        self.points = [dict(pt) for pt in f.grid]
+        self.gaps = [np.asarray(row, dtype=float) for row in f.gaps]
+        self.zs: dict[int, list[np.ndarray]] = {}  # residuals of each point evaluated here
+        self.ends: set[int] = set()  # the points each least-squares run ended on
+        pts = self.points
+        box = {a: (min(pt[a] for pt in pts), max(pt[a] for pt in pts)) for a in names}
+        self.box = {
+            a: (max(lo, limits[a][0]), min(hi, limits[a][1])) for a, (lo, hi) in box.items()
+        }
+        self.free = [a for a in names if self.box[a][1] > self.box[a][0]]
+        self.widened: list[str] = []
+        self.n_eval = 0
+        self.converged = False
+        self.stopped_early = False
 
-    def loss_of(g: np.ndarray) -> float:
+    # ----- losses ------------------------------------------------------------------------------
+    def loss_of(self, g: np.ndarray) -> float:
+        """The fits' loss of the all-trial gaps ``g`` (``_relative``, or the plain sum)."""
+        f = self.f
         if f.relative:
             r = _relative(np.array([g, f.gaps[f.nominal]], dtype=float), 1)[0]
         else:
             r = np.where(np.isfinite(g), g, np.inf)
         return float(np.sum(r)) if np.all(np.isfinite(r)) else 1e9
 
+    def misfits(self, k: int, rows: list | None) -> np.ndarray:
+        """Each trial's mean z² over the bins ``rows`` (all: None) at point ``k``; inf for a
+        trial with no finite residual (a re-simulation that failed)."""
+        out = []
+        for i, zi in enumerate(self.zs[k]):
+            zi = np.asarray(zi, dtype=float)
+            if rows is not None:
+                zi = zi[rows[i]]
+            out.append(float(np.nanmean(zi**2)) if np.isfinite(zi).any() else math.inf)
+        return np.array(out)
+
+    def log_misfit(self, k: int, rows: list | None) -> float:
+        """The log loss over the bins ``rows`` of point ``k``: Σ_i log(LOG_SCALE + mean z_i² − 1),
+        the horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
+        m = self.misfits(k, rows)
+        ok = np.isfinite(m)
+        terms = np.log(_scaled(np.where(ok, m, 1.0) - 1.0))
+        return float(np.sum(np.where(ok, terms, 1e9)))  # 1e9 a failed trial
+
+    @staticmethod
     def vector(z: list[np.ndarray], rows: list | None, w: np.ndarray) -> np.ndarray:
+        """The weighted residuals of every trial over the bins ``rows``, as one vector."""
         parts = []
         for i, (zi, wi) in enumerate(zip(z, w, strict=True)):
             zi = np.asarray(zi, dtype=float)
@@ -272,35 +320,39 @@ def optimize(
             parts.append(np.nan_to_num(zi, nan=0.0) / math.sqrt(count * wi))
         return np.concatenate(parts)
 
-    def misfits(k: int, rows: list | None) -> np.ndarray:
-        """Each trial's mean z² over the bins ``rows`` (all: None) at point ``k``; inf for a
-        trial with no finite residual (a re-simulation that failed)."""
-        out = []
-        for i, zi in enumerate(zs[k]):
-            zi = np.asarray(zi, dtype=float)
-            if rows is not None:
-                zi = zi[rows[i]]
-            out.append(float(np.nanmean(zi**2)) if np.isfinite(zi).any() else math.inf)
-        return np.array(out)
+    # ----- one least-squares run ---------------------------------------------------------------
+    def point(self, v: dict, run: dict) -> int:
+        """The index of the point ``v``, re-simulated unless it was; a new point counts against
+        the run's ``allowed`` evaluations (``run``: its ``spent`` and ``allowed``)."""
+        pts = self.points
+        k = pts.index(v) if v in pts else None
+        if k is not None and k in self.zs:
+            return k
+        if k is None and run["spent"] >= run["allowed"]:
+            raise _SpentError
+        g, z = self.evaluate(v)  # a grid point's re-simulation is a cache hit
+        if k is None:
+            self.n_eval += 1
+            run["spent"] += 1
+            pts.append(v)
+            self.gaps.append(np.asarray(g, dtype=float))
+            k = len(pts) - 1
+        self.zs[k] = z
+        return k
 
-    def log_misfit(k: int, rows: list | None) -> float:
-        """The log loss over the bins ``rows`` of point ``k``: Σ_i log(LOG_SCALE + mean z_i² − 1),
-        the horizons' counterpart of ``_relative`` (a trial's mean z² is about 1 + its gap)."""
-        m = misfits(k, rows)
-        ok = np.isfinite(m)
-        terms = np.log(_scaled(np.where(ok, m, 1.0) - 1.0))
-        return float(np.sum(np.where(ok, terms, 1e9)))  # 1e9 a failed trial
-
-    def fit_box(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
+    def fit_box(self, rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
         """One least-squares run in the current box from ``start`` on the bins ``rows`` (all:
         None) with trial weights ``w`` (None: each trial's misfit there at ``start``, floored
         at 1); the best point it saw, by the same loss."""
-        nonlocal n_eval, converged
+        from scipy.optimize import least_squares
+
+        free, box = self.free, self.box
         lo = np.array([box[a][0] for a in free])
         span = np.array([box[a][1] - box[a][0] for a in free])
         u0 = (np.array([start[a] for a in free]) - lo) / span
-        spent = 0
+        run = {"spent": 0, "allowed": allowed}
         seen: list[int] = []
+        weights = [w]
 
         def values_of(u) -> dict[str, float]:
             v = dict(start)
@@ -311,33 +363,14 @@ def optimize(
                     v[a] = float(np.round(la + float(np.clip(ui, 0.0, 1.0)) * sa, 9))
             return v
 
-        def point(v: dict) -> int:
-            nonlocal n_eval, spent
-            k = points.index(v) if v in points else None
-            if k is not None and k in zs:
-                return k
-            if k is None and spent >= allowed:
-                raise _SpentError
-            g, z = evaluate(v)  # a grid point's re-simulation is a cache hit
-            if k is None:
-                n_eval += 1
-                spent += 1
-                points.append(v)
-                gaps.append(np.asarray(g, dtype=float))
-                k = len(points) - 1
-            zs[k] = z
-            return k
-
-        weights = [w]
-
         def residuals(u) -> np.ndarray:
-            k = point(values_of(u))
+            k = self.point(values_of(u), run)
             seen.append(k)
             if weights[0] is None:  # each trial weighed by its misfit at the stage's start
                 # (only the log loss runs without weights given: a failed trial's weight is
                 # unused, ``vector`` scores it 1e3 a bin)
-                weights[0] = _scaled(misfits(k, rows) - 1.0)
-            return vector(zs[k], rows, weights[0])
+                weights[0] = _scaled(self.misfits(k, rows) - 1.0)
+            return self.vector(self.zs[k], rows, weights[0])
 
         def jacobian(u) -> np.ndarray:
             # forward differences of a fixed FD_STEP of the box, backwards near its top edge
@@ -363,99 +396,145 @@ def optimize(
                 ftol=1e-3,
                 max_nfev=allowed,
             )
-            converged = bool(res.success)
+            self.converged = bool(res.success)
         except _SpentError:
-            converged = False
+            self.converged = False
         if not seen:
             return start
-        if f.relative:  # the log loss the weights stand for, not its linearization
-            stage = [log_misfit(k, rows) for k in seen]
+        if self.f.relative:  # the log loss the weights stand for, not its linearization
+            losses = [self.log_misfit(k, rows) for k in seen]
         else:
-            stage = [float(np.sum(vector(zs[k], rows, weights[0]) ** 2)) for k in seen]
-        k = seen[int(np.argmin(stage))]
-        ends.add(k)
-        return dict(points[k])
+            losses = [float(np.sum(self.vector(self.zs[k], rows, weights[0]) ** 2)) for k in seen]
+        k = seen[int(np.argmin(losses))]
+        self.ends.add(k)
+        return dict(self.points[k])
 
-    def widen(at: dict) -> bool:
+    def widen(self, at: dict) -> bool:
         """Grow the box on each side ``at`` sits on that is not a physical bound."""
         grown = False
-        for a in free:
-            lo_a, hi_a = box[a]
+        for a in self.free:
+            lo_a, hi_a = self.box[a]
             edge = EDGE * (hi_a - lo_a)
-            if at[a] >= hi_a - edge and hi_a < limits[a][1]:
-                box[a] = (lo_a, min(limits[a][1], hi_a + (hi_a - lo_a)))
-            elif at[a] <= lo_a + edge and lo_a > limits[a][0]:
-                box[a] = (max(limits[a][0], lo_a - (hi_a - lo_a)), hi_a)
+            if at[a] >= hi_a - edge and hi_a < self.limits[a][1]:
+                self.box[a] = (lo_a, min(self.limits[a][1], hi_a + (hi_a - lo_a)))
+            elif at[a] <= lo_a + edge and lo_a > self.limits[a][0]:
+                self.box[a] = (max(self.limits[a][0], lo_a - (hi_a - lo_a)), hi_a)
             else:
                 continue
             grown = True
-            widened.append(a)
+            self.widened.append(a)
         return grown
 
-    def stage(rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
+    def stage(self, rows: list | None, w: np.ndarray | None, allowed: int, start: dict) -> dict:
         """Least squares from ``start``, again from where it ended in a widened box while it
         ends on the box's edge (at most MAX_WIDEN times); on all bins (``rows`` None), where
         it ended is the best point simulated so far by the fits' loss."""
+        end = start
         for _ in range(MAX_WIDEN + 1):
-            end = fit_box(rows, w, allowed, start)
+            end = self.fit_box(rows, w, allowed, start)
             if rows is None:
-                k = int(np.argmin([loss_of(g) for g in gaps]))
-                ends.add(k)
-                end = dict(points[k])
-            if not widen(end):
+                k = int(np.argmin([self.loss_of(g) for g in self.gaps]))
+                self.ends.add(k)
+                end = dict(self.points[k])
+            if not self.widen(end):
                 break
             start = end
         return end
 
-    if free and bin_tau is not None:
-        # the first horizon is fitted from two starts, the nominal point and the grid point
-        # best there, and goes on from the better: the point best over the whole trial can sit
-        # in another valley (a star's axes' optima combined, each off by the others' absence),
-        # and on the CM shift so does the grid point best over the first horizon, while the
-        # bowl of the first tens of ms reaches back to "no change"
+    # ----- the named stages --------------------------------------------------------------------
+    def first_horizon(self) -> dict:
+        """The bins up to HORIZONS[0], fitted from two starts, the nominal point and the grid
+        point best there, going on from the better: the point best over the whole trial can
+        sit in another valley (a star's axes' optima combined, each off by the others'
+        absence), and on the CM shift so does the grid point best over the first horizon,
+        while the bowl of the first tens of ms reaches back to "no change"."""
+        f = self.f
         for k, v in enumerate(f.grid):
-            if k not in zs:
-                zs[k] = evaluate(v)[1]  # re-simulated already: cache hits
-        rows = [np.asarray(t) < HORIZONS[0] for t in bin_tau]
+            if k not in self.zs:
+                self.zs[k] = self.evaluate(v)[1]  # re-simulated already: cache hits
+        rows = [np.asarray(t) < HORIZONS[0] for t in self.bin_tau]
+        best_early = min(range(len(f.grid)), key=lambda k: self.log_misfit(k, rows))
+        # each run weighs the trials by their misfit where it starts (the log loss's step): a
+        # trial whose contact diverges with the sensor noise even at the true parameters
+        # would otherwise pull the fit towards what suits it alone
+        starts = sorted({f.nominal, best_early})
+        tried = [self.stage(rows, None, self.half, dict(f.grid[k])) for k in starts]
+        return min(tried, key=lambda v: self.log_misfit(self.points.index(v), rows))
 
-        def first(k: int) -> float:
-            return log_misfit(k, rows)
-
-        # each run weighs the trials by their misfit where it starts (the log loss's step); on
-        # the CM shift one trial whose contact diverges with the sensor noise even at the true
-        # CM (mean z² 512 over the first 50 ms, every other trial's under 30) pulled a fit
-        # weighted by the nominal misfit 11 mm off in cm_z (log loss −42 there, −58 at the truth)
-        best_early = min(range(len(f.grid)), key=first)
-        half = max(budget // 2, len(free) + 2)
-        tried = [stage(rows, None, half, dict(f.grid[k])) for k in sorted({f.nominal, best_early})]
-        start = min(tried, key=lambda v: first(points.index(v)))
+    def horizons(self, start: dict) -> dict:
+        """The later HORIZONS in turn, each from where the previous ended."""
         for horizon in HORIZONS[1:]:
-            start = stage([np.asarray(t) < horizon for t in bin_tau], None, half, start)
-    if free:
-        # on all bins: with the log loss (``relative``), each trial weighed by its misfit where
-        # the run starts, the least-squares step of that loss there (reweighted at each
-        # widening's restart); the plain sum of the gaps otherwise
-        final = FINAL_BUDGET * budget if bin_tau is not None else budget
-        stage(None, None if f.relative else norm, final, start)
-    # the folds choose among the grid and where each run ended, not among the Jacobians'
-    # probes: on a narrow valley a held-out trial's gap jumps between points a probe's step
-    # apart, and a fold free to pick the probe that suits its own trials best would score the
-    # held-out trial on that luck (flight logs, on the independent benchmark: the per-rotor
-    # motor lags 79 % held-out with the ends, 49 % with every probe; mass-properties on the CM
-    # shift 79 and 72 %). Where the loss is smooth in the parameters (a few features of every
-    # trial), the probes are the local grid each fold finds its own value on (``probes``: on
-    # Navi's Appendix A, k alone 81 % with them and 73 % without, and without them every fold
-    # picks the same point, a jackknife spread of 0)
-    kept = list(range(len(points))) if probes else sorted(set(range(len(f.grid))) | ends)
-    union = leave_one_out(
-        f.effect,
-        [points[k] for k in kept],
-        np.array([gaps[k] for k in kept]),
-        f.nominal,
-        f.relative,
-    )
-    union.refined = True
-    return union, Search(box, dict(limits), sorted(set(widened)), n_eval, converged)
+            rows = [np.asarray(t) < horizon for t in self.bin_tau]
+            start = self.stage(rows, None, self.half, start)
+        return start
+
+    def final(self, start: dict) -> None:
+        """All bins: with the log loss (``relative``), each trial weighed by its misfit where
+        the run starts, the least-squares step of that loss there (reweighted at each
+        widening's restart); the plain sum of the gaps otherwise. On flight logs it runs
+        FINAL_BUDGET times ``budget``: after the horizons it starts near the optimum, but in a
+        narrow valley."""
+        final = FINAL_BUDGET * self.budget if self.bin_tau is not None else self.budget
+        norm = np.ones(self.f.gaps.shape[1])  # the plain sum's trial weights (features mode)
+        self.stage(None, None if self.f.relative else norm, final, start)
+
+    def union(self) -> Fit:
+        """The folds' choice among the grid and where each run ended, not among the Jacobians'
+        probes: on a narrow valley a held-out trial's gap jumps between points a probe's step
+        apart, and a fold free to pick the probe that suits its own trials best would score
+        the held-out trial on that luck. Where the loss is smooth in the parameters (a few
+        features of every trial), the probes are the local grid each fold finds its own value
+        on (``probes``; without them every fold picks the same point, a jackknife spread of 0)."""
+        f = self.f
+        pts = self.points
+        kept = list(range(len(pts))) if self.probes else sorted(set(range(len(f.grid))) | self.ends)
+        out = leave_one_out(
+            f.effect, [pts[k] for k in kept], np.array([self.gaps[k] for k in kept]), f.nominal,
+            f.relative,
+        )  # fmt: skip
+        out.refined = True
+        return out
+
+    def hopeless(self) -> bool:
+        """The folds' held-out shrink over what has been simulated is below HOPELESS_SHRINK."""
+        return self.early_stop and self.union().shrink < HOPELESS_SHRINK
+
+    @property
+    def half(self) -> int:
+        """Evaluations of each horizon's stage: half the budget, at least a Jacobian and two."""
+        return max(self.budget // 2, len(self.free) + 2)
+
+    def run(self) -> tuple[Fit, Search]:
+        start = dict(self.f.grid[self.f.best])
+        if self.free and self.bin_tau is not None:
+            start = self.first_horizon()
+            if self.hopeless():
+                self.stopped_early = True
+                return self.result()
+            start = self.horizons(start)
+        if self.free:
+            self.final(start)
+        return self.result()
+
+    def result(self) -> tuple[Fit, Search]:
+        search = Search(
+            self.box, dict(self.limits), sorted(set(self.widened)), self.n_eval, self.converged,
+            self.stopped_early,
+        )  # fmt: skip
+        return self.union(), search
+
+
+def optimize(
+    f: Fit,
+    evaluate: Callable[[dict[str, float]], Evaluation],
+    limits: dict[str, tuple[float, float]],
+    budget: int,
+    bin_tau: list[np.ndarray] | None = None,
+    probes: bool = False,
+    early_stop: bool = True,
+) -> tuple[Fit, Search]:
+    """The candidate ``f`` fitted continuously from its best grid point (:class:`Optimizer`)."""
+    return Optimizer(f, evaluate, limits, budget, bin_tau, probes, early_stop).run()
 
 
 def at_bound(value: float, limits: tuple[float, float], nominal: float) -> str | None:
