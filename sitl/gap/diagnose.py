@@ -35,14 +35,12 @@ SUBSET_MIN = 3  # ... and this many such trials (by chance ≈ C(n, 3)·0.001³)
 Z_CLIP = 3.0  # a trial's z counts at most this much in the trials' combined z
 # one sensor's signals stand out when their combined z reaches this, with all signals within
 # noise: five sensors are looked at (a one-sided 4 σ for one, ≈ 2·10⁻⁴ for the largest of
-# five); on noise-only logs of five seeds (10 trials each) the largest of the 25 was 2.2
+# five; docs/gap.md, step 4, has the largest noise-only logs gave)
 GROUP_Z = 4.0
 # one signal's approach-window mean stands out (a steady offset) at this combined |z|, with all
 # signals and every sensor within noise: 15 two-sided tests, Bonferroni at a family-wise 10⁻³,
-# 2 · 15 · Φ(−4.0) = 9.5·10⁻⁴. On noise-only logs of four seeds (10 trials each: 7, 21, 22, 23)
-# the largest of the 15 was 0.96, 0.94, 0.84 and 1.56 in size (frame ringing, outside the
-# library: 1.86); the independent benchmark's accelerometer offset (0.35, −0.25, 0) m/s² reads
-# +4.95 on x and −2.5 on y, its exponential wall effect +4.7 on gyro y (a pitch-up near the wall).
+# 2 · 15 · Φ(−4.0) = 9.5·10⁻⁴ (docs/gap.md, step 4, has what noise-only logs and the
+# independent benchmark's offsets read).
 STEADY_Z = 4.0
 
 
@@ -377,7 +375,7 @@ def diagnose(
             evidence["remainder_group_z"] = remainder["group_z"]
             if effect is not None and not remainder["step"]["accepted"]:
                 # said, not acted on: a single effect fitted a little off leaves such a
-                # remainder too (the library's own rotor drag: the gyroscope's, z 4.9)
+                # remainder too (docs/gap.md, step 4)
                 explanation = (
                     f"{explanation}; after it the {remainder['signals']}'s remainder still stands "
                     f"out from noise (combined z {remainder['group_z'][remainder['signals']]:.1f}"

@@ -140,9 +140,9 @@ def leave_one_out(
 
 
 # the gap (mean z² less noise's, noise units²) up to which a trial's term of the fits' loss is
-# about linear (``_relative``): the noise level itself. Tried at 10 (a few times what noise
-# moves a fitting trial's gap by): on the CM shift the fit then ended 14 mm off in cm_z again
-# (73 % held-out, against 91 % at 1)
+# about linear (``_relative``): the noise level itself, so that a trial within a few noise
+# units of a point counts by how far it is, and one far from every point by its ratio only
+# (docs/gap.md, "Measurements behind the settings", has the scale's choice)
 LOG_SCALE = 1.0
 
 
@@ -157,9 +157,8 @@ def _relative(gaps: np.ndarray, nominal: int) -> np.ndarray:
     LOG_SCALE and logarithmically beyond, so a trial improved tenfold counts about the same
     whatever its size, and a trial that no point matches (a contact that diverges with the
     sensor noise at the true parameters as well) counts for little, where the gaps' sum let it
-    choose the point (on the CM shift, a point 11 mm off in cm_z that shares the misfit among
-    all trials had the same relative sum as the true CM, which matches six trials to within
-    noise)."""
+    choose the point: one that shares the misfit among all trials could score as well as the
+    truth, which matches most trials to within noise and misses one."""
     g = np.where(np.isfinite(gaps), np.log(_scaled(gaps)), np.inf)
     return g - np.log(_scaled(gaps[nominal]))[None, :]
 
@@ -193,8 +192,8 @@ FD_STEP = 0.04  # finite-difference step of the Jacobian, as a fraction of the s
 # the loss over the whole trial is a narrow valley while the first tens of ms are a wide bowl
 HORIZONS = (0.05, 0.15)
 # on flight logs the stage on all bins runs up to this many times ``budget``: after the
-# horizons it starts near the optimum but in a narrow valley, and with ``budget`` alone the
-# five mass properties stopped short on the CM shift (log loss −37 there, −45 at the truth)
+# horizons it starts near the optimum but in a narrow valley, which takes more steps than the
+# wide bowl of the horizons (docs/gap.md, "Measurements behind the settings")
 FINAL_BUDGET = 2
 
 
