@@ -446,25 +446,60 @@ def diagnose(
 def _fit_candidate(
     runner: Resimulations, trials: list[Trial], vehicle, name: str, chosen: list
 ) -> fit.Fit:
+    """The candidate screened on its start grid, in two stages: first the points of
+    :func:`_first_points` (about half), and the rest only when those leave it hopeful (the
+    folds' held-out shrink on them at least ``fit.HOPELESS_SHRINK``); a hopeless candidate's
+    fit is that of the first points."""
     cand = LIBRARY[name]
     grid = cand.grid(vehicle)
     nominal = grid.index(cand.nominal(vehicle))
-    tasks = [(t.setup, [*chosen, (name, pt)], None) for pt in grid for t in trials]
-    logs = runner.run(tasks, name)
     n = len(trials)
-    gaps = np.array(
-        [[_gap(t, logs[g * n + j]) for j, t in enumerate(trials)] for g in range(len(grid))]
-    )
+
+    def gaps_at(points: list[dict]) -> np.ndarray:
+        tasks = [(t.setup, [*chosen, (name, pt)], None) for pt in points for t in trials]
+        logs = runner.run(tasks, name)
+        return np.array([[_gap(t, logs[g * n + j]) for j, t in enumerate(trials)]
+                         for g in range(len(points))])  # fmt: skip
+
+    first = _first_points(cand, vehicle, grid, nominal)
+    early = gaps_at([grid[k] for k in first])
+    screen = fit.leave_one_out(name, [grid[k] for k in first], early, first.index(nominal))
+    if screen.shrink < fit.HOPELESS_SHRINK:
+        screen.screen_stopped = True
+        return screen
+    rest = [k for k in range(len(grid)) if k not in first]
+    gaps = np.empty((len(grid), n))
+    gaps[first] = early
+    if rest:
+        gaps[rest] = gaps_at([grid[k] for k in rest])
     if cand.design == "star":
         # the star tries each parameter alone; an effect that is a combination of them (one
         # weak rotor is a roll, a pitch and a diagonal spread at once) is near none of its
         # points: the axes' own optima, combined, are one more point
         point = _star_combination(cand, vehicle, grid, gaps, nominal)
         if point is not None and point not in grid:
-            extra = runner.run([(t.setup, [*chosen, (name, point)], None) for t in trials], name)
             grid = [*grid, point]
-            gaps = np.vstack([gaps, [_gap(t, log) for t, log in zip(trials, extra, strict=True)]])
+            gaps = np.vstack([gaps, gaps_at([point])])
     return fit.leave_one_out(name, grid, gaps, nominal)
+
+
+def _first_points(cand, vehicle, grid: list[dict], nominal: int) -> list[int]:
+    """The grid points screened first: the nominal point, a star's centre, and every other
+    value of each parameter's grid with both ends (the span, at half the resolution)."""
+    keep = {nominal}
+    for p in cand.parameters:
+        axis = p.grid_for(vehicle)
+        coarse = {*axis[::2], axis[-1]}
+        if cand.design == "product" and len(cand.parameters) == 1:
+            keep |= {k for k, pt in enumerate(grid) if pt[p.name] in coarse}
+        elif cand.design == "star":
+            centre = {q.name: q.centre_value(vehicle) for q in cand.parameters}
+            keep |= {k for k, pt in enumerate(grid)
+                     if all(pt[q.name] == centre[q.name] for q in cand.parameters if q is not p)
+                     and pt[p.name] in coarse}  # fmt: skip
+    if cand.design == "product" and len(cand.parameters) > 1:
+        return list(range(len(grid)))  # a product of several: screened whole
+    return sorted(keep)
 
 
 def _star_combination(cand, vehicle, grid: list[dict], gaps: np.ndarray, nominal: int):

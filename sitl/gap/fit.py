@@ -82,6 +82,8 @@ class Fit:
     # each trial's log gap ratio to its nominal gap in the fits' loss (``_relative``), so that
     # every trial weighs the same; False: the plain sum of the trials' gaps
     relative: bool = True
+    # screened on its first points only: hopeless there (``sitl.gap.diagnose._fit_candidate``)
+    screen_stopped: bool = False
 
     @property
     def heldout_before(self) -> float:
