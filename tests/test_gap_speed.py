@@ -117,3 +117,22 @@ def test_a_candidate_that_helps_runs_every_stage():
     union, search = fit.optimize(f, evaluate, {"x": (0.0, 10.0)}, 10, tau)
     assert not search.stopped_early
     assert union.shrink > fit.NAME_SHRINK and union.best_values["x"] == pytest.approx(1.6, abs=0.47)
+
+
+def test_the_screen_first_flies_the_span_at_half_resolution():
+    from sitl.gap.diagnose import _first_points
+
+    navi = load_vehicle("navi")
+    for name, cand in LIBRARY.items():
+        grid = cand.grid(navi)
+        nominal = grid.index(cand.nominal(navi))
+        first = _first_points(cand, navi, grid, nominal)
+        assert nominal in first and first == sorted(set(first)), name
+        for p in cand.parameters:
+            axis = p.grid_for(navi)
+            # both ends of every parameter's grid are screened first
+            seen = {grid[k][p.name] for k in first}
+            assert {axis[0], axis[-1]} <= seen, (name, p.name)
+    thrust = LIBRARY["contact-thrust-loss"]
+    grid = thrust.grid(navi)
+    assert len(_first_points(thrust, navi, grid, grid.index(thrust.nominal(navi)))) < len(grid)

@@ -611,7 +611,11 @@ def _ranked(f: fit.Fit, vehicle, search: fit.Search | None) -> dict:
                 "stopped_early": search.stopped_early,
             }
             if search
-            else {"method": "grid only (not among the leaders)"}
+            else {
+                "method": "grid only (not among the leaders)",
+                # hopeless on the screen's first points: the rest of the grid not flown
+                "screen_stopped": f.screen_stopped,
+            }
         ),
     }
 
