@@ -128,6 +128,13 @@ def compare(a: dict, b: dict) -> None:
             f"  {x['effect']:22s} {100 * x['shrink']:8.1f}% {100 * y['shrink']:8.1f}% "
             f"{x['p']:8.3g} {y['p']:8.3g}"
         )
+    exact = [
+        x["effect"]
+        for x in a["ranking"]
+        if x["effect"] in rb and (x["values"], x["shrink"], x["p"]) == (
+            rb[x["effect"]]["values"], rb[x["effect"]]["shrink"], rb[x["effect"]]["p"])
+    ]  # fmt: skip
+    print(f"the same to the last bit (values, shrink, p): {', '.join(exact) or 'none'}")
     print(
         f"re-simulations {a['simulations']} → {b['simulations']}; CPU "
         f"{a['cpu_main_s'] + a['cpu_workers_s']:.0f} → {b['cpu_main_s'] + b['cpu_workers_s']:.0f} s"
