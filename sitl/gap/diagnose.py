@@ -472,11 +472,19 @@ def _fit_candidate(
                          for g in range(len(points))])  # fmt: skip
 
     first = _first_points(cand, vehicle, grid, nominal)
-    early = gaps_at([grid[k] for k in first])
-    screen = fit.leave_one_out(name, [grid[k] for k in first], early, first.index(nominal))
+    sub, early = [grid[k] for k in first], gaps_at([grid[k] for k in first])
+    screen = fit.leave_one_out(name, sub, early, first.index(nominal))
+    if screen.shrink < fit.HOPELESS_SHRINK and cand.design == "star":
+        # before a star is given up, its axes' optima combined (from these points): the one
+        # point near an effect that moves several parameters at once
+        point = _star_combination(cand, vehicle, sub, early, first.index(nominal))
+        if point is not None and point not in sub:
+            sub, early = [*sub, point], np.vstack([early, gaps_at([point])])
+            screen = fit.leave_one_out(name, sub, early, first.index(nominal))
     if screen.shrink < fit.HOPELESS_SHRINK:
         screen.screen_stopped = True
         return screen
+    # hopeful: the whole grid, and the fit on it, as without the first stage
     rest = [k for k in range(len(grid)) if k not in first]
     gaps = np.empty((len(grid), n))
     gaps[first] = early
