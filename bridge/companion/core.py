@@ -23,15 +23,16 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from bridge.companion.intake import SampleIntake
 from bridge.companion.modes import ModeHandshake
 from bridge.companion.parameters import ParameterReader
-from bridge.companion.publisher import Publisher
+from bridge.companion.publisher import Publisher, report_text
 from bridge.dialect import load as load_dialect
 from bridge.statustext import StatusTextSender
-from crp_onboard.messages import RECOVERING, AttitudeSetpoint, Sample
+from crp_onboard.messages import RECOVERING, AttitudeSetpoint, PositionEstimate, Sample
 from crp_onboard.params import PipelineParams
 from crp_onboard.pipeline import Pipeline, StepOutput
 from crp_onboard.stream_health import WRONG_SOURCE, StreamHealth
@@ -43,8 +44,11 @@ INPUT_STREAMS = (
     (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, SAMPLE_INTERVAL_US),
     (mavlink.MAVLINK_MSG_ID_ATTITUDE, SAMPLE_INTERVAL_US),
     (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000),  # the landed state, 5 Hz
+    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000),  # the hand-back's hold point, 50 Hz
 )
 _SAMPLES = frozenset({"HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE"})
+# the same hold point again after (µs): PX4 (Offboard's stream, 50 Hz), ArduCopter (1 Hz)
+POSITION_TARGET_INTERVAL_US = {True: 20_000, False: 1_000_000}
 # the vehicle can no longer be commanded through a recovery
 _GROUNDED = (mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_LANDING)
 # detection switched off for these reasons is routine, said at INFO; any other at WARNING
@@ -121,6 +125,7 @@ class OnboardCore:
         self.publisher = Publisher(self.mav, self.opt.named_value_float)
         self.texts = StatusTextSender(self.mav)  # long texts in MAVLink 2 chunks, whole
         self.detection_off: str | None = "no autopilot HEARTBEAT yet"
+        self._position_sent: tuple | None = None  # (µs, hold point) last sent
         self.clock_usec = 0  # the autopilot's time: its newest IMU stamp, or + 1 s a HEARTBEAT
         self._said: dict[str, int] = {}  # STATUSTEXT → when last sent (clock_usec)
         self._watch = (0, 0, 0)  # IMU, attitude, wrong-source counts at the last HEARTBEAT
@@ -136,6 +141,7 @@ class OnboardCore:
             "SYS_STATUS": self._sys_status,
             "COMMAND_ACK": self.modes.ack,
             "PARAM_VALUE": self._param_value,
+            "LOCAL_POSITION_NED": self._local_position,
         }
         self.wanted_ids.update(getattr(mavlink, f"MAVLINK_MSG_ID_{n}") for n in self._dispatch)
 
@@ -197,6 +203,13 @@ class OnboardCore:
 
     def intake_attitude(self, msg) -> list:
         return self._samples(self.intake.attitude(msg))
+
+    def _local_position(self, m) -> None:
+        """The autopilot's position estimate, for the hand-back's hold point (PX4 and ArduPilot
+        send LOCAL_POSITION_NED only while their estimate is valid)."""
+        self.pipeline.position(PositionEstimate(
+            int(m.time_boot_ms) * 1000, np.array([m.x, m.y, m.z], dtype=float),
+            np.array([m.vx, m.vy, m.vz], dtype=float)))  # fmt: skip
 
     def _sys_status(self, m) -> None:
         self.vehicle.sys_status(m.onboard_control_sensors_present,
@@ -344,11 +357,26 @@ class OnboardCore:
         self.pipeline.detection_armed = reason is None
         v = self.vehicle
         abort = None
-        if self.recovering and (v.armed is False or v.landed_state in _GROUNDED):
+        busy = self.recovering or self.pipeline.handback.active
+        if busy and (v.armed is False or v.landed_state in _GROUNDED):
             abort = "CRP: aborted, vehicle " + ("disarmed" if v.armed is False else "landed")
         self.stream.samples_used += 1
         out += self.parameters.retry(t)
         return out + self._on_output(self.pipeline.step(s, abort), s.q)
+
+    def _position_due(self, o: StepOutput, t: int) -> bool:
+        """Whether this sample's position target goes out: PX4 the moving reference every
+        ``POSITION_TARGET_INTERVAL_US`` (Offboard needs a stream); ArduCopter a new hold point
+        at once and the same again every second (it flies a position target until the next,
+        and starts a new leg on each)."""
+        sp = o.position_setpoint
+        px4 = self.vehicle.autopilot is Autopilot.PX4
+        key = None if px4 else (*sp.hold.tolist(), sp.yaw)
+        last = self._position_sent
+        if last is not None and last[1] == key and t - last[0] < POSITION_TARGET_INTERVAL_US[px4]:
+            return False
+        self._position_sent = (t, key)
+        return True
 
     def _say(self, notices: list[Notice], t: int) -> list:
         """Each notice to the console (the timeline) and in STATUSTEXT, the same text at most
@@ -401,6 +429,13 @@ class OnboardCore:
             if sp.recovery and tl.first_recovery_setpoint_usec is None:
                 tl.first_recovery_setpoint_usec = t
             out.append(self.publisher.setpoint(sp, t, self.target))
+        if o.position_setpoint is not None and commanding and self._position_due(o, t):
+            out.append(self.publisher.position_target(o.position_setpoint, t, self.target,
+                                                      reference=px4))  # fmt: skip
+        if o.report is not None:
+            tl.events.append((t, report_text(o.report)))
+            out.extend(self.texts.messages(5, report_text(o.report)))  # MAV_SEVERITY_NOTICE
+            out.append(self.publisher.collision(o.report))
         # The mode request goes after the setpoint of the same sample: PX4 enters offboard only
         # with a live setpoint stream, and this one may be the first.
         for m in o.modes:
