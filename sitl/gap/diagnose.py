@@ -35,14 +35,12 @@ SUBSET_MIN = 3  # ... and this many such trials (by chance ≈ C(n, 3)·0.001³)
 Z_CLIP = 3.0  # a trial's z counts at most this much in the trials' combined z
 # one sensor's signals stand out when their combined z reaches this, with all signals within
 # noise: five sensors are looked at (a one-sided 4 σ for one, ≈ 2·10⁻⁴ for the largest of
-# five); on noise-only logs of five seeds (10 trials each) the largest of the 25 was 2.2
+# five; docs/gap.md, step 4, has the largest noise-only logs gave)
 GROUP_Z = 4.0
 # one signal's approach-window mean stands out (a steady offset) at this combined |z|, with all
 # signals and every sensor within noise: 15 two-sided tests, Bonferroni at a family-wise 10⁻³,
-# 2 · 15 · Φ(−4.0) = 9.5·10⁻⁴. On noise-only logs of four seeds (10 trials each: 7, 21, 22, 23)
-# the largest of the 15 was 0.96, 0.94, 0.84 and 1.56 in size (frame ringing, outside the
-# library: 1.86); the independent benchmark's accelerometer offset (0.35, −0.25, 0) m/s² reads
-# +4.95 on x and −2.5 on y, its exponential wall effect +4.7 on gyro y (a pitch-up near the wall).
+# 2 · 15 · Φ(−4.0) = 9.5·10⁻⁴ (docs/gap.md, step 4, has what noise-only logs and the
+# independent benchmark's offsets read).
 STEADY_Z = 4.0
 
 
@@ -94,12 +92,19 @@ def _prepare_worker() -> None:
 
 
 class Resimulations:
-    """Re-simulations through a cache, on the study runner's workers (:mod:`sitl.runner`)."""
+    """Re-simulations through a cache, on the study runner's workers (:mod:`sitl.runner`).
+
+    An effect at its family's nominal values is no change (every library family's nominal point
+    flies bit for bit as the vehicle without it: ``tests/test_gap_speed.py``), so it is left
+    out of the task and its key: every family's nominal grid point, and on top of a selection
+    the selection alone, is the one shared re-simulation."""
 
     def __init__(self, workers: Workers, cache: Cache | None, progress: bool):
         self.runner = Runner(workers, progress, prepare=_prepare_worker)
         self.cache = cache if cache is not None else Cache()
         self.simulated = 0
+        self.by_stage: dict[str, int] = {}  # re-simulations per ``desc`` of :meth:`run`
+        self._nominal: dict[tuple[str, str], dict[str, float]] = {}
 
     def __enter__(self) -> Resimulations:
         return self
@@ -107,17 +112,44 @@ class Resimulations:
     def __exit__(self, *exc) -> None:
         self.runner.close()
 
+    def _at_nominal(self, vehicle: str, name: str, values: dict[str, float]) -> bool:
+        from sitl.vehicle import load_vehicle
+
+        if name not in LIBRARY:
+            return False
+        key = (vehicle, name)
+        if key not in self._nominal:
+            self._nominal[key] = LIBRARY[name].nominal(load_vehicle(vehicle))
+        return dict(values) == self._nominal[key]
+
+    def canonical(self, task: tuple) -> tuple:
+        """The task with every effect at its nominal values left out."""
+        setup, chosen, seed = task
+        kept = tuple((n, v) for n, v in chosen if not self._at_nominal(setup.vehicle, n, v))
+        return setup, kept, seed
+
     def run(self, tasks: list[tuple], desc: str) -> list[TrialLog]:
+        tasks = [self.canonical(t) for t in tasks]
         keys = [setup.key(chosen, seed) for setup, chosen, seed in tasks]
         out: list[TrialLog | None] = [self.cache.get(k) for k in keys]
         todo = [i for i, log in enumerate(out) if log is None]
-        if todo:
-            results = self.runner.map(_resim_task, [tasks[i] for i in todo], desc, unit="sim",
+        # a point asked twice in one call flies once
+        first: dict[str, int] = {}
+        for i in todo:
+            first.setdefault(keys[i], i)
+        unique = sorted(first.values())
+        if unique:
+            results = self.runner.map(_resim_task, [tasks[i] for i in unique], desc, unit="sim",
                                       leave=False)  # fmt: skip
-            for i, log in zip(todo, results, strict=True):
-                out[i] = log
-                self.cache.put(keys[i], log)
-            self.simulated += len(todo)
+            done = {keys[i]: log for i, log in zip(unique, results, strict=True)}
+            for k, log in done.items():
+                self.cache.put(k, log)
+            for i in todo:
+                out[i] = done[keys[i]]
+            self.simulated += len(unique)
+            label = desc.removesuffix(" fit")
+            stage = "fits" if desc.endswith(" fit") else ("screen" if label in LIBRARY else desc)
+            self.by_stage[stage] = self.by_stage.get(stage, 0) + len(unique)
         return out  # type: ignore[return-value]
 
 
@@ -353,7 +385,7 @@ def diagnose(
             evidence["remainder_group_z"] = remainder["group_z"]
             if effect is not None and not remainder["step"]["accepted"]:
                 # said, not acted on: a single effect fitted a little off leaves such a
-                # remainder too (the library's own rotor drag: the gyroscope's, z 4.9)
+                # remainder too (docs/gap.md, step 4)
                 explanation = (
                     f"{explanation}; after it the {remainder['signals']}'s remainder still stands "
                     f"out from noise (combined z {remainder['group_z'][remainder['signals']]:.1f}"
@@ -376,6 +408,7 @@ def diagnose(
         where = _where(trials, nominal, after_logs, m, effect, baseline)
         series = _series(trials, after_logs)
         simulated = runner.simulated
+        by_stage = dict(runner.by_stage)
         hits = runner.cache.hits
     report = {
         "mode": "logs",
@@ -389,6 +422,7 @@ def diagnose(
         },
         "elapsed_s": time.perf_counter() - start,
         "simulations": simulated,
+        "simulations_by_stage": by_stage,
         "cache_hits": hits,
         "trials": [
             {
@@ -422,25 +456,68 @@ def diagnose(
 def _fit_candidate(
     runner: Resimulations, trials: list[Trial], vehicle, name: str, chosen: list
 ) -> fit.Fit:
+    """The candidate screened on its start grid, in two stages: first the points of
+    :func:`_first_points` (about half), and the rest only when those leave it hopeful (the
+    folds' held-out shrink on them at least ``fit.HOPELESS_SHRINK``); a hopeless candidate's
+    fit is that of the first points."""
     cand = LIBRARY[name]
     grid = cand.grid(vehicle)
     nominal = grid.index(cand.nominal(vehicle))
-    tasks = [(t.setup, [*chosen, (name, pt)], None) for pt in grid for t in trials]
-    logs = runner.run(tasks, name)
     n = len(trials)
-    gaps = np.array(
-        [[_gap(t, logs[g * n + j]) for j, t in enumerate(trials)] for g in range(len(grid))]
-    )
+
+    def gaps_at(points: list[dict]) -> np.ndarray:
+        tasks = [(t.setup, [*chosen, (name, pt)], None) for pt in points for t in trials]
+        logs = runner.run(tasks, name)
+        return np.array([[_gap(t, logs[g * n + j]) for j, t in enumerate(trials)]
+                         for g in range(len(points))])  # fmt: skip
+
+    first = _first_points(cand, vehicle, grid, nominal)
+    sub, early = [grid[k] for k in first], gaps_at([grid[k] for k in first])
+    screen = fit.leave_one_out(name, sub, early, first.index(nominal))
+    if screen.shrink < fit.HOPELESS_SHRINK and cand.design == "star":
+        # before a star is given up, its axes' optima combined (from these points): the one
+        # point near an effect that moves several parameters at once
+        point = _star_combination(cand, vehicle, sub, early, first.index(nominal))
+        if point is not None and point not in sub:
+            sub, early = [*sub, point], np.vstack([early, gaps_at([point])])
+            screen = fit.leave_one_out(name, sub, early, first.index(nominal))
+    if screen.shrink < fit.HOPELESS_SHRINK:
+        screen.screen_stopped = True
+        return screen
+    # hopeful: the whole grid, and the fit on it, as without the first stage
+    rest = [k for k in range(len(grid)) if k not in first]
+    gaps = np.empty((len(grid), n))
+    gaps[first] = early
+    if rest:
+        gaps[rest] = gaps_at([grid[k] for k in rest])
     if cand.design == "star":
         # the star tries each parameter alone; an effect that is a combination of them (one
         # weak rotor is a roll, a pitch and a diagonal spread at once) is near none of its
         # points: the axes' own optima, combined, are one more point
         point = _star_combination(cand, vehicle, grid, gaps, nominal)
         if point is not None and point not in grid:
-            extra = runner.run([(t.setup, [*chosen, (name, point)], None) for t in trials], name)
             grid = [*grid, point]
-            gaps = np.vstack([gaps, [_gap(t, log) for t, log in zip(trials, extra, strict=True)]])
+            gaps = np.vstack([gaps, gaps_at([point])])
     return fit.leave_one_out(name, grid, gaps, nominal)
+
+
+def _first_points(cand, vehicle, grid: list[dict], nominal: int) -> list[int]:
+    """The grid points screened first: the nominal point, a star's centre, and every other
+    value of each parameter's grid with both ends (the span, at half the resolution)."""
+    keep = {nominal}
+    for p in cand.parameters:
+        axis = p.grid_for(vehicle)
+        coarse = {*axis[::2], axis[-1]}
+        if cand.design == "product" and len(cand.parameters) == 1:
+            keep |= {k for k, pt in enumerate(grid) if pt[p.name] in coarse}
+        elif cand.design == "star":
+            centre = {q.name: q.centre_value(vehicle) for q in cand.parameters}
+            keep |= {k for k, pt in enumerate(grid)
+                     if all(pt[q.name] == centre[q.name] for q in cand.parameters if q is not p)
+                     and pt[p.name] in coarse}  # fmt: skip
+    if cand.design == "product" and len(cand.parameters) > 1:
+        return list(range(len(grid)))  # a product of several: screened whole
+    return sorted(keep)
 
 
 def _star_combination(cand, vehicle, grid: list[dict], gaps: np.ndarray, nominal: int):
@@ -548,9 +625,15 @@ def _ranked(f: fit.Fit, vehicle, search: fit.Search | None) -> dict:
                 "method": "least squares (scipy.optimize, trf), bounded, from the best grid point",
                 "evaluations": search.evaluations,
                 "converged": search.converged,
+                # hopeless after the first stage (fit.HOPELESS_SHRINK): the later ones not run
+                "stopped_early": search.stopped_early,
             }
             if search
-            else {"method": "grid only (not among the leaders)"}
+            else {
+                "method": "grid only (not among the leaders)",
+                # hopeless on the screen's first points: the rest of the grid not flown
+                "screen_stopped": f.screen_stopped,
+            }
         ),
     }
 
