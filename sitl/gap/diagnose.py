@@ -487,7 +487,7 @@ def _fit_candidate(
     # hopeful: the whole grid, and the fit on it, as without the first stage
     rest = [k for k in range(len(grid)) if k not in first]
     gaps = np.empty((len(grid), n))
-    gaps[first] = early
+    gaps[first] = early[: len(first)]  # a star's combined point, if tried, comes again below
     if rest:
         gaps[rest] = gaps_at([grid[k] for k in rest])
     if cand.design == "star":
