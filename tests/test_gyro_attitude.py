@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from crp_onboard.frames import multiply
 from crp_onboard.gyro_attitude import (
     HORIZON_S,
     GyroAttitude,
@@ -30,24 +31,13 @@ def axis_angle(axis, angle: float) -> np.ndarray:
     return np.array([math.cos(angle / 2), *(math.sin(angle / 2) * a)])
 
 
-def qmul(p, q) -> np.ndarray:
-    w1, x1, y1, z1 = p
-    w2, x2, y2, z2 = q
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])  # fmt: skip
-
-
 def test_a_constant_body_rate_turns_the_attitude_by_rate_times_time():
     q0 = axis_angle([1, 2, 3], 0.7)
     omega = np.array([0.3, -1.1, 2.0])  # rad/s, FRD
     q = tuple(q0)
     for _ in range(200):  # 1 s at 200 Hz
         q = propagate(q, omega, 0.005)
-    expected = qmul(q0, axis_angle(omega, np.linalg.norm(omega) * 1.0))  # q0 ⊗ exp(½ ω t)
+    expected = multiply(q0, axis_angle(omega, np.linalg.norm(omega) * 1.0))  # q0 ⊗ exp(½ ω t)
     assert angle_between(np.array([q]), np.array([expected]))[0] < 1e-9
     assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
     assert propagate(q, (0.0, 0.0, 0.0), 0.005) == pytest.approx(q, abs=1e-15)

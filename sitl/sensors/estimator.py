@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl.paramfile import PARAMS_DIR, Field, load_toml
-from sitl.rotations import cross3, euler_from_quat, quat_rotate, quat_rotate_inv
+from sitl.rotations import cross3, euler_from_quat, quat_multiply, quat_rotate, quat_rotate_inv
 
 SCHEMA = {  # what each one is: params/estimator.toml
     "tilt_gain": Field("float", low=0.0, high=50.0, unit="rad/s"),
@@ -57,17 +57,6 @@ def load_estimator_params(path=None) -> EstimatorParams:
     """``params/estimator.toml`` (or ``path``), validated."""
     d = load_toml(path or PARAMS_DIR / "estimator.toml", SCHEMA)
     return EstimatorParams(**d)
-
-
-def _quat_mul(a, b) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])  # fmt: skip
 
 
 class Estimator:
@@ -176,7 +165,7 @@ class Estimator:
         if angle > 0.0:
             axis = w / np.linalg.norm(w)
             dq = np.concatenate([[math.cos(angle / 2.0)], axis * math.sin(angle / 2.0)])
-            self.q = _quat_mul(self.q, dq)
+            self.q = quat_multiply(self.q, dq)
             self.q /= np.linalg.norm(self.q)
         # ----- position and velocity, per axis: x = (p, v), input a, measurement p
         a = quat_rotate(self.q, accel) + np.array([0.0, 0.0, self.g])
